@@ -1,0 +1,73 @@
+"""Exceptions raised by calib.
+
+Every error that bad input can cause derives from :class:`CalibError`; the command line turns it
+into a one-line ``error: ...`` message and exit code 2. The leaves keep the offending values as
+attributes so that callers can react to them programmatically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class CalibError(Exception):
+    """Root of every error calib raises on bad input or a failed calibration."""
+
+
+class InputFileError(CalibError):
+    """A file is missing, unreadable or not in the expected format."""
+
+    def __init__(self, path: object, reason: str) -> None:
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+class URDFError(CalibError):
+    """The URDF cannot be used: malformed, hostile (DTD/entities) or without a usable chain."""
+
+
+class UnknownRobotError(CalibError):
+    """``--robot NAME`` names no robot that calib knows."""
+
+    def __init__(self, name: str, known: Iterable[str]) -> None:
+        self.name = name
+        self.known = sorted(known)
+        super().__init__(f"unknown robot {name!r}; known robots: {', '.join(self.known)}")
+
+
+class UnknownFrameError(CalibError):
+    """A frame (tool) name is not a link of the robot, or not a usable one."""
+
+    def __init__(self, name: str, valid: Iterable[str], reason: str = "is not a link of the robot") -> None:
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(f"frame {name!r} {reason}; valid names: {', '.join(self.valid)}")
+
+
+class UnknownJointError(CalibError):
+    """Joint names in the data do not match the robot."""
+
+    def __init__(self, names: Iterable[str], valid: Iterable[str], reason: str = "unknown") -> None:
+        self.names = list(names)
+        self.valid = list(valid)
+        super().__init__(
+            f"{reason} joint name(s) {', '.join(map(repr, self.names))}; "
+            f"valid joint names: {', '.join(self.valid)}"
+        )
+
+
+class DataError(CalibError):
+    """Measurement data are inconsistent (shapes, non-finite values, too few poses...)."""
+
+
+class IdentificationError(CalibError):
+    """The identification failed (divergence, non-finite values, insane solution)."""
+
+
+class OutputExistsError(CalibError):
+    """The output path exists and ``force`` was not given."""
+
+    def __init__(self, path: object) -> None:
+        self.path = str(path)
+        super().__init__(f"{self.path} already exists; use --force to replace it")

@@ -1,0 +1,315 @@
+"""Loading a robot: URDF text -> Pinocchio model, the measured chain and the tool frame.
+
+A :class:`Robot` is the nominal robot: the kinematic model Pinocchio builds from the URDF (no
+geometry, so missing meshes never matter), the tool link whose point or frame is measured, and the
+moving joints on the path from the URDF root to that tool (the *chain*, the joints calibrated).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import InputFileError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
+
+#: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
+ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+
+#: Robots known by name: shipped ones and example-robot-data's, with their default tool link.
+#: Values are (file name, default tool link or None for "the unique tip").
+_KNOWN_ROBOTS: dict[str, tuple[str, str | None]] = {
+    "scara": ("scara.urdf", None),
+    "ur3": ("ur3_robot.urdf", "tool0"),
+    "ur5": ("ur5_robot.urdf", "tool0"),
+    "ur10": ("ur10_robot.urdf", "tool0"),
+    "panda": ("panda.urdf", "panda_hand_tcp"),
+    "xarm7": ("xarm7.urdf", None),
+    "kinova": ("kinova.urdf", None),
+    "z1": ("z1.urdf", None),
+    "so100": ("so100.urdf", None),
+    "talos_left_arm": ("talos_left_arm.urdf", None),
+}
+
+# Pinocchio joint models calib can calibrate, by kind.
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+_CONTINUOUS = {
+    "JointModelRUBX",
+    "JointModelRUBY",
+    "JointModelRUBZ",
+    "JointModelRevoluteUnboundedUnaligned",
+}
+_PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+_HOSTILE_XML = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
+
+
+def _example_robot_data_urdfs() -> dict[str, Path]:
+    """URDF files of the installed example-robot-data distribution, by file name (no network)."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return {}
+    found: dict[str, Path] = {}
+    for f in dist.files or []:
+        s = str(f)
+        if s.endswith(".urdf") and "/robots/" in s:
+            found.setdefault(Path(s).name, Path(dist.locate_file(f)))
+    return found
+
+
+def known_robots() -> dict[str, Path]:
+    """Robots that ``--robot NAME`` accepts, mapped to their URDF path.
+
+    Names are the short names of :data:`_KNOWN_ROBOTS` plus the file stem of every URDF that the
+    installed ``example-robot-data`` package ships (e.g. ``ur5_joint_limited_robot``).
+    """
+    erd = _example_robot_data_urdfs()
+    robots: dict[str, Path] = {p.stem: p for p in erd.values()}
+    for path in sorted(ROBOTS_DIR.glob("*.urdf")):
+        robots[path.stem] = path
+    for name, (fname, _tool) in _KNOWN_ROBOTS.items():
+        if (ROBOTS_DIR / fname).exists():
+            robots[name] = ROBOTS_DIR / fname
+        elif fname in erd:
+            robots[name] = erd[fname]
+    return robots
+
+
+def read_urdf_text(path: str | Path) -> str:
+    """Read a URDF file, refusing DTDs and entity declarations before any XML parsing.
+
+    Raises:
+        InputFileError: the file is missing or unreadable.
+        URDFError: it declares a DTD or entities (refused: no entity expansion).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputFileError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputFileError(path, f"cannot read: {e}") from e
+    check_urdf_text(text, str(path))
+    return text
+
+
+def check_urdf_text(text: str, where: str = "URDF") -> ET.Element:
+    """Return the parsed root ``<robot>`` element of URDF text, refusing hostile or malformed XML."""
+    if _HOSTILE_XML.search(text):
+        raise URDFError(f"{where}: contains a DTD or entity declaration; refused (no entity expansion)")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise URDFError(f"{where}: malformed XML: {e}") from e
+    if root.tag != "robot":
+        raise URDFError(f"{where}: root element is <{root.tag}>, expected <robot>")
+    return root
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """A moving joint on the calibrated chain.
+
+    Attributes:
+        name: URDF joint name.
+        joint_id: index in the Pinocchio model.
+        kind: ``"revolute"``, ``"continuous"`` or ``"prismatic"``.
+        axis: unit axis of the motion in the joint frame (the URDF ``<axis>``).
+    """
+
+    name: str
+    joint_id: int
+    kind: str
+    axis: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """The nominal robot: Pinocchio model, calibrated chain and tool link.
+
+    Treat ``model`` as read-only: evaluators that change joint placements work on copies.
+
+    Attributes:
+        name: robot name (URDF ``<robot name>``).
+        urdf_xml: the URDF text the model was built from.
+        urdf_path: the file it came from, if any.
+        model: nominal Pinocchio model (kinematics only).
+        tool: name of the tool link (the link the measured point or frame is attached to).
+        tool_frame_id: Pinocchio frame index of that link.
+        chain: moving joints from the root to the tool, in order.
+        reach: characteristic length of the chain [m] (sum of the joint offsets along it), used to
+            put rotations [rad] and translations [m] on a common scale.
+    """
+
+    name: str
+    urdf_xml: str
+    urdf_path: Path | None
+    model: pin.Model
+    tool: str
+    tool_frame_id: int
+    chain: tuple[JointInfo, ...]
+    reach: float
+    links: tuple[str, ...] = field(default=())
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of all the model's moving joints, in model order."""
+        return [self.model.names[j] for j in range(1, self.model.njoints)]
+
+    @property
+    def chain_names(self) -> list[str]:
+        return [j.name for j in self.chain]
+
+    def configurations(self, joint_names: list[str] | tuple[str, ...], values: np.ndarray) -> np.ndarray:
+        """Pinocchio configurations (N x nq) from user joint values (N x n, rad or m).
+
+        Joints not named keep their neutral value. Continuous joints (nq = 2 in Pinocchio) take an
+        angle and are stored as (cos, sin).
+
+        Raises:
+            UnknownJointError: a name is not a moving joint of the model, or is repeated.
+        """
+        values = np.asarray(values, dtype=float)
+        names = list(joint_names)
+        valid = self.joint_names
+        unknown = [n for n in names if n not in valid]
+        if unknown:
+            raise UnknownJointError(unknown, valid)
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise UnknownJointError(dup, valid, reason="duplicated")
+        model = self.model
+        qs = np.tile(pin.neutral(model), (values.shape[0], 1))
+        for col, n in enumerate(names):
+            jid = model.getJointId(n)
+            idx, nq = model.idx_qs[jid], model.nqs[jid]
+            if nq == 1:
+                qs[:, idx] = values[:, col]
+            elif nq == 2:
+                qs[:, idx] = np.cos(values[:, col])
+                qs[:, idx + 1] = np.sin(values[:, col])
+            else:  # pragma: no cover - rejected at load time for the chain
+                raise UnknownJointError([n], valid, reason="multi-DOF (unsupported)")
+        return qs
+
+    def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits (rad or m) of the named joints, +-pi for continuous joints."""
+        lo, hi = [], []
+        for n in joint_names:
+            jid = self.model.getJointId(n)
+            idx = self.model.idx_qs[jid]
+            if self.model.nqs[jid] == 2:
+                lo.append(-np.pi)
+                hi.append(np.pi)
+            else:
+                lo.append(float(self.model.lowerPositionLimit[idx]))
+                hi.append(float(self.model.upperPositionLimit[idx]))
+        return np.array(lo), np.array(hi)
+
+
+def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:
+    """Axis of a 1-DOF joint in its own frame, read from its motion subspace (no parsing)."""
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    J = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)
+    s = J[:, model.idx_vs[jid]]
+    return s[:3] if np.linalg.norm(s[:3]) > 0.5 else s[3:]
+
+
+def _leaf_links(root: ET.Element) -> list[str]:
+    links = [e.get("name") for e in root.findall("link")]
+    parents = {e.find("parent").get("link") for e in root.findall("joint") if e.find("parent") is not None}
+    return [n for n in links if n not in parents]
+
+
+def load_robot(
+    urdf: str | Path | None = None,
+    *,
+    robot: str | None = None,
+    tool: str | None = None,
+) -> Robot:
+    """Load a robot from a URDF file or by name.
+
+    Args:
+        urdf: path of a URDF file.
+        robot: name of a known robot (see :func:`known_robots`) instead of ``urdf``.
+        tool: tool link whose point or frame is measured. Default: the robot's known default tool,
+            else the URDF's unique tip link (a leaf link moved by at least one joint).
+
+    Raises:
+        UnknownRobotError, InputFileError, URDFError, UnknownFrameError.
+    """
+    if (urdf is None) == (robot is None):
+        raise URDFError("give exactly one of a URDF path or a robot name")
+    default_tool = None
+    if robot is not None:
+        robots = known_robots()
+        if robot not in robots:
+            raise UnknownRobotError(robot, robots)
+        urdf = robots[robot]
+        default_tool = _KNOWN_ROBOTS.get(robot, (None, None))[1]
+    path = Path(urdf)
+    text = read_urdf_text(path)
+    return robot_from_xml(text, tool=tool or default_tool, path=path)
+
+
+def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = None) -> Robot:
+    """Build a :class:`Robot` from URDF text (see :func:`load_robot`)."""
+    where = str(path) if path else "URDF"
+    root = check_urdf_text(text, where)
+    try:
+        model = pin.buildModelFromXML(text)
+    except (RuntimeError, ValueError) as e:
+        raise URDFError(f"{where}: Pinocchio cannot build a model: {e}") from e
+    if model.njoints <= 1:
+        raise URDFError(f"{where}: the robot has no moving joints; nothing to calibrate")
+    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+
+    if tool is None:
+        tips = [n for n in _leaf_links(root) if model.existFrame(n)]
+        tips = [n for n in tips if model.frames[model.getFrameId(n)].parentJoint != 0]
+        if len(tips) != 1:
+            raise UnknownFrameError(
+                "<default>", tips, reason="cannot be chosen: the URDF has several tip links; pass --tool"
+            )
+        tool = tips[0]
+    if tool not in links:
+        raise UnknownFrameError(tool, links)
+    fid = model.getFrameId(tool, pin.FrameType.BODY)
+    last = model.frames[fid].parentJoint
+    if last == 0:
+        raise UnknownFrameError(tool, links, reason="is not moved by any joint (it is on the fixed base)")
+
+    chain = []
+    for jid in list(model.supports[last])[1:]:
+        short = model.joints[jid].shortname()
+        name = model.names[jid]
+        if short in _REVOLUTE:
+            kind = "revolute"
+        elif short in _CONTINUOUS:
+            kind = "continuous"
+        elif short in _PRISMATIC:
+            kind = "prismatic"
+        else:
+            raise URDFError(f"{where}: joint {name!r} ({short}) is not revolute, continuous or prismatic")
+        chain.append(JointInfo(name, jid, kind, _joint_axis(model, jid)))
+
+    reach = sum(np.linalg.norm(model.jointPlacements[j.joint_id].translation) for j in chain)
+    reach += np.linalg.norm(model.frames[fid].placement.translation)
+    return Robot(
+        name=root.get("name", "robot"),
+        urdf_xml=text,
+        urdf_path=path,
+        model=model,
+        tool=tool,
+        tool_frame_id=fid,
+        chain=tuple(chain),
+        reach=float(max(reach, 0.1)),
+        links=tuple(links),
+    )
