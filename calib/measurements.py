@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import DataError, InputFileError
+from .output import write_file
 
 #: Keys a measurement file may contain besides the required ones.
 _TRUTH_PREFIX = "true_"
@@ -136,18 +137,21 @@ def load_measurements(path: str | Path) -> Measurements:
         raise DataError(f"{path}: {e}") from e
 
 
-def save_measurements(path: str | Path, meas: Measurements) -> None:
-    """Write a campaign to ``.npz`` (no pickled arrays), atomically."""
-    path = Path(path)
+def save_measurements(path: str | Path, meas: Measurements, force: bool = False) -> None:
+    """Write a campaign to ``.npz`` (no pickled arrays), atomically.
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``force`` is False.
+    """
     arrays: dict[str, np.ndarray] = {"q": meas.q, "joint_names": np.array(meas.joint_names, dtype=str)}
     if meas.position is not None:
         arrays["position"] = meas.position
     if meas.pose is not None:
         arrays["pose"] = meas.pose
     arrays.update(meas.extras)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    try:
-        np.savez(tmp, **arrays)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    write_file(path, write, force=force)

@@ -1,0 +1,161 @@
+"""Command line: ``calib simulate``, ``calib identify``, ``calib robots``.
+
+A thin layer over the Python API: it parses, calls, prints. Errors derived from
+:class:`calib.exceptions.CalibError` become one line ``error: ...`` on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import __version__
+from .exceptions import CalibError
+
+
+def _positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
+    return v
+
+
+def _nonneg_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not np.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {s!r}")
+    return v
+
+
+def _grid(s: str) -> tuple[int, ...]:
+    try:
+        counts = tuple(int(c) for c in s.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected counts such as 6x6x1, got {s!r}") from None
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive counts such as 6x6x1, got {s!r}")
+    return counts
+
+
+def _vector3(s: str) -> np.ndarray:
+    try:
+        v = np.array([float(c) for c in s.split(",")])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y,z in metres, got {s!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected x,y,z in metres, got {s!r}")
+    return v
+
+
+def _add_robot_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--urdf", help="URDF file of the robot")
+    g.add_argument("--robot", help="name of a known robot (see 'calib robots')")
+    p.add_argument("--tool", help="tool link whose point is measured (default: the URDF's unique tip)")
+
+
+def _load_robot(args):
+    from .robot import load_robot
+
+    return load_robot(args.urdf, tool=args.tool) if args.urdf else load_robot(robot=args.robot, tool=args.tool)
+
+
+def _cmd_simulate(args) -> int:
+    from .measurements import save_measurements
+    from .simulate import simulate
+
+    robot = _load_robot(args)
+    meas = simulate(robot, args.poses, errors=args.errors, noise=args.noise, seed=args.seed, grid=args.grid)
+    save_measurements(args.out, meas, force=args.force)
+    print(f"wrote {args.out}: {len(meas)} poses of {robot.name} (tool {robot.tool}), "
+          f"errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    from .export import save_calibration
+    from .identification import identify
+    from .measurements import load_measurements
+    from .summary import summary
+
+    robot = _load_robot(args)
+    meas = load_measurements(args.data)
+    result = identify(
+        robot,
+        meas,
+        components=args.components,
+        fix_base=args.fix_base,
+        tool_offset=args.tool_offset,
+    )
+    save_calibration(args.out, robot, result, force=args.force)
+    print(summary(result))
+    print(f"\nwrote {args.out}/calibrated.urdf and {args.out}/result.json")
+    return 0
+
+
+def _cmd_robots(args) -> int:
+    from .robot import known_robots
+
+    for name, path in sorted(known_robots().items()):
+        print(f"{name:32s} {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="calib", description="Kinematic calibration of serial robots (Pinocchio).")
+    parser.add_argument("--version", action="version", version=f"calib {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("identify", help="identify the errors from measurements, write a calibrated URDF")
+    _add_robot_args(p)
+    p.add_argument("--data", required=True, help="measurements (.npz: q, joint_names, position)")
+    p.add_argument("--out", required=True, help="output folder (calibrated.urdf, result.json)")
+    p.add_argument("--components", default="xyz", help="measured axes of the instrument, e.g. xy (default xyz)")
+    p.add_argument("--fix-base", action="store_true",
+                   help="the data are already in the robot base frame: do not identify instrument_T_base")
+    p.add_argument("--tool-offset", type=_vector3, help="initial measured point in the tool link frame, x,y,z [m]")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("simulate", help="write a synthetic campaign with known errors")
+    _add_robot_args(p)
+    p.add_argument("--errors", choices=["seed", "random"], default="random",
+                   help="seed: the paper's Table 2 (SCARA); random: 1 mm / 1 mrad per component")
+    p.add_argument("--poses", type=_positive_int, default=50, help="number of random poses (default 50)")
+    p.add_argument("--grid", type=_grid, help="full-range grid, counts per chain joint, e.g. 6x6x1")
+    p.add_argument("--noise", type=_nonneg_float, default=0.0, help="instrument noise per axis [m] (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, help="output .npz file")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("robots", help="list the robots known by name")
+    p.set_defaults(func=_cmd_robots)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 ok, 2 bad input or failed calibration)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CalibError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""The calibrated URDF, and loading a calibration back for compensation or evaluation.
+
+For a URDF-built model, ``jointPlacements[j]`` ends with the URDF origin of moving joint j (fixed
+joints before it are merged into it), so the right-multiplied error changes only that origin:
+``origin_j' = origin_j * E_j``, written back as xyz/rpy with 17 significant digits (``repr``).
+The measured point becomes a fixed joint ``measured_point_joint`` and a link ``measured_point``
+on the tool link. ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errormodel import ParameterLayout
+from .exceptions import InputFileError, URDFError
+from .result import CalibrationResult
+from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
+
+MEASURED_LINK = "measured_point"
+MEASURED_JOINT = "measured_point_joint"
+
+
+def _origin_se3(origin: ET.Element | None) -> pin.SE3:
+    if origin is None:
+        return pin.SE3.Identity()
+    xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
+    rpy = np.array([float(v) for v in origin.get("rpy", "0 0 0").split()])
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
+
+
+def _set_origin(elem: ET.Element, M: pin.SE3) -> None:
+    origin = elem.find("origin")
+    if origin is None:
+        origin = ET.SubElement(elem, "origin")
+    origin.set("xyz", " ".join(repr(float(v)) for v in M.translation))
+    origin.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(M.rotation)))
+
+
+def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
+    """URDF text of the calibrated robot (see the module docstring).
+
+    Raises:
+        URDFError: the URDF already has a ``measured_point`` link or a chain joint is missing.
+    """
+    root = ET.fromstring(robot.urdf_xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    lay = ParameterLayout.for_robot(robot)
+    x = result.values
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    if any(link.get("name") == MEASURED_LINK for link in root.findall("link")):
+        raise URDFError(
+            f"the URDF already has a link {MEASURED_LINK!r} (a calibrated URDF?); "
+            f"calibrate it with --tool {MEASURED_LINK} or start from the original URDF"
+        )
+    for k, name in enumerate(robot.chain_names):
+        if name not in joints:
+            raise URDFError(f"joint {name!r} not found in the URDF text")
+        elem = joints[name]
+        _set_origin(elem, _origin_se3(elem.find("origin")) * pin.exp6(x[lay.joint_slice(k)]))
+    # the measured point, in the tool link's frame (the tool is a link: its body frame)
+    t = x[lay.tool_slice()]
+    ET.SubElement(root, "link", {"name": MEASURED_LINK})
+    j = ET.SubElement(root, "joint", {"name": MEASURED_JOINT, "type": "fixed"})
+    ET.SubElement(j, "parent", {"link": robot.tool})
+    ET.SubElement(j, "child", {"link": MEASURED_LINK})
+    ET.SubElement(j, "origin", {"xyz": " ".join(repr(float(v)) for v in t), "rpy": "0 0 0"})
+    ET.indent(root)
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """A calibrated robot loaded back from an output folder.
+
+    Attributes:
+        robot: the calibrated robot, its tool the ``measured_point`` link.
+        instrument_T_base: the identified instrument <- base transform.
+        result: the identification result (``result.json``).
+    """
+
+    robot: Robot
+    instrument_T_base: pin.SE3
+    result: CalibrationResult
+
+    def positions(self, joint_names, q: np.ndarray) -> np.ndarray:
+        """Predicted measured point in the instrument frame (N x 3) [m] at joint values q."""
+        model, data = self.robot.model, self.robot.model.createData()
+        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        fid = self.robot.tool_frame_id
+        out = np.empty((Q.shape[0], 3))
+        for i, qi in enumerate(Q):
+            pin.forwardKinematics(model, data, qi)
+            out[i] = self.instrument_T_base.act(pin.updateFramePlacement(model, data, fid).translation)
+        return out
+
+
+def load_calibration(directory: str | Path) -> Calibration:
+    """Load ``calibrated.urdf`` and ``result.json`` from a ``calib identify`` output folder.
+
+    Raises:
+        InputFileError: the folder or one of its files is missing or invalid.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputFileError(directory, "no such calibration folder")
+    result = CalibrationResult.load(directory / "result.json")
+    text = read_urdf_text(directory / "calibrated.urdf")
+    check_urdf_text(text, str(directory / "calibrated.urdf"))
+    robot = robot_from_xml(text, tool=MEASURED_LINK, path=directory / "calibrated.urdf")
+    return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result)
+
+
+def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n: int = 20) -> float:
+    """Largest distance [m] between the identified model and the reloaded calibrated URDF (plus
+    ``instrument_T_base``) at ``n`` seeded random configurations of the chain."""
+    from .errormodel import KinematicEvaluator  # local: errormodel does not need export
+    from .simulate import sample_joints
+
+    ev = KinematicEvaluator(robot)
+    x = result.values.copy()
+    x[ev.layout.base_slice()] = 0.0  # instrument_T_base already holds the base twist
+    ev.set_parameters(x, result.instrument_T_base_se3())
+    qv = sample_joints(robot, n, np.random.default_rng(0))
+    expected = ev.positions(robot.configurations(robot.chain_names, qv))
+    reloaded = robot_from_xml(urdf_text, tool=MEASURED_LINK)
+    cal = Calibration(reloaded, result.instrument_T_base_se3(), result)
+    return float(np.abs(cal.positions(robot.chain_names, qv) - expected).max())
+
+
+def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, force: bool = False) -> Path:
+    """Write ``calibrated.urdf`` and ``result.json`` into folder ``out``, atomically.
+
+    The calibrated URDF is reloaded and checked against the identified model before anything is
+    renamed into place.
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``force`` is False.
+        URDFError: the exported URDF does not reproduce the identified model.
+    """
+    from .output import write_folder
+
+    text = calibrated_urdf(robot, result)
+    err = check_round_trip(robot, result, text)
+    if err > 1e-9:
+        raise URDFError(f"the calibrated URDF does not reproduce the identified model ({err:.3g} m)")
+
+    def write(tmp: Path) -> None:
+        (tmp / "calibrated.urdf").write_text(text)
+        result.save(tmp / "result.json")
+
+    return write_folder(out, write, force=force)

@@ -1,0 +1,54 @@
+"""Human-readable summary of a calibration result (what ``calib identify`` prints)."""
+
+from __future__ import annotations
+
+from .result import CalibrationResult
+
+
+def _fmt(value: float, unit: str) -> tuple[str, str]:
+    return (f"{value * 1e3:+10.4f}", "mm" if unit == "m" else "mrad")
+
+
+def summary(result: CalibrationResult, max_rows: int = 40) -> str:
+    """Table of the significant identified errors, the aliases, and before/after residuals.
+
+    A parameter is listed when it is identifiable and differs from its initial value by more than
+    two standard deviations (and more than 1 nm / 1 nrad).
+    """
+    lines = [
+        f"robot {result.robot}, tool {result.tool}, {result.n_poses} poses, components {result.components}",
+        f"residual RMS before {result.rms_before * 1e3:.4f} mm (max {result.max_before * 1e3:.4f} mm), "
+        f"after {result.rms_after * 1e3:.6f} mm (max {result.max_after * 1e3:.6f} mm): "
+        f"{100 * result.improvement:.2f} % reduction",
+        f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
+        f"noise estimate {result.noise_estimate * 1e6:.3g} um, solver: {result.solver_message}",
+        "",
+        f"{'parameter':32s} {'value':>10s} {'std':>10s} unit",
+    ]
+    rows = []
+    for p in result.parameters:
+        if not p.identifiable or p.name.startswith("base."):
+            continue
+        d = p.value - p.initial
+        std = p.std or 0.0
+        if abs(d) > max(2 * std, 1e-9) or p.name.startswith("tool."):
+            v, unit = _fmt(p.value, p.unit)
+            s, _ = _fmt(std, p.unit)
+            rows.append(f"{p.name:32s} {v} {s.strip():>10s} {unit}")
+    lines += rows[:max_rows] or ["(no significant joint error)"]
+    if len(rows) > max_rows:
+        lines.append(f"... {len(rows) - max_rows} more in result.json")
+    aliased = [p for p in result.parameters if not p.identifiable and p.absorbed_by]
+    if aliased:
+        lines += ["", "not determined by these measurements (absorbed by):"]
+        for p in aliased[:max_rows]:
+            terms = ", ".join(f"{k} x{v:+.3g}" for k, v in list(p.absorbed_by.items())[:3])
+            lines.append(f"  {p.name:30s} -> {terms}")
+        if len(aliased) > max_rows:
+            lines.append(f"  ... {len(aliased) - max_rows} more in result.json")
+    if result.weak_directions:
+        lines += ["", "weakest directions (relative singular value, std):"]
+        for w in result.weak_directions[:3]:
+            comps = ", ".join(f"{k} {v:+.2f}" for k, v in w.components.items())
+            lines.append(f"  {w.relative_singular_value:.2e}  {w.std * 1e3:.3g} mm  [{comps}]")
+    return "\n".join(lines)
