@@ -292,7 +292,7 @@ class IdentificationProblem:
             weak.append(WeakDirection(float(rel), float(sigma / S[i]), comps))
 
         absorbed = self._absorbed_by(J)
-        std_full = dict(zip(self.identifiable.tolist(), std_id.tolist()))
+        std_full = dict(zip(self.identifiable.tolist(), std_id.tolist(), strict=True))
         params = [
             ParameterEstimate(
                 name=name,
