@@ -100,7 +100,9 @@ class KinematicEvaluator:
         tool = self.model.frames[robot.tool_frame_id]
         self._tool_placement = pin.SE3(tool.placement)
         self.frame_id = self.model.addFrame(
-            pin.Frame(MEASURED_FRAME, tool.parentJoint, robot.tool_frame_id, pin.SE3(tool.placement), pin.FrameType.OP_FRAME)
+            pin.Frame(
+                MEASURED_FRAME, tool.parentJoint, robot.tool_frame_id, pin.SE3(tool.placement), pin.FrameType.OP_FRAME
+            )
         )
         self.data = self.model.createData()
         self._nominal = [pin.SE3(robot.model.jointPlacements[j.joint_id]) for j in robot.chain]

@@ -6,8 +6,8 @@ and scaled so that rotations [rad] and translations [m] compare (rotation column
 robot's characteristic length). Columns are taken in that order and one is kept
 when the kept set with it keeps full numerical rank (its smallest singular value above ``tol``
 times the largest of the whole matrix): the order-preserving equivalent of a QR without pivoting,
-but rank-revealing when exact and near dependencies mix. A dropped column is a combination of kept ones before it, ``W_dep = W_kept @ beta``:
-``beta`` is the "absorbed by" report.
+but rank-revealing when exact and near dependencies mix. A dropped column is a combination of kept
+ones before it, ``W_dep = W_kept @ beta``: ``beta`` is the "absorbed by" report.
 
 Done at a randomly perturbed geometry (the default in :mod:`calib.identification`), the test finds
 the dependencies that hold at every geometry: exact aliases that no data can separate. Directions

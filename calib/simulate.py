@@ -75,7 +75,9 @@ def sample_joints(
     if grid is not None:
         if len(grid) != len(lo):
             raise DataError(f"grid needs one count per chain joint ({len(lo)}), got {len(grid)}")
-        axes = [np.linspace(a, b, c) if c > 1 else np.array([(a + b) / 2]) for a, b, c in zip(lo, hi, grid, strict=True)]
+        axes = [
+            np.linspace(a, b, c) if c > 1 else np.array([(a + b) / 2]) for a, b, c in zip(lo, hi, grid, strict=True)
+        ]
         return np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(lo), -1).T
     span = hi - lo
     return rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo)))
