@@ -1,0 +1,114 @@
+"""Shared fixtures: robots loaded once per session, the true robot of a simulated campaign."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import calib
+from calib.simulate import sample_joints
+
+#: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)). The axes and
+#: origins are deliberately not aligned with each other so that no Jacobian column is trivial.
+CONTINUOUS_URDF = """<?xml version="1.0"?>
+<robot name="arm3c">
+  <link name="base"/>
+  <link name="l1"/>
+  <link name="l2"/>
+  <link name="l3"/>
+  <link name="tip"/>
+  <joint name="j1" type="revolute">
+    <parent link="base"/><child link="l1"/>
+    <origin xyz="0.01 -0.02 0.3" rpy="0 0 0.2"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-2.5" upper="2.5" effort="10" velocity="1"/>
+  </joint>
+  <joint name="j2" type="{j2_type}">
+    <parent link="l1"/><child link="l2"/>
+    <origin xyz="0.05 0.0 0.1" rpy="0.3 0 0"/>
+    <axis xyz="0 1 0"/>
+    {j2_limit}
+  </joint>
+  <joint name="j3" type="revolute">
+    <parent link="l2"/><child link="l3"/>
+    <origin xyz="0.35 0.02 0.0" rpy="0 0.1 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="10" velocity="1"/>
+  </joint>
+  <joint name="tip_joint" type="fixed">
+    <parent link="l3"/><child link="tip"/>
+    <origin xyz="0.25 0 0.03" rpy="0 0 0"/>
+  </joint>
+</robot>
+"""
+
+
+def arm_urdf(continuous: bool = True) -> str:
+    """The test arm, its middle joint continuous or (same geometry) revolute with +-pi limits."""
+    if continuous:
+        return CONTINUOUS_URDF.format(j2_type="continuous", j2_limit="")
+    return CONTINUOUS_URDF.format(
+        j2_type="revolute", j2_limit='<limit lower="-3.14159" upper="3.14159" effort="10" velocity="1"/>'
+    )
+
+
+@pytest.fixture(scope="session")
+def scara() -> calib.Robot:
+    return calib.load_robot(robot="scara")
+
+
+@pytest.fixture(scope="session")
+def ur5() -> calib.Robot:
+    return calib.load_robot(robot="ur5")
+
+
+@pytest.fixture(scope="session")
+def panda() -> calib.Robot:
+    return calib.load_robot(robot="panda")
+
+
+@pytest.fixture(scope="session")
+def arm_continuous(tmp_path_factory) -> calib.Robot:
+    path = tmp_path_factory.mktemp("arm") / "arm3c.urdf"
+    path.write_text(arm_urdf(continuous=True))
+    return calib.load_robot(path)
+
+
+@pytest.fixture(scope="session")
+def robots(scara, ur5, panda, arm_continuous) -> dict[str, calib.Robot]:
+    return {"scara": scara, "ur5": ur5, "panda": panda, "arm_continuous": arm_continuous}
+
+
+def true_evaluator(robot: calib.Robot, meas: calib.Measurements) -> calib.KinematicEvaluator:
+    """The simulated real robot of a campaign: its true errors and true instrument frame."""
+    ev = calib.KinematicEvaluator(robot)
+    ev.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    return ev
+
+
+def true_positions(robot: calib.Robot, meas: calib.Measurements, qv: np.ndarray) -> np.ndarray:
+    """Measured point of the true robot in the instrument frame at chain joint values qv (N x n)."""
+    return true_evaluator(robot, meas).positions(robot.configurations(robot.chain_names, qv))
+
+
+def identified_positions(robot: calib.Robot, result: calib.CalibrationResult, qv: np.ndarray) -> np.ndarray:
+    """Prediction of the identified model (Python API, no URDF) at chain joint values qv."""
+    ev = calib.KinematicEvaluator(robot)
+    x = result.values.copy()
+    x[ev.layout.base_slice()] = 0.0  # result.instrument_T_base already includes the base twist
+    ev.set_parameters(x, result.instrument_T_base_se3())
+    return ev.positions(robot.configurations(robot.chain_names, qv))
+
+
+def held_out_joints(robot: calib.Robot, n: int, seed: int) -> np.ndarray:
+    """Random chain joint values within the limits, independent of any simulated campaign."""
+    return sample_joints(robot, n, np.random.default_rng(10_000 + seed))
+
+
+def scara_held_out(robot: calib.Robot, n: int, seed: int) -> np.ndarray:
+    """SCARA held-out configurations at the quill height of the 6x6x1 grid (mid-range, -0.1 m):
+    the grid never moves the quill, so its direction is not calibrated."""
+    qv = held_out_joints(robot, n, seed)
+    qv[:, robot.chain_names.index("joint3")] = -0.1
+    return qv
