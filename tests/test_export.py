@@ -1,0 +1,156 @@
+"""The calibrated URDF (Pinocchio and yourdfpy reload it identically) and the result.json schema."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yourdfpy
+from conftest import held_out_joints, identified_positions
+
+import calib
+from calib.export import MEASURED_LINK
+
+ROUND_TRIP_TOL = 1e-12  # [m]
+
+
+@pytest.fixture(scope="module")
+def calibrations(robots, tmp_path_factory):
+    """Per robot: (robot, result, output folder), noisy so that every parameter moves."""
+    out = {}
+    for name in ["scara", "ur5", "panda", "arm_continuous"]:
+        robot = robots[name]
+        if name == "scara":
+            meas = calib.simulate(robot, errors="seed", grid=(6, 6, 1), noise=1e-5)
+        else:
+            meas = calib.simulate(robot, 60, errors="random", noise=2e-5, seed=31)
+        result = calib.identify(robot, meas)
+        folder = calib.save_calibration(tmp_path_factory.mktemp(name) / "out", robot, result)
+        out[name] = (robot, result, folder)
+    return out
+
+
+NAMES = ["scara", "ur5", "panda", "arm_continuous"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_calibrated_urdf_reproduces_model_in_pinocchio(calibrations, name):
+    robot, result, folder = calibrations[name]
+    assert sorted(p.name for p in folder.iterdir()) == ["calibrated.urdf", "result.json"]
+    cal = calib.load_calibration(folder)
+    assert cal.robot.tool == MEASURED_LINK
+    assert cal.robot.chain_names == robot.chain_names
+    qv = held_out_joints(robot, 30, 5)
+    d = np.abs(cal.positions(robot.chain_names, qv) - identified_positions(robot, result, qv)).max()
+    assert d <= ROUND_TRIP_TOL, d
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_calibrated_urdf_agrees_with_yourdfpy(calibrations, name):
+    robot, result, folder = calibrations[name]
+    urdf = yourdfpy.URDF.load(str(folder / "calibrated.urdf"), build_scene_graph=True, load_meshes=False)
+    cal = calib.load_calibration(folder)
+    model, data = cal.robot.model, cal.robot.model.createData()
+    root = robot.model.frames[1].name  # the URDF root link, Pinocchio's first frame after 'universe'
+    assert root == urdf.base_link
+    qv = held_out_joints(robot, 10, 6)
+    Q = cal.robot.configurations(robot.chain_names, qv)
+    worst = 0.0
+    for qi, q in zip(qv, Q):
+        cfg = {n: float(v) for n, v in zip(robot.chain_names, qi)}
+        urdf.update_cfg(cfg)
+        T = urdf.get_transform(MEASURED_LINK, urdf.base_link)
+        pin.forwardKinematics(model, data, q)
+        M = pin.updateFramePlacement(model, data, cal.robot.tool_frame_id)
+        worst = max(worst, np.abs(T[:3, 3] - M.translation).max())
+    assert worst <= ROUND_TRIP_TOL, worst
+
+
+def test_calibrated_urdf_changes_only_chain_origins(calibrations):
+    """Nominal model vs calibrated URDF: same joints and links, plus the measured point."""
+    robot, result, folder = calibrations["ur5"]
+    text = (folder / "calibrated.urdf").read_text()
+    cal = calib.load_calibration(folder)
+    assert cal.robot.model.njoints == robot.model.njoints
+    assert set(robot.links) | {MEASURED_LINK} == set(cal.robot.links)
+    # values are written at full precision (repr), not rounded
+    assert "<!DOCTYPE" not in text and "measured_point_joint" in text
+    t = result.tool_offset()
+    frame = cal.robot.model.frames[cal.robot.tool_frame_id]
+    tool = robot.model.frames[robot.tool_frame_id]
+    np.testing.assert_allclose((tool.placement.inverse() * frame.placement).translation, t, atol=1e-15)
+
+
+def test_calibrated_urdf_refused_twice(calibrations):
+    """Calibrating a calibrated URDF with the default tool would nest measured points: refused."""
+    _, result, folder = calibrations["ur5"]
+    cal = calib.load_calibration(folder)
+    again = calib.load_robot(folder / "calibrated.urdf", tool="tool0")
+    with pytest.raises(calib.URDFError, match=MEASURED_LINK):
+        calib.calibrated_urdf(again, result)
+    assert cal.robot.tool == MEASURED_LINK
+
+
+@pytest.mark.parametrize("name", ["scara", "ur5"])
+def test_result_json_schema(calibrations, name):
+    robot, result, folder = calibrations[name]
+    d = json.loads((folder / "result.json").read_text())
+    for key in ("instrument_T_base", "parameters", "rms_before", "rms_after", "max_before", "max_after",
+                "n_poses", "condition_number", "solver_status"):
+        assert key in d, key
+    T = np.array(d["instrument_T_base"], dtype=float)
+    assert T.shape == (4, 4)
+    np.testing.assert_allclose(T[3], [0, 0, 0, 1], atol=0)
+    R = T[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+    layout = calib.ParameterLayout.for_robot(robot)
+    assert [p["name"] for p in d["parameters"]] == list(layout.names)
+    for p, unit in zip(d["parameters"], layout.units):
+        assert {"name", "value", "unit", "std", "identifiable"} <= set(p)
+        assert p["unit"] == unit and p["unit"] in {"m", "rad"}
+        assert isinstance(p["value"], float) and np.isfinite(p["value"])
+        assert isinstance(p["identifiable"], bool)
+        assert (p["std"] is None) == (not p["identifiable"])
+        if p["std"] is not None:
+            assert p["std"] > 0
+    assert d["n_poses"] == result.n_poses and isinstance(d["n_poses"], int)
+    assert 0 <= d["rms_after"] <= d["max_after"]
+    assert 0 < d["rms_before"] <= d["max_before"]
+    assert d["rms_after"] < d["rms_before"]
+    assert d["condition_number"] >= 1 and np.isfinite(d["condition_number"])
+    assert isinstance(d["solver_status"], int)
+    # the numbers are the result's
+    assert d["rms_after"] == result.rms_after and d["rms_before"] == result.rms_before
+
+
+def test_result_load_round_trip(calibrations):
+    robot, result, folder = calibrations["panda"]
+    loaded = calib.CalibrationResult.load(folder / "result.json")
+    assert loaded.to_dict() == result.to_dict()
+    np.testing.assert_array_equal(loaded.values, result.values)
+    np.testing.assert_array_equal(loaded.instrument_T_base, result.instrument_T_base)
+    assert loaded.parameters == result.parameters
+    assert loaded.weak_directions == result.weak_directions
+
+
+def test_result_load_rejects_other_json(tmp_path):
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({"schema": "something/else"}))
+    with pytest.raises(calib.InputFileError):
+        calib.CalibrationResult.load(path)
+    with pytest.raises(calib.InputFileError, match="no such file"):
+        calib.CalibrationResult.load(tmp_path / "missing.json")
+
+
+def test_save_calibration_refuses_existing_folder(calibrations):
+    robot, result, folder = calibrations["scara"]
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    with pytest.raises(calib.OutputExistsError):
+        calib.save_calibration(folder, robot, result)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    calib.save_calibration(folder, robot, result, force=True)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # deterministic output
+    assert [p.name for p in folder.parent.iterdir()] == [folder.name]  # no temporary left behind
