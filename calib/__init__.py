@@ -11,6 +11,7 @@ Typical use::
 
 __version__ = "0.1.0"
 
+from .compensation import CompensationResult, compensate
 from .errormodel import KinematicEvaluator, ParameterLayout
 from .exceptions import (
     CalibError,
@@ -35,6 +36,7 @@ __all__ = [
     "Calibration",
     "CalibError",
     "CalibrationResult",
+    "CompensationResult",
     "DataError",
     "IdentificationError",
     "IdentificationProblem",
@@ -51,6 +53,7 @@ __all__ = [
     "URDFError",
     "build_problem",
     "calibrated_urdf",
+    "compensate",
     "identify",
     "known_robots",
     "load_calibration",

@@ -102,6 +102,41 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+def _cmd_compensate(args) -> int:
+    from pathlib import Path
+
+    from .compensation import compensate, load_joint_targets, nominal_targets
+    from .exceptions import InputFileError
+    from .export import load_calibration
+    from .robot import load_robot
+
+    cal = load_calibration(args.calibration)
+    nominal_path = args.urdf or cal.result.urdf_path
+    nominal = None
+    if nominal_path and Path(nominal_path).is_file():
+        nominal = load_robot(nominal_path, tool=cal.result.tool)
+    if args.nominal_joints:
+        if nominal is None:
+            raise InputFileError(nominal_path or "result.json", "nominal URDF not found; pass --urdf")
+        q, names, _ = load_joint_targets(args.nominal_joints, require_q=True)
+        targets = nominal_targets(cal, nominal, names, q)
+        trajectory = True
+    else:
+        q, names, targets = load_joint_targets(args.targets, require_q=False)
+        trajectory = args.trajectory
+        if q is None and nominal is None:
+            print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
+    res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
+                     tol=args.tol, max_iter=args.max_iter)
+    print(res.report())
+    if args.strict and not res.all_converged:
+        print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
+        return 1
+    res.save(args.out, force=args.force)
+    print(f"wrote {args.out}: {len(res)} commands for {', '.join(res.joint_names)}")
+    return 0
+
+
 def _cmd_robots(args) -> int:
     from .robot import known_robots
 
@@ -137,6 +172,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("compensate", help="corrected joint commands for targets, by IK on the calibrated model")
+    p.add_argument("--calibration", required=True, help="folder written by 'calib identify'")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--targets", help="targets (.npz: position N x 3 [m], instrument frame; optional q, joint_names)")
+    g.add_argument("--nominal-joints",
+                   help="nominal joint trajectory (.npz: q, joint_names): make the real robot trace its nominal path")
+    p.add_argument("--out", required=True, help="output .npz (q, joint_names, converged, residual, iterations)")
+    p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json), for seeding and --nominal-joints")
+    p.add_argument("--trajectory", action="store_true",
+                   help="the targets are an ordered path: seed each from the previous solution")
+    p.add_argument("--tol", type=_nonneg_float, default=1e-10, help="tolerance on the distance [m] (default 1e-10)")
+    p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
+    p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=_cmd_compensate)
 
     p = sub.add_parser("robots", help="list the robots known by name")
     p.set_defaults(func=_cmd_robots)

@@ -1,0 +1,549 @@
+"""Compensation: corrected joint commands from the calibrated model, by closed-loop IK.
+
+For a target ``p*`` of the measured point in the instrument frame, find joint values ``q`` within
+the joint limits at which the *calibrated* model puts the point there (DESIGN.md, Compensation):
+
+    e(q) = p_B(q) - base_T_instrument * p*         (robot base frame, [m]; |e| is the distance)
+    J(q) = J_frame(q)[0:3]                           (LOCAL_WORLD_ALIGNED: base axes, [m/rad], [m/m])
+    v    = -J^T (J J^T + lambda I)^-1 e              (damped least squares)
+    q   <- project_limits(pin.integrate(model, q, v))
+
+``p_B`` is the measured point (the ``measured_point`` link of ``calibrated.urdf``) in the robot
+base frame and ``base_T_instrument`` the inverse of the identified ``instrument_T_base``, so the
+error is the instrument-frame error rotated into base axes (same norm). ``lambda`` [m^2] adapts
+Levenberg-Marquardt style: a step is accepted only if it reduces |e| (lambda / 10), else lambda is
+multiplied by 10 and the step retried; no decrease up to ``LAMBDA_MAX`` means a local minimum
+within the limits (target unreachable from that seed).
+
+Joint limits: bounded joints (revolute, prismatic) are clipped to their limits after every step,
+and a joint sitting on a limit whose step points outward is removed from the step (its Jacobian
+column zeroed), so the others keep working. A target that could only be reached outside the
+limits therefore ends ``converged = False`` with its remaining distance; it is never returned as
+solved. Continuous joints are unbounded; their angle is returned on the turn nearest the seed.
+
+Branches: damped least-squares steps are minimum-norm and capped at ``MAX_STEP`` per iteration, so
+the solution is the calibrated solution nearest the seed: seeding from the nominal solution keeps
+its branch (elbow up/down, left/right arm). On a trajectory each target is seeded from the
+previous solution plus the nominal joint increment, which keeps the corrected path continuous.
+
+Build, then solve::
+
+    ik = PointIK.for_calibration(calibration, joint_names)   # inspect ik.error / ik.jacobian
+    result = compensate(calibration, targets, q_seed=q_nominal, joint_names=names)
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errormodel import KinematicEvaluator
+from .exceptions import DataError, InputFileError
+from .export import Calibration
+from .output import write_file
+from .robot import Robot
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Default tolerance on the remaining distance [m].
+TOLERANCE = 1e-10
+#: Default maximum number of accepted IK iterations per target.
+MAX_ITERATIONS = 100
+#: Damping [m^2]: initial, smallest and largest (beyond it the target is declared stuck).
+LAMBDA_INIT = 1e-6
+LAMBDA_MIN = 1e-14
+LAMBDA_MAX = 1e4
+#: Largest joint change of one iteration [rad or m] (keeps the solution on the seed's branch).
+MAX_STEP = 0.3
+#: Stop when an accepted step gains less than this [m] (stationary: unreachable target).
+MIN_GAIN = 1e-15
+#: Random restarts for a target without a seed that the mid-range seed does not reach.
+RESTARTS = 8
+#: A joint closer than this to a limit [rad or m] is reported as at the limit.
+LIMIT_EPS = 1e-9
+
+
+class PointIK:
+    """Closed-loop IK of a point frame of a Pinocchio model, targets in the instrument frame.
+
+    Owns a private ``data`` of ``model``; ``model`` is not modified.
+
+    Args:
+        model: Pinocchio model (e.g. the calibrated robot's).
+        frame_id: the frame whose origin is placed (the measured point).
+        instrument_T_base: instrument <- robot base transform.
+        joint_names: columns of the user's joint values. Every joint moving the frame must be named;
+            named joints that do not move it are passed through unchanged.
+
+    Raises:
+        DataError: a joint that moves the frame is not named, or a name is unknown or repeated.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        frame_id: int,
+        instrument_T_base: pin.SE3,
+        joint_names: list[str] | tuple[str, ...],
+    ) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.frame_id = int(frame_id)
+        self.instrument_T_base = pin.SE3(instrument_T_base)
+        self.base_T_instrument = self.instrument_T_base.inverse()
+        names = [str(n) for n in joint_names]
+        valid = [model.names[j] for j in range(1, model.njoints)]
+        bad = [n for n in names if n not in valid]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if bad or dup:
+            which = bad or dup
+            raise DataError(
+                f"{'unknown' if bad else 'repeated'} joint name(s) {', '.join(map(repr, which))}; "
+                f"valid joint names: {', '.join(valid)}"
+            )
+        self.joint_names = tuple(names)
+        support = list(model.supports[model.frames[self.frame_id].parentJoint])[1:]
+        missing = [model.names[j] for j in support if model.names[j] not in names]
+        if missing:
+            raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
+        # moving columns: (column in joint_names, q index, v index, nq)
+        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in support]
+        self._other = [(c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
+                       for c, n in enumerate(names) if model.getJointId(n) not in support]
+        self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
+        lo, hi = [], []
+        for _, iq, _, nq in self._cols:
+            a, b = (float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])) if nq == 1 else (-np.inf, np.inf)
+            if not (np.isfinite(a) and np.isfinite(b) and a < b):
+                a, b = -np.inf, np.inf
+            lo.append(a)
+            hi.append(b)
+        #: limits of the moving joints [rad or m], -inf/inf for unbounded ones
+        self.lower, self.upper = np.array(lo), np.array(hi)
+        self._qidx = np.array([iq for _, iq, _, _ in self._cols], int)
+        self._bounded = np.array([nq == 1 for _, _, _, nq in self._cols]) & np.isfinite(self.lower)
+
+    # -- construction ---------------------------------------------------------------------------
+    @classmethod
+    def for_calibration(cls, calibration: Calibration, joint_names=None) -> PointIK:
+        """IK of the calibrated model's measured point (``calibrated.urdf`` + ``instrument_T_base``)."""
+        robot = calibration.robot
+        return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
+                   joint_names or robot.chain_names)
+
+    @classmethod
+    def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None) -> PointIK:
+        """IK of the *nominal* model's measured point: the nominal robot with the calibration's
+        tool point (in the tool link frame) and ``instrument_T_base``, without joint errors.
+
+        Raises:
+            DataError: the nominal robot's chain differs from the calibrated one.
+        """
+        ev = nominal_evaluator(calibration, nominal)
+        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or nominal.chain_names)
+
+    # -- joint values <-> Pinocchio configurations ----------------------------------------------
+    def configuration(self, values: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (nq) from one row of joint values (n) [rad or m]."""
+        q = pin.neutral(self.model)
+        for c, iq, _, nq in self._cols:
+            q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
+        for c, iq, nq in self._other:
+            q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
+        return q
+
+    def values(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """Joint values from a configuration; continuous angles on the turn nearest ``seed``."""
+        out = np.array(seed, dtype=float, copy=True)
+        for c, iq, _, nq in self._cols:
+            if nq == 1:
+                out[c] = q[iq]
+            else:
+                a = np.arctan2(q[iq + 1], q[iq])
+                out[c] = seed[c] + (a - seed[c] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+    def _moving(self, values: np.ndarray) -> np.ndarray:
+        return np.array([values[c] for c, _, _, _ in self._cols])
+
+    # -- kinematics -----------------------------------------------------------------------------
+    def position(self, q: np.ndarray) -> np.ndarray:
+        """Measured point in the instrument frame at configuration q [m]."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return self.instrument_T_base.act(pin.updateFramePlacement(self.model, self.data, self.frame_id).translation)
+
+    def error_and_jacobian(self, q: np.ndarray, target_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """e = p_B(q) - target_B [m] and de/dv of the moving joints (3 x n_moving), base axes."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
+        e = self.data.oMf[self.frame_id].translation - target_base
+        return e, J[:3, self._vcols]
+
+    def error(self, values: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Instrument-frame error p_I(q) - target [m] at joint values (n)."""
+        return self.position(self.configuration(np.asarray(values, float))) - np.asarray(target, float)
+
+    def jacobian(self, values: np.ndarray) -> np.ndarray:
+        """d p_I / d (moving joint values), instrument axes (3 x n_moving)."""
+        q = self.configuration(np.asarray(values, float))
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
+        return self.instrument_T_base.rotation @ J[:3, self._vcols]
+
+    # -- solve ----------------------------------------------------------------------------------
+    def _project(self, q: np.ndarray) -> np.ndarray:
+        b = self._bounded
+        idx = self._qidx[b]
+        q[idx] = np.clip(q[idx], self.lower[b], self.upper[b])
+        return q
+
+    def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
+        """Damped least-squares step, joints pushing outward on their limit removed, capped."""
+        Jw = J.copy()
+        x = q[self._qidx]
+        for _ in range(J.shape[1] + 1):
+            dq = -Jw.T @ np.linalg.solve(Jw @ Jw.T + lam * np.eye(3), e)
+            out = self._bounded & (((x <= self.lower + LIMIT_EPS) & (dq < 0)) | ((x >= self.upper - LIMIT_EPS) & (dq > 0)))
+            if not out.any():
+                break
+            Jw[:, out] = 0.0
+            dq[out] = 0.0
+        m = np.abs(dq).max()
+        if m > MAX_STEP:
+            dq *= MAX_STEP / m
+        v = np.zeros(self.model.nv)
+        v[self._vcols] = dq
+        return v
+
+    def solve(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
+              max_iter: int = MAX_ITERATIONS) -> tuple[np.ndarray, bool, float, int, bool]:
+        """Solve one target (instrument frame, [m]) from one row of seed joint values.
+
+        Returns:
+            joint values (n), converged (|e| <= tol), remaining distance |e| [m], accepted
+            iterations, whether a bounded joint sits on a limit.
+        """
+        seed = np.asarray(seed, dtype=float)
+        target_base = self.base_T_instrument.act(np.asarray(target, dtype=float))
+        q = self._project(self.configuration(seed))
+        e, J = self.error_and_jacobian(q, target_base)
+        err = float(np.linalg.norm(e))
+        lam, it = LAMBDA_INIT, 0
+        while err > tol and it < max_iter:
+            while True:
+                qn = self._project(pin.integrate(self.model, q, self._step(q, e, J, lam)))
+                en, Jn = self.error_and_jacobian(qn, target_base)
+                errn = float(np.linalg.norm(en))
+                if errn < err or lam >= LAMBDA_MAX:
+                    break
+                lam *= 10.0
+            if not errn < err:
+                break  # no descent direction within the limits: local minimum
+            gain = err - errn
+            q, e, J, err, it = qn, en, Jn, errn, it + 1
+            lam = max(lam / 10.0, LAMBDA_MIN)
+            if gain < MIN_GAIN:
+                break
+        x = q[self._qidx]
+        at_limit = bool(np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS))))
+        return self.values(q, seed), err <= tol, err, it, at_limit
+
+    def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
+                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0):
+        """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
+        seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
+        without a seed only: a restart may land on any branch."""
+        best = self.solve(target, seed, tol, max_iter)
+        rng = np.random.default_rng(rng_seed)
+        for _ in range(restarts):
+            if best[1]:
+                break
+            s = np.array(seed, dtype=float, copy=True)
+            b = self._bounded
+            span = self.upper[b] - self.lower[b]
+            x = self._moving(s)
+            x[b] = rng.uniform(self.lower[b] + 0.05 * span, self.upper[b] - 0.05 * span)
+            x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
+            for k, (c, _, _, _) in enumerate(self._cols):
+                s[c] = x[k]
+            attempt = self.solve(target, s, tol, max_iter)
+            if attempt[2] < best[2]:
+                best = attempt
+        return best
+
+    def mid_range(self) -> np.ndarray:
+        """Joint values (n) at the middle of the limits (0 for unbounded and passed-through joints)."""
+        out = np.zeros(len(self.joint_names))
+        for k, (c, _, _, _) in enumerate(self._cols):
+            if self._bounded[k]:
+                out[c] = 0.5 * (self.lower[k] + self.upper[k])
+        return out
+
+
+def nominal_evaluator(calibration: Calibration, nominal: Robot) -> KinematicEvaluator:
+    """The nominal model's measured point: no joint errors, the calibration's tool point and
+    ``instrument_T_base``.
+
+    Raises:
+        DataError: the nominal robot's chain differs from the calibrated one.
+    """
+    if nominal.chain_names != calibration.robot.chain_names:
+        raise DataError(
+            f"the nominal robot's chain ({', '.join(nominal.chain_names)}) differs from the calibrated "
+            f"one ({', '.join(calibration.robot.chain_names)}); wrong URDF or tool?"
+        )
+    ev = KinematicEvaluator(nominal)
+    x = np.zeros(ev.layout.size)
+    x[ev.layout.tool_slice()] = calibration.result.tool_offset()
+    ev.set_parameters(x, calibration.instrument_T_base)
+    return ev
+
+
+def nominal_targets(calibration: Calibration, nominal: Robot, joint_names, q: np.ndarray) -> np.ndarray:
+    """Where the nominal model puts the measured point at joint values q: N x 3, instrument frame [m].
+
+    These are the targets of the industrial form: the corrected commands make the real robot trace
+    the Cartesian path the nominal model predicts for a nominal joint trajectory.
+    """
+    q = _joint_values(q, joint_names, None)
+    ev = nominal_evaluator(calibration, nominal)
+    return ev.positions(nominal.configurations(list(joint_names), q))
+
+
+@dataclass(frozen=True, eq=False)
+class CompensationResult:
+    """Corrected joint commands, one row per target (arrays are read-only).
+
+    Attributes:
+        q: N x n corrected joint values [rad or m], columns ``joint_names``; within the limits.
+        joint_names: URDF joint names of the columns.
+        target: N x 3 targets of the measured point, instrument frame [m].
+        converged: N bool, the calibrated model reaches the target within ``tolerance``.
+        residual: N, distance the calibrated model predicts between the point at ``q`` and the
+            target [m] (what is left; > tolerance when not converged).
+        iterations: N accepted IK iterations.
+        at_limit: N bool, a joint sits on one of its limits at ``q``.
+        seed: N x n joint values the IK started from.
+        tolerance: the convergence tolerance [m].
+    """
+
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    target: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    at_limit: np.ndarray
+    seed: np.ndarray
+    tolerance: float
+
+    def __post_init__(self) -> None:
+        for name in ("q", "target", "converged", "residual", "iterations", "at_limit", "seed"):
+            getattr(self, name).setflags(write=False)
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def all_converged(self) -> bool:
+        return bool(self.converged.all())
+
+    @property
+    def failed(self) -> np.ndarray:
+        """Indices of the targets not reached."""
+        return np.flatnonzero(~self.converged)
+
+    def report(self, limit: int = 20) -> str:
+        """One summary line, then one line per target not reached (at most ``limit``)."""
+        n, f = len(self), len(self.failed)
+        ok = self.residual[self.converged]
+        lines = [
+            f"compensated {n} targets: {n - f} converged (max residual "
+            f"{ok.max() if len(ok) else 0.0:.3g} m, tolerance {self.tolerance:.3g} m), {f} not reached"
+        ]
+        for i in self.failed[:limit]:
+            why = ", a joint at its limit" if self.at_limit[i] else ""
+            lines.append(f"  target {i}: not reached, {self.residual[i]:.6g} m left{why}")
+        if f > limit:
+            lines.append(f"  ... and {f - limit} more")
+        return "\n".join(lines)
+
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write ``commands.npz`` (no pickled arrays), atomically.
+
+        Raises:
+            OutputExistsError: ``path`` exists and ``force`` is False.
+        """
+        arrays = {
+            "q": self.q,
+            "joint_names": np.array(self.joint_names, dtype=str),
+            "converged": self.converged,
+            "residual": self.residual,
+            "iterations": self.iterations,
+            "at_limit": self.at_limit,
+            "position": self.target,
+            "tolerance": np.array(self.tolerance),
+        }
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+
+        return write_file(path, write, force=force)
+
+
+def load_joint_targets(path: str | Path, require_q: bool = False):
+    """Read a targets or nominal-trajectory ``.npz`` (``allow_pickle=False``).
+
+    Keys: ``position`` (N x 3 [m], instrument frame; required unless ``require_q``), ``q`` (N x n
+    [rad or m]) with ``joint_names`` (n strings); ``q`` is required with ``require_q``.
+
+    Returns:
+        (q or None, joint_names or None, position or None).
+
+    Raises:
+        InputFileError: missing, unreadable, not an npz, or holding pickled/object arrays.
+        DataError: keys missing or arrays of the wrong type or shape.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "no such file")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except ValueError as e:
+        if "pickle" in str(e).lower():
+            raise InputFileError(path, "contains pickled or object arrays; refused (allow_pickle=False)") from e
+        raise InputFileError(path, f"not a valid npz file: {e}") from e
+    except (OSError, zipfile.BadZipFile, EOFError) as e:
+        raise InputFileError(path, f"not a readable npz file: {e}") from e
+    has = ", ".join(sorted(arrays)) or "nothing"
+    required = ("q", "joint_names") if require_q else ("position",)
+    for key in required:
+        if key not in arrays:
+            raise DataError(f"{path}: missing array {key!r} (has: {has})")
+    if ("q" in arrays) != ("joint_names" in arrays):
+        raise DataError(f"{path}: 'q' and 'joint_names' go together (has: {has})")
+    for key in ("q", "position"):
+        if key in arrays and arrays[key].dtype.kind not in "fiu":
+            raise DataError(f"{path}: {key} must be numeric, got dtype {arrays[key].dtype}")
+    names = None
+    if "joint_names" in arrays:
+        a = arrays["joint_names"]
+        if a.dtype.kind not in "US" or a.ndim != 1:
+            raise DataError(f"{path}: joint_names must be a 1-D array of strings")
+        names = tuple(str(n) for n in a)
+    try:
+        q = _joint_values(arrays["q"], names, None) if "q" in arrays else None
+        pos = arrays.get("position")
+        if pos is not None:
+            pos = np.asarray(pos, dtype=float)
+            if pos.ndim != 2 or pos.shape[1] != 3 or (q is not None and pos.shape[0] != q.shape[0]):
+                raise DataError(f"position must be N x 3 (one row per row of q), got shape {pos.shape}")
+    except DataError as e:
+        raise DataError(f"{path}: {e}") from e
+    return q, names, pos
+
+
+def _joint_values(q, joint_names, n_rows: int | None) -> np.ndarray:
+    q = np.array(q, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2:
+        raise DataError(f"joint values must be N x n, got shape {q.shape}")
+    if joint_names is not None and q.shape[1] != len(joint_names):
+        raise DataError(f"joint values have {q.shape[1]} columns but joint_names has {len(joint_names)} names")
+    if n_rows is not None and q.shape[0] != n_rows:
+        raise DataError(f"joint values have {q.shape[0]} rows but there are {n_rows} targets")
+    if not np.all(np.isfinite(q)):
+        raise DataError(f"joint values contain NaN or inf (row {np.argwhere(~np.isfinite(q))[0][0]})")
+    return q
+
+
+def compensate(
+    calibration: Calibration,
+    targets: np.ndarray,
+    q_seed: np.ndarray | None = None,
+    joint_names: list[str] | tuple[str, ...] | None = None,
+    *,
+    nominal: Robot | None = None,
+    trajectory: bool = False,
+    tol: float = TOLERANCE,
+    max_iter: int = MAX_ITERATIONS,
+) -> CompensationResult:
+    """Corrected joint commands that put the calibrated model's measured point on the targets.
+
+    Args:
+        calibration: from :func:`calib.load_calibration`.
+        targets: N x 3 targets of the measured point in the instrument frame [m].
+        q_seed: N x n seed joint values [rad or m], normally the nominal solution the planner
+            already has; the IK stays on its branch. Default: the nominal model's IK solution when
+            ``nominal`` is given (itself started at mid-range), else the mid-range configuration.
+        joint_names: columns of ``q_seed`` and of the result (default: the calibrated chain).
+        nominal: the nominal robot, used only to seed when ``q_seed`` is None.
+        trajectory: the targets are an ordered path: target i is seeded from solution i-1 plus the
+            seed increment ``q_seed[i] - q_seed[i-1]`` (plain solution i-1 without ``q_seed``).
+        tol: convergence tolerance on the distance [m].
+        max_iter: maximum accepted iterations per target.
+
+    Returns:
+        A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
+
+    Raises:
+        DataError: targets or seeds malformed, or joint names not matching the robot.
+    """
+    if not (np.isfinite(tol) and tol > 0):
+        raise DataError(f"tolerance must be a positive number of metres, got {tol}")
+    if max_iter < 1:
+        raise DataError(f"max_iter must be positive, got {max_iter}")
+    targets = np.array(targets, dtype=float)
+    if targets.ndim == 1:
+        targets = targets[None, :]
+    if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] == 0:
+        raise DataError(f"targets must be N x 3 positions [m] with N >= 1, got shape {targets.shape}")
+    if not np.all(np.isfinite(targets)):
+        raise DataError(f"targets contain NaN or inf (row {np.argwhere(~np.isfinite(targets))[0][0]})")
+    n = targets.shape[0]
+    names = tuple(joint_names) if joint_names is not None else tuple(calibration.robot.chain_names)
+    ik = PointIK.for_calibration(calibration, names)
+
+    given = q_seed is not None
+    if given:
+        seeds = _joint_values(q_seed, names, n)
+    elif nominal is not None:
+        nominal_ik = PointIK.for_nominal(calibration, nominal, names)
+        seeds = np.empty((n, len(names)))
+        prev = nominal_ik.mid_range()
+        for i, p in enumerate(targets):
+            if trajectory and i > 0:
+                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter)[0]
+            else:
+                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i)[0]
+        given = True  # a seed per target, as if the planner had given it
+    else:
+        seeds = np.tile(ik.mid_range(), (n, 1))
+
+    q = np.empty((n, len(names)))
+    converged = np.zeros(n, bool)
+    residual = np.empty(n)
+    iterations = np.zeros(n, int)
+    at_limit = np.zeros(n, bool)
+    used = np.empty_like(q)
+    last_ok: int | None = None
+    for i, p in enumerate(targets):
+        seed = seeds[i]
+        if trajectory and last_ok is not None:
+            seed = q[last_ok] + (seeds[i] - seeds[last_ok]) if given else q[last_ok]
+        used[i] = seed
+        if given or (trajectory and last_ok is not None):
+            sol = ik.solve(p, seed, tol, max_iter)
+        else:  # no seed at all: mid-range, then random restarts
+            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i)
+        q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
+        if converged[i]:
+            last_ok = i
+    return CompensationResult(
+        q=q, joint_names=names, target=targets, converged=converged, residual=residual,
+        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(tol),
+    )
