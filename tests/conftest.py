@@ -9,7 +9,8 @@ import pytest
 import calib
 from calib.simulate import sample_joints
 
-#: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)). The axes and
+#: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)) and whose last
+#: joint's axis is not a coordinate axis (Pinocchio: JointModelRevoluteUnaligned). The axes and
 #: origins are deliberately not aligned with each other so that no Jacobian column is trivial.
 CONTINUOUS_URDF = """<?xml version="1.0"?>
 <robot name="arm3c">
@@ -33,7 +34,7 @@ CONTINUOUS_URDF = """<?xml version="1.0"?>
   <joint name="j3" type="revolute">
     <parent link="l2"/><child link="l3"/>
     <origin xyz="0.35 0.02 0.0" rpy="0 0.1 0"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 0.6 0.8"/>
     <limit lower="-2.0" upper="2.0" effort="10" velocity="1"/>
   </joint>
   <joint name="tip_joint" type="fixed">

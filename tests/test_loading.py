@@ -67,6 +67,9 @@ def test_continuous_joint_angles_map_to_cos_sin(arm_continuous):
     i = model.idx_qs[jid]
     np.testing.assert_allclose(Q[:, i], np.cos(values[:, 1]), atol=1e-15)
     np.testing.assert_allclose(Q[:, i + 1], np.sin(values[:, 1]), atol=1e-15)
+    j3 = model.getJointId("j3")
+    assert model.joints[j3].shortname() == "JointModelRevoluteUnaligned"
+    np.testing.assert_allclose(robot.chain[2].axis, [0, 0.6, 0.8], atol=1e-15)
     # column order of the user's data does not matter
     Q2 = robot.configurations(["j3", "j2", "j1"], values[:, ::-1])
     np.testing.assert_array_equal(Q, Q2)
