@@ -39,7 +39,7 @@ def run(name: str, n_targets: int, n_poses: int, seed: int = 0) -> dict[str, flo
 
     nominal = PointIK.for_nominal(cal, robot)
     t = time.perf_counter()
-    q_nominal = np.array([nominal.solve(p, s)[0] for p, s in zip(targets, q_true)])
+    q_nominal = np.array([nominal.solve(p, s)[0] for p, s in zip(targets, q_true, strict=True)])
     t_nominal = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -116,7 +116,9 @@ class PointIK:
         self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
         lo, hi = [], []
         for _, iq, _, nq in self._cols:
-            a, b = (float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])) if nq == 1 else (-np.inf, np.inf)
+            a, b = -np.inf, np.inf
+            if nq == 1:
+                a, b = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
             if not (np.isfinite(a) and np.isfinite(b) and a < b):
                 a, b = -np.inf, np.inf
             lo.append(a)
@@ -204,7 +206,8 @@ class PointIK:
         x = q[self._qidx]
         for _ in range(J.shape[1] + 1):
             dq = -Jw.T @ np.linalg.solve(Jw @ Jw.T + lam * np.eye(3), e)
-            out = self._bounded & (((x <= self.lower + LIMIT_EPS) & (dq < 0)) | ((x >= self.upper - LIMIT_EPS) & (dq > 0)))
+            low, high = x <= self.lower + LIMIT_EPS, x >= self.upper - LIMIT_EPS
+            out = self._bounded & ((low & (dq < 0)) | (high & (dq > 0)))
             if not out.any():
                 break
             Jw[:, out] = 0.0
@@ -324,7 +327,8 @@ class CompensationResult:
             target [m] (what is left; > tolerance when not converged).
         iterations: N accepted IK iterations.
         at_limit: N bool, a joint sits on one of its limits at ``q``.
-        seed: N x n joint values the IK started from.
+        seed: N x n joint values the IK started from (the first attempt, for targets solved with
+            random restarts).
         tolerance: the convergence tolerance [m].
     """
 

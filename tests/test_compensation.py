@@ -40,7 +40,7 @@ class Setup:
         return self.truth.positions(self.robot.configurations(self.names, q))
 
     def nominal_ik_commands(self, targets: np.ndarray, seeds: np.ndarray) -> np.ndarray:
-        sols = [self.nominal_ik.solve(p, s) for p, s in zip(targets, seeds)]
+        sols = [self.nominal_ik.solve(p, s) for p, s in zip(targets, seeds, strict=True)]
         return np.array([s[0] for s in sols])
 
 
@@ -88,7 +88,7 @@ def test_error_is_the_calibration_prediction(ur5):
     ik = PointIK.for_calibration(ur5.cal)
     q = sample_joints(ur5.robot, 4, np.random.default_rng(1))
     p = ur5.cal.positions(ur5.names, q)
-    assert max(np.linalg.norm(ik.error(qi, pi)) for qi, pi in zip(q, p)) < 1e-14
+    assert max(np.linalg.norm(ik.error(qi, pi)) for qi, pi in zip(q, p, strict=True)) < 1e-14
 
 
 # -- simulated truth ---------------------------------------------------------------------------
@@ -109,10 +109,8 @@ def test_ur5_true_robot_reaches_targets_within_identification_error(ur5):
 
     # without compensation: the nominal commands miss by the raw (joint-error) error
     miss_nominal = np.linalg.norm(ur5.true_positions(q_nominal) - targets, axis=1)
-    raw = np.linalg.norm(
-        ur5.true_positions(q_true) - np.array([ur5.nominal_ik.position(ur5.nominal_ik.configuration(q)) for q in q_true]),
-        axis=1,
-    )
+    nominal_at_q_true = np.array([ur5.nominal_ik.position(ur5.nominal_ik.configuration(q)) for q in q_true])
+    raw = np.linalg.norm(ur5.true_positions(q_true) - nominal_at_q_true, axis=1)
     assert _rms(miss_nominal) > 1e-3
     assert 0.5 < _rms(miss_nominal) / _rms(raw) < 2.0
     assert _rms(miss_nominal) > 50 * _rms(miss)
@@ -138,7 +136,7 @@ def test_seed_from_nominal_model_without_q(scara):
     assert res.all_converged
     assert np.linalg.norm(scara.true_positions(res.q) - targets, axis=1).max() <= 1e-9
     # the seeds are the nominal model's solutions: the nominal model puts the point on the target
-    seeds_miss = [np.linalg.norm(scara.nominal_ik.error(s, p)) for s, p in zip(res.seed, targets)]
+    seeds_miss = [np.linalg.norm(scara.nominal_ik.error(s, p)) for s, p in zip(res.seed, targets, strict=True)]
     assert max(seeds_miss) < 1e-9
 
 
