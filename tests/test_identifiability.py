@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import calib
@@ -143,3 +144,25 @@ def test_absorbed_by_reported_for_every_non_identifiable(ur5):
             assert p.absorbed_by, p.name
             names = {q.name for q in result.parameters if q.identifiable}
             assert set(p.absorbed_by) <= names
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="core bug: 'identifiable' is decided at a geometry perturbed by 1e-2, not at the solution; "
+    "with the SCARA's exactly parallel axes base.tz and tool.z are reported identifiable with std ~4e5 m",
+)
+def test_scara_parallel_axes_base_z_and_tool_z_not_both_identifiable(scara):
+    """The seed's errors keep every SCARA axis exactly parallel to the base z axis, so the tool frame's
+    z is the base's at every pose: base.tz and tool.z have identical columns at the true geometry and
+    the data determine only their sum (ParameterEstimate.identifiable's docstring)."""
+    meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1), noise=1e-5, seed=0)
+    problem = calib.build_problem(scara, meas)
+    truth = calib.KinematicEvaluator(scara)
+    truth.set_parameters(meas.extras["true_parameters"], pin.SE3.Identity())
+    _, J = truth.positions_and_jacobian(problem.Q)
+    J = J.reshape(-1, J.shape[-1])
+    lay = problem.layout
+    np.testing.assert_allclose(J[:, lay.index("base.tz")], J[:, lay.index("tool.z")], atol=1e-15)  # the premise
+    result = problem.solve()
+    assert not (result.parameter("base.tz").identifiable and result.parameter("tool.z").identifiable)
+    assert all(p.std < 1.0 for p in result.parameters if p.std is not None)
