@@ -14,6 +14,8 @@ exp6, so the Jacobian is Pinocchio's kinematic regressor times Jexp6 (:mod:`cali
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
@@ -308,7 +310,7 @@ class IdentificationProblem:
         T = self.base0 * pin.exp6(x[lay.base_slice()])
         return CalibrationResult(
             robot=self.robot.name,
-            urdf_path=str(self.robot.urdf_path) if self.robot.urdf_path else None,
+            urdf_path=str(Path(self.robot.urdf_path).resolve()) if self.robot.urdf_path else None,
             tool=self.robot.tool,
             joint_names=list(self.measurements.joint_names),
             components=self.components,
