@@ -1,4 +1,4 @@
-"""Command line: ``calib simulate``, ``calib identify``, ``calib robots``.
+"""Command line: ``calib simulate``, ``calib identify``, ``calib compensate``, ``calib robots``.
 
 A thin layer over the Python API: it parses, calls, prints. Errors derived from
 :class:`calib.exceptions.CalibError` become one line ``error: ...`` on stderr and exit code 2.
