@@ -58,8 +58,8 @@ def test_calibrated_urdf_agrees_with_yourdfpy(calibrations, name):
     qv = held_out_joints(robot, 10, 6)
     Q = cal.robot.configurations(robot.chain_names, qv)
     worst = 0.0
-    for qi, q in zip(qv, Q):
-        cfg = {n: float(v) for n, v in zip(robot.chain_names, qi)}
+    for qi, q in zip(qv, Q, strict=True):
+        cfg = {n: float(v) for n, v in zip(robot.chain_names, qi, strict=True)}
         urdf.update_cfg(cfg)
         T = urdf.get_transform(MEASURED_LINK, urdf.base_link)
         pin.forwardKinematics(model, data, q)
@@ -108,7 +108,7 @@ def test_result_json_schema(calibrations, name):
     assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
     layout = calib.ParameterLayout.for_robot(robot)
     assert [p["name"] for p in d["parameters"]] == list(layout.names)
-    for p, unit in zip(d["parameters"], layout.units):
+    for p, unit in zip(d["parameters"], layout.units, strict=True):
         assert {"name", "value", "unit", "std", "identifiable"} <= set(p)
         assert p["unit"] == unit and p["unit"] in {"m", "rad"}
         assert isinstance(p["value"], float) and np.isfinite(p["value"])
