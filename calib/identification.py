@@ -33,6 +33,9 @@ PERTURBATION = 1e-2
 #: A joint error beyond these bounds is not a calibration but a wrong model [m], [rad].
 MAX_JOINT_TRANSLATION = 0.25
 MAX_JOINT_ROTATION = np.pi / 4
+#: At the solution itself only exact dependencies (round-off level) count: near ones are the
+#: real robot's weakly determined directions, reported as such, not removed.
+EXACT_TOL = 1e-12
 #: Singular values below this fraction of the largest are reported as weak directions.
 WEAK_RATIO = 1e-2
 #: Trust-region scale of the solver's unknowns: 1 cm, and 1 cm at the reach for rotations.
@@ -185,11 +188,15 @@ class IdentificationProblem:
         x[self.solved] += y
         return x
 
-    def _analyse(self, seed: int, tol: float, around: np.ndarray | None = None) -> ColumnAnalysis:
-        """Rank test at a randomly perturbed geometry, in tangent directions (exact aliases exact)."""
+    def _analyse(
+        self, seed: int, tol: float, around: np.ndarray | None = None, perturb: bool = True
+    ) -> ColumnAnalysis:
+        """Rank test of the solved columns in tangent directions (exact aliases exact), at a
+        randomly perturbed geometry (default) or exactly at ``around``."""
         rng = np.random.default_rng(seed)
         x = (self.x0 if around is None else around).copy()
-        x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
+        if perturb:
+            x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
         self.evaluator.set_parameters(x, self.base0)
         _, J = self.evaluator.positions_and_jacobian(self.Q, tangent=True)
         W = self._rows(J)[:, self.solved] * self.col_scale[self.solved]
@@ -267,8 +274,12 @@ class IdentificationProblem:
         x = self.full_parameters(sol.x)
         self._check_sane(x)
 
-        # what the data determine, at the solution
-        self.analysis = self._analyse(self._seed, self._rank_tol, around=x)
+        # What the data determine: the rank test near the solution (perturbed, so that
+        # exact-at-every-geometry dependencies are found), or at the solution itself when that
+        # finds more (a robot whose axes really are exactly parallel, as the seed's simulated one).
+        near = self._analyse(self._seed, self._rank_tol, around=x)
+        at = self._analyse(self._seed, EXACT_TOL, around=x, perturb=False)
+        self.analysis = at if len(at.kept) < len(near.kept) else near
         self.identifiable = self.solved[self.analysis.kept]
         self.unresolved = self.solved[self.analysis.dependent]
 
