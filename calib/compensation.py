@@ -34,7 +34,6 @@ Build, then solve::
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,8 +41,9 @@ import numpy as np
 import pinocchio as pin
 
 from .errormodel import KinematicEvaluator
-from .exceptions import DataError, InputFileError
+from .exceptions import DataError
 from .export import Calibration
+from .measurements import read_npz
 from .output import write_file
 from .robot import Robot
 
@@ -411,17 +411,7 @@ def load_joint_targets(path: str | Path, require_q: bool = False):
         DataError: keys missing or arrays of the wrong type or shape.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(path, "no such file")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except ValueError as e:
-        if "pickle" in str(e).lower():
-            raise InputFileError(path, "contains pickled or object arrays; refused (allow_pickle=False)") from e
-        raise InputFileError(path, f"not a valid npz file: {e}") from e
-    except (OSError, zipfile.BadZipFile, EOFError) as e:
-        raise InputFileError(path, f"not a readable npz file: {e}") from e
+    arrays = read_npz(path)
     has = ", ".join(sorted(arrays)) or "nothing"
     required = ("q", "joint_names") if require_q else ("position",)
     for key in required:

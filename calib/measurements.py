@@ -96,6 +96,26 @@ class Measurements:
         )
 
 
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """All arrays of an ``.npz`` file, read with ``allow_pickle=False``.
+
+    Raises:
+        InputFileError: missing, unreadable, not an npz, or holding pickled/object arrays.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(path, "no such file")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except ValueError as e:
+        if "pickle" in str(e).lower():
+            raise InputFileError(path, "contains pickled or object arrays; refused (allow_pickle=False)") from e
+        raise InputFileError(path, f"not a valid npz file: {e}") from e
+    except (OSError, zipfile.BadZipFile, EOFError) as e:
+        raise InputFileError(path, f"not a readable npz file: {e}") from e
+
+
 def load_measurements(path: str | Path) -> Measurements:
     """Load a campaign from an ``.npz`` file (see the module docstring for the keys).
 
@@ -104,17 +124,7 @@ def load_measurements(path: str | Path) -> Measurements:
         DataError: keys missing or arrays inconsistent.
     """
     path = Path(path)
-    if not path.exists():
-        raise InputFileError(path, "no such file")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except ValueError as e:
-        if "pickle" in str(e).lower():
-            raise InputFileError(path, "contains pickled or object arrays; refused (allow_pickle=False)") from e
-        raise InputFileError(path, f"not a valid npz file: {e}") from e
-    except (OSError, zipfile.BadZipFile, EOFError) as e:
-        raise InputFileError(path, f"not a readable npz file: {e}") from e
+    arrays = read_npz(path)
     for key in ("q", "joint_names"):
         if key not in arrays:
             raise DataError(f"{path}: missing array {key!r} (has: {', '.join(sorted(arrays)) or 'nothing'})")
