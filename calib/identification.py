@@ -279,7 +279,7 @@ class IdentificationProblem:
         # finds more (a robot whose axes really are exactly parallel, as the seed's simulated one).
         near = self._analyse(self._seed, self._rank_tol, around=x)
         at = self._analyse(self._seed, EXACT_TOL, around=x, perturb=False)
-        self.analysis = at if len(at.kept) < len(near.kept) else near
+        self.analysis = at if len(at.kept) <= len(near.kept) else near
         self.identifiable = self.solved[self.analysis.kept]
         self.unresolved = self.solved[self.analysis.dependent]
 
