@@ -71,3 +71,30 @@ class OutputExistsError(CalibError):
     def __init__(self, path: object) -> None:
         self.path = str(path)
         super().__init__(f"{self.path} already exists; use --force to replace it")
+
+
+class JointLimitError(DataError):
+    """A joint value of the data lies outside the joint's URDF limits (refused with ``--strict``)."""
+
+    def __init__(self, joint: str, value: float, lower: float, upper: float, row: int | None = None,
+                 unit: str = "rad") -> None:
+        self.joint = joint
+        self.value = float(value)
+        self.lower = float(lower)
+        self.upper = float(upper)
+        self.row = row
+        where = "" if row is None else f" at row {row}"
+        super().__init__(
+            f"joint {joint!r} = {self.value:.6g} {unit}{where} is outside its limits "
+            f"[{self.lower:.6g}, {self.upper:.6g}] {unit}"
+        )
+
+
+class OutputError(CalibError):
+    """The output path cannot be written safely (it is an input, a folder holding the current
+    folder, a symbolic link, a folder where a file is expected...)."""
+
+    def __init__(self, path: object, reason: str) -> None:
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
