@@ -26,6 +26,34 @@ def _positive_int(s: str) -> int:
     return v
 
 
+#: Largest campaign ``simulate`` writes (poses, or grid points).
+MAX_POSES = 1_000_000
+
+
+def _pose_count(s: str) -> int:
+    v = _positive_int(s)
+    if v > MAX_POSES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_POSES} poses, got {s!r}")
+    return v
+
+
+def _nonneg_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {s!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {s!r}")
+    return v
+
+
+def _noise(s: str) -> float:
+    v = _nonneg_float(s)
+    if v >= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a noise below 1 m (in metres), got {s!r}")
+    return v
+
+
 def _nonneg_float(s: str) -> float:
     try:
         v = float(s)
@@ -43,6 +71,8 @@ def _grid(s: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected counts such as 6x6x1, got {s!r}") from None
     if not counts or min(counts) < 1:
         raise argparse.ArgumentTypeError(f"expected positive counts such as 6x6x1, got {s!r}")
+    if np.prod(counts, dtype=float) > MAX_POSES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_POSES} grid points, got {s!r}")
     return counts
 
 
@@ -51,8 +81,8 @@ def _vector3(s: str) -> np.ndarray:
         v = np.array([float(c) for c in s.split(",")])
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected x,y,z in metres, got {s!r}") from None
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected x,y,z in metres, got {s!r}")
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.abs(v).max() > 10.0:
+        raise argparse.ArgumentTypeError(f"expected x,y,z in metres (within 10 m), got {s!r}")
     return v
 
 
@@ -72,7 +102,9 @@ def _load_robot(args):
 def _cmd_simulate(args) -> int:
     from .measurements import save_measurements
     from .simulate import simulate
+    from .validation import check_output_path
 
+    check_output_path(args.out, [args.urdf], force=args.force)
     robot = _load_robot(args)
     meas = simulate(robot, args.poses, errors=args.errors, noise=args.noise, seed=args.seed, grid=args.grid)
     save_measurements(args.out, meas, force=args.force)
@@ -83,15 +115,18 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_identify(args) -> int:
     from .export import save_calibration
-    from .identification import identify
     from .measurements import load_measurements
     from .summary import summary
+    from .validation import check_input_file, check_output_path, identify_checked
 
+    check_output_path(args.out, [args.data, args.urdf], force=args.force)
     robot = _load_robot(args)
-    meas = load_measurements(args.data)
-    result = identify(
+    meas = load_measurements(check_input_file(args.data))
+    result = identify_checked(
         robot,
         meas,
+        strict=args.strict,
+        warn=lambda w: print(w, file=sys.stderr),
         components=args.components,
         fix_base=args.fix_base,
         tool_offset=args.tool_offset,
@@ -158,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fix-base", action="store_true",
                    help="the data are already in the robot base frame: do not identify instrument_T_base")
     p.add_argument("--tool-offset", type=_vector3, help="initial measured point in the tool link frame, x,y,z [m]")
+    p.add_argument("--strict", action="store_true", help="refuse joint values outside the URDF limits (default: warn)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_identify)
 
@@ -165,10 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.add_argument("--errors", choices=["seed", "random"], default="random",
                    help="seed: the paper's Table 2 (SCARA); random: 1 mm / 1 mrad per component")
-    p.add_argument("--poses", type=_positive_int, default=50, help="number of random poses (default 50)")
+    p.add_argument("--poses", type=_pose_count, default=50, help="number of random poses (default 50)")
     p.add_argument("--grid", type=_grid, help="full-range grid, counts per chain joint, e.g. 6x6x1")
-    p.add_argument("--noise", type=_nonneg_float, default=0.0, help="instrument noise per axis [m] (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--noise", type=_noise, default=0.0, help="instrument noise per axis [m] (default 0)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_simulate)

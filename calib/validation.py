@@ -1,0 +1,319 @@
+"""Checks of user input that the loaders cannot make alone: data against the robot, the campaign
+against what it can identify, the result against physical sense, outputs against inputs.
+
+:func:`identify_checked` is :func:`calib.identify` with every check (``calib identify`` runs it)::
+
+    result = calib.validation.identify_checked(robot, meas, strict=False, warn=print)
+
+Each check raises a :class:`calib.exceptions.CalibError` leaf carrying the offending values, or
+returns the warnings it found (strings, one line each) for the caller to print.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import (
+    DataError,
+    IdentificationError,
+    InputFileError,
+    JointLimitError,
+    OutputError,
+    OutputExistsError,
+    UnknownJointError,
+)
+from .measurements import Measurements
+from .result import CalibrationResult
+from .robot import Robot
+
+#: Positions spread over more than ``MM_FACTOR * reach + MM_SLACK`` metres look like millimetres.
+MM_FACTOR = 10.0
+MM_SLACK = 1.0
+#: Angles beyond ``DEGREES_FACTOR * max(2 pi, |limits|)`` look like degrees.
+DEGREES_FACTOR = 1.5
+#: Tolerance on the joint limits [rad or m] (round-off of the user's files).
+LIMIT_TOL = 1e-9
+#: An identified model that still misses by more than this fraction of the reach (RMS) does not
+#: explain the data: outliers, wrong joint order, wrong robot.
+MAX_RMS_FRACTION = 0.01
+#: Largest uncompressed content of an input ``.npz`` [bytes] (a zip bomb is refused unread).
+MAX_NPZ_BYTES = 2**30
+
+
+def check_input_file(path: str | Path) -> Path:
+    """An input path that exists, is a regular file and can be opened.
+
+    For ``.npz`` files, also refuse a declared uncompressed size over :data:`MAX_NPZ_BYTES`.
+
+    Raises:
+        InputFileError: missing, a folder, unreadable, or too large once uncompressed.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputFileError(path, "is a folder, not a file")
+    if not path.exists():
+        raise InputFileError(path, "no such file")
+    try:
+        with open(path, "rb") as f:
+            f.read(1)
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
+    if zipfile.is_zipfile(path):
+        try:
+            with zipfile.ZipFile(path) as z:
+                size = sum(i.file_size for i in z.infolist())
+        except (zipfile.BadZipFile, OSError) as e:
+            raise InputFileError(path, f"not a readable npz file: {e}") from e
+        if size > MAX_NPZ_BYTES:
+            raise InputFileError(path, f"holds {size / 2**30:.1f} GiB once uncompressed; refused")
+    return path
+
+
+def check_output_path(out: str | Path, inputs: Iterable[str | Path | None], force: bool = False) -> None:
+    """Refuse, before any work, an output that exists (without ``force``), is one of the inputs or a
+    folder holding one (``--force`` would delete it), or whose folder cannot be created.
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``force`` is False.
+        OutputError: naming the input that would be lost, or the folder that is not writable.
+    """
+    path = Path(out)
+    if (path.exists() or path.is_symlink()) and not force:
+        raise OutputExistsError(path)
+    real_out = Path(os.path.realpath(path))
+    for p in inputs:
+        if p is None:
+            continue
+        real_in = Path(os.path.realpath(p))
+        if real_in == real_out or real_out in real_in.parents:
+            raise OutputError(out, f"holds the input {p}; choose another output")
+    parent = Path(os.path.abspath(path)).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(out, f"cannot be written: {parent} is not a writable folder")
+
+
+def _unit(kind: str) -> str:
+    return "m" if kind == "prismatic" else "rad"
+
+
+def check_campaign(
+    robot: Robot,
+    meas: Measurements,
+    *,
+    components: str = "xyz",
+    strict: bool = False,
+) -> list[str]:
+    """Check a campaign against the robot before anything is solved.
+
+    Refused: unknown or repeated joint names; data that move none of the chain's joints (the tool
+    is not on their chain); all poses identical, or the measured point not moving; angles that
+    look like degrees (beyond 1.5 x max(2 pi, limits)), positions or prismatic values that look
+    like millimetres (spread beyond 10 x the robot's reach + 1 m); with ``strict``, any value
+    outside the URDF limits.
+
+    Returns:
+        Warnings: joint values outside the limits (without ``strict``), chain joints missing from
+        the data (held at 0).
+
+    Raises:
+        UnknownJointError, JointLimitError, DataError.
+    """
+    from .identification import parse_components
+
+    mask = parse_components(components)
+    names = list(meas.joint_names)
+    valid = robot.joint_names
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise UnknownJointError(unknown, valid)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise UnknownJointError(dup, valid, reason="duplicated")
+    chain = robot.chain_names
+    on_chain = [n for n in chain if n in names]
+    if not on_chain:
+        raise DataError(
+            f"the data move none of the joints from the root to tool {robot.tool!r} "
+            f"(chain: {', '.join(chain)}; data: {', '.join(names) or 'none'}); wrong --tool or robot?"
+        )
+    warnings = [
+        f"chain joint {n!r} is not in the data; it is held at 0 for every pose" for n in chain if n not in names
+    ]
+    n = len(meas)
+    if n >= 2 and np.all(np.ptp(meas.q, axis=0) == 0):
+        raise DataError(f"all {n} poses have the same joint values: nothing can be identified; measure varied poses")
+    pts = meas.points[:, mask]
+    if n >= 2 and np.all(np.ptp(pts, axis=0) == 0):
+        raise DataError(f"the measured point is the same at all {n} poses: the instrument or the tool link is wrong")
+
+    kinds = {j.name: j.kind for j in robot.chain}
+    for col, name in enumerate(names):
+        jid = robot.model.getJointId(name)
+        kind = kinds.get(name)
+        if kind is None:  # not on the chain: classify from the model
+            if robot.model.nqs[jid] != 1:
+                kind = "continuous"
+            else:
+                short = robot.model.joints[jid].shortname()
+                kind = "prismatic" if short.startswith("JointModelP") else "revolute"
+        lo, hi = robot.joint_limits([name])
+        lo, hi = float(lo[0]), float(hi[0])
+        v = meas.q[:, col]
+        vmax = float(np.abs(v).max()) if n else 0.0
+        bounded = np.isfinite(lo) and np.isfinite(hi) and lo < hi and kind != "continuous"
+        if kind in ("revolute", "continuous"):
+            scale = max(2 * np.pi, abs(lo), abs(hi)) if bounded else 2 * np.pi
+            if vmax > DEGREES_FACTOR * scale:
+                raise DataError(
+                    f"joint {name!r} reaches |q| = {vmax:.4g}, far beyond 2 pi: the angles look like degrees; "
+                    "give radians (convert, or --angles deg where available)"
+                )
+        else:
+            scale = max(robot.reach, abs(lo), abs(hi)) if bounded else robot.reach
+            if vmax > MM_FACTOR * scale + MM_SLACK:
+                raise DataError(
+                    f"prismatic joint {name!r} reaches |q| = {vmax:.4g} m: the values look like millimetres; "
+                    "give metres (convert, or --units mm where available)"
+                )
+        if not bounded:
+            continue
+        out = np.flatnonzero((v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL))
+        if len(out):
+            row = int(out[0])
+            if strict:
+                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind))
+            warnings.append(
+                f"joint {name!r}: {len(out)} value(s) outside its limits [{lo:.6g}, {hi:.6g}] {_unit(kind)} "
+                f"(first {v[row]:.6g} at row {row}); wrong limits or data? --strict refuses"
+            )
+
+    if n >= 2:
+        spread = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
+        limit = MM_FACTOR * robot.reach + MM_SLACK
+        if spread > limit:
+            raise DataError(
+                f"the measured points spread over {spread:.4g} (m), more than {MM_FACTOR:g} x the robot's reach "
+                f"({robot.reach:.3g} m): they look like millimetres; give metres (convert, or --units mm where "
+                "available)"
+            )
+    return warnings
+
+
+def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: bool = False, seed: int = 0) -> list[str]:
+    """Names of the parameters that a varied campaign (random poses within the limits, every chain
+    joint moving) identifies: the most any campaign of this robot and instrument can determine."""
+    import pinocchio as pin
+
+    from .errormodel import KinematicEvaluator
+    from .identification import build_problem, parse_components
+    from .simulate import sample_joints
+
+    k = int(parse_components(components).sum())
+    ev = KinematicEvaluator(robot)
+    n = max(30, 3 * ev.layout.size // k + 10)
+    qv = sample_joints(robot, n, np.random.default_rng(seed))
+    ev.set_parameters(np.zeros(ev.layout.size), pin.SE3.Identity())
+    p = ev.positions(robot.configurations(robot.chain_names, qv))
+    generic = Measurements(q=qv, joint_names=tuple(robot.chain_names), position=p)
+    problem = build_problem(robot, generic, components=components, fix_base=fix_base, seed=seed)
+    return problem.names(problem.identifiable)
+
+
+def check_problem(problem) -> list[str]:
+    """Check a built :class:`calib.IdentificationProblem` against a varied campaign of its robot.
+
+    Refused: no more measured values than the parameters a varied campaign identifies (fewer
+    poses than parameters); a campaign that determines no joint parameter at all.
+
+    Returns:
+        A note naming the parameters a varied campaign determines but these poses do not.
+
+    Raises:
+        DataError.
+    """
+    robot, meas = problem.robot, problem.measurements
+    full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base)
+    k = int(problem.mask.sum())
+    n_rows = k * len(meas)
+    if n_rows <= len(full):
+        raise DataError(
+            f"{len(meas)} poses give {n_rows} measured values, not more than the {len(full)} parameters this "
+            f"robot has to identify; measure at least {len(full) // k + 1} varied poses"
+        )
+    seen = set(problem.names(problem.identifiable))
+    unseen = [n for n in full if n not in seen]
+    joints = {n.split(".")[0] for n in seen} & set(robot.chain_names)
+    if not joints:
+        raise DataError(
+            f"the {len(meas)} poses determine no joint parameter (only the instrument frame and the tool point); "
+            f"not determined: {', '.join(unseen)}; measure poses that move every joint"
+        )
+    if unseen:
+        return [f"these poses do not determine {len(unseen)} parameter(s) that varied poses would: "
+                f"{', '.join(unseen)}"]
+    return []
+
+
+def check_result(robot: Robot, result: CalibrationResult) -> None:
+    """Refuse a result that does not explain its data or holds non-finite values.
+
+    Raises:
+        IdentificationError: non-finite parameters, or an RMS residual after identification above
+            :data:`MAX_RMS_FRACTION` of the robot's reach.
+    """
+    bad = [p.name for p in result.parameters if not np.isfinite(p.value)]
+    if bad or not np.all(np.isfinite(result.instrument_T_base)):
+        raise IdentificationError(f"non-finite identified values ({', '.join(bad) or 'instrument_T_base'})")
+    limit = MAX_RMS_FRACTION * robot.reach
+    if not np.isfinite(result.rms_after) or result.rms_after > limit:
+        raise IdentificationError(
+            f"the identified model still misses the data by {result.rms_after * 1e3:.4g} mm RMS (more than "
+            f"{limit * 1e3:.3g} mm, 1 % of the reach): outliers, wrong joint order, units or robot?"
+        )
+
+
+def identify_checked(
+    robot: Robot,
+    meas: Measurements,
+    *,
+    strict: bool = False,
+    warn: Callable[[str], None] | None = None,
+    components: str = "xyz",
+    fix_base: bool = False,
+    tool_offset: Sequence[float] | np.ndarray | None = None,
+    **options,
+) -> CalibrationResult:
+    """:func:`calib.identify` with :func:`check_campaign`, :func:`check_problem` and
+    :func:`check_result` around it.
+
+    ``warn`` receives, once the result has passed the checks, each warning (``"warning: ..."``) and
+    note (``"note: ..."``), one line each; a failed identification carries the warnings in its
+    message instead, so that every refusal stays one line.
+
+    Raises:
+        CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
+    """
+    from .identification import build_problem
+
+    warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
+    problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
+                            **options)
+    notes = [f"note: {n}" for n in check_problem(problem)]
+    try:
+        result = problem.solve()
+        check_result(robot, result)
+    except IdentificationError as e:
+        if warnings:  # what may explain the failure, on the same line
+            raise IdentificationError(f"{e} ({'; '.join(warnings)})") from e
+        raise
+    if warn is not None:
+        for line in warnings + notes:
+            warn(line)
+    return result
