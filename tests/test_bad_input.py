@@ -1,0 +1,612 @@
+"""Bad input, hostile files and nothing lost: the matrix of docs/bad-input.md.
+
+Every refusal: exit code 2 (130 for Ctrl-C), one line ``error: ...`` naming the reason, no
+traceback, no output (nor temporary) left behind, inputs byte-identical. Cases already in
+tests/test_cli.py (pickled q, missing data/URDF, DTD/entity, unknown/on-base tool, several tips,
+unknown joints, bad components, existing output, UR10 data on a UR5) are not repeated here.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import calib
+import calib.validation
+from calib.cli import main
+from calib.exceptions import JointLimitError, OutputError
+from calib.output import write_file, write_folder
+
+SCARA = calib.robot.ROBOTS_DIR / "scara.urdf"
+SCARA_TEXT = SCARA.read_text()
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _refused(capsys, argv, *needles, code=2):
+    """Run argv: exit ``code``, one stderr line 'error: ...' containing needles, no traceback."""
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == code, (rc, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in out + err
+    for n in needles:
+        assert n in err, (n, err)
+    return err
+
+
+def _usage_error(capsys, argv, *needles):
+    """argparse refusal: SystemExit(2), usage and one 'error:' line, no traceback."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "usage:" in err and "Traceback" not in err
+    for n in needles:
+        assert n in err, (n, err)
+
+
+@pytest.fixture(scope="module")
+def scara_robot():
+    return calib.load_robot(SCARA)
+
+
+@pytest.fixture(scope="module")
+def truth(scara_robot):
+    """A random-error SCARA campaign (30 poses) and the true robot that measured it."""
+    meas = calib.simulate(scara_robot, 30, errors="random", seed=1)
+    ev = calib.KinematicEvaluator(scara_robot)
+    ev.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    return meas, ev
+
+
+def _measure(robot, ev, q, names=None) -> np.ndarray:
+    """The true robot's measured point at chain values q (named columns; missing joints at 0)."""
+    names = list(names or robot.chain_names)
+    full = np.zeros((len(q), len(robot.chain)))
+    for c, n in enumerate(names):
+        full[:, robot.chain_names.index(n)] = q[:, c]
+    return ev.positions(robot.configurations(robot.chain_names, full))
+
+
+def _save(path, q, position, names=("joint1", "joint2", "joint3")):
+    np.savez(path, q=q, joint_names=np.array(names), position=position)
+
+
+def _identify_refused(capsys, tmp_path, data_writer, *needles, extra=(), urdf=None):
+    """Write the inputs, run identify, assert the refusal and that nothing changed or appeared."""
+    data = tmp_path / "data.npz"
+    data_writer(data)
+    before = _snapshot(tmp_path)
+    out = tmp_path / "out"
+    robot = ["--urdf", str(urdf or SCARA)]
+    err = _refused(capsys, ["identify", *robot, "--data", str(data), "--out", str(out), *extra], *needles)
+    assert not out.exists()
+    assert _snapshot(tmp_path) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
+    return err
+
+
+# -- 1. input validation: files ------------------------------------------------------------------
+
+
+def test_data_is_a_folder(tmp_path, capsys):
+    (tmp_path / "d.npz").mkdir()
+    _refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "d.npz"), "--out",
+                      str(tmp_path / "out")], "is a folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz"]
+
+
+def test_unreadable_urdf(tmp_path, capsys, monkeypatch, truth):
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(SCARA_TEXT)
+    real = Path.read_text
+
+    def deny(self, *a, **k):
+        if self.name == "r.urdf":
+            raise PermissionError(13, "Permission denied")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Path, "read_text", deny)
+    calib.save_measurements(tmp_path / "m.npz", truth[0])
+    before = _snapshot(tmp_path)
+    _refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
+                      str(tmp_path / "out")], "r.urdf", "cannot read", "Permission denied")
+    assert _snapshot(tmp_path) == before
+
+
+def test_urdf_not_utf8(tmp_path, capsys, truth):
+    urdf = tmp_path / "r.urdf"
+    urdf.write_bytes(SCARA_TEXT.encode() + b"\xff\xfe<!-- latin-1 \xe9 -->")
+    calib.save_measurements(tmp_path / "m.npz", truth[0])
+    _refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
+                      str(tmp_path / "out")], "cannot read")
+    assert not (tmp_path / "out").exists()
+
+
+def test_npz_zip_bomb_refused_unread(tmp_path, capsys, monkeypatch, truth):
+    monkeypatch.setattr(calib.validation, "MAX_NPZ_BYTES", 1000)
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), "GiB once uncompressed")
+
+
+@pytest.mark.parametrize("dtype", [complex, bool, str])
+def test_non_numeric_q(dtype, tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q.astype(dtype), meas.position), "numeric")
+
+
+def test_object_joint_names(tmp_path, capsys, truth):
+    meas = truth[0]
+
+    def write(p):
+        np.savez(p, q=meas.q, joint_names=np.array(["joint1", "joint2", "joint3"], dtype=object),
+                 position=meas.position)
+
+    _identify_refused(capsys, tmp_path, write, "pickled or object arrays")
+
+
+# -- 1. input validation: data ---------------------------------------------------------------------
+
+
+def test_nan_in_q(tmp_path, capsys, truth):
+    meas = truth[0]
+    q = meas.q.copy()
+    q[4, 1] = np.nan
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf", "row 4")
+
+
+def test_inf_in_position(tmp_path, capsys, truth):
+    meas = truth[0]
+    pos = meas.position.copy()
+    pos[7, 2] = -np.inf
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf", "row 7")
+
+
+def test_row_count_mismatch(tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position[:-2]), "N x 3", "(28, 3)")
+
+
+def test_wrong_q_width(tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q[:, :2], meas.position),
+                      "q has 2 columns but joint_names has 3 names")
+
+
+def test_duplicated_joint_names(tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position, ("joint1", "joint2", "joint1")),
+                      "duplicated", "'joint1'", "valid joint names: joint1, joint2, joint3")
+
+
+def _wide_limits_campaign(scara_robot, truth):
+    """Joint 1 measured over +-1.9 rad, beyond the URDF's +-pi/2; positions from the true robot."""
+    meas, ev = truth
+    q = meas.q.copy()
+    q[:, 0] = np.linspace(-1.9, 1.9, len(q))
+    return q, _measure(scara_robot, ev, q)
+
+
+def test_joint_limits_warn(tmp_path, capsys, scara_robot, truth):
+    q, pos = _wide_limits_campaign(scara_robot, truth)
+    data, out = tmp_path / "data.npz", tmp_path / "out"
+    _save(data, q, pos)
+    before = data.read_bytes()
+    assert main(["identify", "--urdf", str(SCARA), "--data", str(data), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: joint 'joint1'" in err and "outside its limits [-1.5708, 1.5708] rad" in err
+    assert "--strict" in err and "Traceback" not in err
+    assert (out / "result.json").is_file() and data.read_bytes() == before
+
+
+def test_joint_limits_strict_refused(tmp_path, capsys, scara_robot, truth):
+    q, pos = _wide_limits_campaign(scara_robot, truth)
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at row 0",
+                      "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
+    meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
+    with pytest.raises(JointLimitError) as e:
+        calib.validation.check_campaign(scara_robot, meas, strict=True)
+    assert (e.value.joint, e.value.value, e.value.row) == ("joint1", -1.9, 0)
+    assert e.value.lower == pytest.approx(-np.pi / 2) and e.value.upper == pytest.approx(np.pi / 2)
+
+
+def test_fewer_poses_than_parameters(tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q[:4], meas.position[:4]),
+                      "4 poses give 12 measured values", "parameters", "measure")
+
+
+@pytest.mark.parametrize("fix_base", [False, True])
+def test_all_poses_identical(fix_base, tmp_path, capsys, truth):
+    """Before: kabsch's 'collinear' message, and with --fix-base a 'successful' fit of one point."""
+    meas = truth[0]
+    q, pos = np.tile(meas.q[3], (30, 1)), np.tile(meas.position[3], (30, 1))
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "all 30 poses have the same joint values",
+                      extra=["--fix-base"] if fix_base else [])
+
+
+def test_measured_point_does_not_move(tmp_path, capsys, truth):
+    meas = truth[0]
+    pos = np.tile(meas.position[0], (len(meas), 1))
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "measured point is the same at all 30")
+
+
+def test_degenerate_campaign_names_what_is_unseen(tmp_path, capsys, scara_robot, truth):
+    """Only joint 2 moves: no joint parameter is determined; the message lists what is not."""
+    meas, ev = truth
+    q = meas.q.copy()
+    q[:, 0], q[:, 2] = 0.3, -0.1
+    pos = _measure(scara_robot, ev, q)
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "determine no joint parameter",
+                      "not determined: ", "joint2.tx", "move every joint")
+
+
+def test_collinear_campaign(tmp_path, capsys, scara_robot, truth):
+    """Only the quill moves: the points are on a line."""
+    meas, ev = truth
+    q = meas.q.copy()
+    q[:, 0], q[:, 1] = 0.3, 0.2
+    pos = _measure(scara_robot, ev, q)
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "collinear")
+
+
+def test_rank_deficient_campaign_notes_unseen_parameters(tmp_path, capsys):
+    """The seed's planar grid (quill never moves): identified, with a note naming what it cannot see."""
+    data, out = tmp_path / "m.npz", tmp_path / "out"
+    assert main(["simulate", "--robot", "scara", "--errors", "seed", "--grid", "6x6x1", "--out", str(data)]) == 0
+    capsys.readouterr()
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("note: these poses do not determine") and "joint3.rx" in err
+
+
+def test_positions_in_millimetres(tmp_path, capsys, truth):
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, 1000 * meas.position), "look like millimetres",
+                      "--units mm")
+
+
+def test_prismatic_in_millimetres(tmp_path, capsys, truth):
+    meas = truth[0]
+    q = meas.q.copy()
+    q[:, 2] *= 1000
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "prismatic joint 'joint3'",
+                      "millimetres")
+
+
+def test_angles_in_degrees(tmp_path, capsys, truth):
+    meas = truth[0]
+    q = meas.q.copy()
+    q[:, :2] = np.degrees(q[:, :2])
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "look like degrees", "--angles deg")
+
+
+def test_chain_joint_missing_from_data_warns(tmp_path, capsys, scara_robot, truth):
+    meas, ev = truth
+    q = meas.q[:, :2]
+    data, out = tmp_path / "m.npz", tmp_path / "out"
+    _save(data, q, _measure(scara_robot, ev, q, ["joint1", "joint2"]), ("joint1", "joint2"))
+    assert main(["identify", "--urdf", str(SCARA), "--data", str(data), "--out", str(out)]) == 0
+    assert "warning: chain joint 'joint3' is not in the data" in capsys.readouterr().err
+
+
+BRANCHED = """<?xml version="1.0"?>
+<robot name="branched"><link name="base"/><link name="a"/><link name="b"/>
+<joint name="ja" type="revolute"><parent link="base"/><child link="a"/><origin xyz="0.3 0 0"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+<joint name="jb" type="revolute"><parent link="base"/><child link="b"/><origin xyz="0.1 0 0"/><axis xyz="0 1 0"/>
+<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>
+"""
+
+
+def test_tool_not_on_the_chain_of_the_data(tmp_path, capsys):
+    urdf = tmp_path / "b.urdf"
+    urdf.write_text(BRANCHED)
+    rng = np.random.default_rng(0)
+    _identify_refused(
+        capsys, tmp_path,
+        lambda p: np.savez(p, q=rng.uniform(-1, 1, (20, 1)), joint_names=np.array(["ja"]),
+                           position=rng.normal(size=(20, 3)) * 0.1),
+        "move none of the joints", "tool 'b'", "chain: jb", "data: ja", "--tool",
+        extra=["--tool", "b"], urdf=urdf,
+    )
+
+
+# -- 1. input validation: URDF ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("<robot name='x'><link name='a'>", "malformed XML"),
+        ("<robt name='x'/>", "expected <robot>"),
+        ("<robot name='x'><link name='a'/></robot>", "no moving joints"),
+        (SCARA_TEXT.replace('<link name="link1"/>', ""), "Pinocchio cannot build"),
+        (SCARA_TEXT.replace('type="prismatic"', 'type="floating"'), "not revolute, continuous or prismatic"),
+        (SCARA_TEXT.replace('<robot name="scara">', '<!DOCTYPE robot SYSTEM "http://evil/x.dtd">\n<robot>'),
+         "DTD or entity"),
+    ],
+    ids=["malformed", "not_robot", "no_moving_joints", "missing_link", "floating_joint", "external_dtd"],
+)
+def test_bad_urdf(text, needle, tmp_path, capsys, truth):
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(text)
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle, urdf=urdf)
+
+
+# -- 2. nothing lost ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
+@pytest.mark.parametrize("existing", [False, True])
+def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
+    out = tmp_path / "out"
+    if existing:
+        out.mkdir()
+        (out / "old.txt").write_text("previous")
+
+    def write(tmp):
+        (tmp / "half.txt").write_text("half written")
+        raise exc
+
+    with pytest.raises(type(exc)):
+        write_folder(out, write, force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["out"] if existing else [])
+    if existing:
+        assert _snapshot(out) == {"old.txt": b"previous"}
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
+def test_write_file_failure_leaves_nothing(exc, tmp_path):
+    out = tmp_path / "m.npz"
+    out.write_bytes(b"previous")
+
+    def write(tmp):
+        tmp.write_bytes(b"half")
+        raise exc
+
+    with pytest.raises(type(exc)):
+        write_file(out, write, force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == b"previous"
+
+
+def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("previous")
+    real = Path.rename
+
+    def rename(self, target):
+        if Path(target) == out and self.name.startswith(".out.") and ".old." not in self.name:
+            raise OSError(28, "No space left on device")
+        return real(self, target)
+
+    monkeypatch.setattr(Path, "rename", rename)
+    with pytest.raises(calib.CalibError, match="No space left"):
+        write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert _snapshot(out) == {"old.txt": b"previous"}
+
+
+@pytest.mark.parametrize("where", ["solve", "write"])
+def test_ctrl_c_returns_130_and_writes_nothing(where, tmp_path, capsys, monkeypatch, truth):
+    def interrupt(*a, **k):
+        raise KeyboardInterrupt
+
+    if where == "solve":
+        monkeypatch.setattr(calib.IdentificationProblem, "solve", interrupt)
+    else:  # inside write_folder's callback, after calibrated.urdf was written to the temporary
+        monkeypatch.setattr(calib.CalibrationResult, "save", interrupt)
+    data, out = tmp_path / "m.npz", tmp_path / "out"
+    calib.save_measurements(data, truth[0])
+    before = _snapshot(tmp_path)
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; nothing written" in err and "Traceback" not in err
+    assert not out.exists() and _snapshot(tmp_path) == before
+
+
+def test_force_never_deletes_an_input(tmp_path, capsys, truth):
+    sub = tmp_path / "campaign"
+    sub.mkdir()
+    calib.save_measurements(sub / "m.npz", truth[0])
+    before = _snapshot(tmp_path)
+    _refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub), "--force"],
+             "holds the input")
+    _refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub / "m.npz"),
+                      "--force"], "holds the input")
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(SCARA_TEXT)
+    before[urdf.name] = urdf.read_bytes()
+    _refused(capsys, ["simulate", "--urdf", str(urdf), "--out", str(urdf), "--force"], "holds the input")
+    assert _snapshot(tmp_path) == before
+
+
+def test_force_never_replaces_the_current_folder(tmp_path, tmp_path_factory, capsys, monkeypatch, truth):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "precious.txt").write_text("mine")
+    data = tmp_path_factory.mktemp("inputs") / "m.npz"
+    calib.save_measurements(data, truth[0])
+    monkeypatch.chdir(work)
+    before = _snapshot(tmp_path)
+    for out in (".", str(tmp_path)):
+        _refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", out, "--force"],
+                 "refusing to replace")
+    assert _snapshot(tmp_path) == before
+
+
+def test_output_symlink_or_folder_refused(tmp_path, capsys):
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "nowhere")
+    _refused(capsys, ["simulate", "--robot", "scara", "--out", str(link), "--force"], "symbolic link")
+    (tmp_path / "d").mkdir()
+    _refused(capsys, ["simulate", "--robot", "scara", "--out", str(tmp_path / "d"), "--force"], "is a folder")
+    with pytest.raises(OutputError):
+        write_folder(link, lambda tmp: None, force=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "link"] and not any((tmp_path / "d").iterdir())
+
+
+def test_existing_output_refused_before_solving(tmp_path, capsys, monkeypatch, truth):
+    def never(*a, **k):
+        raise AssertionError("solved although the output exists")
+
+    monkeypatch.setattr(calib.IdentificationProblem, "solve", never)
+    calib.save_measurements(tmp_path / "m.npz", truth[0])
+    (tmp_path / "out").mkdir()
+    _refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out",
+                      str(tmp_path / "out")], "already exists")
+
+
+# -- 3. numerical safety -------------------------------------------------------------------------------
+
+
+def test_two_metre_wrong_link_refused(tmp_path, capsys):
+    """Measurements of a SCARA whose first link is 2.45 m, identified with the 0.45 m URDF."""
+    wrong = tmp_path / "wrong.urdf"
+    wrong.write_text(SCARA_TEXT.replace('<origin xyz="0.45 0 0"', '<origin xyz="2.45 0 0"'))
+    data = tmp_path / "m.npz"
+    assert main(["simulate", "--urdf", str(wrong), "--poses", "40", "--out", str(data)]) == 0
+    capsys.readouterr()
+    err = _identify_refused(capsys, tmp_path, lambda p: p.write_bytes(data.read_bytes()))
+    assert any(s in err for s in ("beyond sane bounds", "did not converge", "still misses the data")), err
+
+
+def test_inconsistent_data_not_exported(tmp_path, capsys, truth):
+    """One pose's joint 1 value off by 0.5 rad: the fit cannot explain it; it is not exported."""
+    meas = truth[0]
+    pos = meas.position
+    q = meas.q.copy()
+    q[0, 0] += 0.5
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "still misses the data", "mm RMS")
+
+
+class _FakeSolution:
+    def __init__(self, n, x=0.0, fun=0.0, status=1):
+        self.x, self.status, self.message, self.success, self.nfev = np.full(n, x), status, "fake", status > 0, 1
+        self._fun = fun
+
+    def fun_for(self, m):
+        return np.full(m, self._fun)
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [("nan", "non-finite"), ("status0", "did not converge"), ("raises", "solver failed"),
+     ("joint_far", "beyond sane bounds")],
+)
+def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatch, truth):
+    import calib.identification as ident
+
+    def fake(fun, x0, **kw):
+        if case == "raises":
+            raise ValueError("Residuals are not finite in the initial point.")
+        s = _FakeSolution(len(x0), x=np.nan if case == "nan" else (0.5 if case == "joint_far" else 0.0),
+                          status=0 if case == "status0" else 1)
+        s.fun = s.fun_for(3)
+        return s
+
+    monkeypatch.setattr(ident, "least_squares", fake)
+    meas = truth[0]
+    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle)
+
+
+# -- argument validation -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["simulate", "--robot", "scara", "--seed", "-1"], "--seed"),
+        (["simulate", "--robot", "scara", "--noise", "1e308"], "below 1 m"),
+        (["simulate", "--robot", "scara", "--noise", "nan"], "--noise"),
+        (["simulate", "--robot", "scara", "--poses", "10000000"], "at most"),
+        (["simulate", "--robot", "scara", "--grid", "1000x1000x10"], "at most"),
+        (["identify", "--robot", "scara", "--data", "x.npz", "--tool-offset", "1e300,0,0"], "within 10 m"),
+        (["identify", "--robot", "scara", "--data", "x.npz", "--tool-offset", "0,nan,0"], "--tool-offset"),
+        (["identify", "--urdf", "a.urdf", "--robot", "scara", "--data", "x.npz"], "not allowed with"),
+        (["robots", "extra"], "unrecognized"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_arguments(argv, needle, tmp_path, capsys):
+    _usage_error(capsys, [*argv, "--out", str(tmp_path / "o")] if argv[0] != "robots" and argv[0] != "frobnicate"
+                 else argv, needle)
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- other commands: compensate, robots ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def calibration(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cal")
+    assert main(["simulate", "--robot", "scara", "--errors", "seed", "--grid", "6x6x1", "--out", str(d / "m.npz")]) == 0
+    assert main(["identify", "--robot", "scara", "--data", str(d / "m.npz"), "--out", str(d / "cal")]) == 0
+    return d / "cal"
+
+
+def _copy_calibration(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for f in src.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+    return dst
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("no_folder", "no such calibration folder"),
+        ("bad_json", "result.json"),
+        ("hostile_urdf", "DTD or entity"),
+        ("nan_targets", "NaN or inf"),
+        ("targets_2d", "N x 3"),
+    ],
+)
+def test_compensate_refusals(case, needle, calibration, tmp_path, capsys):
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    targets = tmp_path / "t.npz"
+    np.savez(targets, position=np.array([[0.5, 0.2, 0.3], [0.4, 0.1, 0.3]]))
+    if case == "no_folder":
+        cal = tmp_path / "none"
+    elif case == "bad_json":
+        (cal / "result.json").write_text("{ not json")
+    elif case == "hostile_urdf":
+        text = (cal / "calibrated.urdf").read_text()
+        (cal / "calibrated.urdf").write_text(text.replace("<robot", '<!DOCTYPE r [<!ENTITY x "1">]>\n<robot', 1))
+    elif case == "nan_targets":
+        np.savez(targets, position=np.array([[0.5, np.nan, 0.3]]))
+    elif case == "targets_2d":
+        np.savez(targets, position=np.zeros((3, 2)))
+    before = _snapshot(tmp_path)
+    out = tmp_path / "c.npz"
+    _refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(out)], needle)
+    assert not out.exists() and _snapshot(tmp_path) == before
+
+
+def test_robots_without_example_robot_data(capsys, monkeypatch, tmp_path):
+    import importlib.metadata
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    assert main(["robots"]) == 0
+    assert "scara" in capsys.readouterr().out
+    _refused(capsys, ["simulate", "--robot", "ur5", "--out", str(tmp_path / "m.npz")], "unknown robot 'ur5'", "scara")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_write_file_into_missing_folder(tmp_path):
+    """write_file into a folder that does not exist fails cleanly."""
+    with pytest.raises(calib.CalibError, match="does not exist"):
+        write_file(tmp_path / "no" / "m.npz", lambda tmp: None)
+    assert not os.path.exists(tmp_path / "no")
