@@ -172,6 +172,17 @@ def _cmd_compensate(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from .report import PLOTS, write_report
+
+    d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force)
+    nb, na = d.norm(d.error_before), d.norm(d.error_after)
+    print(f"{len(nb)} poses: error RMS before {1e3 * np.sqrt(np.mean(nb**2)):.4g} mm, "
+          f"after {1e3 * np.sqrt(np.mean(na**2)):.4g} mm")
+    print(f"wrote {args.out}/report.html and {', '.join(f'{n}.png' for n in PLOTS)}")
+    return 0
+
+
 def _cmd_robots(args) -> int:
     from .robot import known_robots
 
@@ -224,6 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_compensate)
+
+    p = sub.add_parser("report", help="plots and a self-contained HTML report of a calibration on a campaign")
+    p.add_argument("--calibration", required=True, help="folder written by 'calib identify'")
+    p.add_argument("--data", required=True, help="measurements (.npz): the campaign or a validation one")
+    p.add_argument("--out", required=True, help="output folder (report.html and PNGs)")
+    p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json)")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("robots", help="list the robots known by name")
     p.set_defaults(func=_cmd_robots)

@@ -1,0 +1,371 @@
+"""Calibration report: the plots people read a calibration by, and a self-contained HTML page.
+
+``calib report --calibration result/ --data meas.npz --out report/`` writes, atomically:
+
+- ``workspace.png``: nominal-model points against measured points (the seed paper's Fig. 4);
+- ``errors.png``: per-point error before / after in x, y, z and norm (Figs. 5-6);
+- ``histogram.png``: distribution of the per-point error before / after;
+- ``parameters.png``: the identified joint errors with +-1 sigma [mm, mrad];
+- ``report.html``: the summary tables with the PNGs embedded (base64), one file to send around.
+
+Errors are predicted minus measured, in the instrument frame [m]. "before" is computed exactly as
+the identification does: the nominal model with the initial tool offset, registered to the data by
+the closed-form Kabsch fit over the measured components (or, with ``fix_base``, with the known
+``instrument_T_base``). "after" is the calibrated model (``calibrated.urdf`` + ``instrument_T_base``).
+The data may be the identification campaign or a validation campaign.
+
+matplotlib is optional (``pip install "calib[plot]"``); it is imported only here, inside the
+functions, with the Agg canvas (no display, no pyplot global state).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errormodel import KinematicEvaluator
+from .exceptions import CalibError, DataError, InputFileError
+from .export import Calibration, load_calibration
+from .identification import parse_components
+from .measurements import Measurements, load_measurements
+from .output import write_folder
+from .progress import progress
+from .registration import kabsch
+from .robot import load_robot
+
+PLOTS = ("workspace", "errors", "histogram", "parameters")
+AXES = "xyz"
+#: Poses evaluated per progress-bar step.
+CHUNK = 256
+
+
+@dataclass(frozen=True, eq=False)
+class ReportData:
+    """Everything the plots and the tables show.
+
+    Attributes:
+        calibration: the loaded calibration.
+        measurements: the campaign reported on.
+        data_path: where it was read from.
+        mask: measured axes (from the calibration's ``components``).
+        measured: N x 3 measured points, instrument frame [m].
+        before: N x 3 points of the nominal model after the initial registration [m].
+        after: N x 3 points of the calibrated model [m].
+    """
+
+    calibration: Calibration
+    measurements: Measurements
+    data_path: str
+    mask: np.ndarray
+    measured: np.ndarray
+    before: np.ndarray
+    after: np.ndarray
+
+    @property
+    def error_before(self) -> np.ndarray:
+        """N x 3 predicted minus measured, nominal model [m]."""
+        return self.before - self.measured
+
+    @property
+    def error_after(self) -> np.ndarray:
+        """N x 3 predicted minus measured, calibrated model [m]."""
+        return self.after - self.measured
+
+    def norm(self, e: np.ndarray) -> np.ndarray:
+        """Per-point distance over the measured axes [m]."""
+        return np.linalg.norm(e[:, self.mask], axis=1)
+
+
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
+
+
+def compute(calibration_dir: str | Path, data_path: str | Path, urdf: str | Path | None = None) -> ReportData:
+    """Load a calibration and a campaign; evaluate the nominal and the calibrated model on it.
+
+    Args:
+        calibration_dir: folder written by ``calib identify``.
+        data_path: measurements ``.npz`` (the identification campaign or a validation one).
+        urdf: the nominal URDF (default: ``urdf_path`` of ``result.json``).
+
+    Raises:
+        InputFileError: a file is missing or invalid, or the nominal URDF cannot be found.
+        DataError: the data do not match the calibrated robot.
+    """
+    cal = load_calibration(calibration_dir)
+    result = cal.result
+    meas = load_measurements(data_path)
+    nominal_path = urdf or result.urdf_path
+    if not nominal_path or not Path(nominal_path).is_file():
+        raise InputFileError(nominal_path or Path(calibration_dir) / "result.json",
+                             "nominal URDF not found; pass --urdf")
+    nominal = load_robot(nominal_path, tool=result.tool)
+    ev = KinematicEvaluator(nominal)
+    names = [p.name for p in result.parameters]
+    if list(ev.layout.names) != names:
+        raise DataError(f"the nominal URDF {nominal_path} does not match the calibration's parameters "
+                        "(different joints or tool); wrong --urdf?")
+    mask = parse_components(result.components)
+    Q = nominal.configurations(meas.joint_names, meas.q)
+    measured = np.asarray(meas.points, dtype=float)
+
+    # before: exactly as the identification starts (initial tool offset, Kabsch or known base)
+    x0 = np.array([p.initial for p in result.parameters])
+    ev.set_parameters(x0, pin.SE3.Identity())
+    if result.fix_base:
+        base0 = result.instrument_T_base_se3()
+    else:
+        base0 = kabsch(ev.base_positions(Q), measured, mask)
+    ev.set_parameters(x0, base0)
+    n = len(meas)
+    before = np.empty((n, 3))
+    after = np.empty((n, 3))
+    chunks = range(0, n, CHUNK)
+    for s in progress(chunks, label="evaluating poses"):
+        rows = slice(s, min(s + CHUNK, n))
+        before[rows] = ev.positions(Q[rows])
+        after[rows] = cal.positions(meas.joint_names, meas.q[rows])
+    return ReportData(cal, meas, str(data_path), mask, measured, before, after)
+
+
+# -- plots ------------------------------------------------------------------------------------------
+def _figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (7.0, 5.0)):
+    """A matplotlib Figure on the Agg canvas and its axes.
+
+    Raises:
+        CalibError: matplotlib is not installed.
+    """
+    try:
+        import matplotlib  # noqa: F401  (first, so that a missing package is reported as such)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as e:
+        raise CalibError('the report needs matplotlib: pip install "calib[plot]"') from e
+    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def _unit(values: np.ndarray) -> tuple[float, str]:
+    """Scale and unit name for lengths [m] whose largest magnitude is in ``values``."""
+    m = float(np.max(np.abs(values))) if np.size(values) else 0.0
+    for scale, name in ((1.0, "m"), (1e3, "mm"), (1e6, "um"), (1e9, "nm")):
+        if m * scale >= 1.0:
+            return scale, name
+    return 1e12, "pm"
+
+
+def plot_workspace(d: ReportData) -> bytes:
+    """Nominal-model points (stars) against measured points (circles), paper Fig. 4."""
+    fig, ax = _figure()
+    ax = ax[0, 0]
+    i, j = _plane(d.mask)
+    ax.plot(d.before[:, i], d.before[:, j], "*", color="tab:blue", label="nominal model (registered)")
+    ax.plot(d.measured[:, i], d.measured[:, j], "o", mfc="none", color="tab:red", label="measured")
+    ax.plot(d.after[:, i], d.after[:, j], "+", color="tab:green", label="calibrated model")
+    ax.set_xlabel(f"{AXES[i]} [m] (instrument frame)")
+    ax.set_ylabel(f"{AXES[j]} [m] (instrument frame)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{d.calibration.result.robot}: end-effector positions over the workspace")
+    ax.legend(loc="best")
+    ax.grid(True, alpha=0.3)
+    return _png(fig)
+
+
+def _plane(mask: np.ndarray) -> tuple[int, int]:
+    measured = np.flatnonzero(mask)
+    return (int(measured[0]), int(measured[1])) if len(measured) >= 2 else (0, 1)
+
+
+def plot_errors(d: ReportData) -> bytes:
+    """Per-point error before / after in x, y, z and norm (own scale per panel), paper Figs. 5-6."""
+    fig, axes = _figure(4, 2, size=(11.0, 10.0))
+    idx = np.arange(len(d.measured))
+    eb, ea = d.error_before, d.error_after
+    for r, label in enumerate([*AXES, "norm"]):
+        for c, (e, when) in enumerate(((eb, "before"), (ea, "after"))):
+            ax = axes[r, c]
+            if r < 3 and not d.mask[r]:
+                ax.text(0.5, 0.5, f"{label}: not measured", ha="center", va="center", transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            v = d.norm(e) if r == 3 else e[:, r]
+            scale, unit = _unit(v)
+            ax.plot(idx, v * scale, "o-", ms=3, lw=0.8, color="tab:red" if c == 0 else "tab:green")
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_ylabel(f"{label} error [{unit}]")
+            ax.set_title(f"{label}, {when}: RMS {_rms(v) * scale:.3g} {unit}, max |e| "
+                         f"{np.max(np.abs(v)) * scale:.3g} {unit}", fontsize=9)
+            ax.grid(True, alpha=0.3)
+    for c in range(2):
+        axes[3, c].set_xlabel("pose")
+    return _png(fig)
+
+
+def plot_histogram(d: ReportData) -> bytes:
+    """Distribution of the per-point error (distance over the measured axes), before / after."""
+    fig, axes = _figure(1, 2, size=(10.0, 4.0))
+    for ax, (e, when, color) in zip(axes[0], ((d.error_before, "before", "tab:red"),
+                                              (d.error_after, "after", "tab:green")), strict=True):
+        v = d.norm(e)
+        scale, unit = _unit(v)
+        ax.hist(v * scale, bins=min(30, max(5, len(v) // 3)), color=color, alpha=0.8)
+        ax.set_xlabel(f"per-point error [{unit}]")
+        ax.set_ylabel("poses")
+        ax.set_title(f"{when}: RMS {_rms(v) * scale:.3g} {unit}")
+        ax.grid(True, alpha=0.3)
+    return _png(fig)
+
+
+def plot_parameters(d: ReportData) -> bytes:
+    """Identified joint errors with +-1 sigma: translations [mm], rotations [mrad].
+
+    Error bars larger than the panel's scale are cut at its edge and their sigma is written."""
+    params = [p for p in d.calibration.result.parameters
+              if p.identifiable and not p.name.startswith(("base.", "tool."))]
+    fig, axes = _figure(1, 2, size=(11.0, 4.5))
+    for ax, unit, label in ((axes[0, 0], "m", "translations [mm]"), (axes[0, 1], "rad", "rotations [mrad]")):
+        ps = [p for p in params if p.unit == unit]
+        ax.set_title(f"identified joint errors, {label}")
+        if not ps:
+            ax.text(0.5, 0.5, "none identifiable", ha="center", va="center", transform=ax.transAxes)
+            continue
+        v = np.array([1e3 * p.value for p in ps])
+        s = np.array([1e3 * (p.std or 0.0) for p in ps])
+        lim = 1.25 * max(float(np.max(np.abs(v) + np.minimum(s, np.abs(v).max() + 1e-12))), 1e-9)
+        x = np.arange(len(ps))
+        ax.bar(x, v, yerr=np.minimum(s, 2 * lim), capsize=3, color="tab:blue", alpha=0.8)
+        for k in np.flatnonzero(np.abs(v) + s > lim):
+            ax.text(x[k], 0.9 * lim * np.sign(v[k] or 1), f"sigma {s[k]:.2g}", ha="center", fontsize=7)
+        ax.set_ylim(-lim, lim)
+        ax.set_xticks(x, [p.name for p in ps], rotation=60, ha="right", fontsize=8)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.grid(True, axis="y", alpha=0.3)
+    return _png(fig)
+
+
+_PLOTTERS = {"workspace": plot_workspace, "errors": plot_errors, "histogram": plot_histogram,
+             "parameters": plot_parameters}
+
+
+# -- HTML -------------------------------------------------------------------------------------------
+def summary_rows(d: ReportData) -> list[tuple[str, str]]:
+    """The summary table: (quantity, value) rows."""
+    r = d.calibration.result
+    nb, na = d.norm(d.error_before), d.norm(d.error_after)
+    red = 100.0 * (1.0 - _rms(na) / _rms(nb)) if _rms(nb) > 0 else 0.0
+    rows = [
+        ("robot, tool", f"{r.robot}, {r.tool}"),
+        ("nominal URDF", str(r.urdf_path)),
+        ("data", f"{d.data_path}: {len(d.measured)} poses (identified on {r.n_poses})"),
+        ("measured components", r.components + (" (instrument = base, fix_base)" if r.fix_base else "")),
+        ("error RMS before / after", f"{1e3 * _rms(nb):.4g} mm / {1e3 * _rms(na):.4g} mm ({red:.4f} % reduction)"),
+        ("error max before / after", f"{1e3 * nb.max():.4g} mm / {1e3 * na.max():.4g} mm"),
+    ]
+    for k in np.flatnonzero(d.mask):
+        b, a = d.error_before[:, k], d.error_after[:, k]
+        red_k = 100.0 * (1.0 - _rms(a) / _rms(b)) if _rms(b) > 0 else 0.0
+        rows.append((f"{AXES[k]}: RMS before / after, max |e| before / after",
+                     f"{1e3 * _rms(b):.4g} / {1e3 * _rms(a):.4g} mm, {1e3 * np.abs(b).max():.4g} / "
+                     f"{1e3 * np.abs(a).max():.4g} mm ({red_k:.4f} %)"))
+    rows += [
+        ("identifiable parameters", str(r.n_identifiable)),
+        ("condition number", f"{r.condition_number:.3g}"),
+        ("noise estimate", f"{1e6 * r.noise_estimate:.3g} um"),
+        ("solver", f"{r.solver_message} ({r.nfev} evaluations)"),
+        ("instrument_T_base", "<br>".join(" ".join(f"{v:+.6f}" for v in row) for row in r.instrument_T_base)),
+    ]
+    return rows
+
+
+def _fmt(value: float | None, unit: str) -> str:
+    if value is None:
+        return ""
+    return f"{1e3 * value:+.6g} {'mm' if unit == 'm' else 'mrad'}"
+
+
+def render_html(d: ReportData, pngs: dict[str, bytes]) -> str:
+    """A self-contained HTML page: summary, parameters, the PNGs embedded as base64."""
+    r = d.calibration.result
+    e = html.escape
+    rows = "\n".join(f"<tr><th>{e(k)}</th><td>{v if k == 'instrument_T_base' else e(v)}</td></tr>"
+                     for k, v in summary_rows(d))
+    ident = "\n".join(
+        f"<tr><td>{e(p.name)}</td><td>{_fmt(p.value, p.unit)}</td><td>{_fmt(p.std, p.unit)}</td></tr>"
+        for p in r.parameters if p.identifiable
+    )
+    absorbed = "\n".join(
+        f"<tr><td>{e(p.name)}</td><td>{e(', '.join(f'{k} x{v:+.3g}' for k, v in list(p.absorbed_by.items())[:4]))}"
+        "</td></tr>"
+        for p in r.parameters if not p.identifiable and p.absorbed_by
+    )
+    imgs = "\n".join(
+        f'<h2>{e(name)}</h2>\n<img alt="{e(name)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+        for name, png in pngs.items()
+    )
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>calib report: {e(r.robot)}</title>
+<style>body{{font-family:sans-serif;max-width:1150px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left;font-family:monospace}}img{{max-width:100%}}</style>
+</head><body>
+<h1>Calibration report: {e(r.robot)}</h1>
+<p>Errors are predicted minus measured, instrument frame. Before: nominal model after the initial
+registration (as the identification starts); after: calibrated model.</p>
+<table>
+{rows}
+</table>
+<h2>identifiable parameters (value, std)</h2>
+<table><tr><th>parameter</th><th>value</th><th>std</th></tr>
+{ident}
+</table>
+<h2>not determined by these measurements (absorbed by)</h2>
+<table><tr><th>parameter</th><th>absorbed by</th></tr>
+{absorbed}
+</table>
+{imgs}
+</body></html>
+"""
+
+
+def write_report(
+    out: str | Path,
+    calibration_dir: str | Path,
+    data_path: str | Path,
+    urdf: str | Path | None = None,
+    force: bool = False,
+) -> ReportData:
+    """Compute and write the report folder atomically (PNGs and ``report.html``).
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``force`` is False (checked before any work).
+        CalibError: matplotlib missing, inputs invalid (see :func:`compute`).
+    """
+    from .exceptions import OutputExistsError
+
+    if Path(out).exists() and not force:
+        raise OutputExistsError(out)
+    d = compute(calibration_dir, data_path, urdf)
+    _figure()  # fail early, before any folder is created, when matplotlib is missing
+
+    def write(tmp: Path) -> None:
+        pngs = {}
+        for name in progress(PLOTS, label="plots"):
+            pngs[name] = _PLOTTERS[name](d)
+            (tmp / f"{name}.png").write_bytes(pngs[name])
+        (tmp / "report.html").write_text(render_html(d, pngs), encoding="utf-8")
+
+    write_folder(out, write, force=force)
+    return d
