@@ -266,7 +266,7 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
     try:
         model = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as e:
-        raise URDFError(f"{where}: Pinocchio cannot build a model: {e}") from e
+        raise URDFError(f"{where}: Pinocchio cannot build a model: {' '.join(str(e).split())}") from e
     if model.njoints <= 1:
         raise URDFError(f"{where}: the robot has no moving joints; nothing to calibrate")
     links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
