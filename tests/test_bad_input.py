@@ -610,3 +610,24 @@ def test_write_file_into_missing_folder(tmp_path):
     with pytest.raises(calib.CalibError, match="does not exist"):
         write_file(tmp_path / "no" / "m.npz", lambda tmp: None)
     assert not os.path.exists(tmp_path / "no")
+
+
+@pytest.mark.parametrize("case, needle", [("no_folder", "no such calibration folder"), ("no_data", "no such file"),
+                                          ("nan_data", "NaN or inf"), ("exists", "already exists")])
+def test_report_refusals(case, needle, calibration, tmp_path, capsys, truth):
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    data, out = tmp_path / "m.npz", tmp_path / "rep"
+    meas = truth[0]
+    q = meas.q.copy()
+    if case == "nan_data":
+        q[2, 0] = np.nan
+    _save(data, q, meas.position)
+    if case == "no_folder":
+        cal = tmp_path / "none"
+    elif case == "no_data":
+        data = tmp_path / "none.npz"
+    elif case == "exists":
+        out.mkdir()
+    before = _snapshot(tmp_path)
+    _refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(out)], needle)
+    assert out.exists() == (case == "exists") and _snapshot(tmp_path) == before
