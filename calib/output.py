@@ -38,6 +38,13 @@ def _check_replaceable(out: Path, force: bool, folder: bool) -> None:
             raise OutputError(out, "is the current, home or root folder (or holds it); refusing to replace it")
 
 
+def _default_mode(path: Path) -> None:
+    """Give a temporary (mode 0700 / 0600) output the permissions a plain mkdir/open would have."""
+    umask = os.umask(0)
+    os.umask(umask)
+    path.chmod((0o777 if path.is_dir() else 0o666) & ~umask)
+
+
 def write_folder(out: str | Path, write: Callable[[Path], None], force: bool = False) -> Path:
     """Create folder ``out`` by calling ``write(tmp)`` on a temporary sibling, then renaming it.
 
@@ -63,6 +70,7 @@ def write_folder(out: str | Path, write: Callable[[Path], None], force: bool = F
     old: Path | None = None
     try:
         write(tmp)
+        _default_mode(tmp)
         if out.exists() or out.is_symlink():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=parent))
             old.rmdir()
@@ -102,6 +110,7 @@ def write_file(out: str | Path, write: Callable[[Path], None], force: bool = Fal
     try:
         os.close(fd)
         write(tmp)
+        _default_mode(tmp)
         tmp.replace(out)
     except BaseException as e:
         tmp.unlink(missing_ok=True)

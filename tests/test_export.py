@@ -154,3 +154,19 @@ def test_save_calibration_refuses_existing_folder(calibrations):
     calib.save_calibration(folder, robot, result, force=True)
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # deterministic output
     assert [p.name for p in folder.parent.iterdir()] == [folder.name]  # no temporary left behind
+
+
+def test_outputs_get_ordinary_permissions(tmp_path):
+    """Temporary files and folders are private (0600/0700); the renamed outputs must not be."""
+    import os
+
+    from calib.output import write_file, write_folder
+
+    old = os.umask(0o022)
+    try:
+        folder = write_folder(tmp_path / "out", lambda d: (d / "a.txt").write_text("x"))
+        file = write_file(tmp_path / "f.npz", lambda p: p.write_bytes(b"x"))
+    finally:
+        os.umask(old)
+    assert folder.stat().st_mode & 0o777 == 0o755
+    assert file.stat().st_mode & 0o777 == 0o644
