@@ -4,8 +4,12 @@ File format (``.npz``, loaded with ``allow_pickle=False``):
 
 - ``q``: N x n float, joint values in rad (revolute, continuous) or m (prismatic);
 - ``joint_names``: n strings, URDF joint names of the columns of ``q``;
-- ``position``: N x 3 float, the measured point in the instrument frame [m]; or
+- ``position``: N x 3 float, the measured point in the instrument frame [m], or N x K x 3 for K
+  markers on the tool (a marker not seen at a pose is a row of NaN: masked, not fatal); and/or
 - ``pose``: N x 4 x 4 float, the measured tool frame in the instrument frame (homogeneous, m).
+
+With ``pose`` (and no ``position``), the position measured is the pose's translation.
+CSV files are read by :mod:`calib.csvdata` (``load_measurements`` dispatches on the suffix).
 
 Simulated campaigns (``calib simulate``) also store their known truth under ``true_*`` keys.
 """
@@ -32,7 +36,8 @@ class Measurements:
     Attributes:
         q: N x n joint values [rad or m], columns named by ``joint_names``.
         joint_names: URDF names of the columns of ``q``.
-        position: N x 3 measured point in the instrument frame [m], or None.
+        position: N x 3 measured point in the instrument frame [m], N x K x 3 for K markers (NaN
+            rows for markers not seen), or None.
         pose: N x 4 x 4 measured tool frame in the instrument frame, or None.
         extras: other arrays stored with the campaign (e.g. a simulation's ``true_*`` values).
     """
@@ -57,9 +62,20 @@ class Measurements:
             raise DataError("no measurements: give 'position' (N x 3) or 'pose' (N x 4 x 4)")
         pos = None if self.position is None else np.array(self.position, dtype=float)
         if pos is not None:
-            if pos.shape != (q.shape[0], 3):
-                raise DataError(f"position must be N x 3 with N = {q.shape[0]} rows of q, got {pos.shape}")
-            if not np.all(np.isfinite(pos)):
+            if pos.ndim == 3 and pos.shape[0] == q.shape[0] and pos.shape[2] == 3 and pos.shape[1] >= 1:
+                nan = np.isnan(pos)
+                partial = nan.any(axis=2) & ~nan.all(axis=2)
+                if partial.any() or np.isinf(pos).any():
+                    bad = np.argwhere(partial | np.isinf(pos).any(axis=2))[0]
+                    raise DataError(f"position: marker {bad[1] + 1} at row {bad[0]} is partly NaN or inf "
+                                    "(a missing marker is a whole row of NaN)")
+                if nan.all(axis=2).all(axis=0).any():
+                    raise DataError(f"position: marker {int(np.argmax(nan.all(axis=2).all(axis=0))) + 1} is never seen")
+            elif pos.shape != (q.shape[0], 3):
+                raise DataError(
+                    f"position must be N x 3 (or N x K x 3 markers) with N = {q.shape[0]} rows of q, got {pos.shape}"
+                )
+            elif not np.all(np.isfinite(pos)):
                 raise DataError(f"position contains NaN or inf (row {np.argwhere(~np.isfinite(pos))[0][0]})")
         pose = None if self.pose is None else np.array(self.pose, dtype=float)
         if pose is not None:
@@ -79,11 +95,22 @@ class Measurements:
         return self.q.shape[0]
 
     @property
+    def n_markers(self) -> int:
+        """Number of measured points on the tool (1 for N x 3 positions and for poses)."""
+        return 1 if self.position is None or self.position.ndim == 2 else self.position.shape[1]
+
+    @property
+    def markers(self) -> np.ndarray:
+        """Measured points N x K x 3 [m] (NaN rows: not seen); the pose translation for poses."""
+        if self.position is None:
+            return self.pose[:, None, :3, 3]
+        return self.position if self.position.ndim == 3 else self.position[:, None, :]
+
+    @property
     def points(self) -> np.ndarray:
-        """Measured point positions N x 3 [m] (the translation of ``pose`` for pose data)."""
-        if self.position is not None:
-            return self.position
-        return self.pose[:, :3, 3]
+        """Measured point positions N x 3 [m] (the translation of ``pose`` for pose data; for
+        several markers, the first one, NaN where it was not seen)."""
+        return self.markers[:, 0, :]
 
     def subset(self, rows: np.ndarray) -> Measurements:
         """The campaign restricted to the given rows (indices or boolean mask)."""
@@ -116,14 +143,19 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
         raise InputFileError(path, f"not a readable npz file: {e}") from e
 
 
-def load_measurements(path: str | Path) -> Measurements:
-    """Load a campaign from an ``.npz`` file (see the module docstring for the keys).
+def load_measurements(path: str | Path, **csv_options) -> Measurements:
+    """Load a campaign from an ``.npz`` file (see the module docstring for the keys), or from a
+    ``.csv`` file (:func:`calib.csvdata.load_csv`, which takes ``csv_options``).
 
     Raises:
         InputFileError: missing, unreadable, not an npz, or holding pickled/object arrays.
         DataError: keys missing or arrays inconsistent.
     """
     path = Path(path)
+    if path.suffix.lower() == ".csv":
+        from .csvdata import load_csv
+
+        return load_csv(path, **csv_options)
     arrays = read_npz(path)
     for key in ("q", "joint_names"):
         if key not in arrays:
