@@ -29,6 +29,8 @@ class ParameterEstimate:
             ``{name: coefficient}`` meaning a change ``d`` of this one acts as ``coefficient * d``
             on each of those.
         initial: starting value [unit].
+        free: False when the chosen model holds it at its initial value (e.g. joint errors in the
+            ``base-tool`` model).
     """
 
     name: str
@@ -38,6 +40,7 @@ class ParameterEstimate:
     identifiable: bool
     absorbed_by: dict[str, float] = field(default_factory=dict)
     initial: float = 0.0
+    free: bool = True
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,16 @@ class CalibrationResult:
 
     Residuals are Euclidean distances between predicted and measured points over the measured
     components, in the instrument frame [m]. "before" is the nominal model after rigid registration
-    of the instrument frame, "after" the identified model.
+    of the instrument frame, "after" the identified model. For several markers, the per-pose
+    residual is the RMS over the markers seen.
+
+    Model choice and uncertainty: ``model`` (``full``, ``offsets``, ``base-tool``) and ``prior``
+    (lambda of the prior on the joint errors) are what was fitted and exported;
+    ``model_selection`` holds the cross-validation table when they were chosen automatically.
+    ``correlations``: pairs ``{a, b, rho}`` of fitted parameters with |rho| > 0.95.
+    ``prediction_std_rms``: RMS over the measured poses of the model's predicted position std
+    ``sigma sqrt(trace(J_i (J^T J)^-1 J_i^T))`` [m]. ``outliers``: indices of poses with a residual
+    beyond 4 robust sigmas; ``dropped``: those left out of the fit (``drop_outliers``).
     """
 
     robot: str
@@ -85,6 +97,19 @@ class CalibrationResult:
     nfev: int
     weak_directions: list[WeakDirection] = field(default_factory=list)
     fix_base: bool = False
+    measurement: str = "position"
+    n_markers: int = 1
+    model: str = "full"
+    prior: float = 0.0
+    loss: str = "linear"
+    rotation_rms_before: float | None = None
+    rotation_rms_after: float | None = None
+    angular_noise_estimate: float | None = None
+    correlations: list[dict] = field(default_factory=list)
+    prediction_std_rms: float | None = None
+    outliers: list[int] = field(default_factory=list)
+    dropped: list[int] = field(default_factory=list)
+    model_selection: dict | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------

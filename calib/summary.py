@@ -9,6 +9,13 @@ def _fmt(value: float, unit: str) -> tuple[str, str]:
     return (f"{value * 1e3:+10.4f}", "mm" if unit == "m" else "mrad")
 
 
+def _model_line(result: CalibrationResult) -> str:
+    how = "chosen by cross-validation" if result.model_selection else "as requested"
+    prior = f", prior {result.prior:g}" if result.prior else ""
+    loss = f", loss {result.loss}" if result.loss != "linear" else ""
+    return f"model {result.model}{prior}{loss} ({how}), {result.measurement} data, {result.n_markers} marker(s)"
+
+
 def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     """Table of the significant identified errors, the aliases, and before/after residuals.
 
@@ -22,12 +29,30 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
         f"{100 * result.improvement:.2f} % reduction",
         f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
         f"noise estimate {result.noise_estimate * 1e6:.3g} um, solver: {result.solver_message}",
+        _model_line(result),
+    ]
+    if result.rotation_rms_after is not None:
+        lines.append(
+            f"orientation RMS before {result.rotation_rms_before * 1e3:.4f} mrad, after "
+            f"{result.rotation_rms_after * 1e3:.4f} mrad (angular noise estimate "
+            f"{(result.angular_noise_estimate or 0) * 1e3:.3g} mrad)"
+        )
+    if result.prediction_std_rms is not None:
+        lines.append(f"predicted position std at the measured poses: {result.prediction_std_rms * 1e3:.4g} mm RMS")
+    if result.outliers:
+        kept = "dropped from the fit" if result.dropped else "kept in the fit (--drop-outliers to refit without)"
+        lines.append(f"outliers (> 4 robust sigma): poses {', '.join(map(str, result.outliers))}; {kept}")
+    for c in result.correlations[:5]:
+        lines.append(f"strongly correlated: {c['a']} ~ {c['b']} (rho {c['rho']:+.3f})")
+    if len(result.correlations) > 5:
+        lines.append(f"... {len(result.correlations) - 5} more correlated pairs in result.json")
+    lines += [
         "",
         f"{'parameter':32s} {'value':>10s} {'std':>10s} unit",
     ]
     rows = []
     for p in result.parameters:
-        if not p.identifiable or p.name.startswith("base."):
+        if not p.identifiable or not p.free or p.name.startswith("base."):
             continue
         d = p.value - p.initial
         std = p.std or 0.0

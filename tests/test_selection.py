@@ -1,0 +1,119 @@
+"""Model selection by cross-validation, the prior, robust losses, outliers and uncertainty.
+
+Synthetic campaigns where the answer is known: many precise samples need the complete model
+(the choice keeps it and matches the unregularised fit); few noisy samples of small errors do not
+support it (the choice shrinks toward base+tool and beats the unregularised fit on held-out data).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import held_out_joints, identified_positions, true_positions
+
+import calib
+from calib.selection import select_model
+from calib.simulate import random_errors
+
+
+def _held_out_rms(robot, meas, result, seed):
+    qt = held_out_joints(robot, 60, seed)
+    d = identified_positions(robot, result, qt) - true_positions(robot, meas, qt)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+def test_many_precise_samples_keep_the_full_model(ur5):
+    meas = calib.simulate(ur5, 100, noise=20e-6, seed=5)
+    auto = calib.identify(ur5, meas, model="auto")
+    full = calib.identify(ur5, meas)
+    assert auto.model == "full" and auto.prior <= 1e-3
+    assert auto.model_selection["candidates"][0]["model"] == "base-tool"
+    a, f = _held_out_rms(ur5, meas, auto, 5), _held_out_rms(ur5, meas, full, 5)
+    assert a <= 1.05 * f, (a, f)
+
+
+def test_noise_free_auto_is_exact(scara):
+    meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
+    res = calib.identify(scara, meas, model="auto")
+    assert (res.model, res.prior) == ("full", 0.0) and res.rms_after < 1e-9
+
+
+def test_few_noisy_samples_shrink_and_beat_the_unregularised_fit(ur5):
+    """Small joint errors (0.1 mm / 0.1 mrad), 2 mm noise, 20 poses: the data do not support 29
+    parameters. Mean over seeds of the noise-free held-out error against the true robot."""
+    auto_rms, full_rms, chosen = [], [], []
+    for seed in range(3):
+        rng = np.random.default_rng(100 + seed)
+        x = random_errors(ur5, rng, translation=1e-4, rotation=1e-4)
+        meas = calib.simulate(ur5, 20, errors=x, noise=2e-3, seed=seed)
+        auto = calib.identify(ur5, meas, model="auto")
+        full = calib.identify(ur5, meas)
+        auto_rms.append(_held_out_rms(ur5, meas, auto, seed))
+        full_rms.append(_held_out_rms(ur5, meas, full, seed))
+        chosen.append((auto.model, auto.prior))
+    assert all(m != "full" or p >= 1.0 for m, p in chosen), chosen  # base-tool, offsets or a strong prior
+    assert np.mean(auto_rms) < 0.8 * np.mean(full_rms), (auto_rms, full_rms)
+
+
+def test_model_columns(ur5):
+    meas = calib.simulate(ur5, 30, seed=1)
+    problem = calib.build_problem(ur5, meas)
+    bt, off, full = (problem.model_columns(m) for m in ("base-tool", "offsets", "full"))
+    assert len(bt) == 9 and len(off) == 9 + 5 and len(full) == 29
+    assert set(bt) < set(off)
+    # the offsets: rotation about each later joint's own axis, exact aliases of the complete model
+    names = problem.names(np.setdiff1d(off, bt))
+    assert names == [f"{n}.r{'xyz'[int(np.argmax(np.abs(j.axis)))]}" for n, j in
+                     zip(ur5.chain_names[1:], ur5.chain[1:], strict=True)]
+    assert set(np.setdiff1d(off, bt)) <= set(problem.aliases)
+    with pytest.raises(calib.DataError, match="model must be"):
+        problem.model_columns("everything")
+
+
+def test_strong_prior_tends_to_base_tool(ur5):
+    meas = calib.simulate(ur5, 30, noise=1e-3, seed=2)
+    problem = calib.build_problem(ur5, meas)
+    bt = problem.solve(model="base-tool")
+    strong = problem.solve(model="full", prior=1e8)
+    assert abs(strong.rms_after - bt.rms_after) < 1e-3 * bt.rms_after
+    weak = problem.solve(model="full", prior=1e-12)
+    assert abs(weak.rms_after - problem.solve().rms_after) < 1e-6 * bt.rms_after
+    joints = [p for p in bt.parameters if not p.name.startswith(("base.", "tool."))]
+    assert all(not p.free and p.value == 0.0 and p.std is None for p in joints)
+
+
+def test_outliers_flagged_and_dropped(ur5):
+    meas = calib.simulate(ur5, 60, noise=1e-4, seed=3)
+    p = meas.position.copy()
+    p[[7, 31]] += np.array([0.004, -0.003, 0.002])  # ~ 40 sigma
+    bad = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=p)
+    res = calib.identify(ur5, bad)
+    assert res.outliers == [7, 31] and res.dropped == []
+    dropped = calib.identify(ur5, bad, drop_outliers=True)
+    assert dropped.dropped == [7, 31]
+    robust = calib.identify(ur5, bad, loss="soft_l1")
+    clean = calib.identify(ur5, meas)
+    e = {k: _held_out_rms(ur5, meas, r, 3) for k, r in
+         [("linear", res), ("dropped", dropped), ("soft_l1", robust), ("clean", clean)]}
+    assert e["dropped"] < 0.5 * e["linear"] and e["soft_l1"] < 0.7 * e["linear"], e
+    assert e["dropped"] < 1.5 * e["clean"], e
+
+
+def test_uncertainty_correlations_and_prediction_std(ur5):
+    meas = calib.simulate(ur5, 100, noise=20e-6, seed=6)
+    res = calib.identify(ur5, meas)
+    # predicted position std at the measured poses: below the noise (100 poses), close to the
+    # CRB scale sigma sqrt(p / m)
+    n_par = res.n_identifiable
+    expected = res.noise_estimate * np.sqrt(n_par / len(meas))
+    assert 0.5 * expected < res.prediction_std_rms < 1.5 * expected
+    for c in res.correlations:
+        assert abs(c["rho"]) > 0.95 and c["a"] != c["b"]
+    d = res.to_dict()
+    assert "correlations" in d and "prediction_std_rms" in d
+
+
+def test_select_model_refuses_one_fold(ur5):
+    meas = calib.simulate(ur5, 30, seed=1)
+    with pytest.raises(calib.DataError, match="2 folds"):
+        select_model(calib.build_problem(ur5, meas), folds=1)
