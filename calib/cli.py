@@ -121,7 +121,7 @@ def _cmd_identify(args) -> int:
 
     check_output_path(args.out, [args.data, args.urdf], force=args.force)
     robot = _load_robot(args)
-    meas = load_measurements(check_input_file(args.data))
+    meas = load_measurements(check_input_file(args.data), units=args.units, angles=args.angles, robot=robot)
     result = identify_checked(
         robot,
         meas,
@@ -130,8 +130,17 @@ def _cmd_identify(args) -> int:
         components=args.components,
         fix_base=args.fix_base,
         tool_offset=args.tool_offset,
+        model=args.model,
+        prior=args.prior,
+        loss=args.loss,
+        drop_outliers=args.drop_outliers,
+        angular_sigma=args.angular_sigma,
     )
     save_calibration(args.out, robot, result, force=args.force)
+    if result.model_selection:
+        from .selection import Selection
+
+        print(Selection.from_dict(result.model_selection).table() + "\n")
     print(summary(result))
     print(f"\nwrote {args.out}/calibrated.urdf and {args.out}/result.json")
     return 0
@@ -198,13 +207,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("identify", help="identify the errors from measurements, write a calibrated URDF")
     _add_robot_args(p)
-    p.add_argument("--data", required=True, help="measurements (.npz: q, joint_names, position)")
+    p.add_argument("--data", required=True,
+                   help="measurements (.npz: q, joint_names, position or pose; or .csv, see docs/real-data.md)")
     p.add_argument("--out", required=True, help="output folder (calibrated.urdf, result.json)")
     p.add_argument("--components", default="xyz", help="measured axes of the instrument, e.g. xy (default xyz)")
     p.add_argument("--fix-base", action="store_true",
                    help="the data are already in the robot base frame: do not identify instrument_T_base")
     p.add_argument("--tool-offset", type=_vector3, help="initial measured point in the tool link frame, x,y,z [m]")
     p.add_argument("--strict", action="store_true", help="refuse joint values outside the URDF limits (default: warn)")
+    p.add_argument("--model", choices=["auto", "full", "offsets", "base-tool"], default="auto",
+                   help="error model: auto (default: chosen by 5-fold cross-validation), full, offsets, base-tool")
+    p.add_argument("--prior", type=_nonneg_float,
+                   help="prior strength lambda on the joint errors, (noise / prior std)^2 (default: chosen with "
+                        "--model auto, 0 otherwise)")
+    p.add_argument("--loss", choices=["linear", "soft_l1", "huber"], default="linear",
+                   help="least-squares loss (robust: soft_l1, huber; default linear)")
+    p.add_argument("--drop-outliers", action="store_true",
+                   help="refit without the poses flagged as outliers (> 4 robust sigma); default: only report them")
+    p.add_argument("--units", choices=["m", "mm"], default="m", help="CSV positions and prismatic joints (default m)")
+    p.add_argument("--angles", choices=["rad", "deg"], default="rad",
+                   help="CSV orientation angles and revolute joints (default rad)")
+    p.add_argument("--angular-sigma", type=_nonneg_float,
+                   help="orientation noise of pose data [rad] (default: estimated)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_identify)
 

@@ -1,0 +1,92 @@
+"""Real UR10 data (camera + checkerboard, 23 samples): held-out accuracy of the candidate models.
+
+Random 70/30 splits of ../shared/data/ur10-camera/calibration.csv: fit on 70 %, RMS on the other
+30 % of the position error (and, with ``--kind pose``, the orientation error) for
+
+- nominal: the nominal joints, only the instrument frame and the tool registered (a base-tool fit
+  with the tool point at its nominal value would need a nominal tool; the camera's frame on the
+  flange is unknown, so "nominal" here is the nominal model with instrument and tool fitted, which
+  is exactly base-tool);
+- base-tool, full (unregularised), and the automatic choice (5-fold cross-validation on the
+  training part only: no peeking at the held-out 30 %).
+
+    python benchmarks/realdata.py [--splits N] [--kind position|pose]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import calib
+from calib.identification import build_problem
+from calib.selection import select_model
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera"
+
+
+def load(kind: str) -> tuple[calib.Robot, calib.Measurements]:
+    robot = calib.load_robot(SHARED / "ur10_robot.urdf", tool="wrist_3_link")
+    meas = calib.load_measurements(SHARED / "calibration.csv")
+    if kind == "position":
+        meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.points)
+    return robot, meas
+
+
+def split_errors(problem, train, test, folds: int = 5) -> dict[str, tuple]:
+    """Held-out (position RMS [m], rotation RMS [rad] or None) per method for one split: every fit
+    uses only the ``train`` poses (the registration start uses all, it is refitted)."""
+
+    def score(x):
+        pos, rot = problem.errors(x, test)
+        return float(np.sqrt(np.mean(pos**2))), None if rot is None else float(np.sqrt(np.mean(rot**2)))
+
+    out = {}
+    out["base-tool"] = score(problem.fit_model("base-tool", rows=train))
+    out["full"] = score(problem.fit_model("full", rows=train))
+    sel = select_model(problem, folds=folds, rows=train)
+    name = sel.model + (f" {sel.prior:g}" if sel.model == "full" else "")
+    out["auto"] = (*score(problem.fit_model(sel.model, sel.prior, rows=train)), name)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--splits", type=int, default=20)
+    ap.add_argument("--kind", choices=["position", "pose"], default="position")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    robot, meas = load(args.kind)
+    problem = build_problem(robot, meas)
+    n = len(meas)
+    rng = np.random.default_rng(args.seed)
+    rows = {m: [] for m in ("base-tool", "full", "auto")}
+    chosen = []
+    t0 = time.time()
+    for _ in range(args.splits):
+        perm = rng.permutation(n)
+        k = int(round(0.7 * n))
+        e = split_errors(problem, np.sort(perm[:k]), np.sort(perm[k:]))
+        for m in rows:
+            rows[m].append(e[m][:2])
+        chosen.append(e["auto"][2])
+    print(f"UR10 camera data, {n} samples, {args.kind} data, {args.splits} random 70/30 splits "
+          f"({time.time() - t0:.1f} s)")
+    print(f"{'method':12s} {'held-out position RMS [mm]':>28s} {'orientation RMS [mrad]':>24s}")
+    label = {"base-tool": "base-tool (= nominal after registration)", "full": "full, unregularised", "auto": "auto"}
+    for m, v in rows.items():
+        pos = np.array([a for a, _ in v])
+        rot = [b for _, b in v]
+        rot_s = "-" if rot[0] is None else f"{1e3 * np.mean(rot):.3f}"
+        print(f"{m:12s} {1e3 * pos.mean():18.3f} +- {1e3 * pos.std() / np.sqrt(len(pos)):.3f} {rot_s:>20s}   "
+              f"{label[m]}")
+    names, counts = np.unique(chosen, return_counts=True)
+    print("auto chose: " + ", ".join(f"{a} x{c}" for a, c in zip(names, counts, strict=True)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,59 @@
+"""The real UR10 camera data (23 samples, millimetre noise): the automatic choice is not worse
+than base+tool only on held-out splits, and the command line reads the CSV as it is."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import calib
+from calib.cli import main
+from calib.selection import select_model
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera"
+SPLITS = 6
+
+pytestmark = pytest.mark.skipif(not SHARED.is_dir(), reason="shared UR10 data not found")
+
+
+@pytest.fixture(scope="module")
+def ur10():
+    return calib.load_robot(SHARED / "ur10_robot.urdf", tool="wrist_3_link")
+
+
+def test_auto_not_worse_than_base_tool_on_held_out_splits(ur10):
+    meas = calib.load_measurements(SHARED / "calibration.csv")
+    meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.points)
+    problem = calib.build_problem(ur10, meas)
+    rng = np.random.default_rng(0)
+    rms = {"base-tool": [], "full": [], "auto": []}
+    for _ in range(SPLITS):
+        perm = rng.permutation(len(meas))
+        train, test = np.sort(perm[:16]), np.sort(perm[16:])
+        sel = select_model(problem, rows=train)
+        for name, (model, prior) in {"base-tool": ("base-tool", 0.0), "full": ("full", 0.0),
+                                     "auto": (sel.model, sel.prior)}.items():
+            pos, _ = problem.errors(problem.fit_model(model, prior, rows=train), test)
+            rms[name].append(np.sqrt(np.mean(pos**2)))
+    mean = {k: float(np.mean(v)) for k, v in rms.items()}
+    assert mean["full"] > mean["base-tool"]  # the full unregularised model overfits these data
+    assert mean["auto"] <= 1.05 * mean["base-tool"], mean
+
+
+def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["identify", "--urdf", str(SHARED / "ur10_robot.urdf"), "--tool", "wrist_3_link",
+                 "--data", str(SHARED / "calibration.csv"), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "model selection (5-fold cross-validation" in text and "<- chosen" in text
+    d = json.loads((out / "result.json").read_text())
+    assert d["measurement"] == "pose" and d["model_selection"]["model"] == d["model"]
+    assert d["rotation_rms_after"] < d["rotation_rms_before"]
+    assert d["prediction_std_rms"] > 0
+    chosen = [c for c in d["model_selection"]["candidates"]
+              if (c["model"], c["prior"]) == (d["model"], d["prior"])][0]
+    best = min(c["cv_position_rms"] for c in d["model_selection"]["candidates"] if c["cv_position_rms"])
+    assert chosen["cv_position_rms"] <= 1.1 * best  # the simplest within one standard error of the best
