@@ -3,12 +3,12 @@
 Random 70/30 splits of ../shared/data/ur10-camera/calibration.csv: fit on 70 %, RMS on the other
 30 % of the position error (and, with ``--kind pose``, the orientation error) for
 
-- nominal: the nominal joints, only the instrument frame and the tool registered (a base-tool fit
-  with the tool point at its nominal value would need a nominal tool; the camera's frame on the
-  flange is unknown, so "nominal" here is the nominal model with instrument and tool fitted, which
-  is exactly base-tool);
-- base-tool, full (unregularised), and the automatic choice (5-fold cross-validation on the
-  training part only: no peeking at the held-out 30 %).
+- nominal: the nominal model, tool point at the tool link origin, after closed-form (Kabsch)
+  registration of the instrument on the training poses (the camera frame's offset on the flange
+  is unknown to the nominal model, hence its large error);
+- base-tool: the nominal joints, instrument frame and tool fitted;
+- full (unregularised), and the automatic choice (5-fold cross-validation on the training part
+  only: no peeking at the held-out 30 %).
 
     python benchmarks/realdata.py [--splits N] [--kind position|pose]
 """
@@ -23,6 +23,7 @@ import numpy as np
 
 import calib
 from calib.identification import build_problem
+from calib.registration import kabsch
 from calib.selection import select_model
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera"
@@ -45,6 +46,12 @@ def split_errors(problem, train, test, folds: int = 5) -> dict[str, tuple]:
         return float(np.sqrt(np.mean(pos**2))), None if rot is None else float(np.sqrt(np.mean(rot**2)))
 
     out = {}
+    ev = problem.evaluator
+    ev.set_parameters(problem.x0, problem.base0)
+    p_nom = ev.positions(problem.Q)
+    T = kabsch(p_nom[train], problem.targets[train])
+    d = p_nom[test] @ T.rotation.T + T.translation - problem.targets[test]
+    out["nominal"] = (float(np.sqrt(np.mean(np.sum(d**2, axis=1)))), None)
     out["base-tool"] = score(problem.fit_model("base-tool", rows=train))
     out["full"] = score(problem.fit_model("full", rows=train))
     sel = select_model(problem, folds=folds, rows=train)
@@ -63,7 +70,7 @@ def main(argv=None) -> int:
     problem = build_problem(robot, meas)
     n = len(meas)
     rng = np.random.default_rng(args.seed)
-    rows = {m: [] for m in ("base-tool", "full", "auto")}
+    rows = {m: [] for m in ("nominal", "base-tool", "full", "auto")}
     chosen = []
     t0 = time.time()
     for _ in range(args.splits):
@@ -76,11 +83,12 @@ def main(argv=None) -> int:
     print(f"UR10 camera data, {n} samples, {args.kind} data, {args.splits} random 70/30 splits "
           f"({time.time() - t0:.1f} s)")
     print(f"{'method':12s} {'held-out position RMS [mm]':>28s} {'orientation RMS [mrad]':>24s}")
-    label = {"base-tool": "base-tool (= nominal after registration)", "full": "full, unregularised", "auto": "auto"}
+    label = {"nominal": "nominal after registration", "base-tool": "instrument + tool frames only",
+             "full": "full, unregularised", "auto": "automatic choice"}
     for m, v in rows.items():
         pos = np.array([a for a, _ in v])
         rot = [b for _, b in v]
-        rot_s = "-" if rot[0] is None else f"{1e3 * np.mean(rot):.3f}"
+        rot_s = "-" if rot[0] is None else f"{1e3 * np.sqrt(np.mean(np.square(rot))):.3f}"
         print(f"{m:12s} {1e3 * pos.mean():18.3f} +- {1e3 * pos.std() / np.sqrt(len(pos)):.3f} {rot_s:>20s}   "
               f"{label[m]}")
     names, counts = np.unique(chosen, return_counts=True)
