@@ -69,6 +69,9 @@ class Measurements:
                     bad = np.argwhere(partial | np.isinf(pos).any(axis=2))[0]
                     raise DataError(f"position: marker {bad[1] + 1} at row {bad[0]} is partly NaN or inf "
                                     "(a missing marker is a whole row of NaN)")
+                if nan.all(axis=2).all(axis=1).any():
+                    row = int(np.argmax(nan.all(axis=2).all(axis=1)))
+                    raise DataError(f"position: no marker seen at row {row}; leave that pose out")
                 if nan.all(axis=2).all(axis=0).any():
                     raise DataError(f"position: marker {int(np.argmax(nan.all(axis=2).all(axis=0))) + 1} is never seen")
             elif pos.shape != (q.shape[0], 3):
