@@ -250,7 +250,8 @@ class IdentificationProblem:
         - ``"base-tool"``: the instrument frame (unless ``fix_base``) and the tool parameters;
         - ``"offsets"``: base-tool plus one offset per joint of the chain: rotation about a
           revolute joint's own axis (translation along a prismatic one), in its error frame, for
-          every joint after the first (the first one's is the base's, unless ``fix_base``).
+          every joint after the first (the first one's is the base's, unless ``fix_base``) and
+          before the last (the last one's moves exactly into the tool point or frame).
 
         Raises:
             DataError: unknown model name.
@@ -265,7 +266,7 @@ class IdentificationProblem:
         if model == "offsets":
             offs = []
             for k, j in enumerate(self.robot.chain):
-                if k == 0 and not self.fix_base:
+                if (k == 0 and not self.fix_base) or k == len(self.robot.chain) - 1:
                     continue
                 a = int(np.argmax(np.abs(j.axis)))
                 offs.append(lay.joint_slice(k).start + (a if j.kind == "prismatic" else 3 + a))
@@ -627,8 +628,9 @@ class IdentificationProblem:
 
         absorbed = self._absorbed_by(self.full_jacobian(x))
         std_full = dict(zip(fitted.tolist(), std_id.tolist(), strict=True))
-        ident = set(self.identifiable.tolist()) | set(fitted.tolist())
         free = set(cols.tolist())
+        # identifiable: fitted here, or (held by the model) determined in the complete model
+        ident = set(fitted.tolist()) | (set(self.identifiable.tolist()) - free)
         params = [
             ParameterEstimate(
                 name=name,

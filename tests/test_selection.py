@@ -59,12 +59,13 @@ def test_model_columns(ur5):
     meas = calib.simulate(ur5, 30, seed=1)
     problem = calib.build_problem(ur5, meas)
     bt, off, full = (problem.model_columns(m) for m in ("base-tool", "offsets", "full"))
-    assert len(bt) == 9 and len(off) == 9 + 5 and len(full) == 29
+    assert len(bt) == 9 and len(off) == 9 + 4 and len(full) == 29
     assert set(bt) < set(off)
-    # the offsets: rotation about each later joint's own axis, exact aliases of the complete model
+    # the offsets: rotation about the own axis of each joint but the first (the base's) and the last
+    # (the tool's), exact aliases of the complete model
     names = problem.names(np.setdiff1d(off, bt))
     assert names == [f"{n}.r{'xyz'[int(np.argmax(np.abs(j.axis)))]}" for n, j in
-                     zip(ur5.chain_names[1:], ur5.chain[1:], strict=True)]
+                     zip(ur5.chain_names[1:-1], ur5.chain[1:-1], strict=True)]
     assert set(np.setdiff1d(off, bt)) <= set(problem.aliases)
     with pytest.raises(calib.DataError, match="model must be"):
         problem.model_columns("everything")
@@ -117,3 +118,13 @@ def test_select_model_refuses_one_fold(ur5):
     meas = calib.simulate(ur5, 30, seed=1)
     with pytest.raises(calib.DataError, match="2 folds"):
         select_model(calib.build_problem(ur5, meas), folds=1)
+
+
+@pytest.mark.parametrize("loss", ["soft_l1", "huber"])
+def test_robust_loss_with_prior_on_clean_data(ur5, loss):
+    """Robust losses leave the prior rows quadratic; on clean data they change little."""
+    meas = calib.simulate(ur5, 40, noise=1e-4, seed=8)
+    lin = calib.identify(ur5, meas, prior=1.0)
+    rob = calib.identify(ur5, meas, prior=1.0, loss=loss)
+    assert rob.loss == loss and rob.prior == 1.0
+    assert _held_out_rms(ur5, meas, rob, 8) < 1.3 * _held_out_rms(ur5, meas, lin, 8)
