@@ -57,3 +57,14 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
               if (c["model"], c["prior"]) == (d["model"], d["prior"])][0]
     best = min(c["cv_position_rms"] for c in d["model_selection"]["candidates"] if c["cv_position_rms"])
     assert chosen["cv_position_rms"] <= 1.1 * best  # the simplest within one standard error of the best
+
+
+def test_benchmark_runs(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("realdata", Path(__file__).resolve().parents[1] / "benchmarks"
+                                                  / "realdata.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--splits", "1"]) == 0
+    assert "automatic choice" in capsys.readouterr().out
