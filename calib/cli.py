@@ -153,7 +153,9 @@ def _cmd_compensate(args) -> int:
     from .exceptions import InputFileError
     from .export import load_calibration
     from .robot import load_robot
+    from .validation import check_output_path
 
+    check_output_path(args.out, [args.calibration, args.targets, args.nominal_joints, args.urdf], force=args.force)
     cal = load_calibration(args.calibration)
     nominal_path = args.urdf or cal.result.urdf_path
     nominal = None
@@ -183,7 +185,9 @@ def _cmd_compensate(args) -> int:
 
 def _cmd_report(args) -> int:
     from .report import PLOTS, write_report
+    from .validation import check_output_path
 
+    check_output_path(args.out, [args.calibration, args.data, args.urdf], force=args.force)
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force)
     nb, na = d.norm(d.error_before), d.norm(d.error_after)
     print(f"{len(nb)} poses: error RMS before {1e3 * np.sqrt(np.mean(nb**2)):.4g} mm, "

@@ -36,6 +36,8 @@ MAX_JOINT_ROTATION = np.pi / 4
 #: At the solution itself only exact dependencies (round-off level) count: near ones are the
 #: real robot's weakly determined directions, reported as such, not removed.
 EXACT_TOL = 1e-12
+#: Relative singular-value cut-off of the "absorbed by" least squares.
+ABSORBED_RCOND = 1e-6
 #: Singular values below this fraction of the largest are reported as weak directions.
 WEAK_RATIO = 1e-2
 #: Candidate models (:meth:`IdentificationProblem.model_columns`) and robust losses.
@@ -719,16 +721,18 @@ class IdentificationProblem:
         dep = np.concatenate([self.unresolved, self.aliases]).astype(int)
         if len(dep) == 0:
             return {}
-        Ji = J[:, self.identifiable]
-        beta, *_ = np.linalg.lstsq(Ji, J[:, dep], rcond=None)
+        # In scaled units (rotations times the reach, so m against m), truncating directions the
+        # identifiable columns barely separate: nearly parallel axes would otherwise give
+        # coefficients of 1e9 that mean nothing.
+        s_i, s_d = self.col_scale[self.identifiable], self.col_scale[dep]
+        beta_s, *_ = np.linalg.lstsq(J[:, self.identifiable] * s_i, J[:, dep] * s_d, rcond=ABSORBED_RCOND)
+        beta = beta_s * s_i[:, None] / s_d[None, :]  # J_dep = J_id @ beta, natural units
         out = {}
         for c, d in enumerate(dep):
-            # significance judged in scaled units (m against m)
-            b_scaled = beta[:, c] * self.col_scale[self.identifiable] / self.col_scale[d]
             out[int(d)] = {
                 self.layout.names[self.identifiable[k]]: float(beta[k, c])
-                for k in np.argsort(-np.abs(b_scaled))
-                if abs(b_scaled[k]) > 1e-6
+                for k in np.argsort(-np.abs(beta_s[:, c]))
+                if abs(beta_s[k, c]) > 1e-6
             }
         return out
 

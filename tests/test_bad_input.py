@@ -631,3 +631,18 @@ def test_report_refusals(case, needle, calibration, tmp_path, capsys, truth):
     before = _snapshot(tmp_path)
     _refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(out)], needle)
     assert out.exists() == (case == "exists") and _snapshot(tmp_path) == before
+
+
+def test_report_and_compensate_never_overwrite_their_inputs(calibration, tmp_path, capsys, truth):
+    """--force must not let an output replace (or a folder output swallow) an input."""
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    data, targets = tmp_path / "m.npz", tmp_path / "t.npz"
+    meas = truth[0]
+    _save(data, meas.q, meas.position)
+    np.savez(targets, position=np.array([[0.5, 0.2, 0.3]]))
+    before = _snapshot(tmp_path)
+    _refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(cal), "--force"],
+             "holds the input")
+    _refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(targets),
+                      "--force"], "holds the input")
+    assert _snapshot(tmp_path) == before
