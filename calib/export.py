@@ -4,7 +4,8 @@ For a URDF-built model, ``jointPlacements[j]`` ends with the URDF origin of movi
 joints before it are merged into it), so the right-multiplied error changes only that origin:
 ``origin_j' = origin_j * E_j``, written back as xyz/rpy with 17 significant digits (``repr``).
 The measured point becomes a fixed joint ``measured_point_joint`` and a link ``measured_point``
-on the tool link. ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
+on the tool link (for pose data, with the measured frame's rotation; further markers become
+``measured_point_2`` ...). ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
 """
 
 from __future__ import annotations
@@ -48,12 +49,14 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
         URDFError: the URDF already has a ``measured_point`` link or a chain joint is missing.
     """
     root = ET.fromstring(robot.urdf_xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
-    lay = ParameterLayout.for_robot(robot)
+    lay = ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers)
     x = result.values
     joints = {j.get("name"): j for j in root.findall("joint")}
-    if any(link.get("name") == MEASURED_LINK for link in root.findall("link")):
+    names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, lay.n_markers + 1)]
+    taken = [n for n in names if any(link.get("name") == n for link in root.findall("link"))]
+    if taken:
         raise URDFError(
-            f"the URDF already has a link {MEASURED_LINK!r} (a calibrated URDF?); "
+            f"the URDF already has a link {taken[0]!r} (a calibrated URDF?); "
             f"calibrate it with --tool {MEASURED_LINK} or start from the original URDF"
         )
     for k, name in enumerate(robot.chain_names):
@@ -61,13 +64,15 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
             raise URDFError(f"joint {name!r} not found in the URDF text")
         elem = joints[name]
         _set_origin(elem, _origin_se3(elem.find("origin")) * pin.exp6(x[lay.joint_slice(k)]))
-    # the measured point, in the tool link's frame (the tool is a link: its body frame)
-    t = x[lay.tool_slice()]
-    ET.SubElement(root, "link", {"name": MEASURED_LINK})
-    j = ET.SubElement(root, "joint", {"name": MEASURED_JOINT, "type": "fixed"})
-    ET.SubElement(j, "parent", {"link": robot.tool})
-    ET.SubElement(j, "child", {"link": MEASURED_LINK})
-    ET.SubElement(j, "origin", {"xyz": " ".join(repr(float(v)) for v in t), "rpy": "0 0 0"})
+    # the measured point(s), in the tool link's frame (the tool is a link: its body frame); for pose
+    # data the measured frame's rotation too
+    R = pin.exp3(x[lay.tool_rotation_slice()]) if lay.tool_rotation else np.eye(3)
+    for k, link in enumerate(names):
+        ET.SubElement(root, "link", {"name": link})
+        j = ET.SubElement(root, "joint", {"name": f"{link}_joint", "type": "fixed"})
+        ET.SubElement(j, "parent", {"link": robot.tool})
+        ET.SubElement(j, "child", {"link": link})
+        _set_origin(j, pin.SE3(R, x[lay.marker_slice(k)]))
     ET.indent(root)
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

@@ -111,3 +111,32 @@ def test_pose_without_any_marker_refused(ur5):
     p[3] = np.nan
     with pytest.raises(calib.DataError, match="no marker seen at row 3"):
         calib.Measurements(q=np.zeros((5, 6)), joint_names=tuple(ur5.chain_names), position=p)
+
+
+def test_pose_and_markers_exported_to_the_urdf(ur5, tmp_path):
+    """The calibrated URDF carries the measured frame's rotation (pose data) and every marker."""
+    truth, rng = _truth(ur5, 2, tool_rotation=True)
+    qv, p, R = _campaign(ur5, truth, rng, 40)
+    pose = np.tile(np.eye(4), (len(qv), 1, 1))
+    pose[:, :3, :3], pose[:, :3, 3] = R, p[:, 0]
+    res = calib.identify(ur5, calib.Measurements(q=qv, joint_names=tuple(ur5.chain_names), pose=pose))
+    calib.save_calibration(tmp_path / "pose", ur5, res)
+    cal = calib.load_calibration(tmp_path / "pose")
+    qt = held_out_joints(ur5, 10, 3)
+    p_true, R_true, _, _ = truth.measure(ur5.configurations(ur5.chain_names, qt), jacobian=False)
+    model, data = cal.robot.model, cal.robot.model.createData()
+    for q, pt, Rt in zip(ur5.configurations(ur5.chain_names, qt), p_true[:, 0], R_true, strict=True):
+        pin.framesForwardKinematics(model, data, q)
+        M = cal.instrument_T_base * data.oMf[cal.robot.tool_frame_id]
+        assert np.abs(M.translation - pt).max() < TOL
+        assert np.linalg.norm(pin.log3(M.rotation.T @ Rt)) < TOL
+
+    truth3, rng3 = _truth(ur5, 3, n_markers=3)
+    qv3, p3, _ = _campaign(ur5, truth3, rng3, 40)
+    res3 = calib.identify(ur5, calib.Measurements(q=qv3, joint_names=tuple(ur5.chain_names), position=p3))
+    calib.save_calibration(tmp_path / "markers", ur5, res3)
+    text = (tmp_path / "markers" / "calibrated.urdf").read_text()
+    robot3 = calib.robot.robot_from_xml(text, tool="measured_point_3")
+    p_true3, _, _, _ = truth3.measure(ur5.configurations(ur5.chain_names, qt), jacobian=False)
+    cal3 = calib.Calibration(robot3, res3.instrument_T_base_se3(), res3)
+    assert np.abs(cal3.positions(ur5.chain_names, qt) - p_true3[:, 2]).max() < TOL
