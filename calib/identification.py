@@ -211,6 +211,8 @@ class IdentificationProblem:
         # rotations [rad] against translations [m]: rotation columns divided by the reach
         self.col_scale = np.where(lay.is_rotation, 1.0 / robot.reach, 1.0)
         order = priority_order(lay, robot, fix_base)
+        #: every estimable parameter in the natural reporting order
+        self.order = order
         complete = set(structural_parameters(lay, robot, fix_base).tolist())
         #: the complete parametrisation, solved for (priority order)
         self.solved = np.array([i for i in order if i in complete], int)
@@ -276,17 +278,45 @@ class IdentificationProblem:
         raise DataError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
 
     def _analyse(
-        self, seed: int, tol: float, around: np.ndarray | None = None, perturb: bool = True
+        self,
+        seed: int,
+        tol: float,
+        around: np.ndarray | None = None,
+        perturb: bool = True,
+        columns: np.ndarray | None = None,
     ) -> ColumnAnalysis:
-        """Rank test of the solved columns in tangent directions (exact aliases exact), at a
-        randomly perturbed geometry (default) or exactly at ``around``."""
+        """Rank test of ``columns`` (default: the solved ones) in tangent directions (exact aliases
+        exact), at a randomly perturbed geometry (default) or exactly at ``around``."""
+        cols = self.solved if columns is None else columns
         rng = np.random.default_rng(seed)
         x = (self.x0 if around is None else around).copy()
         if perturb:
             x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
         self.evaluator.set_parameters(x, self.base0)
-        W = self._stack(*self._measure_tangent(x))[1][:, self.solved] * self.col_scale[self.solved]
+        W = self._stack(*self._measure_tangent(x))[1][:, cols] * self.col_scale[cols]
         return analyse_columns(W, tol)
+
+    def natural_identifiability(self, x: np.ndarray, J: np.ndarray) -> dict:
+        """What the data determine, reported in the natural order (instrument frame, joint offsets,
+        tool, link translations, other rotations) over *every* parameter, so that joint offsets and
+        link lengths come before their aliases, whichever member the exported parametrisation keeps.
+
+        Returns:
+            ``{"order": "natural", "identifiable": [names], "absorbed_by": {name: {name: coef}}}``
+            with coefficients at the solution ``x`` (``J`` the full Jacobian there).
+        """
+        cols = np.array(list(self.order) + [i for i in self.solved if i not in set(self.order.tolist())], int)
+        near = self._analyse(self._seed, self._rank_tol, around=x, columns=cols)
+        at = self._analyse(self._seed, EXACT_TOL, around=x, perturb=False, columns=cols)
+        an = at if len(at.kept) <= len(near.kept) else near
+        kept, dep = cols[an.kept], cols[an.dependent]
+        absorbed = self._absorbed_by(J, kept, dep)
+        names = self.layout.names
+        return {
+            "order": "natural",
+            "identifiable": [names[i] for i in kept],
+            "absorbed_by": {names[d]: absorbed.get(int(d), {}) for d in dep},
+        }
 
     def _measure_tangent(self, x: np.ndarray) -> tuple:
         """Model and Jacobian at ``x`` with base and joint columns in tangent directions (no exp6
@@ -628,7 +658,9 @@ class IdentificationProblem:
             comps = {lay.names[fitted[t]]: float(v[t]) for t in top if abs(v[t]) > 0.1}
             weak.append(WeakDirection(float(rel), float(sigma / S[i]), comps))
 
-        absorbed = self._absorbed_by(self.full_jacobian(x))
+        J_full = self.full_jacobian(x)
+        absorbed = self._absorbed_by(J_full)
+        natural = self.natural_identifiability(x, J_full)
         std_full = dict(zip(fitted.tolist(), std_id.tolist(), strict=True))
         free = set(cols.tolist())
         # identifiable: fitted here, or (held by the model) determined in the complete model
@@ -683,6 +715,7 @@ class IdentificationProblem:
             outliers=outliers,
             dropped=dropped,
             model_selection=selection,
+            identifiability=natural,
             residuals=after_pos,
         )
 
@@ -715,22 +748,28 @@ class IdentificationProblem:
         var = np.bincount(owner[first], weights=np.sum(B**2, axis=1), minlength=len(rows))
         return float(sigma * np.sqrt(np.mean(var)))
 
-    def _absorbed_by(self, J: np.ndarray) -> dict[int, dict[str, float]]:
-        """For every parameter that is not identifiable, the identifiable ones that absorb it:
-        ``J[:, dep] = J[:, identifiable] @ beta`` at the solution (coefficients in natural units)."""
-        dep = np.concatenate([self.unresolved, self.aliases]).astype(int)
+    def _absorbed_by(
+        self, J: np.ndarray, kept: np.ndarray | None = None, dep: np.ndarray | None = None
+    ) -> dict[int, dict[str, float]]:
+        """For every parameter in ``dep`` (default: not identifiable), the ``kept`` ones (default:
+        identifiable) that absorb it: ``J[:, dep] = J[:, kept] @ beta`` at the solution
+        (coefficients in natural units)."""
+        if kept is None:
+            kept = self.identifiable
+        if dep is None:
+            dep = np.concatenate([self.unresolved, self.aliases]).astype(int)
         if len(dep) == 0:
             return {}
         # In scaled units (rotations times the reach, so m against m), truncating directions the
         # identifiable columns barely separate: nearly parallel axes would otherwise give
         # coefficients of 1e9 that mean nothing.
-        s_i, s_d = self.col_scale[self.identifiable], self.col_scale[dep]
-        beta_s, *_ = np.linalg.lstsq(J[:, self.identifiable] * s_i, J[:, dep] * s_d, rcond=ABSORBED_RCOND)
+        s_i, s_d = self.col_scale[kept], self.col_scale[dep]
+        beta_s, *_ = np.linalg.lstsq(J[:, kept] * s_i, J[:, dep] * s_d, rcond=ABSORBED_RCOND)
         beta = beta_s * s_i[:, None] / s_d[None, :]  # J_dep = J_id @ beta, natural units
         out = {}
         for c, d in enumerate(dep):
             out[int(d)] = {
-                self.layout.names[self.identifiable[k]]: float(beta[k, c])
+                self.layout.names[kept[k]]: float(beta[k, c])
                 for k in np.argsort(-np.abs(beta_s[:, c]))
                 if abs(beta_s[k, c]) > 1e-6
             }

@@ -110,6 +110,9 @@ class CalibrationResult:
     outliers: list[int] = field(default_factory=list)
     dropped: list[int] = field(default_factory=list)
     model_selection: dict | None = None
+    #: what the data determine in the natural order (joint offsets and link lengths before their
+    #: aliases): ``{"order", "identifiable": [names], "absorbed_by": {name: {name: coef}}}``
+    identifiability: dict | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------

@@ -63,12 +63,18 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     lines += rows[:max_rows] or ["(no significant joint error)"]
     if len(rows) > max_rows:
         lines.append(f"... {len(rows) - max_rows} more in result.json")
-    aliased = [p for p in result.parameters if not p.identifiable and p.absorbed_by]
-    if aliased:
-        lines += ["", "not determined by these measurements (absorbed by):"]
-        for p in aliased[:max_rows]:
-            terms = ", ".join(f"{k} x{v:+.3g}" for k, v in list(p.absorbed_by.items())[:3])
-            lines.append(f"  {p.name:30s} -> {terms}")
+    nat = result.identifiability
+    if nat and nat.get("absorbed_by"):
+        aliased = [(name, coefs) for name, coefs in nat["absorbed_by"].items() if coefs]
+        lines += [
+            "",
+            "determined only in combination (natural order: joint offsets and link lengths are kept,",
+            "their aliases listed with what absorbs them; the values above are in calibrated.urdf's",
+            "parametrisation, see docs/error-model.md):",
+        ]
+        for name, coefs in aliased[:max_rows]:
+            terms = ", ".join(f"{k} x{v:+.3g}" for k, v in list(coefs.items())[:3])
+            lines.append(f"  {name:30s} -> {terms}")
         if len(aliased) > max_rows:
             lines.append(f"  ... {len(aliased) - max_rows} more in result.json")
     if result.weak_directions:

@@ -166,3 +166,29 @@ def test_scara_parallel_axes_base_z_and_tool_z_not_both_identifiable(scara):
     result = problem.solve()
     assert not (result.parameter("base.tz").identifiable and result.parameter("tool.z").identifiable)
     assert all(p.std < 1.0 for p in result.parameters if p.std is not None)
+
+
+def test_natural_report_keeps_joint_offsets_before_their_aliases(scara, ur5):
+    """The natural-order report keeps the SCARA's joint-2 offset and reports the rotated link-2
+    vector (joint 3's translation perpendicular to link 2) as its alias: a translation d there is an
+    offset change d / l2 (l2 = 0.40 m). On a UR5, the offsets of the parallel joints are kept."""
+    meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
+    nat = calib.identify(scara, meas).identifiability
+    assert nat["order"] == "natural"
+    assert "joint2.rz" in nat["identifiable"]
+    assert "joint3.ty" not in nat["identifiable"]
+    coef = nat["absorbed_by"]["joint3.ty"]["joint2.rz"]
+    assert abs(coef - 1 / 0.40) < 0.02, coef
+    # the joint-2 translation perpendicular to link 1 is the joint-1 rotation (the base's here)
+    # minus the joint-2 offset, both by d / l1 (l1 = 0.45 m)
+    c = nat["absorbed_by"]["joint2.ty"]
+    assert abs(c["base.rz"] - 1 / 0.45) < 0.02 and abs(c["joint2.rz"] + 1 / 0.45) < 0.02, c
+
+    result = calib.identify(ur5, calib.simulate(ur5, 60, errors="random", seed=4))
+    nat = result.identifiability
+    for j in ("shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint"):
+        offset = f"{j}.rz" if j == "wrist_2_joint" else f"{j}.ry"
+        assert offset in nat["identifiable"], offset
+        # in the exported (complete) parametrisation the same offset is an exact alias
+        assert not result.parameter(offset).identifiable
+    assert len(nat["identifiable"]) == result.n_identifiable == 27
