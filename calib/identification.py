@@ -36,6 +36,9 @@ MAX_JOINT_ROTATION = np.pi / 4
 #: At the solution itself only exact dependencies (round-off level) count: near ones are the
 #: real robot's weakly determined directions, reported as such, not removed.
 EXACT_TOL = 1e-12
+#: A parameter whose std exceeds this fraction of the reach [m] (rotations times the reach) is
+#: reported as not determined: the data separate it from its neighbours only by noise.
+MAX_STD_FRACTION = 0.05
 #: Relative singular-value cut-off of the "absorbed by" least squares.
 ABSORBED_RCOND = 1e-6
 #: Singular values below this fraction of the largest are reported as weak directions.
@@ -626,6 +629,11 @@ class IdentificationProblem:
         r, J = self._evaluate_x(x, rows)
         if model == "full":
             fitted = self.identifiable
+            if prior == 0:
+                fitted = self._prune_undetermined(J, fitted, r)
+                pruned = np.array([i for i in self.identifiable if i not in set(fitted.tolist())], int)
+                self.identifiable = fitted
+                self.unresolved = np.concatenate([self.unresolved, pruned]).astype(int)
         else:
             sub = analyse_columns(J[:, cols] * self.col_scale[cols], EXACT_TOL)
             fitted = cols[sub.kept]
@@ -718,6 +726,28 @@ class IdentificationProblem:
             identifiability=natural,
             residuals=after_pos,
         )
+
+    def _prune_undetermined(self, J: np.ndarray, fitted: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Drop from ``fitted`` parameters whose standard deviation exceeds ``MAX_STD_FRACTION`` of
+        the robot's reach (in scaled units, rotations times the reach): a direction the data
+        separate only by noise, as on a robot with exactly parallel axes, is not determined,
+        whatever the rank test said. Of the offending parameters the last in the natural order
+        goes first, then the test is redone."""
+        rank = {int(i): k for k, i in enumerate(self.order)}
+        fitted = np.asarray(fitted, int)
+        while len(fitted):
+            A = J[:, fitted] * self.col_scale[fitted]
+            m, n = A.shape
+            sigma = np.sqrt(r @ r / max(m - n, 1))
+            _, S, Vt = np.linalg.svd(A, full_matrices=False)
+            with np.errstate(divide="ignore"):
+                std = sigma * np.sqrt(np.sum((Vt.T / S) ** 2, axis=1))
+            bad = np.flatnonzero(~(std <= MAX_STD_FRACTION * self.robot.reach))
+            if len(bad) == 0:
+                return fitted
+            worst = max(bad, key=lambda b: rank.get(int(fitted[b]), len(rank)))
+            fitted = np.delete(fitted, worst)
+        return fitted
 
     def _robust_sigma(self, x: np.ndarray, rows: np.ndarray) -> float:
         """1.4826 * median |residual row| [m]: a noise estimate that outliers do not inflate."""

@@ -146,11 +146,6 @@ def test_absorbed_by_reported_for_every_non_identifiable(ur5):
             assert set(p.absorbed_by) <= names
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: 'identifiable' is decided at a geometry perturbed by 1e-2, not at the solution; "
-    "with the SCARA's exactly parallel axes base.tz and tool.z are reported identifiable with std ~4e5 m",
-)
 def test_scara_parallel_axes_base_z_and_tool_z_not_both_identifiable(scara):
     """The seed's errors keep every SCARA axis exactly parallel to the base z axis, so the tool frame's
     z is the base's at every pose: base.tz and tool.z have identical columns at the true geometry and
