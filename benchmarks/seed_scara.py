@@ -222,25 +222,10 @@ class Experiment:
         return out, result, failed
 
     def compensate_planar(self, cal: calib.Calibration, targets: np.ndarray, q_seed: np.ndarray):
-        """calib.compensate for x-y targets with the quill held at its height.
-
-        Only x and y were measured, so the calibrated model's z (and its quill axis) is not
-        determined: a 3-D target whose z is the nominal one makes the IK move the quill, and the
-        uncalibrated quill axis then moves x and y (0.15 mm here). The target's z is therefore
-        taken from the calibrated model itself at the quill height, a fixed point reached in a few
-        passes (the quill then stays within ~1e-12 m of its height)."""
-        k = self.names.index("joint3")
-        targets = np.array(targets, dtype=float)
-        q = np.array(q_seed, dtype=float)
-        for _ in range(4):
-            at_height = q.copy()
-            at_height[:, k] = QUILL
-            targets[:, 2] = cal.positions(self.names, at_height)[:, 2]
-            res = calib.compensate(cal, targets, q_seed=q, joint_names=self.names)
-            q = np.array(res.q)
-            if np.abs(q[:, k] - QUILL).max() < 1e-12:
-                break
-        return res
+        """calib.compensate for x-y targets: only x and y were measured, so the calibration's own
+        components (x, y) are compensated and the quill, whose axis the planar data cannot
+        calibrate, is left where the seed has it (minimum-norm IK steps)."""
+        return calib.compensate(cal, targets, q_seed=q_seed, joint_names=self.names)
 
     def crb(self, meas: calib.Measurements, sigma: float, x: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Cramer-Rao prediction of the RMS error per axis at each set's true commands:

@@ -173,7 +173,7 @@ def _cmd_compensate(args) -> int:
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
-                     tol=args.tol, max_iter=args.max_iter)
+                     tol=args.tol, max_iter=args.max_iter, components=args.components)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
@@ -260,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the targets are an ordered path: seed each from the previous solution")
     p.add_argument("--tol", type=_nonneg_float, default=1e-10, help="tolerance on the distance [m] (default 1e-10)")
     p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
+    p.add_argument("--components", help="instrument axes to reach, e.g. xy (default: those the calibration measured)")
     p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_compensate)

@@ -60,6 +60,8 @@ LAMBDA_MAX = 1e4
 MAX_STEP = 0.3
 #: Stop when an accepted step gains less than this [m] (stationary: unreachable target).
 MIN_GAIN = 1e-15
+#: Velocity weight of held joints (the campaign never moved them): used only where needed.
+HOLD_WEIGHT = 1e-3
 #: Random restarts for a target without a seed that the mid-range seed does not reach.
 RESTARTS = 8
 #: A joint closer than this to a limit [rad or m] is reported as at the limit.
@@ -77,6 +79,11 @@ class PointIK:
         instrument_T_base: instrument <- robot base transform.
         joint_names: columns of the user's joint values. Every joint moving the frame must be named;
             named joints that do not move it are passed through unchanged.
+        components: instrument axes of the target to reach, e.g. ``"xy"`` after a planar
+            calibration (the calibrated model does not know the others); default all three.
+        hold: joints kept near their seed value (e.g. one the calibration campaign never moved,
+            whose motion axis is therefore not calibrated): weighted by ``HOLD_WEIGHT`` in the
+            damped least squares, they move only for what the other joints cannot reach.
 
     Raises:
         DataError: a joint that moves the frame is not named, or a name is unknown or repeated.
@@ -88,8 +95,15 @@ class PointIK:
         frame_id: int,
         instrument_T_base: pin.SE3,
         joint_names: list[str] | tuple[str, ...],
+        components: str = "xyz",
+        hold: list[str] | tuple[str, ...] = (),
     ) -> None:
+        from .identification import parse_components
+
         self.model = model
+        #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
+        self.mask = parse_components(components)
+        self._R_mask = pin.SE3(instrument_T_base).rotation[self.mask]
         self.data = model.createData()
         self.frame_id = int(frame_id)
         self.instrument_T_base = pin.SE3(instrument_T_base)
@@ -127,17 +141,24 @@ class PointIK:
         self.lower, self.upper = np.array(lo), np.array(hi)
         self._qidx = np.array([iq for _, iq, _, _ in self._cols], int)
         self._bounded = np.array([nq == 1 for _, _, _, nq in self._cols]) & np.isfinite(self.lower)
+        unknown = [h for h in hold if h not in names]
+        if unknown:
+            raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
+        self._held = np.array([model.names[j] in set(hold) for j in support], bool)
+        self._hold_weight = 0.0
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def for_calibration(cls, calibration: Calibration, joint_names=None) -> PointIK:
+    def for_calibration(cls, calibration: Calibration, joint_names=None, components: str = "xyz",
+                        hold=()) -> PointIK:
         """IK of the calibrated model's measured point (``calibrated.urdf`` + ``instrument_T_base``)."""
         robot = calibration.robot
         return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
-                   joint_names or robot.chain_names)
+                   joint_names or robot.chain_names, components, hold)
 
     @classmethod
-    def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None) -> PointIK:
+    def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None,
+                    components: str = "xyz", hold=()) -> PointIK:
         """IK of the *nominal* model's measured point: the nominal robot with the calibration's
         tool point (in the tool link frame) and ``instrument_T_base``, without joint errors.
 
@@ -145,7 +166,8 @@ class PointIK:
             DataError: the nominal robot's chain differs from the calibrated one.
         """
         ev = nominal_evaluator(calibration, nominal)
-        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or nominal.chain_names)
+        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or nominal.chain_names, components,
+                   hold)
 
     # -- joint values <-> Pinocchio configurations ----------------------------------------------
     def configuration(self, values: np.ndarray) -> np.ndarray:
@@ -178,10 +200,11 @@ class PointIK:
         return self.instrument_T_base.act(pin.updateFramePlacement(self.model, self.data, self.frame_id).translation)
 
     def error_and_jacobian(self, q: np.ndarray, target_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """e = p_B(q) - target_B [m] and de/dv of the moving joints (3 x n_moving), base axes."""
+        """e = p_B(q) - target_B [m] along the instrument axes in ``components`` (k), and de/dv of
+        the moving joints (k x n_moving); with all three axes, |e| is the distance."""
         J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
         e = self.data.oMf[self.frame_id].translation - target_base
-        return e, J[:3, self._vcols]
+        return self._R_mask @ e, self._R_mask @ J[:3, self._vcols]
 
     def error(self, values: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Instrument-frame error p_I(q) - target [m] at joint values (n)."""
@@ -201,11 +224,14 @@ class PointIK:
         return q
 
     def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
-        """Damped least-squares step, joints pushing outward on their limit removed, capped."""
-        Jw = J.copy()
+        """Weighted damped least-squares step (held joints weighted by ``HOLD_WEIGHT``: they move
+        only where the others cannot do the job), joints pushing outward on their limit removed,
+        capped."""
+        w = np.where(self._held, self._hold_weight, 1.0)
+        Jw = J * w
         x = q[self._qidx]
         for _ in range(J.shape[1] + 1):
-            dq = -Jw.T @ np.linalg.solve(Jw @ Jw.T + lam * np.eye(3), e)
+            dq = -w * (Jw.T @ np.linalg.solve(Jw @ Jw.T + lam * np.eye(len(e)), e))
             low, high = x <= self.lower + LIMIT_EPS, x >= self.upper - LIMIT_EPS
             out = self._bounded & ((low & (dq < 0)) | (high & (dq > 0)))
             if not out.any():
@@ -223,10 +249,25 @@ class PointIK:
               max_iter: int = MAX_ITERATIONS) -> tuple[np.ndarray, bool, float, int, bool]:
         """Solve one target (instrument frame, [m]) from one row of seed joint values.
 
+        Held joints stay exactly at the seed when the others reach the target; otherwise the
+        solve goes on from there with them weighted by ``HOLD_WEIGHT``.
+
         Returns:
             joint values (n), converged (|e| <= tol), remaining distance |e| [m], accepted
             iterations, whether a bounded joint sits on a limit.
         """
+        self._hold_weight = 0.0
+        sol = self._solve(target, seed, tol, max_iter)
+        if sol[1] or not self._held.any():
+            return sol
+        self._hold_weight = HOLD_WEIGHT
+        try:
+            more = self._solve(target, sol[0], tol, max_iter)
+        finally:
+            self._hold_weight = 0.0
+        return more[0], more[1], more[2], sol[3] + more[3], more[4]
+
+    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int):
         seed = np.asarray(seed, dtype=float)
         target_base = self.base_T_instrument.act(np.asarray(target, dtype=float))
         q = self._project(self.configuration(seed))
@@ -323,8 +364,9 @@ class CompensationResult:
         joint_names: URDF joint names of the columns.
         target: N x 3 targets of the measured point, instrument frame [m].
         converged: N bool, the calibrated model reaches the target within ``tolerance``.
-        residual: N, distance the calibrated model predicts between the point at ``q`` and the
-            target [m] (what is left; > tolerance when not converged).
+        residual: N, distance (over the compensated instrument axes) the calibrated model predicts
+            between the point at ``q`` and the target [m] (what is left; > tolerance when not
+            converged).
         iterations: N accepted IK iterations.
         at_limit: N bool, a joint sits on one of its limits at ``q``.
         seed: N x n joint values the IK started from (the first attempt, for targets solved with
@@ -465,6 +507,8 @@ def compensate(
     trajectory: bool = False,
     tol: float = TOLERANCE,
     max_iter: int = MAX_ITERATIONS,
+    components: str | None = None,
+    hold: list[str] | tuple[str, ...] | None = None,
 ) -> CompensationResult:
     """Corrected joint commands that put the calibrated model's measured point on the targets.
 
@@ -480,6 +524,11 @@ def compensate(
             seed increment ``q_seed[i] - q_seed[i-1]`` (plain solution i-1 without ``q_seed``).
         tol: convergence tolerance on the distance [m].
         max_iter: maximum accepted iterations per target.
+        components: instrument axes to reach (default: those the calibration measured, its
+            ``result.components``); the others are left free, the joints moving least.
+        hold: joints kept near their seed value, moved only where the others cannot reach the
+            target. Default: the chain joints that the calibration campaign never moved
+            (``result.joint_ranges``): their motion is not calibrated.
 
     Returns:
         A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
@@ -500,13 +549,18 @@ def compensate(
         raise DataError(f"targets contain NaN or inf (row {np.argwhere(~np.isfinite(targets))[0][0]})")
     n = targets.shape[0]
     names = tuple(joint_names) if joint_names is not None else tuple(calibration.robot.chain_names)
-    ik = PointIK.for_calibration(calibration, names)
+    components = components or calibration.result.components
+    if hold is None:
+        ranges = calibration.result.joint_ranges
+        hold = [n for n in names if n in ranges and ranges[n][1] - ranges[n][0] <= 1e-12]
+    hold = tuple(hold)
+    ik = PointIK.for_calibration(calibration, names, components, hold)
 
     given = q_seed is not None
     if given:
         seeds = _joint_values(q_seed, names, n)
     elif nominal is not None:
-        nominal_ik = PointIK.for_nominal(calibration, nominal, names)
+        nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
         seeds = np.empty((n, len(names)))
         prev = nominal_ik.mid_range()
         for i, p in enumerate(targets):

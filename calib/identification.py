@@ -693,6 +693,10 @@ class IdentificationProblem:
             urdf_path=str(Path(self.robot.urdf_path).resolve()) if self.robot.urdf_path else None,
             tool=self.robot.tool,
             joint_names=list(self.measurements.joint_names),
+            joint_ranges={
+                str(n): [float(c.min()), float(c.max())]
+                for n, c in zip(self.measurements.joint_names, np.asarray(self.measurements.q).T, strict=True)
+            },
             components=self.components,
             instrument_T_base=T.homogeneous,
             parameters=params,

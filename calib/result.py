@@ -113,6 +113,9 @@ class CalibrationResult:
     #: what the data determine in the natural order (joint offsets and link lengths before their
     #: aliases): ``{"order", "identifiable": [names], "absorbed_by": {name: {name: coef}}}``
     identifiability: dict | None = None
+    #: range [min, max] of every joint of the campaign [rad or m]: a joint the campaign never moved
+    #: is not calibrated in its motion (compensation holds it)
+    joint_ranges: dict[str, list[float]] = field(default_factory=dict)
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------

@@ -370,3 +370,26 @@ def test_trajectory_of_targets_only_is_continuous(ur5):
     res = compensate(ur5.cal, targets, trajectory=True)
     assert res.all_converged
     assert np.abs(np.diff(res.q, axis=0)).max() <= 2.0 * np.abs(np.diff(q_nominal, axis=0)).max()
+
+
+def test_planar_calibration_compensates_the_measured_axes_only(tmp_path):
+    """After an x-y calibration the quill's axis is unknown: compensating in x-y (the calibration's
+    own components, the default) leaves the quill where the seed has it and reaches the true x-y to
+    1e-9 m, where asking for x, y and z moves the quill along its unidentified direction."""
+    robot = calib.load_robot(robot="scara")
+    meas = calib.simulate(robot, errors="seed", grid=(6, 6, 1))
+    res = calib.identify(robot, meas, components="xy", fix_base=True)
+    calib.save_calibration(tmp_path / "cal", robot, res)
+    cal = calib.load_calibration(tmp_path / "cal")
+    truth = KinematicEvaluator(robot)
+    truth.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    rng = np.random.default_rng(5)
+    q = np.column_stack([rng.uniform(-1.2, 1.2, 30), rng.uniform(0.4, 2.0, 30), np.full(30, -0.1)])
+    targets = truth.positions(robot.configurations(robot.chain_names, q))
+    out = calib.compensate(cal, targets, q_seed=q)
+    assert out.converged.all()
+    reached = truth.positions(robot.configurations(robot.chain_names, out.q))
+    assert np.abs(reached - targets)[:, :2].max() < 1e-9
+    assert np.abs(out.q[:, 2] - q[:, 2]).max() < 1e-9  # the unmeasured quill stays put
+    full = calib.compensate(cal, targets, q_seed=q, components="xyz")
+    assert np.abs(full.q[:, 2] - q[:, 2]).max() > 1e-4  # it would move it
