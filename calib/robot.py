@@ -166,6 +166,22 @@ class Robot:
     def chain_names(self) -> list[str]:
         return [j.name for j in self.chain]
 
+    def check_joint_names(self, joint_names: list[str] | tuple[str, ...]) -> list[str]:
+        """The names as a list, each a moving joint of the model, none repeated.
+
+        Raises:
+            UnknownJointError: listing the offending and the valid names.
+        """
+        names = list(joint_names)
+        valid = self.joint_names
+        unknown = [n for n in names if n not in valid]
+        if unknown:
+            raise UnknownJointError(unknown, valid)
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise UnknownJointError(dup, valid, reason="duplicated")
+        return names
+
     def configurations(self, joint_names: list[str] | tuple[str, ...], values: np.ndarray) -> np.ndarray:
         """Pinocchio configurations (N x nq) from user joint values (N x n, rad or m).
 
@@ -176,14 +192,7 @@ class Robot:
             UnknownJointError: a name is not a moving joint of the model, or is repeated.
         """
         values = np.asarray(values, dtype=float)
-        names = list(joint_names)
-        valid = self.joint_names
-        unknown = [n for n in names if n not in valid]
-        if unknown:
-            raise UnknownJointError(unknown, valid)
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise UnknownJointError(dup, valid, reason="duplicated")
+        names = self.check_joint_names(joint_names)
         model = self.model
         qs = np.tile(pin.neutral(model), (values.shape[0], 1))
         for col, n in enumerate(names):
@@ -195,7 +204,7 @@ class Robot:
                 qs[:, idx] = np.cos(values[:, col])
                 qs[:, idx + 1] = np.sin(values[:, col])
             else:  # pragma: no cover - rejected at load time for the chain
-                raise UnknownJointError([n], valid, reason="multi-DOF (unsupported)")
+                raise UnknownJointError([n], self.joint_names, reason="multi-DOF (unsupported)")
         return qs
 
     def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,6 @@ from .exceptions import (
     JointLimitError,
     OutputError,
     OutputExistsError,
-    UnknownJointError,
 )
 from .measurements import Measurements
 from .result import CalibrationResult
@@ -128,14 +127,7 @@ def check_campaign(
     from .identification import parse_components
 
     mask = parse_components(components)
-    names = list(meas.joint_names)
-    valid = robot.joint_names
-    unknown = [n for n in names if n not in valid]
-    if unknown:
-        raise UnknownJointError(unknown, valid)
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise UnknownJointError(dup, valid, reason="duplicated")
+    names = robot.check_joint_names(meas.joint_names)
     chain = robot.chain_names
     on_chain = [n for n in chain if n in names]
     if not on_chain:
