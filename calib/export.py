@@ -23,7 +23,6 @@ from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
 MEASURED_LINK = "measured_point"
-MEASURED_JOINT = "measured_point_joint"
 
 
 def _origin_se3(origin: ET.Element | None) -> pin.SE3:
