@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .exceptions import CalibError, DataError
+from .progress import progress
 
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
@@ -101,7 +102,7 @@ def cross_validate(
     sq_rot = {c: [] for c in candidates}
     failed = dict.fromkeys(candidates, 0)
     order = sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", -c[1]))
-    for test in parts:
+    for test in progress(parts, label="cross-validation folds"):
         train = np.setdiff1d(rows, test)
         x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, rows=train, tol=CV_TOL,
                            max_nfev=CV_MAX_NFEV, strict=False)
