@@ -395,10 +395,6 @@ class IdentificationProblem:
             rot = np.linalg.norm(rotation_errors(R, self.R_meas[rows]), axis=1)
         return pos, rot
 
-    def point_errors(self, x: np.ndarray) -> np.ndarray:
-        """Per pose, the distance between predicted and measured point over measured axes [m]."""
-        return self.errors(x)[0]
-
     def _set_rotation_weight(self, angular_sigma: float | None, position_sigma: float | None) -> None:
         """w = position_sigma / angular_sigma [m/rad]; missing ones from a base-tool fit weighted
         by the reach."""
