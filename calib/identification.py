@@ -39,6 +39,8 @@ EXACT_TOL = 1e-12
 #: A parameter whose std exceeds this fraction of the reach [m] (rotations times the reach) is
 #: reported as not determined: the data separate it from its neighbours only by noise.
 MAX_STD_FRACTION = 0.05
+#: A reported alias must reproduce the dependent column to this relative residual at the solution.
+ALIAS_RESIDUAL = 1e-6
 #: Relative singular-value cut-off of the "absorbed by" least squares.
 ABSORBED_RCOND = 1e-6
 #: Singular values below this fraction of the largest are reported as weak directions.
@@ -299,26 +301,40 @@ class IdentificationProblem:
         W = self._stack(*self._measure_tangent(x))[1][:, cols] * self.col_scale[cols]
         return analyse_columns(W, tol)
 
-    def natural_identifiability(self, x: np.ndarray, J: np.ndarray) -> dict:
+    def natural_identifiability(self, x: np.ndarray) -> dict:
         """What the data determine, reported in the natural order (instrument frame, joint offsets,
         tool, link translations, other rotations) over *every* parameter, so that joint offsets and
         link lengths come before their aliases, whichever member the exported parametrisation keeps.
 
         Returns:
-            ``{"order": "natural", "identifiable": [names], "absorbed_by": {name: {name: coef}}}``
-            with coefficients at the solution ``x`` (``J`` the full Jacobian there).
+            ``{"order": "natural", "identifiable": [names], "absorbed_by": {name: {name: coef}},
+            "weakly_determined": [names]}`` with coefficients at the solution ``x`` (``J`` the full
+            Jacobian there); weakly determined: dependent in the rank test near the solution but
+            not exactly at it (nearly parallel axes).
         """
         cols = np.array(list(self.order) + [i for i in self.solved if i not in set(self.order.tolist())], int)
         near = self._analyse(self._seed, self._rank_tol, around=x, columns=cols)
         at = self._analyse(self._seed, EXACT_TOL, around=x, perturb=False, columns=cols)
         an = at if len(at.kept) <= len(near.kept) else near
         kept, dep = cols[an.kept], cols[an.dependent]
-        absorbed = self._absorbed_by(J, kept, dep)
+        # relations between tangent directions at the solution: aliases are exact there
+        self.evaluator.set_parameters(x, self.base0)
+        J = self._stack(*self._measure_tangent(x))[1]
+        self._cache = None
+        # A relation that does not hold at the solution itself (the rank decision was made near it,
+        # and nearly parallel axes make it tolerance-sensitive) is not reported as an alias: those
+        # parameters are weakly determined, not determined only in combination.
+        A, B = J[:, kept] * self.col_scale[kept], J[:, dep] * self.col_scale[dep]
+        beta, *_ = np.linalg.lstsq(A, B, rcond=ABSORBED_RCOND)
+        miss = np.linalg.norm(A @ beta - B, axis=0) / np.maximum(np.linalg.norm(B, axis=0), 1e-300)
+        exact = dep[miss <= ALIAS_RESIDUAL]
+        absorbed = self._absorbed_by(J, kept, exact)
         names = self.layout.names
         return {
             "order": "natural",
             "identifiable": [names[i] for i in kept],
-            "absorbed_by": {names[d]: absorbed.get(int(d), {}) for d in dep},
+            "absorbed_by": {names[d]: absorbed.get(int(d), {}) for d in exact},
+            "weakly_determined": [names[d] for d in dep[miss > ALIAS_RESIDUAL]],
         }
 
     def _measure_tangent(self, x: np.ndarray) -> tuple:
@@ -664,7 +680,7 @@ class IdentificationProblem:
 
         J_full = self.full_jacobian(x)
         absorbed = self._absorbed_by(J_full)
-        natural = self.natural_identifiability(x, J_full)
+        natural = self.natural_identifiability(x)
         std_full = dict(zip(fitted.tolist(), std_id.tolist(), strict=True))
         free = set(cols.tolist())
         # identifiable: fitted here, or (held by the model) determined in the complete model

@@ -77,6 +77,9 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
             lines.append(f"  {name:30s} -> {terms}")
         if len(aliased) > max_rows:
             lines.append(f"  ... {len(aliased) - max_rows} more in result.json")
+    if nat and nat.get("weakly_determined"):
+        lines += ["", "weakly determined (separable only through nearly parallel axes): "
+                  + ", ".join(nat["weakly_determined"])]
     if result.weak_directions:
         lines += ["", "weakest directions (relative singular value, std):"]
         for w in result.weak_directions[:3]:

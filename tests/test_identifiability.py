@@ -168,16 +168,18 @@ def test_natural_report_keeps_joint_offsets_before_their_aliases(scara, ur5):
     vector (joint 3's translation perpendicular to link 2) as its alias: a translation d there is an
     offset change d / l2 (l2 = 0.40 m). On a UR5, the offsets of the parallel joints are kept."""
     meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
-    nat = calib.identify(scara, meas).identifiability
+    result = calib.identify(scara, meas)
+    nat = result.identifiability
     assert nat["order"] == "natural"
     assert "joint2.rz" in nat["identifiable"]
     assert "joint3.ty" not in nat["identifiable"]
     coef = nat["absorbed_by"]["joint3.ty"]["joint2.rz"]
     assert abs(coef - 1 / 0.40) < 0.02, coef
     # the joint-2 translation perpendicular to link 1 is the joint-1 rotation (the base's here)
-    # minus the joint-2 offset, both by d / l1 (l1 = 0.45 m)
+    # minus the joint-2 offset, both by d / l1, l1 the real link length (0.45 m + joint2.tx)
     c = nat["absorbed_by"]["joint2.ty"]
-    assert abs(c["base.rz"] - 1 / 0.45) < 0.02 and abs(c["joint2.rz"] + 1 / 0.45) < 0.02, c
+    l1 = 0.45 + result.parameter("joint2.tx").value
+    assert abs(c["base.rz"] - 1 / l1) < 1e-3 and abs(c["joint2.rz"] + 1 / l1) < 1e-3, (c, l1)
 
     result = calib.identify(ur5, calib.simulate(ur5, 60, errors="random", seed=4))
     nat = result.identifiability
