@@ -3,13 +3,16 @@
 Build, then solve::
 
     problem = build_problem(robot, measurements)      # registration + identifiability analysis
-    problem.kept_names, problem.jacobian(y)           # inspect
+    problem.names(problem.solved), problem.jacobian(y)  # inspect
     result = problem.solve()                          # scipy.optimize.least_squares, analytic J
 
-The problem is solved in a *complete* parametrisation: every parameter that is not an exact alias
-at a randomly perturbed geometry is kept (see :mod:`calib.identifiability`). The unknowns ``y`` are
-the kept parameters' deviations from their initial values; joint and base errors enter through
-exp6, so the Jacobian is Pinocchio's kinematic regressor times Jexp6 (:mod:`calib.errormodel`).
+The problem is solved in a *complete* parametrisation (:func:`structural_parameters`): every
+parameter but the exact aliases that hold at every geometry, so that the model can represent the
+real robot. The unknowns ``y`` are the solved parameters' deviations from their initial values;
+joint and base errors enter through exp6, so the Jacobian is Pinocchio's kinematic regressor times
+Jexp6 (:mod:`calib.errormodel`). What the data determine is decided by a rank test near and at the
+solution (:mod:`calib.identifiability`), reported both in the exported parametrisation and in the
+natural order (:meth:`IdentificationProblem.natural_identifiability`).
 """
 
 from __future__ import annotations
