@@ -45,6 +45,7 @@ from .exceptions import DataError
 from .export import Calibration
 from .measurements import read_npz
 from .output import write_file
+from .parametrisation import parse_components
 from .robot import Robot
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -98,8 +99,6 @@ class PointIK:
         components: str = "xyz",
         hold: list[str] | tuple[str, ...] = (),
     ) -> None:
-        from .identification import parse_components
-
         self.model = model
         #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
         self.mask = parse_components(components)

@@ -32,9 +32,9 @@ import pinocchio as pin
 from .errormodel import KinematicEvaluator
 from .exceptions import CalibError, DataError, InputFileError
 from .export import Calibration, load_calibration
-from .identification import parse_components
 from .measurements import Measurements, load_measurements
 from .output import write_folder
+from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
 from .robot import load_robot

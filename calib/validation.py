@@ -27,6 +27,7 @@ from .exceptions import (
     OutputExistsError,
 )
 from .measurements import Measurements
+from .parametrisation import parse_components
 from .result import CalibrationResult
 from .robot import Robot
 
@@ -124,8 +125,6 @@ def check_campaign(
     Raises:
         UnknownJointError, JointLimitError, DataError.
     """
-    from .identification import parse_components
-
     mask = parse_components(components)
     names = robot.check_joint_names(meas.joint_names)
     chain = robot.chain_names
@@ -204,7 +203,7 @@ def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: boo
     import pinocchio as pin
 
     from .errormodel import KinematicEvaluator
-    from .identification import build_problem, parse_components
+    from .identification import build_problem
     from .simulate import sample_joints
 
     k = int(parse_components(components).sum())
