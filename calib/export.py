@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errormodel import ParameterLayout
+from .errormodel import KinematicEvaluator, ParameterLayout
 from .exceptions import InputFileError, URDFError
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
@@ -48,7 +48,7 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
         URDFError: the URDF already has a ``measured_point`` link or a chain joint is missing.
     """
     root = ET.fromstring(robot.urdf_xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
-    lay = ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers)
+    lay = result_layout(robot, result)
     x = result.values
     joints = {j.get("name"): j for j in root.findall("joint")}
     names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, lay.n_markers + 1)]
@@ -118,16 +118,28 @@ def load_calibration(directory: str | Path) -> Calibration:
     return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result)
 
 
+def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
+    """The parameter layout of ``result`` (position, pose or multi-marker data)."""
+    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers)
+
+
+def identified_evaluator(robot: Robot, result: CalibrationResult) -> KinematicEvaluator:
+    """The identified model of ``robot`` (before any URDF export), set to ``result``'s parameters;
+    ``result.instrument_T_base`` already holds the base twist, so that twist is zeroed."""
+    lay = result_layout(robot, result)
+    ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers)
+    x = result.values.copy()
+    x[lay.base_slice()] = 0.0
+    ev.set_parameters(x, result.instrument_T_base_se3())
+    return ev
+
+
 def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n: int = 20) -> float:
     """Largest distance [m] between the identified model and the reloaded calibrated URDF (plus
     ``instrument_T_base``) at ``n`` seeded random configurations of the chain."""
-    from .errormodel import KinematicEvaluator  # local: errormodel does not need export
-    from .simulate import sample_joints
+    from .simulate import sample_joints  # local: simulate is not needed to read a calibration
 
-    ev = KinematicEvaluator(robot)
-    x = result.values.copy()
-    x[ev.layout.base_slice()] = 0.0  # instrument_T_base already holds the base twist
-    ev.set_parameters(x, result.instrument_T_base_se3())
+    ev = identified_evaluator(robot, result)
     qv = sample_joints(robot, n, np.random.default_rng(0))
     expected = ev.positions(robot.configurations(robot.chain_names, qv))
     reloaded = robot_from_xml(urdf_text, tool=MEASURED_LINK)

@@ -95,10 +95,7 @@ def true_positions(robot: calib.Robot, meas: calib.Measurements, qv: np.ndarray)
 
 def identified_positions(robot: calib.Robot, result: calib.CalibrationResult, qv: np.ndarray) -> np.ndarray:
     """Prediction of the identified model (Python API, no URDF) at chain joint values qv."""
-    ev = calib.KinematicEvaluator(robot)
-    x = result.values.copy()
-    x[ev.layout.base_slice()] = 0.0  # result.instrument_T_base already includes the base twist
-    ev.set_parameters(x, result.instrument_T_base_se3())
+    ev = calib.export.identified_evaluator(robot, result)
     return ev.positions(robot.configurations(robot.chain_names, qv))
 
 

@@ -36,10 +36,8 @@ def _campaign(robot, ev, rng, n, noise=0.0):
 
 
 def _predict(robot, result, qv, tool_rotation=False, n_markers=1):
-    ev = KinematicEvaluator(robot, tool_rotation, n_markers)
-    x = result.values.copy()
-    x[ev.layout.base_slice()] = 0.0  # instrument_T_base holds the base twist
-    ev.set_parameters(x, result.instrument_T_base_se3())
+    ev = calib.export.identified_evaluator(robot, result)
+    assert (ev.layout.tool_rotation, ev.layout.n_markers) == (tool_rotation, n_markers)
     p, R, _, _ = ev.measure(robot.configurations(robot.chain_names, qv), jacobian=False)
     return p, R
 
