@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -110,3 +112,24 @@ def scara_held_out(robot: calib.Robot, n: int, seed: int) -> np.ndarray:
     qv = held_out_joints(robot, n, seed)
     qv[:, robot.chain_names.index("joint3")] = -0.1
     return qv
+
+
+def snapshot(folder) -> dict[str, bytes]:
+    """Every file under folder (recursively, hidden ones included) with its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def refused(capsys, argv, *needles, code=2) -> str:
+    """Run the CLI on argv: exit ``code``, one stderr line 'error: ...' containing needles, no traceback."""
+    from calib.cli import main
+
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == code, (rc, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in out + err
+    for n in needles:
+        assert n in err, (n, err)
+    return err
+

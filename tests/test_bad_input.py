@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import refused, snapshot
 
 import calib
 import calib.validation
@@ -23,23 +24,6 @@ from calib.output import write_file, write_folder
 
 SCARA = calib.robot.ROBOTS_DIR / "scara.urdf"
 SCARA_TEXT = SCARA.read_text()
-
-
-def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _refused(capsys, argv, *needles, code=2):
-    """Run argv: exit ``code``, one stderr line 'error: ...' containing needles, no traceback."""
-    rc = main(argv)
-    out, err = capsys.readouterr()
-    assert rc == code, (rc, out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    assert "Traceback" not in out + err
-    for n in needles:
-        assert n in err, (n, err)
-    return err
 
 
 def _usage_error(capsys, argv, *needles):
@@ -79,16 +63,16 @@ def _save(path, q, position, names=("joint1", "joint2", "joint3")):
     np.savez(path, q=q, joint_names=np.array(names), position=position)
 
 
-def _identify_refused(capsys, tmp_path, data_writer, *needles, extra=(), urdf=None):
+def _identifyrefused(capsys, tmp_path, data_writer, *needles, extra=(), urdf=None):
     """Write the inputs, run identify, assert the refusal and that nothing changed or appeared."""
     data = tmp_path / "data.npz"
     data_writer(data)
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     out = tmp_path / "out"
     robot = ["--urdf", str(urdf or SCARA)]
-    err = _refused(capsys, ["identify", *robot, "--data", str(data), "--out", str(out), *extra], *needles)
+    err = refused(capsys, ["identify", *robot, "--data", str(data), "--out", str(out), *extra], *needles)
     assert not out.exists()
-    assert _snapshot(tmp_path) == before
+    assert snapshot(tmp_path) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
     return err
 
@@ -98,7 +82,7 @@ def _identify_refused(capsys, tmp_path, data_writer, *needles, extra=(), urdf=No
 
 def test_data_is_a_folder(tmp_path, capsys):
     (tmp_path / "d.npz").mkdir()
-    _refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "d.npz"), "--out",
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "d.npz"), "--out",
                       str(tmp_path / "out")], "is a folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz"]
 
@@ -115,17 +99,17 @@ def test_unreadable_urdf(tmp_path, capsys, monkeypatch, truth):
 
     monkeypatch.setattr(Path, "read_text", deny)
     calib.save_measurements(tmp_path / "m.npz", truth[0])
-    before = _snapshot(tmp_path)
-    _refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
+    before = snapshot(tmp_path)
+    refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
                       str(tmp_path / "out")], "r.urdf", "cannot read", "Permission denied")
-    assert _snapshot(tmp_path) == before
+    assert snapshot(tmp_path) == before
 
 
 def test_urdf_not_utf8(tmp_path, capsys, truth):
     urdf = tmp_path / "r.urdf"
     urdf.write_bytes(SCARA_TEXT.encode() + b"\xff\xfe<!-- latin-1 \xe9 -->")
     calib.save_measurements(tmp_path / "m.npz", truth[0])
-    _refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
+    refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
                       str(tmp_path / "out")], "cannot read")
     assert not (tmp_path / "out").exists()
 
@@ -133,13 +117,13 @@ def test_urdf_not_utf8(tmp_path, capsys, truth):
 def test_npz_zip_bomb_refused_unread(tmp_path, capsys, monkeypatch, truth):
     monkeypatch.setattr(calib.validation, "MAX_NPZ_BYTES", 1000)
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), "GiB once uncompressed")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), "GiB once uncompressed")
 
 
 @pytest.mark.parametrize("dtype", [complex, bool, str])
 def test_non_numeric_q(dtype, tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q.astype(dtype), meas.position), "numeric")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q.astype(dtype), meas.position), "numeric")
 
 
 def test_object_joint_names(tmp_path, capsys, truth):
@@ -149,7 +133,7 @@ def test_object_joint_names(tmp_path, capsys, truth):
         np.savez(p, q=meas.q, joint_names=np.array(["joint1", "joint2", "joint3"], dtype=object),
                  position=meas.position)
 
-    _identify_refused(capsys, tmp_path, write, "pickled or object arrays")
+    _identifyrefused(capsys, tmp_path, write, "pickled or object arrays")
 
 
 # -- 1. input validation: data ---------------------------------------------------------------------
@@ -159,30 +143,30 @@ def test_nan_in_q(tmp_path, capsys, truth):
     meas = truth[0]
     q = meas.q.copy()
     q[4, 1] = np.nan
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf", "row 4")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf", "row 4")
 
 
 def test_inf_in_position(tmp_path, capsys, truth):
     meas = truth[0]
     pos = meas.position.copy()
     pos[7, 2] = -np.inf
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf", "row 7")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf", "row 7")
 
 
 def test_row_count_mismatch(tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position[:-2]), "N x 3", "(28, 3)")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position[:-2]), "N x 3", "(28, 3)")
 
 
 def test_wrong_q_width(tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q[:, :2], meas.position),
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q[:, :2], meas.position),
                       "q has 2 columns but joint_names has 3 names")
 
 
 def test_duplicated_joint_names(tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position, ("joint1", "joint2", "joint1")),
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position, ("joint1", "joint2", "joint1")),
                       "duplicated", "'joint1'", "valid joint names: joint1, joint2, joint3")
 
 
@@ -206,9 +190,9 @@ def test_joint_limits_warn(tmp_path, capsys, scara_robot, truth):
     assert (out / "result.json").is_file() and data.read_bytes() == before
 
 
-def test_joint_limits_strict_refused(tmp_path, capsys, scara_robot, truth):
+def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
     q, pos = _wide_limits_campaign(scara_robot, truth)
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at row 0",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at row 0",
                       "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
     meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
     with pytest.raises(JointLimitError) as e:
@@ -219,7 +203,7 @@ def test_joint_limits_strict_refused(tmp_path, capsys, scara_robot, truth):
 
 def test_fewer_poses_than_parameters(tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q[:4], meas.position[:4]),
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q[:4], meas.position[:4]),
                       "4 poses give 12 measured values", "parameters", "measure")
 
 
@@ -228,14 +212,14 @@ def test_all_poses_identical(fix_base, tmp_path, capsys, truth):
     """Before: kabsch's 'collinear' message, and with --fix-base a 'successful' fit of one point."""
     meas = truth[0]
     q, pos = np.tile(meas.q[3], (30, 1)), np.tile(meas.position[3], (30, 1))
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "all 30 poses have the same joint values",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "all 30 poses have the same joint values",
                       extra=["--fix-base"] if fix_base else [])
 
 
 def test_measured_point_does_not_move(tmp_path, capsys, truth):
     meas = truth[0]
     pos = np.tile(meas.position[0], (len(meas), 1))
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "measured point is the same at all 30")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "measured point is the same at all 30")
 
 
 def test_degenerate_campaign_names_what_is_unseen(tmp_path, capsys, scara_robot, truth):
@@ -244,7 +228,7 @@ def test_degenerate_campaign_names_what_is_unseen(tmp_path, capsys, scara_robot,
     q = meas.q.copy()
     q[:, 0], q[:, 2] = 0.3, -0.1
     pos = _measure(scara_robot, ev, q)
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "determine no joint parameter",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "determine no joint parameter",
                       "not determined: ", "joint2.tx", "move every joint")
 
 
@@ -254,7 +238,7 @@ def test_collinear_campaign(tmp_path, capsys, scara_robot, truth):
     q = meas.q.copy()
     q[:, 0], q[:, 1] = 0.3, 0.2
     pos = _measure(scara_robot, ev, q)
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "collinear")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "collinear")
 
 
 def test_rank_deficient_campaign_notes_unseen_parameters(tmp_path, capsys):
@@ -269,7 +253,7 @@ def test_rank_deficient_campaign_notes_unseen_parameters(tmp_path, capsys):
 
 def test_positions_in_millimetres(tmp_path, capsys, truth):
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, 1000 * meas.position), "look like millimetres",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, 1000 * meas.position), "look like millimetres",
                       "--units mm")
 
 
@@ -277,7 +261,7 @@ def test_prismatic_in_millimetres(tmp_path, capsys, truth):
     meas = truth[0]
     q = meas.q.copy()
     q[:, 2] *= 1000
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "prismatic joint 'joint3'",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "prismatic joint 'joint3'",
                       "millimetres")
 
 
@@ -285,7 +269,7 @@ def test_angles_in_degrees(tmp_path, capsys, truth):
     meas = truth[0]
     q = meas.q.copy()
     q[:, :2] = np.degrees(q[:, :2])
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "look like degrees", "--angles deg")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "look like degrees", "--angles deg")
 
 
 def test_chain_joint_missing_from_data_warns(tmp_path, capsys, scara_robot, truth):
@@ -310,7 +294,7 @@ def test_tool_not_on_the_chain_of_the_data(tmp_path, capsys):
     urdf = tmp_path / "b.urdf"
     urdf.write_text(BRANCHED)
     rng = np.random.default_rng(0)
-    _identify_refused(
+    _identifyrefused(
         capsys, tmp_path,
         lambda p: np.savez(p, q=rng.uniform(-1, 1, (20, 1)), joint_names=np.array(["ja"]),
                            position=rng.normal(size=(20, 3)) * 0.1),
@@ -339,7 +323,7 @@ def test_bad_urdf(text, needle, tmp_path, capsys, truth):
     urdf = tmp_path / "r.urdf"
     urdf.write_text(text)
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle, urdf=urdf)
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle, urdf=urdf)
 
 
 # -- 2. nothing lost ---------------------------------------------------------------------------------
@@ -361,7 +345,7 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
         write_folder(out, write, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == (["out"] if existing else [])
     if existing:
-        assert _snapshot(out) == {"old.txt": b"previous"}
+        assert snapshot(out) == {"old.txt": b"previous"}
 
 
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
@@ -393,7 +377,7 @@ def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypat
     with pytest.raises(calib.CalibError, match="No space left"):
         write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
-    assert _snapshot(out) == {"old.txt": b"previous"}
+    assert snapshot(out) == {"old.txt": b"previous"}
 
 
 @pytest.mark.parametrize("where", ["solve", "write"])
@@ -407,27 +391,27 @@ def test_ctrl_c_returns_130_and_writes_nothing(where, tmp_path, capsys, monkeypa
         monkeypatch.setattr(calib.CalibrationResult, "save", interrupt)
     data, out = tmp_path / "m.npz", tmp_path / "out"
     calib.save_measurements(data, truth[0])
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(out)]) == 130
     err = capsys.readouterr().err
     assert "interrupted; nothing written" in err and "Traceback" not in err
-    assert not out.exists() and _snapshot(tmp_path) == before
+    assert not out.exists() and snapshot(tmp_path) == before
 
 
 def test_force_never_deletes_an_input(tmp_path, capsys, truth):
     sub = tmp_path / "campaign"
     sub.mkdir()
     calib.save_measurements(sub / "m.npz", truth[0])
-    before = _snapshot(tmp_path)
-    _refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub), "--force"],
+    before = snapshot(tmp_path)
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub), "--force"],
              "holds the input")
-    _refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub / "m.npz"),
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(sub / "m.npz"), "--out", str(sub / "m.npz"),
                       "--force"], "holds the input")
     urdf = tmp_path / "r.urdf"
     urdf.write_text(SCARA_TEXT)
     before[urdf.name] = urdf.read_bytes()
-    _refused(capsys, ["simulate", "--urdf", str(urdf), "--out", str(urdf), "--force"], "holds the input")
-    assert _snapshot(tmp_path) == before
+    refused(capsys, ["simulate", "--urdf", str(urdf), "--out", str(urdf), "--force"], "holds the input")
+    assert snapshot(tmp_path) == before
 
 
 def test_force_never_replaces_the_current_folder(tmp_path, tmp_path_factory, capsys, monkeypatch, truth):
@@ -437,19 +421,19 @@ def test_force_never_replaces_the_current_folder(tmp_path, tmp_path_factory, cap
     data = tmp_path_factory.mktemp("inputs") / "m.npz"
     calib.save_measurements(data, truth[0])
     monkeypatch.chdir(work)
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     for out in (".", str(tmp_path)):
-        _refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", out, "--force"],
+        refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", out, "--force"],
                  "refusing to replace")
-    assert _snapshot(tmp_path) == before
+    assert snapshot(tmp_path) == before
 
 
-def test_output_symlink_or_folder_refused(tmp_path, capsys):
+def test_output_symlink_or_folderrefused(tmp_path, capsys):
     link = tmp_path / "link"
     link.symlink_to(tmp_path / "nowhere")
-    _refused(capsys, ["simulate", "--robot", "scara", "--out", str(link), "--force"], "symbolic link")
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(link), "--force"], "symbolic link")
     (tmp_path / "d").mkdir()
-    _refused(capsys, ["simulate", "--robot", "scara", "--out", str(tmp_path / "d"), "--force"], "is a folder")
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(tmp_path / "d"), "--force"], "is a folder")
     with pytest.raises(OutputError):
         write_folder(link, lambda tmp: None, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "link"] and not any((tmp_path / "d").iterdir())
@@ -462,21 +446,21 @@ def test_existing_output_refused_before_solving(tmp_path, capsys, monkeypatch, t
     monkeypatch.setattr(calib.IdentificationProblem, "solve", never)
     calib.save_measurements(tmp_path / "m.npz", truth[0])
     (tmp_path / "out").mkdir()
-    _refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out",
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out",
                       str(tmp_path / "out")], "already exists")
 
 
 # -- 3. numerical safety -------------------------------------------------------------------------------
 
 
-def test_two_metre_wrong_link_refused(tmp_path, capsys):
+def test_two_metre_wrong_linkrefused(tmp_path, capsys):
     """Measurements of a SCARA whose first link is 2.45 m, identified with the 0.45 m URDF."""
     wrong = tmp_path / "wrong.urdf"
     wrong.write_text(SCARA_TEXT.replace('<origin xyz="0.45 0 0"', '<origin xyz="2.45 0 0"'))
     data = tmp_path / "m.npz"
     assert main(["simulate", "--urdf", str(wrong), "--poses", "40", "--out", str(data)]) == 0
     capsys.readouterr()
-    err = _identify_refused(capsys, tmp_path, lambda p: p.write_bytes(data.read_bytes()))
+    err = _identifyrefused(capsys, tmp_path, lambda p: p.write_bytes(data.read_bytes()))
     assert any(s in err for s in ("beyond sane bounds", "did not converge", "still misses the data")), err
 
 
@@ -486,7 +470,7 @@ def test_inconsistent_data_not_exported(tmp_path, capsys, truth):
     pos = meas.position
     q = meas.q.copy()
     q[0, 0] += 0.5
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, q, pos), "still misses the data", "mm RMS")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "still misses the data", "mm RMS")
 
 
 class _FakeSolution:
@@ -516,7 +500,7 @@ def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatc
 
     monkeypatch.setattr(ident, "least_squares", fake)
     meas = truth[0]
-    _identify_refused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle)
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle)
 
 
 # -- argument validation -------------------------------------------------------------------------------
@@ -586,10 +570,10 @@ def test_compensate_refusals(case, needle, calibration, tmp_path, capsys):
         np.savez(targets, position=np.array([[0.5, np.nan, 0.3]]))
     elif case == "targets_2d":
         np.savez(targets, position=np.zeros((3, 2)))
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     out = tmp_path / "c.npz"
-    _refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(out)], needle)
-    assert not out.exists() and _snapshot(tmp_path) == before
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(out)], needle)
+    assert not out.exists() and snapshot(tmp_path) == before
 
 
 def test_robots_without_example_robot_data(capsys, monkeypatch, tmp_path):
@@ -601,7 +585,7 @@ def test_robots_without_example_robot_data(capsys, monkeypatch, tmp_path):
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
     assert main(["robots"]) == 0
     assert "scara" in capsys.readouterr().out
-    _refused(capsys, ["simulate", "--robot", "ur5", "--out", str(tmp_path / "m.npz")], "unknown robot 'ur5'", "scara")
+    refused(capsys, ["simulate", "--robot", "ur5", "--out", str(tmp_path / "m.npz")], "unknown robot 'ur5'", "scara")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -628,9 +612,9 @@ def test_report_refusals(case, needle, calibration, tmp_path, capsys, truth):
         data = tmp_path / "none.npz"
     elif case == "exists":
         out.mkdir()
-    before = _snapshot(tmp_path)
-    _refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(out)], needle)
-    assert out.exists() == (case == "exists") and _snapshot(tmp_path) == before
+    before = snapshot(tmp_path)
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(out)], needle)
+    assert out.exists() == (case == "exists") and snapshot(tmp_path) == before
 
 
 def test_report_and_compensate_never_overwrite_their_inputs(calibration, tmp_path, capsys, truth):
@@ -640,9 +624,9 @@ def test_report_and_compensate_never_overwrite_their_inputs(calibration, tmp_pat
     meas = truth[0]
     _save(data, meas.q, meas.position)
     np.savez(targets, position=np.array([[0.5, 0.2, 0.3]]))
-    before = _snapshot(tmp_path)
-    _refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(cal), "--force"],
+    before = snapshot(tmp_path)
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(cal), "--force"],
              "holds the input")
-    _refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(targets),
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(targets),
                       "--force"], "holds the input")
-    assert _snapshot(tmp_path) == before
+    assert snapshot(tmp_path) == before

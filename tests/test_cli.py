@@ -5,28 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import arm_urdf
+from conftest import arm_urdf, refused, snapshot
 
 import calib
 from calib.cli import main
-
-
-def _snapshot(folder):
-    """Every file under folder (recursively, hidden ones included) with its bytes."""
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _refused(capsys, argv, *needles):
-    """Run argv; assert exit 2, a single 'error:' line on stderr containing needles, no traceback."""
-    code = main(argv)
-    out, err = capsys.readouterr()
-    assert code == 2, (code, out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    assert "Traceback" not in err + out
-    for n in needles:
-        assert n in err, (n, err)
-    return err
 
 
 @pytest.fixture(scope="module")
@@ -75,11 +57,11 @@ def test_robots_lists_known(capsys):
 
 
 def test_existing_output_refused_without_force(campaign, tmp_path, capsys):
-    inputs = _snapshot(campaign.parent)
+    inputs = snapshot(campaign.parent)
     # simulate: an existing file
     target = tmp_path / "exists.npz"
     target.write_bytes(b"precious")
-    _refused(capsys, ["simulate", "--robot", "scara", "--out", str(target)], "already exists", "--force")
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(target)], "already exists", "--force")
     assert target.read_bytes() == b"precious"
     assert main(["simulate", "--robot", "scara", "--out", str(target), "--force"]) == 0
     assert len(calib.load_measurements(target)) == 50
@@ -87,17 +69,17 @@ def test_existing_output_refused_without_force(campaign, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    _refused(capsys, ["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out)], "already exists")
-    assert _snapshot(out) == {"keep.txt": b"mine"}
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out)], "already exists")
+    assert snapshot(out) == {"keep.txt": b"mine"}
     capsys.readouterr()
     assert main(["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out), "--force"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["calibrated.urdf", "result.json"]
-    assert _snapshot(campaign.parent) == inputs
+    assert snapshot(campaign.parent) == inputs
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exists.npz", "out"]  # no temporaries
 
 
 def test_unknown_robot_lists_known_robots(tmp_path, capsys):
-    err = _refused(capsys, ["simulate", "--robot", "no_such_bot", "--out", str(tmp_path / "m.npz")],
+    err = refused(capsys, ["simulate", "--robot", "no_such_bot", "--out", str(tmp_path / "m.npz")],
                    "no_such_bot", "scara", "ur5", "panda")
     assert "known robots" in err
     assert list(tmp_path.iterdir()) == []
@@ -174,11 +156,11 @@ def test_refused_input_leaves_nothing(case, campaign, tmp_path, capsys):
         robot_args, needles = ["--urdf", str(urdf)], ("missing.urdf", "no such file")
     elif case == "bad_components":
         robot_args, needles, extra = ["--robot", "scara"], ("components",), ["--components", "xq"]
-    before = _snapshot(tmp_path)
+    before = snapshot(tmp_path)
     out = tmp_path / "out"
-    _refused(capsys, ["identify", *robot_args, *extra, "--data", str(data), "--out", str(out)], *needles)
+    refused(capsys, ["identify", *robot_args, *extra, "--data", str(data), "--out", str(out)], *needles)
     assert not out.exists()
-    assert _snapshot(tmp_path) == before  # inputs byte-identical, no temporaries
+    assert snapshot(tmp_path) == before  # inputs byte-identical, no temporaries
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
 
 
@@ -188,14 +170,14 @@ def test_failed_identification_leaves_nothing(tmp_path, capsys):
     assert main(["simulate", "--robot", "ur10", "--poses", "40", "--out", str(data)]) == 0
     capsys.readouterr()
     before = data.read_bytes()
-    err = _refused(capsys, ["identify", "--robot", "ur5", "--data", str(data), "--out", str(out)])
+    err = refused(capsys, ["identify", "--robot", "ur5", "--data", str(data), "--out", str(out)])
     assert "beyond sane bounds" in err or "did not converge" in err
     assert not out.exists() and data.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ur10.npz"]
 
 
 def test_simulate_seed_errors_need_the_scara(tmp_path, capsys):
-    _refused(capsys, ["simulate", "--robot", "ur5", "--errors", "seed", "--out", str(tmp_path / "m.npz")],
+    refused(capsys, ["simulate", "--robot", "ur5", "--errors", "seed", "--out", str(tmp_path / "m.npz")],
              "--errors random")
     assert list(tmp_path.iterdir()) == []
 
