@@ -1,6 +1,6 @@
 """Real UR10 data (camera + checkerboard, 23 samples): held-out accuracy of the candidate models.
 
-Random 70/30 splits of ../shared/data/ur10-camera/calibration.csv: fit on 70 %, RMS on the other
+Random 70/30 splits of data/ur10-camera/calibration.csv: fit on 70 %, RMS on the other
 30 % of the position error (and, with ``--kind pose``, the orientation error) for
 
 - nominal: the nominal model, tool point at the tool link origin, after closed-form (Kabsch)
@@ -26,12 +26,12 @@ from calib.identification import build_problem
 from calib.registration import kabsch
 from calib.selection import select_model
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera"
+DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 
 
 def load(kind: str) -> tuple[calib.Robot, calib.Measurements]:
-    robot = calib.load_robot(SHARED / "ur10_robot.urdf", tool="wrist_3_link")
-    meas = calib.load_measurements(SHARED / "calibration.csv")
+    robot = calib.load_robot(DATA / "ur10_robot.urdf", tool="wrist_3_link")
+    meas = calib.load_measurements(DATA / "calibration.csv")
     if kind == "position":
         meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.points)
     return robot, meas

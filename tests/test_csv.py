@@ -12,7 +12,7 @@ from conftest import held_out_joints, identified_positions
 import calib
 from calib.csvdata import load_csv
 
-UR10_CSV = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera" / "calibration.csv"
+UR10_CSV = Path(__file__).resolve().parents[1] / "data" / "ur10-camera" / "calibration.csv"
 
 
 def test_ur10_file_loads_as_it_is():

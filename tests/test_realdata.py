@@ -13,19 +13,19 @@ import calib
 from calib.cli import main
 from calib.selection import select_model
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur10-camera"
+DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 SPLITS = 6
 
-pytestmark = pytest.mark.skipif(not SHARED.is_dir(), reason="shared UR10 data not found")
+pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="data/ur10-camera not found")
 
 
 @pytest.fixture(scope="module")
 def ur10():
-    return calib.load_robot(SHARED / "ur10_robot.urdf", tool="wrist_3_link")
+    return calib.load_robot(DATA / "ur10_robot.urdf", tool="wrist_3_link")
 
 
 def test_auto_not_worse_than_base_tool_on_held_out_splits(ur10):
-    meas = calib.load_measurements(SHARED / "calibration.csv")
+    meas = calib.load_measurements(DATA / "calibration.csv")
     meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.points)
     problem = calib.build_problem(ur10, meas)
     rng = np.random.default_rng(0)
@@ -45,8 +45,8 @@ def test_auto_not_worse_than_base_tool_on_held_out_splits(ur10):
 
 def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["identify", "--urdf", str(SHARED / "ur10_robot.urdf"), "--tool", "wrist_3_link",
-                 "--data", str(SHARED / "calibration.csv"), "--out", str(out)]) == 0
+    assert main(["identify", "--urdf", str(DATA / "ur10_robot.urdf"), "--tool", "wrist_3_link",
+                 "--data", str(DATA / "calibration.csv"), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "model selection (5-fold cross-validation" in text and "<- chosen" in text
     d = json.loads((out / "result.json").read_text())
