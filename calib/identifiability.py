@@ -78,3 +78,48 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         beta, *_ = np.linalg.lstsq(W[:, kept_a], W[:, dep_a], rcond=None)
         absorbed = {int(d): beta[:, k] for k, d in enumerate(dep_a)}
     return ColumnAnalysis(kept_a, dep_a, absorbed, res)
+
+
+#: A column may carry a null direction when its share is at least this fraction of the largest.
+NULL_SHARE = 0.5
+
+
+def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
+    """Which columns of ``W`` (m x n, comparably scaled) to hold so that the rest has full rank,
+    resolving every dependency in favour of the *first* columns.
+
+    The null space of ``W`` (singular values below ``tol`` times the largest) is spanned by d
+    directions. One column is held per direction: the *last* column that carries a substantial
+    share of a remaining null direction (at least :data:`NULL_SHARE` of the largest share), the
+    direction then deflated. Unlike :func:`analyse_columns`, which holds the last column with any
+    share at all, this choice does not change when a small perturbation of the geometry gives a
+    dependency tiny components on further columns, so the held set found at a perturbed geometry is
+    also right at the real one.
+
+    Returns:
+        ``kept`` and ``dependent`` (held) columns, in the given order; ``absorbed_by`` from a
+        least-squares fit of each held column by the kept ones.
+    """
+    W = np.asarray(W, dtype=float)
+    m, n = W.shape
+    if n == 0:
+        return ColumnAnalysis(np.zeros(0, int), np.zeros(0, int))
+    _, S, Vt = np.linalg.svd(W, full_matrices=True)
+    S = np.concatenate([S, np.zeros(n - len(S))])
+    if S[0] == 0.0:
+        return ColumnAnalysis(np.zeros(0, int), np.arange(n), {}, np.zeros(n))
+    null = Vt[S <= tol * S[0]].T  # n x d, orthonormal columns
+    held: list[int] = []
+    for _ in range(null.shape[1]):
+        share = np.linalg.norm(null, axis=1)
+        c = max(i for i in range(n) if share[i] >= NULL_SHARE * share.max() and i not in held)
+        held.append(c)
+        v = null[c] / share[c]
+        null = null - np.outer(null @ v, v)
+    dep = np.array(sorted(held), int)
+    kept = np.array([i for i in range(n) if i not in set(held)], int)
+    absorbed = {}
+    if len(dep) and len(kept):
+        beta, *_ = np.linalg.lstsq(W[:, kept], W[:, dep], rcond=None)
+        absorbed = {int(d): beta[:, k] for k, d in enumerate(dep)}
+    return ColumnAnalysis(kept, dep, absorbed, S / S[0])

@@ -74,3 +74,21 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
             rotations += rot
     tool = layout.tool_parameters().tolist()
     return np.array(order + offsets + tool + translations + rotations, int)
+
+
+def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -> np.ndarray:
+    """Order of the gauge's rank test (calib.problem): the instrument frame, the tool, then the
+    joints from the last to the first (translations, then rotations).
+
+    A column dependent on the ones before it is held at nominal, so every exact dependency is
+    resolved in favour of what comes first: a motion indistinguishable from moving the instrument
+    (the second joint's components that commute with the first joint's motion, and whatever later
+    joints need to express it) is carried by the instrument frame and the *earliest* joint involved
+    keeps its nominal value, so the URDF's joint origins stay right in its own base frame; a joint
+    the campaign never moved keeps its nominal origin and the frames after it carry the error.
+    """
+    order: list[int] = [] if fix_base else list(range(6))
+    order += layout.tool_parameters().tolist()
+    for k in reversed(range(len(robot.chain))):
+        order += list(range(layout.joint_slice(k).start, layout.joint_slice(k).stop))
+    return np.array(order, int)

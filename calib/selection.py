@@ -4,7 +4,7 @@ With tens of noisy samples (a camera, motion capture: millimetre noise), fitting
 identifiable parameter overfits: held-out accuracy gets worse than fitting only the instrument and
 tool frames. The candidates are the reduced models users know (``base-tool``, ``offsets``) and the
 complete model (``full``) with a prior of strength lambda on the joint errors
-(:meth:`calib.identification.IdentificationProblem.fit`; lambda = (sigma / sigma_prior)^2, 0 = no
+(:func:`calib.solver.fit`; lambda = (sigma / sigma_prior)^2, 0 = no
 prior). Each candidate is scored by K-fold cross-validation on the user's own data: fit on K-1
 folds, predict the held-out fold, pool the held-out position errors over the folds into an RMS.
 The smallest wins (ties: the simpler candidate listed first).
@@ -87,15 +87,22 @@ def fold_indices(n: int, folds: int, seed: int = 0) -> list[np.ndarray]:
 
 
 def cross_validate(
-    problem, candidates: list[tuple[str, float]], folds: int = 5, seed: int = 0, rows: np.ndarray | None = None
+    problem,
+    candidates: list[tuple[str, float]],
+    folds: int = 5,
+    seed: int = 0,
+    rows: np.ndarray | None = None,
+    full_columns: np.ndarray | None = None,
 ) -> list[Candidate]:
     """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data.
 
-    Every fit starts from the fold's base-tool fit; the ``full`` candidates are fitted along the
-    prior path from the strongest prior down, each warm-started from the previous one.
-    A fit that fails (no convergence, insane joint errors) scores inf on that fold. ``rows``
-    restricts everything to those poses (default: all).
+    Every fit starts from the fold's base-tool fit; the ``full`` candidates (free parameters
+    ``full_columns``, default ``problem.model_columns("full")``) are fitted along the prior path
+    from the strongest prior down, each warm-started from the previous one. A fit that fails
+    scores inf on that fold; a candidate that wanders is simply scored by what it predicts.
+    ``rows`` restricts everything to those poses (default: all).
     """
+    full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
     rows = np.arange(len(problem.Q)) if rows is None else np.asarray(rows)
     parts = [rows[p] for p in fold_indices(len(rows), folds, seed)]
     sq_pos = {c: [] for c in candidates}
@@ -113,9 +120,8 @@ def cross_validate(
                     x = x_bt
                 else:
                     s = start if model == "full" else x_bt
-                    x = problem.fit(problem.model_columns(model), prior, rows=train, start=s, tol=CV_TOL,
-                                    max_nfev=CV_MAX_NFEV, strict=False)
-                    problem._check_sane(x)
+                    cols = full_columns if model == "full" else problem.model_columns(model)
+                    x = problem.fit(cols, prior, rows=train, start=s, tol=CV_TOL, max_nfev=CV_MAX_NFEV, strict=False)
                     if model == "full":
                         start = x
                 pos, rot = problem.errors(x, test)
@@ -145,16 +151,19 @@ def select_model(
     priors: list[float] | tuple[float, ...] | None = None,
     models: tuple[str, ...] = ("base-tool", "offsets", "full"),
     rows: np.ndarray | None = None,
+    full_columns: np.ndarray | None = None,
 ) -> Selection:
     """Choose the candidate with the smallest cross-validated held-out position RMS.
 
     Args:
-        problem: a built :class:`calib.identification.IdentificationProblem`.
+        problem: a built :class:`calib.problem.IdentificationProblem`.
         folds: K (reduced to the number of poses if larger); at least 2.
         seed: seed of the fold partition.
         priors: lambda values tried for ``full`` (default :data:`PRIORS`).
         models: candidate models.
         rows: the poses to use (default all; e.g. the training part of a split).
+        full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``;
+            :func:`calib.identification.solve` passes those of its complete fit).
 
     Raises:
         DataError: fewer than 2 folds, or every candidate failed.
@@ -166,7 +175,7 @@ def select_model(
     cands = [(m, 0.0) for m in models if m != "full"]
     if "full" in models:
         cands += [("full", float(p)) for p in priors]
-    scored = cross_validate(problem, cands, folds, seed, rows)
+    scored = cross_validate(problem, cands, folds, seed, rows, full_columns)
     best = min(scored, key=lambda c: c.cv_position_rms)
     if not np.isfinite(best.cv_position_rms):
         raise DataError("every candidate model failed in cross-validation; check the data")

@@ -485,10 +485,10 @@ class _FakeSolution:
 @pytest.mark.parametrize(
     "case, needle",
     [("nan", "non-finite"), ("status0", "did not converge"), ("raises", "solver failed"),
-     ("joint_far", "beyond sane bounds")],
+     ("joint_far", ("beyond sane bounds", "still misses the data"))],
 )
 def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatch, truth):
-    import calib.identification as ident
+    import calib.solver as ident
 
     def fake(fun, x0, **kw):
         if case == "raises":
@@ -500,7 +500,8 @@ def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatc
 
     monkeypatch.setattr(ident, "least_squares", fake)
     meas = truth[0]
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), needle)
+    err = _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position))
+    assert any(n in err for n in ((needle,) if isinstance(needle, str) else needle)), err
 
 
 # -- argument validation -------------------------------------------------------------------------------

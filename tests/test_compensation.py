@@ -375,7 +375,8 @@ def test_trajectory_of_targets_only_is_continuous(ur5):
 def test_planar_calibration_compensates_the_measured_axes_only(tmp_path):
     """After an x-y calibration the quill's axis is unknown: compensating in x-y (the calibration's
     own components, the default) leaves the quill where the seed has it and reaches the true x-y to
-    1e-9 m, where asking for x, y and z moves the quill along its unidentified direction."""
+    1e-9 m. What x-y data cannot see is held at nominal (the gauge), so the calibrated model's z is
+    the URDF's, right here (the seed's errors are planar): even an x-y-z request leaves the quill."""
     robot = calib.load_robot(robot="scara")
     meas = calib.simulate(robot, errors="seed", grid=(6, 6, 1))
     res = calib.identify(robot, meas, components="xy", fix_base=True)
@@ -391,5 +392,7 @@ def test_planar_calibration_compensates_the_measured_axes_only(tmp_path):
     reached = truth.positions(robot.configurations(robot.chain_names, out.q))
     assert np.abs(reached - targets)[:, :2].max() < 1e-9
     assert np.abs(out.q[:, 2] - q[:, 2]).max() < 1e-9  # the unmeasured quill stays put
+    assert all(p.value == p.initial for p in res.parameters if p.name in ("joint3.rx", "joint3.ry", "tool.z"))
     full = calib.compensate(cal, targets, q_seed=q, components="xyz")
-    assert np.abs(full.q[:, 2] - q[:, 2]).max() > 1e-4  # it would move it
+    assert full.converged.all()
+    assert np.abs(full.q[:, 2] - q[:, 2]).max() < 1e-9

@@ -115,10 +115,10 @@ def test_problem_jacobian_matches_finite_differences_of_residual(robots, name):
         meas = calib.simulate(robot, 30, errors="random", seed=4)
     problem = calib.build_problem(robot, meas)
     rng = np.random.default_rng(5)
-    y = 1e-2 * rng.standard_normal(len(problem.solved))
+    y = 1e-2 * rng.standard_normal(len(problem.identifiable))
     J = problem.jacobian(y).copy()
     r = problem.residual(y).copy()
-    assert J.shape == (r.size, len(problem.solved))
+    assert J.shape == (r.size, len(problem.identifiable))
     J_fd = np.empty_like(J)
     for i in range(len(y)):
         e = np.zeros_like(y)
@@ -134,7 +134,7 @@ def test_problem_jacobian_planar_components(scara):
     """With components='xy' the residual and Jacobian hold two rows per pose."""
     meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
     problem = calib.build_problem(scara, meas, components="xy")
-    y = np.zeros(len(problem.solved))
+    y = np.zeros(len(problem.identifiable))
     assert problem.residual(y).shape == (2 * len(meas),)
     J = problem.jacobian(y)
     J_fd = np.empty_like(J)

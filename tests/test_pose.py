@@ -68,7 +68,7 @@ def test_pose_jacobian_matches_finite_differences(ur5):
     pose = np.tile(np.eye(4), (len(qv), 1, 1))
     pose[:, :3, :3], pose[:, :3, 3] = R, p[:, 0]
     problem = calib.build_problem(ur5, calib.Measurements(q=qv, joint_names=tuple(ur5.chain_names), pose=pose))
-    y = 1e-3 * np.random.default_rng(0).standard_normal(len(problem.solved))
+    y = 1e-3 * np.random.default_rng(0).standard_normal(len(problem.identifiable))
     J = problem.jacobian(y)
     h = 1e-6
     fd = np.empty_like(J)

@@ -59,7 +59,10 @@ def test_model_columns(ur5):
     meas = calib.simulate(ur5, 30, seed=1)
     problem = calib.build_problem(ur5, meas)
     bt, off, full = (problem.model_columns(m) for m in ("base-tool", "offsets", "full"))
-    assert len(bt) == 9 and len(off) == 9 + 4 and len(full) == 29
+    # full: the complete set (29) less the gauge's two (motions of the shoulder that are motions of
+    # the instrument)
+    assert len(bt) == 9 and len(off) == 9 + 4 and len(full) == 27
+    assert full.tolist() == problem.identifiable.tolist() and set(full) < set(problem.solved)
     assert set(bt) < set(off)
     # the offsets: rotation about the own axis of each joint but the first (the base's) and the last
     # (the tool's), exact aliases of the complete model

@@ -1,0 +1,379 @@
+"""The identification problem: data, registration, parametrisation and gauge, residual, Jacobian.
+
+Build, inspect, then solve (:mod:`calib.identification`)::
+
+    problem = build_problem(robot, measurements)         # registration + gauge
+    problem.names(problem.identifiable), problem.jacobian(y)
+    result = problem.solve()
+
+Parametrisation and gauge (docs/error-model.md, "Gauge"):
+
+- :attr:`IdentificationProblem.solved` is the *complete* parametrisation
+  (:func:`calib.parametrisation.structural_parameters`): every parameter but the exact aliases that
+  hold at every geometry, so that the model can represent the real robot.
+- Some combinations of the complete set still have no effect on any measurement: a motion of the
+  second joint's frame that commutes with the first joint's motion is a constant motion of the
+  instrument; a joint the campaign never moved merges with the next frame; with ``xy`` data the
+  instrument's z does nothing. They are found by an order-preserving rank test of the Jacobian at
+  a randomly perturbed geometry (so that only dependencies holding at every geometry count, not
+  those of exactly parallel nominal axes), with the columns in the natural priority order:
+  instrument frame first. The parameters kept are :attr:`IdentificationProblem.identifiable`,
+  the only ones ever solved for; the others (:attr:`~IdentificationProblem.unresolved`) stay at
+  their nominal value and their effect is carried by what absorbs them. So the instrument frame
+  carries every motion indistinguishable from moving the instrument, and the joint origins of the
+  calibrated URDF are right in the robot's own base frame: the solution is the one the convention
+  names, not the solver's path.
+
+The unknowns ``y`` of :meth:`residual` and :meth:`jacobian` are the deviations of the identifiable
+parameters from their initial values; joint and base errors enter through exp6, so the Jacobian is
+Pinocchio's kinematic regressor times Jexp6 (:mod:`calib.errormodel`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .errormodel import KinematicEvaluator, rotation_error_jacobians, rotation_errors
+from .exceptions import DataError
+from .identifiability import ColumnAnalysis, analyse_columns, gauge_columns
+from .measurements import Measurements
+from .parametrisation import gauge_order, parse_components, priority_order, structural_parameters
+from .registration import kabsch
+from .robot import Robot
+from .solver import LOSSES
+from .solver import fit as _fit
+
+#: Size of the random perturbation of the geometry for the rank test [m] and [rad].
+PERTURBATION = 1e-2
+#: Candidate models (:meth:`IdentificationProblem.model_columns`).
+MODELS = ("full", "offsets", "base-tool")
+
+
+class IdentificationProblem:
+    """A built identification problem: data, registration, gauge, residual, Jacobian.
+
+    Residual rows, per pose: the measured components of every marker seen (predicted minus
+    measured [m]) then, for pose data, ``w * log3(R_pred R_meas^T)`` with ``w = position_sigma /
+    angular_sigma`` [m/rad], so that every row is in metres of the position noise.
+
+    Args:
+        robot: the nominal robot.
+        measurements: the campaign: points (N x 3), markers (N x K x 3, NaN rows masked) or poses.
+        components: measured axes of the instrument used, e.g. ``"xy"`` for planar data.
+        fix_base: the instrument frame is known (``instrument_T_base``, default identity) and not
+            identified; joint 1's error frame then becomes identifiable.
+        instrument_T_base: initial (or, with ``fix_base``, known) instrument <- base transform.
+            Default: closed-form registration of the nominal model's points to the measured ones.
+        tool_offset: initial measured point in the tool link frame [m] (default: its origin).
+        rank_tol: relative tolerance of the identifiability test.
+        seed: seed of the random geometry perturbation used by the rank test.
+        angular_sigma: noise of the measured orientation [rad] (pose data; default: estimated).
+        position_sigma: noise of the measured position [m] (pose data; default: estimated). Only
+            their ratio matters: it weighs rotation residuals against position residuals.
+        model, prior, loss, drop_outliers: what :meth:`solve` does when called without them.
+            ``model="auto"`` chooses the model and the prior by ``folds``-fold cross-validation
+            (:func:`calib.selection.select_model`); the API default is ``"full"`` (the complete
+            model, what precise data need), the command line's is ``"auto"``.
+        folds: K of the cross-validation.
+
+    Raises:
+        DataError: too few measured values for the identifiable parameters, degenerate data,
+            unknown model or loss.
+        UnknownJointError: the data's joint names do not match the robot.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        measurements: Measurements,
+        *,
+        components: str = "xyz",
+        fix_base: bool = False,
+        instrument_T_base: pin.SE3 | np.ndarray | None = None,
+        tool_offset: np.ndarray | None = None,
+        rank_tol: float = 1e-9,
+        seed: int = 0,
+        angular_sigma: float | None = None,
+        position_sigma: float | None = None,
+        model: str = "full",
+        prior: float | None = None,
+        loss: str = "linear",
+        drop_outliers: bool = False,
+        folds: int = 5,
+    ) -> None:
+        self._cache: tuple | None = None
+        self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
+                        "folds": folds}
+        self.robot = robot
+        self.measurements = measurements
+        self.components = components
+        self.mask = parse_components(components)
+        self.fix_base = fix_base
+        self.has_rotation = measurements.pose is not None
+        self.n_markers = measurements.n_markers
+        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers)
+        self.layout = self.evaluator.layout
+        lay = self.layout
+        self.Q = robot.configurations(measurements.joint_names, measurements.q)
+        self.all_rows = np.arange(len(self.Q))
+        self.markers = np.asarray(measurements.markers)  # N x K x 3, NaN rows not seen
+        self.targets = np.asarray(measurements.points)
+        self.R_meas = None if not self.has_rotation else np.asarray(measurements.pose)[:, :3, :3]
+        seen = ~np.isnan(self.markers).any(axis=2)  # N x K
+        # per pose, a fixed-size row block: K x (measured axes), then 3 rotation rows
+        k = int(self.mask.sum())
+        self.row_valid = np.concatenate(
+            [np.repeat(seen, k, axis=1), np.ones((len(measurements), 3 if self.has_rotation else 0), bool)], axis=1
+        )
+        self.rotation_weight = robot.reach  # until estimated: rad against m through the reach
+
+        self.x0 = np.zeros(lay.size)
+        if tool_offset is not None:
+            for m in range(self.n_markers):
+                self.x0[lay.marker_slice(m)] = np.asarray(tool_offset, dtype=float)
+        self.evaluator.set_parameters(self.x0, pin.SE3.Identity())
+        if instrument_T_base is not None:
+            T = instrument_T_base
+            self.base0 = pin.SE3(T) if isinstance(T, pin.SE3) else pin.SE3(np.asarray(T, dtype=float))
+        elif fix_base:
+            self.base0 = pin.SE3.Identity()
+        else:
+            p_base = self.evaluator.measure(self.Q)[0]
+            self.base0 = kabsch(p_base[seen], self.markers[seen], self.mask)
+        if self.has_rotation:
+            # the measured frame's orientation on the tool link: closed form (chordal mean)
+            self.evaluator.set_parameters(self.x0, self.base0)
+            R_pred = self.evaluator.measure(self.Q)[1]
+            U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred, self.R_meas))
+            R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+            self.x0[lay.tool_rotation_slice()] = pin.log3(R_t)
+
+        # rotations [rad] against translations [m]: rotation columns divided by the reach
+        self.col_scale = np.where(lay.is_rotation, 1.0 / robot.reach, 1.0)
+        order = priority_order(lay, robot, fix_base)
+        #: every estimable parameter in the natural reporting order
+        self.order = order
+        complete = set(structural_parameters(lay, robot, fix_base).tolist())
+        #: the complete parametrisation, in the gauge's order (:func:`calib.parametrisation.gauge_order`)
+        self.solved = np.array([i for i in gauge_order(lay, robot, fix_base) if i in complete], int)
+        #: exact aliases, never solved for (held at their initial values)
+        self.aliases = np.array([i for i in order if i not in complete], int)
+        self.seed, self.rank_tol = seed, rank_tol
+        #: the gauge: rank test of the complete set at a perturbed geometry (module docstring)
+        self.analysis = self.rank_test(self.x0, seed=seed, tol=rank_tol, gauge=True)
+        #: the parameters solved for: the complete set less what has no effect on the data
+        self.identifiable = self.solved[self.analysis.kept]
+        #: complete-set parameters the data determine only in combination with identifiable ones
+        self.unresolved = self.solved[self.analysis.dependent]
+        n_rows = int(self.row_valid.sum())
+        if n_rows <= len(self.identifiable):
+            raise DataError(
+                f"{len(measurements)} poses give {n_rows} measured values, not more than the "
+                f"{len(self.identifiable)} identifiable parameters; measure more poses"
+            )
+        if model != "auto":
+            self.model_columns(model)
+        if loss not in LOSSES:
+            raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+        if self.has_rotation:
+            self._set_rotation_weight(angular_sigma, position_sigma)
+
+    # -- inspection -----------------------------------------------------------------------------
+    def names(self, indices: np.ndarray) -> list[str]:
+        return [self.layout.names[i] for i in indices]
+
+    def full_parameters(self, y: np.ndarray) -> np.ndarray:
+        """Full parameter vector from the identifiable parameters' deviations ``y``."""
+        x = self.x0.copy()
+        x[self.identifiable] += y
+        return x
+
+    def model_columns(self, model: str) -> np.ndarray:
+        """Parameters (indices into x) free in a candidate model (priority order).
+
+        - ``"full"``: the gauge-fixed complete parametrisation :attr:`identifiable`;
+        - ``"base-tool"``: the instrument frame (unless ``fix_base``) and the tool parameters;
+        - ``"offsets"``: base-tool plus one offset per joint of the chain: rotation about a
+          revolute joint's own axis (translation along a prismatic one), in its error frame, for
+          every joint after the first (the first one's is the base's, unless ``fix_base``) and
+          before the last (the last one's moves exactly into the tool point or frame).
+
+        Every candidate is restricted to what the data can determine (:attr:`identifiable` for
+        the complete set; the same rank test for the reduced ones), so no candidate has a
+        direction the data cannot see.
+
+        Raises:
+            DataError: unknown model name.
+        """
+        lay = self.layout
+        base = [] if self.fix_base else list(range(6))
+        tool = lay.tool_parameters().tolist()
+        if model == "full":
+            return self.identifiable.copy()
+        if model == "base-tool":
+            cols = np.array(base + tool, int)
+        elif model == "offsets":
+            offs = []
+            for k, j in enumerate(self.robot.chain):
+                if (k == 0 and not self.fix_base) or k == len(self.robot.chain) - 1:
+                    continue
+                a = int(np.argmax(np.abs(j.axis)))
+                offs.append(lay.joint_slice(k).start + (a if j.kind == "prismatic" else 3 + a))
+            cols = np.array(base + offs + tool, int)
+        else:
+            raise DataError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
+        if not hasattr(self, "_reduced"):
+            self._reduced = {}
+        if model not in self._reduced:
+            self._reduced[model] = cols[self.rank_test(self.x0, columns=cols, gauge=True).kept]
+        return self._reduced[model].copy()
+
+    def rank_test(
+        self,
+        x: np.ndarray,
+        *,
+        seed: int | None = None,
+        tol: float | None = None,
+        perturb: bool = True,
+        columns: np.ndarray | None = None,
+        rows: np.ndarray | None = None,
+        gauge: bool = False,
+    ) -> ColumnAnalysis:
+        """Rank test of ``columns`` (default: the complete set), scaled, in tangent directions
+        (exact aliases exact), at a geometry randomly perturbed by :data:`PERTURBATION` around
+        ``x`` (default) or exactly at ``x`` (``perturb=False``): order-preserving
+        (:func:`calib.identifiability.analyse_columns`), or with ``gauge`` the choice of held
+        columns that does not depend on the perturbation (:func:`~calib.identifiability.gauge_columns`)."""
+        cols = self.solved if columns is None else np.asarray(columns, int)
+        rng = np.random.default_rng(self.seed if seed is None else seed)
+        x = np.array(x, dtype=float, copy=True)
+        if perturb:
+            x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
+        W = self.tangent_jacobian(x, rows)[:, cols] * self.col_scale[cols]
+        return (gauge_columns if gauge else analyse_columns)(W, self.rank_tol if tol is None else tol)
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def tangent_jacobian(self, x: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Jacobian at ``x`` (all parameters) with base and joint columns in tangent directions
+        (twists on the current placements, no exp6 chain rule): the directions in which exact
+        aliases are exact at every geometry."""
+        rows = self.all_rows if rows is None else np.asarray(rows)
+        self._cache = None
+        self.evaluator.set_parameters(x, self.base0)
+        return self._stack(*self.evaluator.measure(self.Q[rows], tangent=True), rows)[1]
+
+    def _stack(self, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
+        """Residual vector and Jacobian (all parameters) of the given poses' valid rows."""
+        n = len(rows)
+        d = (p - self.markers[rows])[:, :, self.mask].reshape(n, -1)
+        J = Jp[:, :, self.mask, :].reshape(n, -1, Jp.shape[-1])
+        if self.has_rotation:
+            e = rotation_errors(R, self.R_meas[rows])
+            Je = np.einsum("nab,nbp->nap", rotation_error_jacobians(R, self.R_meas[rows]), Jr)
+            d = np.concatenate([d, self.rotation_weight * e], axis=1)
+            J = np.concatenate([J, self.rotation_weight * Je], axis=1)
+        valid = self.row_valid[rows]
+        return np.nan_to_num(d[valid]), J[valid]
+
+    def _stack_residual(self, p, R, rows) -> np.ndarray:
+        n = len(rows)
+        d = (p - self.markers[rows])[:, :, self.mask].reshape(n, -1)
+        if self.has_rotation:
+            d = np.concatenate([d, self.rotation_weight * rotation_errors(R, self.R_meas[rows])], axis=1)
+        return np.nan_to_num(d[self.row_valid[rows]])
+
+    def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True) -> tuple:
+        """Data residual and full-parameter Jacobian (None unless ``jacobian``) at ``x`` for the
+        given poses. The last evaluation is cached (scipy asks for fun and jac at the same x)."""
+        c = self._cache
+        if c is not None and c[0] is rows and np.array_equal(c[1], x) and (c[3] is not None or not jacobian):
+            return c[2], c[3]
+        self.evaluator.set_parameters(x, self.base0)
+        p, R, Jp, Jr = self.evaluator.measure(self.Q[rows], jacobian=jacobian)
+        if jacobian:
+            r, J = self._stack(p, R, Jp, Jr, rows)
+        else:
+            r, J = self._stack_residual(p, R, rows), None
+        self._cache = (rows, np.array(x, copy=True), r, J)
+        return r, J
+
+    def residual(self, y: np.ndarray) -> np.ndarray:
+        """Predicted minus measured, measured rows stacked per pose [m] (identifiable ``y``)."""
+        return self.evaluate(self.full_parameters(y), self.all_rows, jacobian=False)[0]
+
+    def jacobian(self, y: np.ndarray) -> np.ndarray:
+        """d residual / d y (analytic, from Pinocchio's regressor)."""
+        return self.evaluate(self.full_parameters(y), self.all_rows)[1][:, self.identifiable]
+
+    def full_jacobian(self, x: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """d residual / d x for the full parameter vector at ``x`` ((rows) x P)."""
+        self._cache = None
+        return self.evaluate(x, self.all_rows if rows is None else np.asarray(rows))[1]
+
+    def errors(self, x: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per pose: position error [m] (RMS over the markers seen of the distance over the
+        measured axes) and, for pose data, rotation error angle [rad]."""
+        rows = self.all_rows if rows is None else rows
+        self.evaluator.set_parameters(x, self.base0)
+        self._cache = None
+        p, R, _, _ = self.evaluator.measure(self.Q[rows], jacobian=False)
+        d2 = np.sum((p - self.markers[rows])[:, :, self.mask] ** 2, axis=2)  # N x K, NaN unseen
+        pos = np.sqrt(np.nanmean(d2, axis=1))
+        rot = None
+        if self.has_rotation:
+            rot = np.linalg.norm(rotation_errors(R, self.R_meas[rows]), axis=1)
+        return pos, rot
+
+    def rows_by_kind(self, r: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Split stacked residual rows into (position rows, rotation rows)."""
+        rows = self.all_rows if rows is None else rows
+        valid = self.row_valid[rows]
+        kind = np.zeros(valid.shape, bool)
+        if self.has_rotation:
+            kind[:, -3:] = True
+        kind = kind[valid]
+        return r[~kind], r[kind]
+
+    def _set_rotation_weight(self, angular_sigma: float | None, position_sigma: float | None) -> None:
+        """w = position_sigma / angular_sigma [m/rad]; missing ones from a base-tool fit weighted
+        by the reach."""
+        if angular_sigma is not None and angular_sigma <= 0 or position_sigma is not None and position_sigma <= 0:
+            raise DataError("angular_sigma and position_sigma must be > 0")
+        if angular_sigma is None or position_sigma is None:
+            self.rotation_weight = self.robot.reach
+            cols = self.model_columns("base-tool")
+            x = self.fit(cols)
+            r, _ = self.evaluate(x, self.all_rows)
+            dof = max(len(r) - len(cols), 1) / len(r)
+            r_pos, r_rot = self.rows_by_kind(r)
+            sp = float(np.sqrt(np.mean(r_pos**2) / dof))
+            sa = float(np.sqrt(np.mean((r_rot / self.rotation_weight) ** 2) / dof))
+            position_sigma = position_sigma or max(sp, 1e-12)
+            angular_sigma = angular_sigma or max(sa, 1e-12)
+        self.position_sigma, self.angular_sigma = float(position_sigma), float(angular_sigma)
+        self.rotation_weight = self.position_sigma / self.angular_sigma
+        self._cache = None
+
+    # -- fitting (calib.solver) and solving (calib.identification) ------------------------------
+    def fit(self, cols: np.ndarray, prior: float = 0.0, rows: np.ndarray | None = None, **options) -> np.ndarray:
+        """:func:`calib.solver.fit` of this problem; returns the full parameter vector and keeps
+        the :class:`calib.solver.Fit` in ``self.last_fit``."""
+        self.last_fit = _fit(self, cols, prior, rows, **options)
+        return self.last_fit.x
+
+    def fit_model(self, model: str = "full", prior: float = 0.0, rows: np.ndarray | None = None,
+                  **options) -> np.ndarray:
+        """Fit a candidate model (:meth:`model_columns`), started from the base-tool fit (which
+        starts from the registration)."""
+        bt = self.model_columns("base-tool")
+        x = self.fit(bt, 0.0, rows, **{k: v for k, v in options.items() if k in ("tol", "max_nfev")})
+        if model != "base-tool" or options.get("loss", "linear") != "linear":
+            x = self.fit(self.model_columns(model), prior, rows, start=x, **options)
+        return x
+
+    def solve(self, max_nfev: int | None = None, **options):
+        """Solve and report: :func:`calib.identification.solve` (options as there)."""
+        from .identification import solve
+
+        return solve(self, max_nfev=max_nfev, **options)

@@ -1,0 +1,166 @@
+"""The solver: nonlinear least squares of one candidate model, with scipy's ``least_squares``.
+
+Contract: given a built :class:`calib.problem.IdentificationProblem`, the free parameters (indices
+into the full vector ``x``), the poses, a prior strength and a loss, :func:`fit` returns the full
+parameter vector at the minimum and scipy's result. It never decides *which* parameters are free
+(that is the problem's gauge, :attr:`~calib.problem.IdentificationProblem.identifiable`, and the
+model choice); it only minimises
+
+    sum rho(r_i(x)^2) + prior * |D (x_J - x0_J)|^2
+
+over the free parameters, with the analytic Jacobian (Pinocchio's regressor, :mod:`calib.errormodel`).
+
+Stopping rule: the free parameters are a full-rank set (the gauge removed every exact dependency),
+so Gauss-Newton steps converge quadratically to an isolated minimum; the solver stops once a step
+lowers the cost by less than ``tol`` relative to it (``ftol``) or moves the parameters by less than
+``tol`` relative to them (``xtol``): round-off of the noise level, not a walk along a flat valley.
+Noise-free data still fit to ~1e-16 m (the cost falls by orders of magnitude per step until then).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .exceptions import IdentificationError
+
+#: Relative decrease of the cost (and relative step) below which the solver stops.
+TOL = 1e-10
+#: Trust-region scale of the solver's unknowns: 1 cm, and 1 cm at the reach for rotations.
+STEP_SCALE = 1e-2
+LOSSES = ("linear", "soft_l1", "huber")
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One solved candidate.
+
+    Attributes:
+        x: the full parameter vector at the minimum.
+        cols: the free parameters (indices into x).
+        cost: sum of squared data residuals at x [m^2] (prior rows excluded, linear loss).
+        nfev, status, message, success: scipy's.
+    """
+
+    x: np.ndarray
+    cols: np.ndarray
+    cost: float
+    nfev: int
+    status: int
+    message: str
+    success: bool
+
+
+def fit(
+    problem,
+    cols: np.ndarray,
+    prior: float = 0.0,
+    rows: np.ndarray | None = None,
+    start: np.ndarray | None = None,
+    loss: str = "linear",
+    f_scale: float = 1.0,
+    tol: float = TOL,
+    max_nfev: int | None = None,
+    strict: bool = True,
+) -> Fit:
+    """Least-squares fit of the parameters ``cols`` of ``problem`` on the poses ``rows``.
+
+    Minimises ``sum rho(r_i^2) + prior * |D (x_J - x0_J)|^2`` over the free joint parameters
+    x_J, with D = 1 for translations and the reach [m] for rotations: a Gaussian prior (MAP,
+    Tikhonov) of std ``sigma / sqrt(prior)`` [m] on joint translations and that over the reach
+    [rad] on joint rotations, sigma the noise. The prior enters as extra residual rows
+    ``sqrt(prior) D (x_J - x0_J)``, never robustified, so the analytic Jacobian stays.
+
+    Args:
+        problem: a built :class:`calib.problem.IdentificationProblem`.
+        cols: free parameters (indices into the full vector); the others stay at ``start``.
+        prior: lambda >= 0.
+        rows: poses (default all).
+        start: full parameter vector to start from (default the problem's initial values).
+        loss: ``"linear"``, ``"soft_l1"`` or ``"huber"`` (scipy), applied to the data rows.
+        f_scale: scipy's soft margin of the robust loss [m].
+        tol: relative cost decrease and relative step below which the solver stops.
+        max_nfev: evaluation budget (default 100 (p + 1)).
+        strict: reaching ``max_nfev`` is an error (else the fit is returned where it stopped).
+
+    Raises:
+        IdentificationError: the solver failed, diverged or (``strict``) did not converge.
+    """
+    rows = problem.all_rows if rows is None else np.asarray(rows)
+    cols = np.asarray(cols, int)
+    lay = problem.layout
+    x_start = (problem.x0 if start is None else start).copy()
+    joint = np.array([c for c in range(len(cols)) if lay.group[cols[c]] not in ("base", "tool")], int)
+    D = np.where(lay.is_rotation[cols[joint]], problem.robot.reach, 1.0)
+    sq = np.sqrt(prior) if prior > 0 else 0.0
+    dx0 = (x_start - problem.x0)[cols[joint]]
+
+    def x_of(y):
+        x = x_start.copy()
+        x[cols] += y
+        return x
+
+    def fun(y):
+        r = problem.evaluate(x_of(y), rows, jacobian=False)[0]
+        return np.concatenate([r, sq * D * (dx0 + y[joint])]) if sq else r
+
+    def jac(y):
+        J = problem.evaluate(x_of(y), rows)[1][:, cols]
+        if not sq:
+            return J
+        P = np.zeros((len(joint), len(cols)))
+        P[np.arange(len(joint)), joint] = sq * D
+        return np.vstack([J, P])
+
+    n_data = int(problem.row_valid[rows].sum())
+    loss_fn = loss if loss == "linear" or not sq else _data_only_loss(loss, n_data)
+    if len(cols) == 0:
+        r = problem.evaluate(x_start, rows, jacobian=False)[0]
+        return Fit(x_start, cols, float(r @ r), 1, 1, "nothing to fit", True)
+    try:
+        sol = least_squares(
+            fun,
+            np.zeros(len(cols)),
+            jac=jac,
+            method="trf",
+            tr_solver="exact",
+            x_scale=STEP_SCALE * problem.col_scale[cols],
+            loss=loss_fn,
+            f_scale=f_scale,
+            ftol=tol,
+            xtol=tol,
+            gtol=tol,
+            max_nfev=max_nfev or 100 * (len(cols) + 1),
+        )
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise IdentificationError(f"least-squares solver failed: {e}") from e
+    if not np.all(np.isfinite(sol.x)) or not np.all(np.isfinite(sol.fun)):
+        raise IdentificationError("the solver produced non-finite values (diverged)")
+    if sol.status < 0 or (strict and sol.status == 0):
+        raise IdentificationError(f"the solver did not converge: {sol.message}")
+    x = x_of(sol.x)
+    r = problem.evaluate(x, rows, jacobian=False)[0]
+    return Fit(x, cols, float(r @ r), int(sol.nfev), int(sol.status), str(sol.message), bool(sol.success))
+
+
+def _data_only_loss(loss: str, n_data: int):
+    """A scipy loss callable applying ``loss`` to the first ``n_data`` residuals (the data) and the
+    linear loss to the rest (the prior rows)."""
+
+    def rho(z: np.ndarray) -> np.ndarray:
+        out = np.empty((3, len(z)))
+        out[0], out[1], out[2] = z, 1.0, 0.0
+        d = z[:n_data]
+        if loss == "soft_l1":
+            t = 1 + d
+            out[0, :n_data], out[1, :n_data], out[2, :n_data] = 2 * (np.sqrt(t) - 1), t**-0.5, -0.5 * t**-1.5
+        else:  # huber
+            big = d > 1
+            out[0, :n_data] = np.where(big, 2 * np.sqrt(d) - 1, d)
+            out[1, :n_data] = np.where(big, np.sqrt(np.maximum(d, 1e-300)) ** -1, 1.0)
+            out[2, :n_data] = np.where(big, -0.5 * np.maximum(d, 1e-300) ** -1.5, 0.0)
+        return out
+
+    return rho
