@@ -24,13 +24,11 @@ from scipy import stats
 
 from .exceptions import IdentificationError
 from .identifiability import analyse_columns
+from .problem import NOMINAL_TOL
 from .result import WeakDirection
 
 #: At a given geometry only exact dependencies (round-off level) count.
 EXACT_TOL = 1e-12
-#: Relative tolerance of "dependent at the nominal geometry": URDFs write pi/2 to 9 or 10 digits,
-#: so their parallel axes are parallel to ~1e-9 only; the F-test decides what is freed anyway.
-NOMINAL_TOL = 1e-6
 #: A parameter whose std exceeds this fraction of the reach [m] (rotations times the reach) is
 #: reported as not determined: the data separate it from its neighbours only by noise.
 MAX_STD_FRACTION = 0.05
@@ -53,17 +51,23 @@ MAX_JOINT_TRANSLATION = 0.25
 MAX_JOINT_ROTATION = np.pi / 4
 
 
+def nominal_joints(problem, x: np.ndarray) -> np.ndarray:
+    """``x`` with the joint errors reset to their initial values (instrument frame and tool kept)."""
+    x_nom = x.copy()
+    joints = np.array([i for i in range(len(x)) if problem.layout.group[i] not in ("base", "tool")], int)
+    x_nom[joints] = problem.x0[joints]
+    return x_nom
+
+
 def weak_at_nominal(problem, x: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Parameters of ``cols`` that are dependent (to :data:`NOMINAL_TOL`) at the *nominal* joint geometry (the
+    """Parameters of ``cols`` that are dependent (to :data:`calib.problem.NOMINAL_TOL`; the F-test
+    decides what is freed) at the *nominal* joint geometry (the
     joint errors of ``x`` reset to their initial values, the instrument frame and tool kept): they
     are determined only through the real robot's deviation from the URDF's exact alignments
     (exactly parallel or intersecting axes), a property of the model and the poses, not of the
     noise. A UR5's parallel axes make two such directions, the planar SCARA grid the tool's height
     (the instrument's z is the same motion)."""
-    x_nom = x.copy()
-    joints = np.array([i for i in range(len(x)) if problem.layout.group[i] not in ("base", "tool")], int)
-    x_nom[joints] = problem.x0[joints]
-    an = problem.rank_test(x_nom, tol=NOMINAL_TOL, perturb=False, columns=cols)
+    an = problem.rank_test(nominal_joints(problem, x), tol=NOMINAL_TOL, perturb=False, columns=cols)
     return np.asarray(cols)[an.dependent]
 
 
@@ -197,7 +201,7 @@ def absorbed_by(problem, J: np.ndarray, kept: np.ndarray, dep: np.ndarray) -> di
     return out
 
 
-def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray) -> dict:
+def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal: bool = False) -> dict:
     """What the fit determined, reported in the natural order (instrument frame, joint offsets,
     tool, link translations, other rotations) over *every* parameter, so that joint offsets and
     link lengths come before their aliases, whichever member the exported parametrisation keeps.
@@ -208,11 +212,18 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray) -> dict:
     outside that span was held at nominal (weakly determined: the data separate it only through
     the real robot's deviation from the nominal alignments, not significantly here).
 
+    With ``nominal`` (the complete fit freed no weakly determined parameter: the data do not tell
+    the robot's alignments from the URDF's), the report is made at the nominal joint
+    geometry (:func:`nominal_joints`), so that noise-level tilts do not decide it: what is
+    identifiable is a property of the model and the poses, not of the noise. The "absorbed by"
+    coefficients are always those at ``x`` (the identified link lengths).
+
     Returns:
         ``{"order": "natural", "identifiable": [names], "absorbed_by": {name: {name: coef}},
         "weakly_determined": [names]}``.
     """
     fitted = np.asarray(fitted, int)
+    x_sol, x = x, (nominal_joints(problem, x) if nominal else x)
     cols = np.array(list(problem.order) + [i for i in problem.solved if i not in set(problem.order.tolist())], int)
     T_natural = problem.tangent_jacobian(x)
     T = T_natural * problem.col_scale
@@ -231,7 +242,8 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray) -> dict:
     inside, outside = cols[in_span], cols[~in_span]
     an = analyse_columns(T[:, inside], problem.rank_tol)
     kept, dep = inside[an.kept], inside[an.dependent]
-    absorbed = absorbed_by(problem, T_natural, kept, dep)
+    # the coefficients are those of the solution's own geometry (the real link lengths)
+    absorbed = absorbed_by(problem, T_natural if x is x_sol else problem.tangent_jacobian(x_sol), kept, dep)
     return {
         "order": "natural",
         "identifiable": [names[i] for i in kept],

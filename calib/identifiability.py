@@ -81,7 +81,7 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
 
 
 #: A column may carry a null direction when its share is at least this fraction of the largest.
-NULL_SHARE = 0.5
+NULL_SHARE = 0.1
 
 
 def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:

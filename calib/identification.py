@@ -43,12 +43,13 @@ __all__ = ["MODELS", "LOSSES", "IdentificationProblem", "build_problem", "identi
 
 
 def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
-                 max_nfev: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 max_nfev: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """The unregularised complete model on ``rows`` and the parameters it frees (module docstring).
 
     Returns:
-        ``(cols, x, x_base_tool)``: the freed parameters, the fit, and the base-tool fit it started
-        from.
+        ``(cols, x, x_base_tool, freed)``: the freed parameters, the fit, the base-tool fit it started
+        from, and whether weakly determined parameters were freed by the F-test (the data tell
+        the robot's alignments from the URDF's).
     """
     rows = problem.all_rows if rows is None else np.asarray(rows)
     x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, rows, max_nfev=max_nfev)
@@ -65,8 +66,9 @@ def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
         small = np.array([c for c in cols if c not in loose], int)
         x_small = problem.fit(small, 0.0, rows, start=_reset(problem, x, hold), max_nfev=max_nfev)
         if not analysis.significant(problem.last_fit.cost, cost, len(hold), m, len(cols)):
-            cols, x = small, x_small
-    return cols, x, x_bt
+            return small, x_small, x_bt, False
+        return cols, x, x_bt, True
+    return cols, x, x_bt, False
 
 
 def _reset(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -120,7 +122,7 @@ def solve(
     rows = problem.all_rows
 
     # 1. the complete model on every pose: its free parameters, and the outliers of a robust fit
-    full_cols, x_full, x_bt = complete_fit(problem, rows, max_nfev)
+    full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     sigma = analysis.robust_sigma(problem, x_full, rows)
     try:
         x_rob = problem.fit(full_cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma, max_nfev=50,
@@ -135,7 +137,7 @@ def solve(
         if int(problem.row_valid[rows].sum()) <= len(full_cols):
             raise DataError(f"dropping {len(outliers)} outlier poses leaves too few measured values")
         dropped = list(outliers)
-        full_cols, x_full, x_bt = complete_fit(problem, rows, max_nfev)
+        full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
 
     # 2. the model and the prior
     selection = None
@@ -153,11 +155,11 @@ def solve(
     if loss != "linear":
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
-    return _result(problem, x, cols, full_cols, prior, rows, model, loss, problem.last_fit, outliers, dropped,
-                   selection)
+    return _result(problem, x, cols, full_cols, freed, prior, rows, model, loss, problem.last_fit, outliers,
+                   dropped, selection)
 
 
-def _result(problem, x, cols, full_cols, prior, rows, model, loss, fit, outliers, dropped, selection):
+def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, fit, outliers, dropped, selection):
     """4. the analysis at the solution (:mod:`calib.analysis`) and the result."""
     lay = problem.layout
     r, J = problem.evaluate(x, rows)
@@ -169,7 +171,7 @@ def _result(problem, x, cols, full_cols, prior, rows, model, loss, fit, outliers
     free = set(cols.tolist())
     held = np.array([i for i in range(lay.size) if i not in free], int)
     absorbed = analysis.absorbed_by(problem, J_all, cols, held)
-    natural = analysis.natural_identifiability(problem, x, cols)
+    natural = analysis.natural_identifiability(problem, x, cols, nominal=not freed_weak)
     # identifiable: fitted here, or (held by a reduced model) determined in the complete model
     ident = free | (set(full_cols.tolist()) - free)
     params = [

@@ -46,6 +46,9 @@ from .solver import fit as _fit
 
 #: Size of the random perturbation of the geometry for the rank test [m] and [rad].
 PERTURBATION = 1e-2
+#: Relative tolerance of "dependent at the nominal geometry": URDFs write pi/2 to 9 or 10 digits,
+#: so their parallel axes are parallel to ~1e-9 only.
+NOMINAL_TOL = 1e-6
 #: Candidate models (:meth:`IdentificationProblem.model_columns`).
 MODELS = ("full", "offsets", "base-tool")
 
@@ -199,8 +202,10 @@ class IdentificationProblem:
           every joint after the first (the first one's is the base's, unless ``fix_base``) and
           before the last (the last one's moves exactly into the tool point or frame).
 
-        Every candidate is restricted to what the data can determine (:attr:`identifiable` for
-        the complete set; the same rank test for the reduced ones), so no candidate has a
+        Every candidate is restricted to what the data can determine: :attr:`identifiable` for
+        the complete set; for the reduced ones, whose joints keep their nominal alignments, the
+        gauge's rank test at the nominal geometry itself (on the seed's SCARA, whose axes are
+        exactly parallel, the tool's height is the instrument's z), so no candidate has a
         direction the data cannot see.
 
         Raises:
@@ -226,7 +231,8 @@ class IdentificationProblem:
         if not hasattr(self, "_reduced"):
             self._reduced = {}
         if model not in self._reduced:
-            self._reduced[model] = cols[self.rank_test(self.x0, columns=cols, gauge=True).kept]
+            an = self.rank_test(self.x0, columns=cols, gauge=True, perturb=False, tol=NOMINAL_TOL)
+            self._reduced[model] = cols[an.kept]
         return self._reduced[model].copy()
 
     def rank_test(

@@ -68,10 +68,16 @@ def sample_joints(
     rng: np.random.Generator,
     grid: tuple[int, ...] | None = None,
     margin: float = 0.05,
+    span: float | None = None,
 ) -> np.ndarray:
     """Joint values of the chain (n x n_chain) [rad or m]: uniform within the limits shrunk by
-    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid)."""
+    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid).
+    With ``span``, uniform within +-span [rad or m] of the middle of each joint's range (clipped to
+    the limits): a narrow campaign, as when a marker or a board must stay visible."""
     lo, hi = robot.joint_limits(robot.chain_names)
+    if span is not None and grid is None:
+        mid = (lo + hi) / 2
+        return np.clip(mid + rng.uniform(-span, span, size=(n, len(lo))), lo, hi)
     if grid is not None:
         if len(grid) != len(lo):
             raise DataError(f"grid needs one count per chain joint ({len(lo)}), got {len(grid)}")
@@ -92,8 +98,14 @@ def simulate(
     seed: int = 0,
     grid: tuple[int, ...] | None = None,
     instrument_T_base: pin.SE3 | None = None,
+    joint_span: float | None = None,
+    transmission: float = 0.0,
+    rotation_error: float = 1e-3,
 ) -> Measurements:
     """A campaign measured on a simulated real robot with known errors.
+
+    Realistic campaigns (what real data look like) take ``joint_span`` (narrow joint ranges),
+    ``transmission`` (an effect no geometric model holds) and millimetre ``noise``.
 
     Args:
         robot: the nominal robot.
@@ -104,6 +116,12 @@ def simulate(
         seed: random seed (configurations, errors, noise).
         grid: per-joint counts of a full-range grid instead of random configurations.
         instrument_T_base: the instrument's pose (default: identity for ``"seed"``, random else).
+        joint_span: poses within +-joint_span [rad or m] of the middle of each joint's range
+            (default: the whole range, see :func:`sample_joints`).
+        transmission: amplitude [rad or m] of an unmodelled joint-angle-dependent error: the
+            simulated robot is at ``q + transmission * sin(2 q)`` when the data say ``q``.
+        rotation_error: std [rad] of each rotation component of the ``"random"`` joint errors
+            (translations: 1 mm).
 
     Returns:
         Measurements with ``position`` and the truth in ``extras``: ``true_parameters`` (full
@@ -119,17 +137,19 @@ def simulate(
             x = seed_errors(robot)
             T = instrument_T_base or pin.SE3.Identity()
         elif errors == "random":
-            x = random_errors(robot, rng)
+            x = random_errors(robot, rng, rotation=rotation_error)
             T = instrument_T_base or random_instrument(rng)
         else:
             raise DataError(f"errors must be 'seed' or 'random', got {errors!r}")
     else:
         x = np.asarray(errors, dtype=float)
         T = instrument_T_base or pin.SE3.Identity()
-    qv = sample_joints(robot, n_poses, rng, grid)
+    if transmission < 0:
+        raise DataError(f"transmission must be >= 0, got {transmission}")
+    qv = sample_joints(robot, n_poses, rng, grid, span=joint_span)
     ev = KinematicEvaluator(robot)
     ev.set_parameters(x, T)
-    p = ev.positions(robot.configurations(robot.chain_names, qv))
+    p = ev.positions(robot.configurations(robot.chain_names, qv + transmission * np.sin(2 * qv)))
     p = p + noise * rng.standard_normal(p.shape)
     return Measurements(
         q=qv,
@@ -140,6 +160,24 @@ def simulate(
             "true_parameter_names": np.array(ev.layout.names, dtype=str),
             "true_instrument_T_base": T.homogeneous,
             "noise": np.array(float(noise)),
+            "transmission": np.array(float(transmission)),
             "seed": np.array(int(seed)),
         },
     )
+
+
+def narrow_campaign(seed: int, n_train: int = 43, n_test: int = 40) -> tuple[Robot, Measurements, Measurements]:
+    """The open reproduction of a real humanoid campaign used by the tests and
+    ``benchmarks/narrow.py``: TALOS torso + left arm (``talos_reduced``, tool
+    ``gripper_left_base_link``, 9 joints), 1 mm / 2 mrad random errors, an instrument 2 m away,
+    poses within +-0.25 rad of mid-range, 0.5 mm noise and a 2 mrad sin(2q) transmission error.
+
+    Returns:
+        ``(robot, train, test)``: ``n_train`` and ``n_test`` poses of the same simulated robot.
+    """
+    from .robot import load_robot
+
+    robot = load_robot(robot="talos_reduced", tool="gripper_left_base_link")
+    meas = simulate(robot, n_train + n_test, errors="random", noise=5e-4, seed=seed, joint_span=0.25,
+                    transmission=2e-3, rotation_error=2e-3)
+    return robot, meas.subset(np.arange(n_train)), meas.subset(np.arange(n_train, n_train + n_test))
