@@ -10,6 +10,9 @@ Random 70/30 splits of data/ur10-camera/calibration.csv: fit on 70 %, RMS on the
 - full (unregularised), and the automatic choice (5-fold cross-validation on the training part
   only: no peeking at the held-out 30 %).
 
+Every fit is the whole pipeline of ``calib identify`` on the training poses alone (registration,
+gauge, model choice): ``calib.build_problem(robot, train).solve(model=...)``; refusals are counted.
+
     python benchmarks/realdata.py [--splits N] [--kind position|pose]
 """
 
@@ -20,11 +23,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 import calib
+from calib.errormodel import rotation_errors
+from calib.export import identified_evaluator
 from calib.identification import build_problem
 from calib.registration import kabsch
-from calib.selection import select_model
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 
@@ -37,26 +42,30 @@ def load(kind: str) -> tuple[calib.Robot, calib.Measurements]:
     return robot, meas
 
 
-def split_errors(problem, train, test, folds: int = 5) -> dict[str, tuple]:
+def split_errors(robot, meas, train, test, folds: int = 5) -> dict[str, tuple]:
     """Held-out (position RMS [m], rotation RMS [rad] or None) per method for one split: every fit
-    uses only the ``train`` poses (the registration start uses all, it is refitted)."""
-
-    def score(x):
-        pos, rot = problem.errors(x, test)
-        return float(np.sqrt(np.mean(pos**2))), None if rot is None else float(np.sqrt(np.mean(rot**2)))
-
+    uses only the ``train`` poses; a refused fit scores (nan, nan)."""
+    tr, te = meas.subset(train), meas.subset(test)
     out = {}
+    problem = build_problem(robot, tr, folds=folds)
     ev = problem.evaluator
-    ev.set_parameters(problem.x0, problem.base0)
+    ev.set_parameters(problem.x0, pin.SE3.Identity())
+    Q_te = robot.configurations(te.joint_names, te.q)
     p_nom = ev.positions(problem.Q)
-    T = kabsch(p_nom[train], problem.targets[train])
-    d = p_nom[test] @ T.rotation.T + T.translation - problem.targets[test]
+    T = kabsch(p_nom, problem.targets)
+    d = ev.positions(Q_te) @ T.rotation.T + T.translation - te.points
     out["nominal"] = (float(np.sqrt(np.mean(np.sum(d**2, axis=1)))), None)
-    out["base-tool"] = score(problem.fit_model("base-tool", rows=train))
-    out["full"] = score(problem.fit_model("full", rows=train))
-    sel = select_model(problem, folds=folds, rows=train)
-    name = sel.model + (f" {sel.prior:g}" if sel.model == "full" else "")
-    out["auto"] = (*score(problem.fit_model(sel.model, sel.prior, rows=train)), name)
+    for model in ("base-tool", "full", "auto"):
+        try:
+            res = problem.solve(model=model)
+        except calib.CalibError:
+            out[model] = (np.nan, None, "refused")
+            continue
+        p, R, _, _ = identified_evaluator(robot, res).measure(Q_te, jacobian=False)
+        pos = np.linalg.norm(p[:, 0] - te.points, axis=1)
+        rot = None if R is None else np.linalg.norm(rotation_errors(R, te.pose[:, :3, :3]), axis=1)
+        name = res.model + (f" {res.prior:g}" if res.model == "full" else "")
+        out[model] = (float(np.sqrt(np.mean(pos**2))), None if rot is None else float(np.sqrt(np.mean(rot**2))), name)
     return out
 
 
@@ -67,7 +76,6 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     robot, meas = load(args.kind)
-    problem = build_problem(robot, meas)
     n = len(meas)
     rng = np.random.default_rng(args.seed)
     rows = {m: [] for m in ("nominal", "base-tool", "full", "auto")}
@@ -76,7 +84,7 @@ def main(argv=None) -> int:
     for _ in range(args.splits):
         perm = rng.permutation(n)
         k = int(round(0.7 * n))
-        e = split_errors(problem, np.sort(perm[:k]), np.sort(perm[k:]))
+        e = split_errors(robot, meas, np.sort(perm[:k]), np.sort(perm[k:]))
         for m in rows:
             rows[m].append(e[m][:2])
         chosen.append(e["auto"][2])
@@ -87,10 +95,12 @@ def main(argv=None) -> int:
              "full": "full, unregularised", "auto": "automatic choice"}
     for m, v in rows.items():
         pos = np.array([a for a, _ in v])
+        refused = int(np.isnan(pos).sum())
+        pos = pos[~np.isnan(pos)]
         rot = [b for _, b in v]
         rot_s = "-" if rot[0] is None else f"{1e3 * np.sqrt(np.mean(np.square(rot))):.3f}"
         print(f"{m:12s} {1e3 * pos.mean():18.3f} +- {1e3 * pos.std() / np.sqrt(len(pos)):.3f} {rot_s:>20s}   "
-              f"{label[m]}")
+              f"{label[m]}" + (f" ({refused} refused)" if refused else ""))
     names, counts = np.unique(chosen, return_counts=True)
     print("auto chose: " + ", ".join(f"{a} x{c}" for a, c in zip(names, counts, strict=True)))
     return 0

@@ -11,7 +11,6 @@ import pytest
 
 import calib
 from calib.cli import main
-from calib.selection import select_model
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 SPLITS = 6
@@ -19,26 +18,30 @@ SPLITS = 6
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="data/ur10-camera not found")
 
 
-@pytest.fixture(scope="module")
-def ur10():
-    return calib.load_robot(DATA / "ur10_robot.urdf", tool="wrist_3_link")
+def _benchmark():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("realdata", Path(__file__).resolve().parents[1] / "benchmarks"
+                                                  / "realdata.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
-def test_auto_not_worse_than_base_tool_on_held_out_splits(ur10):
-    meas = calib.load_measurements(DATA / "calibration.csv")
-    meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.points)
-    problem = calib.build_problem(ur10, meas)
+def test_auto_not_worse_than_base_tool_on_held_out_splits():
+    """The whole default pipeline on the training poses alone (benchmarks/realdata.py), never refused,
+    predicts the held-out poses no worse than fitting only the instrument and tool frames."""
+    bench = _benchmark()
+    robot, meas = bench.load("position")
     rng = np.random.default_rng(0)
     rms = {"base-tool": [], "full": [], "auto": []}
     for _ in range(SPLITS):
         perm = rng.permutation(len(meas))
-        train, test = np.sort(perm[:16]), np.sort(perm[16:])
-        sel = select_model(problem, rows=train)
-        for name, (model, prior) in {"base-tool": ("base-tool", 0.0), "full": ("full", 0.0),
-                                     "auto": (sel.model, sel.prior)}.items():
-            pos, _ = problem.errors(problem.fit_model(model, prior, rows=train), test)
-            rms[name].append(np.sqrt(np.mean(pos**2)))
+        e = bench.split_errors(robot, meas, np.sort(perm[:16]), np.sort(perm[16:]))
+        for name in rms:
+            rms[name].append(e[name][0])
     mean = {k: float(np.mean(v)) for k, v in rms.items()}
+    assert np.all(np.isfinite(list(mean.values()))), mean  # nothing refused
     assert mean["full"] > mean["base-tool"]  # the full unregularised model overfits these data
     assert mean["auto"] <= 1.05 * mean["base-tool"], mean
 
@@ -60,11 +63,5 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
 
 
 def test_benchmark_runs(capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("realdata", Path(__file__).resolve().parents[1] / "benchmarks"
-                                                  / "realdata.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    assert mod.main(["--splits", "1"]) == 0
+    assert _benchmark().main(["--splits", "1"]) == 0
     assert "automatic choice" in capsys.readouterr().out
