@@ -131,3 +131,20 @@ def test_robust_loss_with_prior_on_clean_data(ur5, loss):
     rob = calib.identify(ur5, meas, prior=1.0, loss=loss)
     assert rob.loss == loss and rob.prior == 1.0
     assert _held_out_rms(ur5, meas, rob, 8) < 1.3 * _held_out_rms(ur5, meas, lin, 8)
+
+
+def test_outliers_are_dropped_before_the_model_is_chosen(ur5):
+    """Three poses off by 5 mm among 80 precise ones: with drop_outliers the default flags and drops
+    exactly them before the cross-validated choice, and predicts as well as the same data with the
+    three removed by hand (the choice made with them in picked a prior fitted to the outliers)."""
+    meas = calib.simulate(ur5, 80, noise=20e-6, seed=21)
+    bad = [5, 40, 77]
+    pos = meas.position.copy()
+    pos[bad] += 5e-3 * np.array([1.0, -1.0, 0.5]) / np.linalg.norm([1.0, -1.0, 0.5])
+    dirty = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=pos, extras=meas.extras)
+    res = calib.identify(ur5, dirty, model="auto", drop_outliers=True)
+    assert res.dropped == bad and res.outliers == bad
+    keep = np.setdiff1d(np.arange(80), bad)
+    clean = calib.identify(ur5, meas.subset(keep), model="auto")
+    a, c = _held_out_rms(ur5, meas, res, 21), _held_out_rms(ur5, meas, clean, 21)
+    assert a <= 1.05 * c, (a, c)
