@@ -29,16 +29,19 @@ from .exceptions import (
 from .export import Calibration, calibrated_urdf, load_calibration, save_calibration
 from .identification import IdentificationProblem, build_problem, identify
 from .measurements import Measurements, load_measurements, save_measurements
+from .plan import Accuracy, Constraints, Plan, plan_poses, predict_accuracy
 from .result import CalibrationResult, ParameterEstimate
 from .robot import Robot, known_robots, load_robot
 from .simulate import simulate
 from .summary import summary
 
 __all__ = [
+    "Accuracy",
     "Calibration",
     "CalibError",
     "CalibrationResult",
     "CompensationResult",
+    "Constraints",
     "DataError",
     "IdentificationError",
     "IdentificationProblem",
@@ -50,6 +53,7 @@ __all__ = [
     "OutputExistsError",
     "ParameterEstimate",
     "ParameterLayout",
+    "Plan",
     "Robot",
     "UnknownFrameError",
     "UnknownJointError",
@@ -63,6 +67,8 @@ __all__ = [
     "load_calibration",
     "load_measurements",
     "load_robot",
+    "plan_poses",
+    "predict_accuracy",
     "save_calibration",
     "save_measurements",
     "simulate",

@@ -1,0 +1,212 @@
+"""D-optimal selection of measurement poses, and a short tour through them (pure linear algebra).
+
+Each candidate pose c contributes a block ``A_c`` (k x r: its k measured rows of the identification
+Jacobian) to the information matrix ``M = M_0 + sum_c A_c^T A_c``. A D-optimal design maximises
+``log det M``. Adding a block changes it by the determinant lemma
+
+    log det(M + A_c^T A_c) - log det M = log det(I_k + G_c),    G_c = A_c M^-1 A_c^T,
+
+and every ``G_c`` follows a rank-k update of ``M`` (Woodbury) with one (C k x r) x (r x k) product,
+so that a greedy step over C = 20 000 candidates costs milliseconds. The greedy design (started from
+``M_0 + eps I``, eps a tiny ridge so that the first steps are defined) is then improved by
+Fedorov/DETMAX exchanges: for each chosen pose i, the candidate j that most increases the
+determinant when it replaces i,
+
+    gain(i -> j) = log det(I_k - G_ii) + log det(I_k + G_j + V_j (I_k - G_ii)^-1 V_j^T),
+    V_j = A_j M^-1 A_i^T,
+
+is swapped in when the gain is positive, for a bounded number of passes.
+
+Poses are then ordered by a nearest-neighbour tour improved by 2-opt, joint motion measured by
+``max_j |q_j - q'_j|`` (the duration of a move when the joints move together at equal speed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Ridge on the information matrix, relative to the mean eigenvalue of one candidate's block.
+RIDGE = 1e-8
+#: Smallest exchange gain (log det) that counts as an improvement.
+EXCHANGE_TOL = 1e-9
+#: Candidates per matrix product (bounds the temporary memory).
+CHUNK = 8192
+
+
+def _logdet_i_plus(G: np.ndarray) -> np.ndarray:
+    """log det(I + G) for a batch of symmetric positive semi-definite k x k matrices."""
+    k = G.shape[-1]
+    sign, ld = np.linalg.slogdet(np.eye(k) + G)
+    return np.where(sign > 0, ld, -np.inf)
+
+
+class DesignState:
+    """Information matrix of a design over a fixed candidate set, with every candidate's ``G_c``.
+
+    Args:
+        A: candidate blocks, C x k x r.
+        M0: information already gathered (poses measured before), r x r; default zero.
+    """
+
+    def __init__(self, A: np.ndarray, M0: np.ndarray | None = None) -> None:
+        self.A = np.asarray(A, dtype=float)
+        C, k, r = self.A.shape
+        self.k, self.r = k, r
+        self.eps = RIDGE * max(float(np.einsum("ckr,ckr->", self.A, self.A)) / (C * r), 1e-300)
+        self.M0 = np.zeros((r, r)) if M0 is None else np.asarray(M0, dtype=float)
+        self.chosen: list[int] = []
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Recompute M^-1 and every G_c from the chosen set (clears accumulated round-off)."""
+        A = self.A
+        M = self.M0 + self.eps * np.eye(self.r)
+        if self.chosen:
+            a = A[self.chosen].reshape(-1, self.r)
+            M = M + a.T @ a
+        self.Minv = np.linalg.inv(M)
+        self.Minv = 0.5 * (self.Minv + self.Minv.T)
+        self.G = np.empty((len(A), self.k, self.k))
+        for s in range(0, len(A), CHUNK):
+            B = A[s : s + CHUNK]
+            self.G[s : s + CHUNK] = np.einsum("ckp,pq,clq->ckl", B, self.Minv, B, optimize=True)
+
+    def logdet(self) -> float:
+        """log det(M_0 + eps I + sum of the chosen blocks)."""
+        sign, ld = np.linalg.slogdet(self.Minv)
+        return -ld if sign > 0 else -np.inf
+
+    def _cross(self, u: np.ndarray) -> np.ndarray:
+        """A_c @ u for every candidate (C x k x k), u an r x k matrix."""
+        return (self.A.reshape(-1, self.r) @ u).reshape(len(self.A), self.k, u.shape[1])
+
+    def _rank_k(self, u: np.ndarray, S_inv: np.ndarray, sign: float) -> None:
+        """M^-1 <- M^-1 + sign u S^-1 u^T and the matching update of every G_c."""
+        V = self._cross(u)
+        self.G += sign * np.einsum("cik,kl,cjl->cij", V, S_inv, V, optimize=True)
+        self.Minv += sign * u @ S_inv @ u.T
+
+    def add(self, j: int) -> None:
+        a = self.A[j]
+        u = self.Minv @ a.T
+        self._rank_k(u, np.linalg.inv(np.eye(self.k) + a @ u), -1.0)
+        self.chosen.append(j)
+
+    def remove(self, i: int) -> None:
+        a = self.A[i]
+        u = self.Minv @ a.T
+        self._rank_k(u, np.linalg.inv(np.eye(self.k) - a @ u), +1.0)
+        self.chosen.remove(i)
+
+    def exchange_gains(self, i: int) -> np.ndarray:
+        """log det change of replacing chosen pose i by each candidate (C,); -inf for chosen ones."""
+        a = self.A[i]
+        u = self.Minv @ a.T
+        D = np.eye(self.k) - a @ u
+        sign, ld_D = np.linalg.slogdet(D)
+        if sign <= 0:  # i alone carries a direction: removing it makes M singular
+            return np.full(len(self.A), -np.inf)
+        V = self._cross(u)
+        G_minus = self.G + np.einsum("cik,kl,cjl->cij", V, np.linalg.inv(D), V, optimize=True)
+        gain = ld_D + _logdet_i_plus(G_minus)
+        gain[self.chosen] = -np.inf
+        return gain
+
+
+def select(
+    A: np.ndarray,
+    n: int,
+    M0: np.ndarray | None = None,
+    max_passes: int = 10,
+    start: np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
+    """Choose ``n`` distinct candidates maximising ``log det(M0 + sum A_c^T A_c)``.
+
+    Greedy from ``M0 + eps I`` (or from the candidates ``start``), then up to ``max_passes``
+    exchange passes (each stops early when no swap improves the determinant).
+
+    Args:
+        A: candidate blocks, C x k x r (k measured rows per pose, r parameters).
+        n: number of poses to choose (at most C).
+        M0: information of the poses already measured (r x r), kept in the design.
+        max_passes: bound on the exchange passes (0: greedy only).
+        start: initial design instead of the greedy one (n indices).
+
+    Returns:
+        The chosen indices (in selection order) and ``log det`` of the final information matrix
+        (with the eps ridge, negligible unless the design is singular).
+    """
+    C = A.shape[0]
+    if not 0 < n <= C:
+        raise ValueError(f"cannot choose {n} of {C} candidates")
+    st = DesignState(A, M0)
+    if start is not None:
+        st.chosen = [int(i) for i in start]
+        st.refresh()
+    while len(st.chosen) < n:
+        gain = _logdet_i_plus(st.G)
+        gain[st.chosen] = -np.inf
+        st.add(int(np.argmax(gain)))
+    for _ in range(max_passes):
+        improved = False
+        for i in list(st.chosen):
+            gain = st.exchange_gains(i)
+            j = int(np.argmax(gain))
+            if gain[j] > EXCHANGE_TOL:
+                st.remove(i)
+                st.add(j)
+                improved = True
+        st.refresh()
+        if not improved:
+            break
+    return np.array(st.chosen, int), st.logdet()
+
+
+def motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Joint motion between configurations: max over joints of |a - b| (broadcast over rows)."""
+    return np.max(np.abs(a - b), axis=-1)
+
+
+def tour(q: np.ndarray, start: np.ndarray | None = None, max_passes: int = 20) -> np.ndarray:
+    """Order of the rows of ``q`` (N x n) that keeps the motion between consecutive poses short.
+
+    Nearest neighbour from the pose closest to ``start`` (default: the first row), then 2-opt
+    (reversing a segment when that shortens the open path) for at most ``max_passes`` passes.
+    """
+    n = len(q)
+    if n <= 2:
+        return np.arange(n)
+    first = 0 if start is None else int(np.argmin(motion(q, start)))
+    left = np.ones(n, bool)
+    order = [first]
+    left[first] = False
+    for _ in range(n - 1):
+        d = np.where(left, motion(q, q[order[-1]]), np.inf)
+        j = int(np.argmin(d))
+        order.append(j)
+        left[j] = False
+    order = np.array(order)
+    D = motion(q[:, None, :], q[None, :, :])
+    for _ in range(max_passes):
+        improved = False
+        for i in range(n - 2):
+            # reverse order[i+1 .. j]: edges (i, i+1) and (j, j+1) become (i, j) and (i+1, j+1)
+            a, b = order[i], order[i + 1]
+            js = np.arange(i + 2, n)
+            c = order[js]
+            d_next = np.where(js + 1 < n, D[order[np.minimum(js + 1, n - 1)], c], 0.0)
+            d_new = np.where(js + 1 < n, D[b, order[np.minimum(js + 1, n - 1)]], 0.0)
+            delta = D[a, c] + d_new - D[a, b] - d_next
+            k = int(np.argmin(delta))
+            if delta[k] < -1e-12:
+                j = js[k]
+                order[i + 1 : j + 1] = order[i + 1 : j + 1][::-1]
+                improved = True
+        if not improved:
+            break
+    return order
+
+
+def path_length(q: np.ndarray) -> float:
+    """Total joint motion along the rows of ``q`` in order."""
+    return float(motion(q[1:], q[:-1]).sum()) if len(q) > 1 else 0.0
