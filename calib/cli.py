@@ -195,6 +195,59 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _float_list(s: str) -> np.ndarray:
+    """argparse type: comma-separated finite numbers."""
+    try:
+        v = np.array([float(c) for c in s.split(",")])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {s!r}") from None
+    if not np.all(np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {s!r}")
+    return v
+
+
+def _cmd_plan(args) -> int:
+    from .compensation import load_joint_targets
+    from .exceptions import DataError
+    from .plan import Constraints, chain_values, plan_poses
+    from .validation import check_input_file, check_output_path
+
+    check_output_path(args.out, [args.urdf, args.measured], force=args.force)
+    if args.map:
+        check_output_path(args.map, [args.urdf, args.measured, args.out], force=args.force)
+    if args.box is not None and args.box.shape != (6,):
+        raise DataError(f"--box needs 6 values xmin,ymin,zmin,xmax,ymax,zmax [m], got {args.box.size}")
+    if args.min_distance and args.instrument is None:
+        raise DataError("--min-distance needs --instrument x,y,z (the instrument in the robot base frame [m])")
+    robot = _load_robot(args)
+    measured = None
+    if args.measured:
+        q, names, _ = load_joint_targets(check_input_file(args.measured), require_q=True)
+        measured = chain_values(robot, names, q)
+    constraints = Constraints(
+        home=args.home,
+        joint_range=None if args.joint_range is None else (
+            args.joint_range[0] if args.joint_range.size == 1 else args.joint_range),
+        box=None if args.box is None else (args.box[:3], args.box[3:]),
+        instrument=args.instrument,
+        min_distance=args.min_distance or 0.0,
+    )
+    plan = plan_poses(robot, args.poses, args.noise, candidates=args.candidates, constraints=constraints,
+                      components=args.components, fix_base=args.fix_base, tool_offset=args.tool_offset,
+                      measured=measured, workspace=args.workspace, seed=args.seed)
+    print(plan.report(robot))
+    if args.map:
+        from .output import write_file
+        from .report import plot_accuracy_map
+
+        png = plot_accuracy_map(plan.accuracy, f"{robot.name}: predicted error, {len(plan.q)} planned poses",
+                                poses=plan.pose_points, label="planned poses")
+        write_file(args.map, lambda tmp: tmp.write_bytes(png), force=args.force)
+    plan.save(args.out, force=args.force)
+    print(f"wrote {args.out}" + (f" and {args.map}" if args.map else ""))
+    return 0
+
+
 def _cmd_robots(args) -> int:
     from .robot import known_robots
 
@@ -271,6 +324,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("plan", help="choose the poses to measure (D-optimal) and predict the accuracy")
+    _add_robot_args(p)
+    p.add_argument("--poses", type=_pose_count, required=True, help="poses to plan (to add, with --measured)")
+    p.add_argument("--noise", type=_noise, required=True,
+                   help="instrument std per axis [m] (laser tracker 10e-6..30e-6, mocap 0.5e-3..2e-3)")
+    p.add_argument("--out", required=True, help="output .npz (q, joint_names, predicted accuracy)")
+    p.add_argument("--candidates", type=_pose_count, default=20000,
+                   help="random candidate configurations (default 20000)")
+    p.add_argument("--components", default="xyz", help="measured axes of the instrument, e.g. xy (default xyz)")
+    p.add_argument("--fix-base", action="store_true", help="measurements in the robot base frame (instrument known)")
+    p.add_argument("--tool-offset", type=_vector3, help="expected measured point in the tool link frame, x,y,z [m]")
+    p.add_argument("--home", type=_float_list, help="chain joint values the joint range is around (default mid-range)")
+    p.add_argument("--joint-range", type=_float_list,
+                   help="half-width of the joint box around --home [rad or m]: one value or one per chain joint")
+    p.add_argument("--box", type=_float_list,
+                   help="box the measured point must stay in, robot base frame: xmin,ymin,zmin,xmax,ymax,zmax [m]")
+    p.add_argument("--instrument", type=_vector3, help="instrument position in the robot base frame, x,y,z [m]")
+    p.add_argument("--min-distance", type=_nonneg_float, help="smallest distance from the instrument [m]")
+    p.add_argument("--measured", help="poses already measured (.npz with q, joint_names): add the --poses that help most")
+    p.add_argument("--workspace", type=_pose_count, default=2000,
+                   help="workspace configurations of the prediction (default 2000)")
+    p.add_argument("--map", help="write a PNG of the predicted error over the workspace (needs the plot extra)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("robots", help="list the robots known by name")
     p.set_defaults(func=_cmd_robots)
