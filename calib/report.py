@@ -6,6 +6,8 @@
 - ``errors.png``: per-point error before / after in x, y, z and norm (Figs. 5-6);
 - ``histogram.png``: distribution of the per-point error before / after;
 - ``parameters.png``: the identified joint errors with +-1 sigma [mm, mrad];
+- ``accuracy.png``: the predicted error (Cramér-Rao, :mod:`calib.plan`) of a campaign at these
+  poses with the calibration's noise estimate, over the joint box they span (point data only);
 - ``report.html``: the summary tables with the PNGs embedded (base64), one file to send around.
 
 Errors are predicted minus measured, in the instrument frame [m]. "before" is computed exactly as
@@ -37,9 +39,9 @@ from .output import write_folder
 from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
-from .robot import load_robot
+from .robot import Robot, load_robot
 
-PLOTS = ("workspace", "errors", "histogram", "parameters")
+PLOTS = ("workspace", "errors", "histogram", "parameters", "accuracy")
 AXES = "xyz"
 #: Poses evaluated per progress-bar step.
 CHUNK = 256
@@ -57,6 +59,7 @@ class ReportData:
         measured: N x 3 measured points, instrument frame [m].
         before: N x 3 points of the nominal model after the initial registration [m].
         after: N x 3 points of the calibrated model [m].
+        nominal: the nominal robot.
     """
 
     calibration: Calibration
@@ -66,6 +69,7 @@ class ReportData:
     measured: np.ndarray
     before: np.ndarray
     after: np.ndarray
+    nominal: Robot | None = None
 
     @property
     def error_before(self) -> np.ndarray:
@@ -131,7 +135,7 @@ def compute(calibration_dir: str | Path, data_path: str | Path, urdf: str | Path
         rows = slice(s, min(s + CHUNK, n))
         before[rows] = ev.positions(Q[rows])
         after[rows] = cal.positions(meas.joint_names, meas.q[rows])
-    return ReportData(cal, meas, str(data_path), mask, measured, before, after)
+    return ReportData(cal, meas, str(data_path), mask, measured, before, after, nominal)
 
 
 # -- plots ------------------------------------------------------------------------------------------
@@ -257,8 +261,66 @@ def plot_parameters(d: ReportData) -> bytes:
     return _png(fig)
 
 
+def plot_accuracy_map(accuracy, title: str, poses: np.ndarray | None = None, label: str = "measured poses") -> bytes:
+    """Predicted error over the workspace (a :class:`calib.plan.Accuracy`): top (x-y) and side (x-z)
+    views of the measured point in the robot base frame, coloured by sqrt(trace) of the predicted
+    covariance; ``poses`` (N x 3, base frame [m]) are marked with crosses."""
+    fig, axes = _figure(1, 2, size=(11.0, 4.8))
+    std, pts = accuracy.point_std, accuracy.workspace_points
+    finite = np.isfinite(std)
+    if not finite.any():
+        for ax in axes[0]:
+            ax.text(0.5, 0.5, "these poses do not determine the model", ha="center", va="center",
+                    transform=ax.transAxes)
+        return _png(fig)
+    scale, unit = _unit(std[finite])
+    lo, hi = float(std[finite].min() * scale), float(std[finite].max() * scale)
+    for ax, (i, j) in zip(axes[0], ((0, 1), (0, 2)), strict=True):
+        sc = ax.scatter(pts[finite, i], pts[finite, j], c=std[finite] * scale, s=6, cmap="viridis", vmin=lo, vmax=hi)
+        if poses is not None and len(poses):
+            ax.plot(poses[:, i], poses[:, j], "x", color="tab:red", ms=6, label=label)
+            ax.legend(loc="best", fontsize=8)
+        ax.set_xlabel(f"{AXES[i]} [m] (robot base frame)")
+        ax.set_ylabel(f"{AXES[j]} [m] (robot base frame)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    fig.colorbar(sc, ax=axes[0, 1], label=f"predicted error [{unit}]")
+    fig.suptitle(f"{title}: RMS {accuracy.rms * scale:.3g} {unit}, max {accuracy.max * scale:.3g} {unit} "
+                 f"(noise {1e6 * accuracy.noise:.3g} um)", fontsize=10)
+    return _png(fig)
+
+
+def plot_accuracy(d: ReportData) -> bytes:
+    """Predicted error of a campaign at the reported poses with the calibration's noise estimate,
+    over the joint box those poses span (:func:`calib.plan.predict_accuracy`)."""
+    from .plan import Constraints, predict_accuracy, tool_points
+
+    r = d.calibration.result
+    if d.nominal is None or r.measurement != "position" or r.n_markers != 1:
+        return _note("accuracy map: point data only")
+    names = list(d.measurements.joint_names)
+    qv = np.column_stack([d.measurements.q[:, names.index(n)] if n in names else np.zeros(len(d.measurements))
+                          for n in d.nominal.chain_names])
+    lo, hi = qv.min(axis=0), qv.max(axis=0)
+    try:
+        acc = predict_accuracy(d.nominal, qv, max(r.noise_estimate, 1e-15), components=r.components,
+                               fix_base=r.fix_base, tool_offset=r.tool_offset(), workspace=1000,
+                               constraints=Constraints(home=(lo + hi) / 2, joint_range=(hi - lo) / 2))
+    except DataError as e:  # e.g. poses outside the joint limits
+        return _note(f"accuracy map not available: {e}")
+    poses = tool_points(d.nominal, qv, r.tool_offset())
+    return plot_accuracy_map(acc, f"{r.robot}: predicted error, {len(qv)} poses", poses=poses)
+
+
+def _note(text: str) -> bytes:
+    fig, ax = _figure()
+    ax[0, 0].text(0.5, 0.5, text, ha="center", va="center", wrap=True, transform=ax[0, 0].transAxes)
+    ax[0, 0].set_axis_off()
+    return _png(fig)
+
+
 _PLOTTERS = {"workspace": plot_workspace, "errors": plot_errors, "histogram": plot_histogram,
-             "parameters": plot_parameters}
+             "parameters": plot_parameters, "accuracy": plot_accuracy}
 
 
 # -- HTML -------------------------------------------------------------------------------------------
