@@ -86,17 +86,32 @@ class DesignState:
         self.G += sign * np.einsum("cik,kl,cjl->cij", V, S_inv, V, optimize=True)
         self.Minv += sign * u @ S_inv @ u.T
 
+    @property
+    def regular(self) -> bool:
+        """True once the chosen rows (with M_0) can make M nonsingular: before that M^-1 is of the
+        order of 1 / eps and rank-k updates lose every digit to cancellation, so :meth:`add`
+        recomputes instead."""
+        return len(self.chosen) * self.k + int(np.any(self.M0)) * self.r > self.r
+
     def add(self, j: int) -> None:
+        """Add candidate j to the design (rank-k update of M^-1 and G)."""
+        if not self.regular:
+            self.chosen.append(j)
+            self.refresh()
+            return
         a = self.A[j]
         u = self.Minv @ a.T
         self._rank_k(u, np.linalg.inv(np.eye(self.k) + a @ u), -1.0)
         self.chosen.append(j)
 
-    def remove(self, i: int) -> None:
-        a = self.A[i]
-        u = self.Minv @ a.T
-        self._rank_k(u, np.linalg.inv(np.eye(self.k) - a @ u), +1.0)
-        self.chosen.remove(i)
+    def swap(self, i: int, j: int) -> None:
+        """Replace chosen pose i by candidate j in one rank-2k update (no singular intermediate):
+        M' = M + U s U^T with U = [a_i^T, a_j^T], s = diag(-I, I)."""
+        U = np.vstack([self.A[i], self.A[j]]).T
+        s = np.diag(np.r_[-np.ones(self.k), np.ones(self.k)])
+        W = self.Minv @ U
+        self._rank_k(W, np.linalg.inv(s + U.T @ W), -1.0)
+        self.chosen[self.chosen.index(i)] = j
 
     def exchange_gains(self, i: int) -> np.ndarray:
         """log det change of replacing chosen pose i by each candidate (C,); -inf for chosen ones."""
@@ -147,14 +162,14 @@ def select(
         gain = _logdet_i_plus(st.G)
         gain[st.chosen] = -np.inf
         st.add(int(np.argmax(gain)))
+    st.refresh()
     for _ in range(max_passes):
         improved = False
         for i in list(st.chosen):
             gain = st.exchange_gains(i)
             j = int(np.argmax(gain))
             if gain[j] > EXCHANGE_TOL:
-                st.remove(i)
-                st.add(j)
+                st.swap(i, j)
                 improved = True
         st.refresh()
         if not improved:

@@ -14,14 +14,16 @@ being identified from the same data (unless ``fix_base``): what a held-out check
 instrument measures, minus the noise of the held-out measurement itself.
 
 **What the data determine.** The Jacobian is that of the complete parametrisation
-(:func:`calib.parametrisation.structural_parameters`) restricted to the columns an order-preserving
-rank test keeps at a randomly perturbed geometry (:func:`calib.identifiability.analyse_columns`, as
-the identification does: only exact aliases are removed), rotation columns divided by the reach.
-It is evaluated at the nominal geometry with the given tool offset. Directions that the candidate
-configurations do not excite there (exactly parallel nominal axes: on a real UR5 their singular
-values are ~1e-12 of the largest at mm errors) carry no information and move no predicted point;
-the design works in the orthonormal basis of the remaining ones (relative singular value above
-:data:`DETERMINED_TOL`), where the pseudo-inverse above is an inverse.
+(:func:`calib.parametrisation.structural_parameters`: only exact aliases removed), rotation columns
+divided by the reach, evaluated at the nominal geometry with the given tool offset. The
+identifiable parameters it reports are those an order-preserving rank test keeps at a randomly
+perturbed geometry (:func:`calib.identifiability.analyse_columns`, as the identification does).
+The design works in the orthonormal basis of the directions the workspace configurations excite
+at the planning geometry (relative singular value above :data:`DETERMINED_TOL`), where the
+pseudo-inverse above is an inverse. The prediction does not depend on which member of an aliased
+set is kept, nor on the rank loss at exactly parallel nominal axes (tool point on the UR5 flange
+axis: 25 directions instead of 27; the two missing ones are so weak on a real robot that the
+prediction at a 1 mm / 1 mrad geometry agrees to 1e-4).
 
 **Observability indices** of a design, from the singular values s_1 >= ... >= s_r of that scaled
 Jacobian (N poses): ``d_optimality`` = (prod s_i)^(1/r) / sqrt(N) (Borm & Menq's O1, the
@@ -213,10 +215,15 @@ class DesignModel:
         _, _, Jp, _ = self.evaluator.measure(Q, tangent=True)
         W = Jp[:, 0][:, self.mask, :].reshape(-1, lay.size)[:, solved] * scale[solved]
         analysis = analyse_columns(W)
-        #: identifiable parameters (indices into the full vector), in the natural order
-        self.columns = solved[analysis.kept]
-        self.names = [lay.names[i] for i in self.columns]
-        self.scale = scale[self.columns]
+        #: identifiable parameters (what a campaign in these configurations determines), natural order
+        self.names = [lay.names[i] for i in solved[analysis.kept]]
+        # The design works with every column of the complete parametrisation at the planning
+        # geometry: which member of an aliased set the rank test keeps is decided at the perturbed
+        # geometry, and at the nominal one (exactly parallel axes, a tool point on the last axis) the
+        # kept columns can span less than the complete set does (UR5, marker off the flange: 25
+        # against 27), so a prediction over the kept columns alone would miss directions.
+        self.columns = solved
+        self.scale = scale[solved]
         self.evaluator.set_parameters(self.x0, pin.SE3.Identity())
         # directions the configurations of interest determine at the planning geometry
         _, s, Vt = np.linalg.svd(self._raw_blocks(sample_q).reshape(-1, len(self.columns)), full_matrices=False)
