@@ -279,8 +279,9 @@ def sample_configurations(
     workspace constraints (rejection sampling with a fixed seed).
 
     Raises:
-        DataError: the constraints are inconsistent, or fewer than ``n`` configurations satisfy
-            them in ``MAX_DRAWS_PER_SAMPLE * n`` draws (e.g. a box the tool cannot reach).
+        DataError: the constraints are inconsistent, or the share of configurations that satisfy
+            them is too small to find ``n`` in ``MAX_DRAWS_PER_SAMPLE * n`` draws (e.g. a box the
+            tool cannot reach: refused after the first batch).
     """
     c = constraints or Constraints()
     lo, hi = c.joint_bounds(robot)
@@ -291,16 +292,17 @@ def sample_configurations(
     rng = np.random.default_rng(seed)
     if c.box is None and c.min_distance == 0:
         return rng.uniform(lo, hi, size=(n, len(lo)))
-    out, drawn, batch = [], 0, max(256, n)
-    while sum(len(o) for o in out) < n and drawn < MAX_DRAWS_PER_SAMPLE * n:
+    out, drawn, got, batch = [], 0, 0, max(256, n)
+    while got < n:
         q = rng.uniform(lo, hi, size=(batch, len(lo)))
         drawn += batch
         out.append(q[c.admissible(tool_points(robot, q, tool_offset))])
-    got = np.concatenate(out)
-    if len(got) < n:
-        raise DataError(f"only {len(got)} of {drawn} random configurations within the joint box satisfy the "
-                        f"workspace box / minimum distance (needed {n}); relax the constraints")
-    return got[:n]
+        got += len(out[-1])
+        # give up as soon as the acceptance rate so far cannot reach n within the draw budget
+        if got < n and (got == 0 or drawn * n / got > MAX_DRAWS_PER_SAMPLE * n):
+            raise DataError(f"only {got} of {drawn} random configurations within the joint box satisfy the "
+                            f"workspace box / minimum distance (needed {n}); relax the constraints")
+    return np.concatenate(out)[:n]
 
 
 def _indices(A: np.ndarray, n_poses: int) -> dict[str, float]:
