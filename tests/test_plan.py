@@ -50,17 +50,18 @@ def _held_out_rms(robot, truth, result, q):
 
 
 # -- the selection algorithm --------------------------------------------------------------------
-def test_rank_k_updates_match_the_direct_determinant():
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_rank_k_updates_match_the_direct_determinant(k):
     """Woodbury-updated G_c, log det and exchange gains equal their direct computation, through the
-    ridge phase (M singular but for eps), additions and a swap."""
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((60, 3, 8))
+    ridge phase (M singular but for eps), additions and a swap (k measured rows per pose)."""
+    rng = np.random.default_rng(k)
+    A = rng.standard_normal((60, k, 3 * k - 1))
     st = doptimal.DesignState(A)
     for j in (3, 17, 42, 5):
         st.add(j)
     st.swap(17, 30)
     assert st.chosen == [3, 30, 42, 5]
-    M = st.eps * np.eye(8) + sum(A[j].T @ A[j] for j in st.chosen)
+    M = st.eps * np.eye(A.shape[2]) + sum(A[j].T @ A[j] for j in st.chosen)
     assert st.logdet() == pytest.approx(np.linalg.slogdet(M)[1], abs=1e-10)
     G = np.einsum("ckp,pq,clq->ckl", A, np.linalg.inv(M), A)
     np.testing.assert_allclose(st.G, G, atol=1e-10)
