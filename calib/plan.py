@@ -56,6 +56,9 @@ from .robot import Robot
 PERTURBATION = 1e-2
 #: Relative singular value below which a direction counts as not determined by any candidate.
 DETERMINED_TOL = 1e-9
+#: A design whose information matrix has a relative eigenvalue below this (condition number of
+#: the Jacobian above 1e7) does not determine the model: its predicted error is reported as inf.
+SINGULAR_TOL = 1e-14
 #: Configurations used for the rank test.
 RANK_SAMPLE = 300
 #: Workspace configurations of the prediction.
@@ -327,9 +330,8 @@ def _accuracy(model: DesignModel, A: np.ndarray, n_poses: int, workspace_q: np.n
     ind = _indices(A, n_poses)
     M = A.T @ A
     w = np.linalg.eigvalsh(M) if M.size else np.zeros(0)
-    if not len(w) or w[0] <= DETERMINED_TOL**2 * w[-1]:
-        std = np.full(len(workspace_q), np.inf)
-    else:
+    std = np.full(len(workspace_q), np.inf)
+    if len(w) and w[0] > SINGULAR_TOL * w[-1]:
         L = np.linalg.cholesky(M)
         X = np.linalg.solve(L, Bw.reshape(-1, model.r).T)  # r x (Nw k)
         std = noise * np.sqrt(np.sum(X**2, axis=0).reshape(len(workspace_q), -1).sum(axis=1))
@@ -381,7 +383,8 @@ def predict_accuracy(
 
     Returns:
         The :class:`Accuracy` (errors in [m]); ``rms`` is inf when the poses do not determine
-        a direction that moves the workspace points.
+        a direction that moves the workspace points (relative eigenvalue of J^T J below
+        :data:`SINGULAR_TOL`).
 
     Raises:
         DataError: bad noise, constraints or shapes.

@@ -128,6 +128,21 @@ def test_prediction_equals_the_pseudo_inverse_at_a_perturbed_geometry(ur5):
     assert acc.max >= acc.rms and len(acc.point_std) == 300
 
 
+def test_a_design_that_does_not_determine_the_model_predicts_inf(ur5):
+    """4 poses (12 values) for 27 directions, or 30 poses with a joint that never moves while the
+    workspace moves it: the error there is not bounded."""
+    wq = sample_configurations(ur5, 200, seed=3)
+    assert np.isinf(calib.predict_accuracy(ur5, wq[:4], SIGMA, workspace=wq).rms)
+    q = sample_configurations(ur5, 30, seed=4)
+    q[:, 0] = 0.5
+    acc = calib.predict_accuracy(ur5, q, SIGMA, workspace=wq, tool_offset=TOOL)
+    assert np.isinf(acc.rms) and acc.condition_number > 1e12
+    # moving it by 1 mrad determines the axis, badly: finite, but 500 times the noise
+    q[:, 0] += 1e-3 * np.random.default_rng(0).standard_normal(30)
+    acc = calib.predict_accuracy(ur5, q, SIGMA, workspace=wq, tool_offset=TOOL)
+    assert 500 * SIGMA < acc.rms < np.inf
+
+
 @pytest.mark.parametrize(("name", "n_poses"), [("scara", 12), ("panda", 40)])
 def test_prediction_matches_simulated_campaigns(robots, name, n_poses):
     """Planned and random campaigns identified by calib.identify (complete model) on simulated robots
