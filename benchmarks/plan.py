@@ -130,13 +130,13 @@ def main(argv=None) -> int:
             2000, args.seeds, 500
     print(f"noise {1e6 * NOISE:g} um per axis, target predicted RMS {1e6 * args.target:g} um, marker at "
           f"{TOOL.tolist()} m, {seeds} simulated campaigns per design (calib.identify, model full)")
-    print(f"{'robot':6s} {'params':>6s} | {'planned':>7s} {'predicted':>9s} {'achieved':>8s} {'ratio':>5s} {'fail':>4s} | "
-          f"{'random':>6s} {'predicted':>9s} {'achieved':>8s} {'ratio':>5s} {'fail':>4s} | plan time")
+    cols = f"{'predicted':>9s} {'achieved':>8s} {'ratio':>5s} {'fail':>4s}"
+    print(f"{'robot':6s} {'params':>6s} | {'planned':>7s} {cols} | {'random':>6s} {cols} | plan time")
     for name in robots:
         r = run(name, args.target, candidates, workspace, seeds, held_out)
-        print(f"{name:6s} {r['params']:6d} | {r['n_plan']:7d} {1e6 * r['pred_plan']:6.2f} um {1e6 * r['ach_plan']:5.2f} um "
-              f"{r['ach_plan'] / r['pred_plan']:5.2f} {r['fail_plan']:4d} | {r['n_rand']:6d} {1e6 * r['pred_rand']:6.2f} um "
-              f"{1e6 * r['ach_rand']:5.2f} um {r['ach_rand'] / r['pred_rand']:5.2f} {r['fail_rand']:4d} | "
+        plan, rand = (f"{1e6 * r['pred_' + k]:6.2f} um {1e6 * r['ach_' + k]:5.2f} um "
+                      f"{r['ach_' + k] / r['pred_' + k]:5.2f} {r['fail_' + k]:4d}" for k in ("plan", "rand"))
+        print(f"{name:6s} {r['params']:6d} | {r['n_plan']:7d} {plan} | {r['n_rand']:6d} {rand} | "
               f"{r['t_plan']:.1f} s ({r['candidates']} candidates)")
     print("poses: smallest number whose predicted RMS over the workspace reaches the target (random: median of "
           f"{RANDOM_DRAWS} draws); achieved: RMS over the seeds of the held-out error; fail: identifications refused")

@@ -343,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="box the measured point must stay in, robot base frame: xmin,ymin,zmin,xmax,ymax,zmax [m]")
     p.add_argument("--instrument", type=_vector3, help="instrument position in the robot base frame, x,y,z [m]")
     p.add_argument("--min-distance", type=_nonneg_float, help="smallest distance from the instrument [m]")
-    p.add_argument("--measured", help="poses already measured (.npz with q, joint_names): add the --poses that help most")
+    p.add_argument("--measured",
+                   help="poses already measured (.npz with q, joint_names): add the --poses that help most")
     p.add_argument("--workspace", type=_pose_count, default=2000,
                    help="workspace configurations of the prediction (default 2000)")
     p.add_argument("--map", help="write a PNG of the predicted error over the workspace (needs the plot extra)")

@@ -39,7 +39,8 @@ def _truth(robot, seed):
 def _campaign(robot, q, seed, noise=SIGMA):
     truth, rng = _truth(robot, seed)
     p = truth.positions(robot.configurations(robot.chain_names, q))
-    meas = calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p + noise * rng.standard_normal(p.shape))
+    p = p + noise * rng.standard_normal(p.shape)
+    meas = calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p)
     return truth, meas
 
 
