@@ -121,10 +121,10 @@ def main(argv=None) -> int:
     p.add_argument("--target", type=float, default=15e-6, help="target predicted RMS error [m] (default 15e-6)")
     p.add_argument("--candidates", type=int, default=20000, help="candidate configurations (default 20000)")
     p.add_argument("--seeds", type=int, default=16, help="simulated campaigns per design (default 16)")
-    p.add_argument("--small", action="store_true", help="quick run: SCARA only, 2000 candidates, 4 seeds")
+    p.add_argument("--small", action="store_true", help="quick run: SCARA only, 1000 candidates, 3 seeds")
     args = p.parse_args(argv)
     if args.small:
-        robots, candidates, workspace, seeds, held_out = ["scara"], 2000, 500, 4, 200
+        robots, candidates, workspace, seeds, held_out = ["scara"], 1000, 300, 3, 200
     else:
         robots, candidates, workspace, seeds, held_out = args.robot or ["scara", "ur5", "panda"], args.candidates, \
             2000, args.seeds, 500

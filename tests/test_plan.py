@@ -85,19 +85,24 @@ def test_greedy_d_optimal_never_scores_below_random(robots, name):
     greedy, ld_greedy = doptimal.select(A, n, max_passes=0)
     chosen, ld = doptimal.select(A, n)
     assert len(set(chosen.tolist())) == n and ld >= ld_greedy - 1e-9
+    Bw = model.blocks(cq[:500]).reshape(-1, model.r)
+
+    def rms(rows):  # sigma sqrt(mean trace J_w (J^T J)^-1 J_w^T), directly
+        J = A[rows].reshape(-1, model.r)
+        return SIGMA * np.sqrt(np.trace(Bw @ np.linalg.solve(J.T @ J, Bw.T)) / 500)
+
     rng = np.random.default_rng(1)
-    random_ld = []
-    random_rms = []
+    random_ld, random_rms = [], []
     for _ in range(100):
         rows = rng.choice(len(A), n, replace=False)
         J = A[rows].reshape(-1, model.r)
         random_ld.append(np.linalg.slogdet(J.T @ J)[1])
-        if len(random_rms) < 20:
-            random_rms.append(calib.predict_accuracy(robot, cq[rows], SIGMA, workspace=cq[:500]).rms)
+        random_rms.append(rms(rows))
     J = A[chosen].reshape(-1, model.r)
     assert np.linalg.slogdet(J.T @ J)[1] > max(random_ld)
+    assert rms(chosen) < np.median(random_rms)
     planned = calib.predict_accuracy(robot, cq[chosen], SIGMA, workspace=cq[:500])
-    assert planned.rms < np.median(random_rms)
+    assert planned.rms == pytest.approx(rms(chosen), rel=1e-6)
     assert planned.d_optimality > 0 and planned.condition_number >= 1
 
 
