@@ -145,7 +145,7 @@ def solve(
         from .selection import select_model
 
         sel = select_model(problem, folds=o["folds"], priors=None if prior is None else [prior], rows=rows,
-                           full_columns=full_cols)
+                           full_columns=full_cols, starts={"base-tool": x_bt, "full": x_full})
         model, prior, selection = sel.model, sel.prior, sel.to_dict()
     prior = 0.0 if prior is None else float(prior)
 

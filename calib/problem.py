@@ -331,6 +331,40 @@ class IdentificationProblem:
             rot = np.linalg.norm(rotation_errors(R, self.R_meas[rows]), axis=1)
         return pos, rot
 
+    def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For every stacked residual row of the poses ``rows``: the pose (position in ``rows``),
+        the marker (-1 for rotation rows) and whether it is a rotation row."""
+        rows = self.all_rows if rows is None else np.asarray(rows)
+        valid = self.row_valid[rows]
+        k = int(self.mask.sum())
+        n_cols = valid.shape[1]
+        col = np.arange(n_cols)
+        is_rot = col >= self.n_markers * k
+        marker = np.where(is_rot, -1, col // max(k, 1))
+        owner = np.repeat(np.arange(len(rows))[:, None], n_cols, axis=1)[valid]
+        return owner, np.broadcast_to(marker, valid.shape)[valid], np.broadcast_to(is_rot, valid.shape)[valid]
+
+    def errors_from_residual(self, r, owner, marker, is_rot, poses) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per pose of ``poses`` (positions in the rows ``owner`` refers to), the errors of
+        :meth:`errors` computed from stacked residual rows ``r`` (with :meth:`row_layout`'s
+        ``owner``, ``marker``, ``is_rot``): position RMS over the markers seen [m], rotation angle
+        [rad] (the rotation rows divided by the rotation weight)."""
+        index = {int(p): i for i, p in enumerate(poses)}
+        at = np.array([index[int(o)] for o in owner], int)
+        n, K = len(poses), self.n_markers
+        d2 = np.zeros((n, K))
+        seen = np.zeros((n, K), bool)
+        pos_rows = ~is_rot
+        np.add.at(d2, (at[pos_rows], marker[pos_rows]), r[pos_rows] ** 2)
+        seen[at[pos_rows], marker[pos_rows]] = True
+        pos = np.sqrt(np.sum(d2, axis=1) / np.maximum(seen.sum(axis=1), 1))
+        rot = None
+        if self.has_rotation:
+            e2 = np.zeros(n)
+            np.add.at(e2, at[is_rot], (r[is_rot] / self.rotation_weight) ** 2)
+            rot = np.sqrt(e2)
+        return pos, rot
+
     def rows_by_kind(self, r: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Split stacked residual rows into (position rows, rotation rows)."""
         rows = self.all_rows if rows is None else rows

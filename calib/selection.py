@@ -7,7 +7,14 @@ complete model (``full``) with a prior of strength lambda on the joint errors
 (:func:`calib.solver.fit`; lambda = (sigma / sigma_prior)^2, 0 = no
 prior). Each candidate is scored by K-fold cross-validation on the user's own data: fit on K-1
 folds, predict the held-out fold, pool the held-out position errors over the folds into an RMS.
-The smallest wins (ties: the simpler candidate listed first).
+The simplest candidate within one standard error of the best wins.
+
+Cost: about one fit, not K x candidates. Each candidate is fitted once on all the poses (the prior
+path warm-started from the unregularised complete fit); a fold's fit is then the Gauss-Newton step
+from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr +
+lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
+much leaving a fold out moves the solution (tests/test_selection.py checks it against refitting).
+One Jacobian evaluation per candidate serves every fold.
 """
 
 from __future__ import annotations
@@ -21,10 +28,6 @@ from .progress import progress
 
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
-#: Cross-validation fits need not be converged to round-off: tolerance and evaluation budget (a
-#: fit stopped by the budget is scored where it stopped).
-CV_TOL = 1e-10
-CV_MAX_NFEV = 40
 
 
 @dataclass
@@ -93,51 +96,72 @@ def cross_validate(
     seed: int = 0,
     rows: np.ndarray | None = None,
     full_columns: np.ndarray | None = None,
+    starts: dict[str, np.ndarray] | None = None,
 ) -> list[Candidate]:
-    """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data.
+    """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data
+    (module docstring: one fit per candidate on all ``rows``, linearised fold fits).
 
-    Every fit starts from the fold's base-tool fit; the ``full`` candidates (free parameters
-    ``full_columns``, default ``problem.model_columns("full")``) are fitted along the prior path
-    from the strongest prior down, each warm-started from the previous one. A fit that fails
-    scores inf on that fold; a candidate that wanders is simply scored by what it predicts.
-    ``rows`` restricts everything to those poses (default: all).
+    Args:
+        problem: a built :class:`calib.problem.IdentificationProblem`.
+        candidates: ``(model, prior)`` pairs.
+        folds, seed: the partition (:func:`fold_indices`).
+        rows: the poses (default all).
+        full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``).
+        starts: full-data solutions to start from, by model (``"base-tool"``, ``"full"``; default
+            fitted here). A candidate whose full-data fit fails scores inf.
     """
     full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
-    rows = np.arange(len(problem.Q)) if rows is None else np.asarray(rows)
-    parts = [rows[p] for p in fold_indices(len(rows), folds, seed)]
-    sq_pos = {c: [] for c in candidates}
-    sq_rot = {c: [] for c in candidates}
-    failed = dict.fromkeys(candidates, 0)
-    order = sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", -c[1]))
-    for test in progress(parts, label="cross-validation folds"):
-        train = np.setdiff1d(rows, test)
-        x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, rows=train, tol=CV_TOL,
-                           max_nfev=CV_MAX_NFEV, strict=False)
-        start = x_bt
-        for model, prior in order:
-            try:
-                if model == "base-tool":
-                    x = x_bt
-                else:
-                    s = start if model == "full" else x_bt
-                    cols = full_columns if model == "full" else problem.model_columns(model)
-                    x = problem.fit(cols, prior, rows=train, start=s, tol=CV_TOL, max_nfev=CV_MAX_NFEV, strict=False)
-                    if model == "full":
-                        start = x
-                pos, rot = problem.errors(x, test)
-            except CalibError:
-                failed[(model, prior)] += 1
-                pos, rot = np.full(len(test), np.inf), None
-            sq_pos[(model, prior)].append(pos**2)
-            if rot is not None:
-                sq_rot[(model, prior)].append(rot**2)
+    rows = problem.all_rows if rows is None else np.asarray(rows)
+    starts = dict(starts or {})
+    parts = fold_indices(len(rows), folds, seed)  # positions into rows
+    owner, marker, is_rot = problem.row_layout(rows)
+    if "base-tool" not in starts:
+        starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
     out = []
-    for c in candidates:
-        rot = float(np.sqrt(np.mean(np.concatenate(sq_rot[c])))) if sq_rot[c] else None
-        cand = Candidate(c[0], float(c[1]), float(np.sqrt(np.mean(np.concatenate(sq_pos[c])))), rot, failed[c])
-        cand._sq = np.concatenate(sq_pos[c])  # per held-out pose, for the paired rule
+    x_path = starts.get("full")
+    for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
+                                 label="cross-validation"):
+        cols = full_columns if model == "full" else problem.model_columns(model)
+        try:
+            if model == "base-tool":
+                x = starts["base-tool"]
+            elif model == "full":
+                x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
+                                     strict=False)
+                x = x_path
+            else:
+                x = problem.fit(cols, prior, rows, start=starts["base-tool"], strict=False)
+            r, J = problem.evaluate(x, rows)
+        except CalibError:
+            out.append(_failed(model, prior, folds, len(rows)))
+            continue
+        J = J[:, cols]
+        lay = problem.layout
+        joint = np.array([lay.group[c] not in ("base", "tool") for c in cols], bool)
+        D2 = np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0) ** 2, 0.0) * prior
+        pull = D2 * (x - problem.x0)[cols]
+        sq_pos = np.empty(len(rows))
+        sq_rot = np.empty(len(rows)) if problem.has_rotation else None
+        for test in parts:
+            te = np.isin(owner, test)
+            A, b = J[~te], r[~te]
+            d, *_ = np.linalg.lstsq(A.T @ A + np.diag(D2), -(A.T @ b + pull), rcond=None)
+            pos, rot = problem.errors_from_residual(r[te] + J[te] @ d, owner[te], marker[te], is_rot[te], test)
+            sq_pos[test] = pos**2
+            if sq_rot is not None:
+                sq_rot[test] = rot**2
+        cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
+                         None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0)
+        cand._sq = sq_pos  # per held-out pose, for the paired rule
         out.append(cand)
-    return out
+    order = {c: k for k, c in enumerate(candidates)}
+    return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:
+    cand = Candidate(model, float(prior), float("inf"), None, folds)
+    cand._sq = np.full(n, np.inf)
+    return cand
 
 
 def _simplicity(c: Candidate) -> tuple:
@@ -152,6 +176,7 @@ def select_model(
     models: tuple[str, ...] = ("base-tool", "offsets", "full"),
     rows: np.ndarray | None = None,
     full_columns: np.ndarray | None = None,
+    starts: dict[str, np.ndarray] | None = None,
 ) -> Selection:
     """Choose the candidate with the smallest cross-validated held-out position RMS.
 
@@ -164,6 +189,7 @@ def select_model(
         rows: the poses to use (default all; e.g. the training part of a split).
         full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``;
             :func:`calib.identification.solve` passes those of its complete fit).
+        starts: full-data solutions by model (:func:`cross_validate`).
 
     Raises:
         DataError: fewer than 2 folds, or every candidate failed.
@@ -175,7 +201,7 @@ def select_model(
     cands = [(m, 0.0) for m in models if m != "full"]
     if "full" in models:
         cands += [("full", float(p)) for p in priors]
-    scored = cross_validate(problem, cands, folds, seed, rows, full_columns)
+    scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts)
     best = min(scored, key=lambda c: c.cv_position_rms)
     if not np.isfinite(best.cv_position_rms):
         raise DataError("every candidate model failed in cross-validation; check the data")

@@ -148,3 +148,48 @@ def test_outliers_are_dropped_before_the_model_is_chosen(ur5):
     clean = calib.identify(ur5, meas.subset(keep), model="auto")
     a, c = _held_out_rms(ur5, meas, res, 21), _held_out_rms(ur5, meas, clean, 21)
     assert a <= 1.05 * c, (a, c)
+
+
+def _refit_scores(problem, candidates, folds=5, seed=0):
+    """Reference cross-validation: every candidate refitted from scratch on every fold."""
+    from calib.identification import complete_fit
+    from calib.selection import fold_indices
+
+    cols_full = complete_fit(problem)[0]
+    out = {}
+    for model, prior in candidates:
+        sq = []
+        for test in fold_indices(len(problem.Q), folds, seed):
+            train = np.setdiff1d(problem.all_rows, test)
+            x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, train)
+            cols = cols_full if model == "full" else problem.model_columns(model)
+            x = x_bt if model == "base-tool" else problem.fit(cols, prior, train, start=x_bt)
+            sq.append(problem.errors(x, test)[0] ** 2)
+        out[(model, prior)] = float(np.sqrt(np.mean(np.concatenate(sq))))
+    return out
+
+
+@pytest.mark.parametrize("case", ["ur5-precise", "ur10-camera"])
+def test_linearised_cross_validation_matches_refitting(ur5, case):
+    """The fold fits are Gauss-Newton steps from each candidate's full-data solution: their scores
+    agree with refitting every candidate on every fold to 2 % (and pick the same candidate)."""
+    if case == "ur5-precise":
+        robot, meas = ur5, calib.simulate(ur5, 60, noise=20e-6, seed=3)
+    else:
+        from pathlib import Path
+
+        data = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
+        robot = calib.load_robot(data / "ur10_robot.urdf", tool="wrist_3_link")
+        m = calib.load_measurements(data / "calibration.csv")
+        meas = calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points)
+    problem = calib.build_problem(robot, meas)
+    cands = [("base-tool", 0.0), ("offsets", 0.0), ("full", 0.0), ("full", 0.01), ("full", 1.0), ("full", 100.0)]
+    from calib.identification import complete_fit
+    from calib.selection import cross_validate
+
+    lin = {(c.model, c.prior): c.cv_position_rms
+           for c in cross_validate(problem, cands, full_columns=complete_fit(problem)[0])}
+    ref = _refit_scores(problem, cands)
+    for c in cands:
+        assert abs(lin[c] - ref[c]) <= 0.02 * ref[c], (c, lin[c], ref[c])
+    assert min(lin, key=lin.get) == min(ref, key=ref.get)
