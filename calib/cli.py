@@ -7,13 +7,23 @@ A thin layer over the Python API: it parses, calls, prints. Errors derived from
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 import numpy as np
 
 from . import __version__
 from .exceptions import CalibError
+from .output import Terminated
+
+
+def _length(v: float) -> str:
+    """A length [m] in the unit its magnitude reads best in (m, mm, um, nm)."""
+    from .summary import length
+
+    return length(v)
 
 
 def _int_at_least(minimum: int, what: str):
@@ -98,12 +108,21 @@ def _load_robot(args):
     return load_robot(args.urdf, tool=args.tool) if args.urdf else load_robot(robot=args.robot, tool=args.tool)
 
 
+def _robot_file(args):
+    """The URDF file the command reads: ``--urdf``, or the one ``--robot`` names (an input too)."""
+    if args.urdf:
+        return args.urdf
+    from .robot import known_robots
+
+    return known_robots().get(args.robot)
+
+
 def _cmd_simulate(args) -> int:
     from .measurements import save_measurements
     from .simulate import simulate
     from .validation import check_output_path
 
-    check_output_path(args.out, [args.urdf], force=args.force)
+    check_output_path(args.out, [_robot_file(args)], force=args.force)
     robot = _load_robot(args)
     meas = simulate(robot, args.poses, errors=args.errors, noise=args.noise, seed=args.seed, grid=args.grid)
     save_measurements(args.out, meas, force=args.force)
@@ -118,7 +137,7 @@ def _cmd_identify(args) -> int:
     from .summary import summary
     from .validation import check_input_file, check_output_path, identify_checked
 
-    check_output_path(args.out, [args.data, args.urdf], force=args.force)
+    check_output_path(args.out, [args.data, _robot_file(args)], force=args.force, folder=True)
     robot = _load_robot(args)
     meas = load_measurements(check_input_file(args.data), units=args.units, angles=args.angles, robot=robot)
     result = identify_checked(
@@ -135,6 +154,7 @@ def _cmd_identify(args) -> int:
         drop_outliers=args.drop_outliers,
         angular_sigma=args.angular_sigma,
     )
+    result.data_options = {"units": args.units, "angles": args.angles}
     save_calibration(args.out, robot, result, force=args.force)
     if result.model_selection:
         from .selection import Selection
@@ -146,23 +166,18 @@ def _cmd_identify(args) -> int:
 
 
 def _cmd_compensate(args) -> int:
-    from pathlib import Path
-
     from .compensation import compensate, load_joint_targets, nominal_targets
     from .exceptions import InputFileError
     from .export import load_calibration
-    from .robot import load_robot
     from .validation import check_output_path
 
-    check_output_path(args.out, [args.calibration, args.targets, args.nominal_joints, args.urdf], force=args.force)
-    cal = load_calibration(args.calibration)
-    nominal_path = args.urdf or cal.result.urdf_path
-    nominal = None
-    if nominal_path and Path(nominal_path).is_file():
-        nominal = load_robot(nominal_path, tool=cal.result.tool)
+    inputs = [args.calibration, args.targets, args.nominal_joints, args.urdf]
+    cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force)
+    nominal = cal.nominal(args.urdf)
     if args.nominal_joints:
         if nominal is None:
-            raise InputFileError(nominal_path or "result.json", "nominal URDF not found; pass --urdf")
+            raise InputFileError(cal.result.urdf_path or "result.json", "nominal URDF not found; pass --urdf")
         q, names, _ = load_joint_targets(args.nominal_joints, require_q=True)
         targets = nominal_targets(cal, nominal, names, q)
         trajectory = True
@@ -186,11 +201,20 @@ def _cmd_report(args) -> int:
     from .report import PLOTS, write_report
     from .validation import check_output_path
 
-    check_output_path(args.out, [args.calibration, args.data, args.urdf], force=args.force)
-    d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force)
+    from .export import load_calibration
+
+    inputs = [args.calibration, args.data, args.urdf]
+    cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
+    d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
+                     units=args.units, angles=args.angles)
     nb, na = d.norm(d.error_before), d.norm(d.error_after)
-    print(f"{len(nb)} poses: error RMS before {1e3 * np.sqrt(np.mean(nb**2)):.4g} mm, "
-          f"after {1e3 * np.sqrt(np.mean(na**2)):.4g} mm")
+    points = f" ({len(nb)} points, {d.n_markers} markers)" if d.n_markers > 1 else ""
+    print(f"{len(d.measurements)} poses{points}: error RMS before {_length(np.sqrt(np.mean(nb**2)))}, "
+          f"after {_length(np.sqrt(np.mean(na**2)))}")
+    if d.rotation_before is not None:
+        print(f"orientation error RMS before {1e3 * np.sqrt(np.mean(d.rotation_before**2)):.4g} mrad, "
+              f"after {1e3 * np.sqrt(np.mean(d.rotation_after**2)):.4g} mrad")
     print(f"wrote {args.out}/report.html and {', '.join(f'{n}.png' for n in PLOTS)}")
     return 0
 
@@ -266,9 +290,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="plots and a self-contained HTML report of a calibration on a campaign")
     p.add_argument("--calibration", required=True, help="folder written by 'calib identify'")
-    p.add_argument("--data", required=True, help="measurements (.npz): the campaign or a validation one")
+    p.add_argument("--data", required=True, help="measurements (.npz or .csv): the campaign or a validation one")
     p.add_argument("--out", required=True, help="output folder (report.html and PNGs)")
-    p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json)")
+    p.add_argument("--urdf", help="nominal URDF (default: the calibration's nominal.urdf, else urdf_path of "
+                                  "result.json)")
+    p.add_argument("--units", choices=["m", "mm"],
+                   help="CSV positions and prismatic joints (default: as identify read its data, from result.json)")
+    p.add_argument("--angles", choices=["rad", "deg"],
+                   help="CSV orientation angles and revolute joints (default: as identify read its data)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_report)
 
@@ -277,18 +306,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 2 bad input or failed calibration)."""
+    """Run the command line; returns the exit code (0 ok, 2 bad input or failed calibration, 130
+    Ctrl-C, 143 SIGTERM: both leave nothing written)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)  # clean up like Ctrl-C
     try:
         return args.func(args)
     except CalibError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {' '.join(str(e).splitlines())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)
         return 130
+    except Terminated:
+        print("terminated; nothing written", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -44,7 +44,7 @@ from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .export import Calibration
 from .measurements import read_npz
-from .output import write_file
+from .output import npz_mark, write_file
 from .parametrisation import parse_components
 from .robot import Robot
 
@@ -433,7 +433,7 @@ class CompensationResult:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays, **npz_mark())
 
         return write_file(path, write, force=force)
 

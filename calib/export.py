@@ -23,6 +23,8 @@ from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
 MEASURED_LINK = "measured_point"
+#: The nominal URDF, saved into every calibration folder so that it is self-contained.
+NOMINAL_URDF = "nominal.urdf"
 
 
 def _origin_se3(origin: ET.Element | None) -> pin.SE3:
@@ -84,11 +86,25 @@ class Calibration:
         robot: the calibrated robot, its tool the ``measured_point`` link.
         instrument_T_base: the identified instrument <- base transform.
         result: the identification result (``result.json``).
+        nominal_path: the nominal URDF: the folder's ``nominal.urdf`` (written since calib 0.1),
+            else ``result.json``'s ``urdf_path`` when that file exists, else None.
     """
 
     robot: Robot
     instrument_T_base: pin.SE3
     result: CalibrationResult
+    nominal_path: Path | None = None
+
+    def nominal(self, urdf: str | Path | None = None) -> Robot | None:
+        """The nominal robot (tool as calibrated) from ``urdf`` or :attr:`nominal_path`, or None.
+
+        Raises:
+            InputFileError, URDFError, UnknownFrameError: the nominal URDF cannot be used.
+        """
+        from .robot import load_robot
+
+        path = urdf or self.nominal_path
+        return None if path is None else load_robot(path, tool=self.result.tool)
 
     def positions(self, joint_names, q: np.ndarray) -> np.ndarray:
         """Predicted measured point in the instrument frame (N x 3) [m] at joint values q."""
@@ -100,6 +116,25 @@ class Calibration:
             pin.forwardKinematics(model, data, qi)
             out[i] = self.instrument_T_base.act(pin.updateFramePlacement(model, data, fid).translation)
         return out
+
+    def measure(self, joint_names, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Every predicted marker (N x K x 3) [m] and, for pose data, the predicted rotation of the
+        measured frame (N x 3 x 3), in the instrument frame, at joint values q."""
+        model, data = self.robot.model, self.robot.model.createData()
+        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, self.result.n_markers + 1)]
+        fids = [model.getFrameId(n, pin.FrameType.BODY) for n in names]
+        T = self.instrument_T_base
+        p = np.empty((Q.shape[0], len(fids), 3))
+        R = np.empty((Q.shape[0], 3, 3))
+        for i, qi in enumerate(Q):
+            pin.forwardKinematics(model, data, qi)
+            for k, fid in enumerate(fids):
+                M = T * pin.updateFramePlacement(model, data, fid)
+                p[i, k] = M.translation
+                if k == 0:
+                    R[i] = M.rotation
+        return p, (R if self.result.measurement == "pose" else None)
 
 
 def load_calibration(directory: str | Path) -> Calibration:
@@ -115,7 +150,15 @@ def load_calibration(directory: str | Path) -> Calibration:
     text = read_urdf_text(directory / "calibrated.urdf")
     check_urdf_text(text, str(directory / "calibrated.urdf"))
     robot = robot_from_xml(text, tool=MEASURED_LINK, path=directory / "calibrated.urdf")
-    return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result)
+    for k in range(2, result.n_markers + 1):
+        if f"{MEASURED_LINK}_{k}" not in robot.links:
+            raise InputFileError(directory / "calibrated.urdf", f"has no link {MEASURED_LINK}_{k}, but result.json "
+                                 f"says {result.n_markers} markers; not the pair calib wrote")
+    nominal = directory / NOMINAL_URDF
+    if not nominal.is_file():
+        nominal = Path(result.urdf_path) if result.urdf_path and Path(result.urdf_path).is_file() else None
+    return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result,
+                       nominal_path=nominal)
 
 
 def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
@@ -148,7 +191,8 @@ def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n:
 
 
 def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, force: bool = False) -> Path:
-    """Write ``calibrated.urdf`` and ``result.json`` into folder ``out``, atomically.
+    """Write ``calibrated.urdf``, ``result.json`` and the nominal URDF (``nominal.urdf``, so that
+    the folder is self-contained) into folder ``out``, atomically (with ``calib-manifest.json``).
 
     The calibrated URDF is reloaded and checked against the identified model before anything is
     renamed into place.
@@ -165,7 +209,8 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
         raise URDFError(f"the calibrated URDF does not reproduce the identified model ({err:.3g} m)")
 
     def write(tmp: Path) -> None:
-        (tmp / "calibrated.urdf").write_text(text)
+        (tmp / "calibrated.urdf").write_text(text, encoding="utf-8")
+        (tmp / NOMINAL_URDF).write_text(robot.urdf_xml, encoding="utf-8")
         result.save(tmp / "result.json")
 
     return write_folder(out, write, force=force)

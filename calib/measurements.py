@@ -23,10 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import DataError, InputFileError
-from .output import write_file
+from .output import npz_mark, write_file
 
 #: Keys a measurement file may contain besides the required ones.
 _TRUTH_PREFIX = "true_"
+#: A measured pose's rotation must satisfy max |R^T R - I| <= POSE_TOL and det R > 0, its bottom
+#: row be (0, 0, 0, 1) within POSE_TOL.
+POSE_TOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +43,12 @@ class Measurements:
             rows for markers not seen), or None.
         pose: N x 4 x 4 measured tool frame in the instrument frame, or None.
         extras: other arrays stored with the campaign (e.g. a simulation's ``true_*`` values).
+        lines: for a campaign read from a text file, the file line (1-based, as an editor or a
+            spreadsheet shows it) of every pose; errors and warnings name poses by it.
+        columns: for such a file, the column (1-based) of every header name.
+
+    Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
+    (index 5)`` for arrays; a joint as :meth:`joint_column` does.
     """
 
     q: np.ndarray
@@ -47,17 +56,38 @@ class Measurements:
     position: np.ndarray | None = None
     pose: np.ndarray | None = None
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+    lines: tuple[int, ...] | None = None
+    columns: dict[str, int] | None = None
+
+    def where(self, row: int) -> str:
+        """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
+        ``pose row+1 (index row)``."""
+        if self.lines is not None and 0 <= row < len(self.lines):
+            return f"line {self.lines[row]}"
+        return f"pose {row + 1} (index {row})"
+
+    def joint_column(self, col: int) -> str:
+        """Joint column ``col`` (0-based among the joints) as the user finds it: ``column 8
+        (joint2)`` in a CSV, else ``joint 'joint2'``."""
+        name = self.joint_names[col]
+        if self.columns and name in self.columns:
+            return f"column {self.columns[name]} ({name})"
+        return f"joint {name!r}"
 
     def __post_init__(self) -> None:
         q = np.array(self.q, dtype=float)
         if q.ndim != 2:
             raise DataError(f"q must be a 2-D array (N x n joints), got shape {q.shape}")
-        if not np.all(np.isfinite(q)):
-            bad = np.argwhere(~np.isfinite(q))[0]
-            raise DataError(f"q contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
         names = tuple(str(n) for n in self.joint_names)
+        object.__setattr__(self, "joint_names", names)
+        if self.lines is not None and len(self.lines) != q.shape[0]:
+            raise DataError(f"lines: {len(self.lines)} line numbers for {q.shape[0]} poses")
         if len(names) != q.shape[1]:
             raise DataError(f"q has {q.shape[1]} columns but joint_names has {len(names)} names")
+        if not np.all(np.isfinite(q)):
+            bad = np.argwhere(~np.isfinite(q))[0]
+            raise DataError(f"q contains NaN or inf (first at {self.where(int(bad[0]))}, "
+                            f"{self.joint_column(int(bad[1]))})")
         if self.position is None and self.pose is None:
             raise DataError("no measurements: give 'position' (N x 3) or 'pose' (N x 4 x 4)")
         pos = None if self.position is None else np.array(self.position, dtype=float)
@@ -67,11 +97,11 @@ class Measurements:
                 partial = nan.any(axis=2) & ~nan.all(axis=2)
                 if partial.any() or np.isinf(pos).any():
                     bad = np.argwhere(partial | np.isinf(pos).any(axis=2))[0]
-                    raise DataError(f"position: marker {bad[1] + 1} at row {bad[0]} is partly NaN or inf "
-                                    "(a missing marker is a whole row of NaN)")
+                    raise DataError(f"position: marker {bad[1] + 1} at {self.where(int(bad[0]))} is partly NaN "
+                                    "or inf (a missing marker is a whole row of NaN)")
                 if nan.all(axis=2).all(axis=1).any():
                     row = int(np.argmax(nan.all(axis=2).all(axis=1)))
-                    raise DataError(f"position: no marker seen at row {row}; leave that pose out")
+                    raise DataError(f"position: no marker seen at {self.where(row)}; leave that pose out")
                 if nan.all(axis=2).all(axis=0).any():
                     raise DataError(f"position: marker {int(np.argmax(nan.all(axis=2).all(axis=0))) + 1} is never seen")
             elif pos.shape != (q.shape[0], 3):
@@ -79,20 +109,58 @@ class Measurements:
                     f"position must be N x 3 (or N x K x 3 markers) with N = {q.shape[0]} rows of q, got {pos.shape}"
                 )
             elif not np.all(np.isfinite(pos)):
-                raise DataError(f"position contains NaN or inf (row {np.argwhere(~np.isfinite(pos))[0][0]})")
+                row = int(np.argwhere(~np.isfinite(pos))[0][0])
+                raise DataError(f"position contains NaN or inf (at {self.where(row)})")
         pose = None if self.pose is None else np.array(self.pose, dtype=float)
         if pose is not None:
             if pose.shape != (q.shape[0], 4, 4):
                 raise DataError(f"pose must be N x 4 x 4 with N = {q.shape[0]}, got {pose.shape}")
-            if not np.all(np.isfinite(pose)):
-                raise DataError("pose contains NaN or inf")
+            self._check_poses(pose)
         for a in (q, pos, pose):
             if a is not None:
                 a.setflags(write=False)
         object.__setattr__(self, "q", q)
-        object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
+
+    def _check_poses(self, pose: np.ndarray) -> None:
+        """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
+        and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
+        noisy, all zero, or a reflection)."""
+        bad = ~np.isfinite(pose).all(axis=(1, 2))
+        if bad.any():
+            raise DataError(f"pose contains NaN or inf (at {self.where(int(np.argmax(bad)))})")
+        bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
+        if (bottom > POSE_TOL).any():
+            row = int(np.argmax(bottom > POSE_TOL))
+            raise DataError(f"pose at {self.where(row)}: bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
+        R = pose[:, :3, :3]
+        ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
+        if (ortho > POSE_TOL).any():
+            row = int(np.argmax(ortho > POSE_TOL))
+            raise DataError(f"pose at {self.where(row)}: the rotation is not orthonormal (max |R^T R - I| = "
+                            f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
+                            "export quaternions)")
+        det = np.linalg.det(R)
+        if (det < 0).any():
+            row = int(np.argmax(det < 0))
+            raise DataError(f"pose at {self.where(row)}: the rotation is a reflection (det = {det[row]:.3g}); "
+                            "a left-handed frame? give a right-handed rotation")
+
+    def duplicate_groups(self) -> np.ndarray:
+        """A group id per pose (N ints): poses whose joint values and measurements are identical
+        (bit for bit, NaN equal to NaN) share one id, the others have their own. Ids are 0, 1, ...
+        in order of first appearance. Cross-validation must keep a group in one fold, or a
+        duplicated pose in the test fold is predicted by its copy in the training fold."""
+        parts = [self.q.reshape(len(self), -1)]
+        for a in (self.position, self.pose):
+            if a is not None:
+                parts.append(np.nan_to_num(a.reshape(len(self), -1), nan=np.inf))
+        rows = np.ascontiguousarray(np.concatenate(parts, axis=1) + 0.0)  # -0.0 == 0.0
+        _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        inverse = np.asarray(inverse).reshape(-1)
+        order = np.argsort(np.argsort(first))  # unique rows renumbered by first appearance
+        return order[inverse]
 
     def __len__(self) -> int:
         return self.q.shape[0]
@@ -123,18 +191,56 @@ class Measurements:
             position=None if self.position is None else self.position[rows],
             pose=None if self.pose is None else self.pose[rows],
             extras=dict(self.extras),
+            lines=None if self.lines is None else tuple(np.asarray(self.lines)[rows].tolist()),
+            columns=self.columns,
         )
+
+
+def _not_npz(head: bytes) -> str:
+    """What a file that is not a zip archive is, from its first bytes (for the error message)."""
+    if not head:
+        return "is empty, not an npz file"
+    if head.startswith(b"\x93NUMPY"):
+        return "is a single .npy array, not an npz archive (write campaigns with numpy.savez)"
+    try:
+        text = head.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = None
+    if text is not None and all(c.isprintable() or c in "\r\n\t" for c in text):
+        if "," in text or ";" in text or "\t" in text:
+            return "is not an npz file (a zip archive): it looks like CSV text; name it .csv"
+        return "is not an npz file (a zip archive): it is text"
+    return "is not an npz file: no zip archive header (an .npz is what numpy.savez writes)"
 
 
 def read_npz(path: str | Path) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file, read with ``allow_pickle=False``.
 
+    Refused unread: not a regular file, more than :data:`calib.inputs.MAX_DATA_BYTES` on disk or
+    :data:`calib.inputs.MAX_NPZ_BYTES` once uncompressed, not a zip archive (the message says
+    what it looks like instead: CSV text, a single ``.npy``...).
+
     Raises:
-        InputFileError: missing, unreadable, not an npz, or holding pickled/object arrays.
+        InputFileError: missing, unreadable, not an npz, too large, or holding pickled/object arrays.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(path, "no such file")
+    from . import inputs
+
+    path = inputs.regular_file(path, inputs.MAX_DATA_BYTES)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(512)
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
+    if not head.startswith(b"PK"):
+        raise InputFileError(path, _not_npz(head))
+    try:
+        with zipfile.ZipFile(path) as z:
+            size = sum(i.file_size for i in z.infolist())
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        raise InputFileError(path, f"not a readable npz file: {e}") from e
+    if size > inputs.MAX_NPZ_BYTES:
+        raise InputFileError(path, f"holds {size / 2**30:.1f} GiB once uncompressed; refused "
+                             f"(limit {inputs.MAX_NPZ_BYTES / 2**30:.3g} GiB)")
     try:
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
@@ -183,11 +289,21 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
 
 
 def save_measurements(path: str | Path, meas: Measurements, force: bool = False) -> None:
-    """Write a campaign to ``.npz`` (no pickled arrays), atomically.
+    """Write a campaign, atomically: CSV when ``path`` ends in ``.csv`` (the format
+    :func:`calib.csvdata.load_csv` reads; first line ``# written by calib ...``; m and rad,
+    17 significant digits; without the simulation's ``true_*`` arrays), else ``.npz`` (no pickled
+    arrays, every array of ``meas`` with its extras).
 
     Raises:
         OutputExistsError: ``path`` exists and ``force`` is False.
+        OutputError: ``path`` exists and calib did not write it (never replaced).
     """
+    if Path(path).suffix.lower() == ".csv":
+        from .csvdata import csv_text
+
+        text = csv_text(meas)
+        write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
+        return
     arrays: dict[str, np.ndarray] = {"q": meas.q, "joint_names": np.array(meas.joint_names, dtype=str)}
     if meas.position is not None:
         arrays["position"] = meas.position
@@ -197,6 +313,6 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+            np.savez(f, **arrays, **npz_mark())
 
     write_file(path, write, force=force)

@@ -29,15 +29,14 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errormodel import KinematicEvaluator
+from .errormodel import KinematicEvaluator, rotation_errors
 from .exceptions import CalibError, DataError, InputFileError
-from .export import Calibration, load_calibration
+from .export import Calibration, load_calibration, result_layout
 from .measurements import Measurements, load_measurements
 from .output import write_folder
 from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
-from .robot import load_robot
 
 PLOTS = ("workspace", "errors", "histogram", "parameters")
 AXES = "xyz"
@@ -49,14 +48,21 @@ CHUNK = 256
 class ReportData:
     """Everything the plots and the tables show.
 
+    One row per measured point seen: N rows for position or pose data, one per (pose, marker)
+    seen for multi-marker data (``pose_index`` and ``marker`` say which).
+
     Attributes:
         calibration: the loaded calibration.
         measurements: the campaign reported on.
         data_path: where it was read from.
         mask: measured axes (from the calibration's ``components``).
-        measured: N x 3 measured points, instrument frame [m].
-        before: N x 3 points of the nominal model after the initial registration [m].
-        after: N x 3 points of the calibrated model [m].
+        measured: M x 3 measured points, instrument frame [m].
+        before: M x 3 points of the nominal model after the initial registration [m].
+        after: M x 3 points of the calibrated model [m].
+        pose_index: M, the pose (row of the campaign, 0-based) of each point.
+        marker: M, the marker (1-based) of each point.
+        rotation_before, rotation_after: N orientation errors [rad] (angle of
+            ``R_pred R_meas^T``) for pose data, else None.
     """
 
     calibration: Calibration
@@ -66,54 +72,82 @@ class ReportData:
     measured: np.ndarray
     before: np.ndarray
     after: np.ndarray
+    pose_index: np.ndarray | None = None
+    marker: np.ndarray | None = None
+    rotation_before: np.ndarray | None = None
+    rotation_after: np.ndarray | None = None
 
     @property
     def error_before(self) -> np.ndarray:
-        """N x 3 predicted minus measured, nominal model [m]."""
+        """M x 3 predicted minus measured, nominal model [m]."""
         return self.before - self.measured
 
     @property
     def error_after(self) -> np.ndarray:
-        """N x 3 predicted minus measured, calibrated model [m]."""
+        """M x 3 predicted minus measured, calibrated model [m]."""
         return self.after - self.measured
 
     def norm(self, e: np.ndarray) -> np.ndarray:
         """Per-point distance over the measured axes [m]."""
         return np.linalg.norm(e[:, self.mask], axis=1)
 
+    @property
+    def n_markers(self) -> int:
+        return self.measurements.n_markers
+
 
 def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
 
 
-def compute(calibration_dir: str | Path, data_path: str | Path, urdf: str | Path | None = None) -> ReportData:
+def compute(
+    calibration_dir: str | Path,
+    data_path: str | Path,
+    urdf: str | Path | None = None,
+    *,
+    units: str | None = None,
+    angles: str | None = None,
+) -> ReportData:
     """Load a calibration and a campaign; evaluate the nominal and the calibrated model on it.
 
     Args:
         calibration_dir: folder written by ``calib identify``.
-        data_path: measurements ``.npz`` (the identification campaign or a validation one).
-        urdf: the nominal URDF (default: ``urdf_path`` of ``result.json``).
+        data_path: measurements (``.npz`` or ``.csv``; the identification campaign or a validation one).
+        urdf: the nominal URDF (default: the folder's ``nominal.urdf``, else ``urdf_path`` of
+            ``result.json``).
+        units, angles: how to read a CSV (default: as ``identify`` read its data, ``result.json``'s
+            ``data_options``).
 
     Raises:
         InputFileError: a file is missing or invalid, or the nominal URDF cannot be found.
-        DataError: the data do not match the calibrated robot.
+        DataError: the data do not match the calibrated robot or its data kind.
     """
     cal = load_calibration(calibration_dir)
     result = cal.result
-    meas = load_measurements(data_path)
-    nominal_path = urdf or result.urdf_path
-    if not nominal_path or not Path(nominal_path).is_file():
-        raise InputFileError(nominal_path or Path(calibration_dir) / "result.json",
+    nominal = cal.nominal(urdf)
+    if nominal is None:
+        raise InputFileError(result.urdf_path or Path(calibration_dir) / "result.json",
                              "nominal URDF not found; pass --urdf")
-    nominal = load_robot(nominal_path, tool=result.tool)
-    ev = KinematicEvaluator(nominal)
+    options = dict(result.data_options)
+    if units is not None:
+        options["units"] = units
+    if angles is not None:
+        options["angles"] = angles
+    meas = load_measurements(data_path, robot=nominal, **options)
+    lay = result_layout(nominal, result)
     names = [p.name for p in result.parameters]
-    if list(ev.layout.names) != names:
-        raise DataError(f"the nominal URDF {nominal_path} does not match the calibration's parameters "
-                        "(different joints or tool); wrong --urdf?")
+    if list(lay.names) != names:
+        raise DataError(f"the nominal URDF {urdf or cal.nominal_path} does not match the calibration's "
+                        "parameters (different joints or tool); wrong --urdf?")
+    kind = "pose" if meas.pose is not None and meas.position is None else "position"
+    if kind != result.measurement or meas.n_markers != result.n_markers:
+        raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
+                        f"made from {result.measurement} data with {result.n_markers} marker(s)")
+    ev = KinematicEvaluator(nominal, lay.tool_rotation, lay.n_markers)
     mask = parse_components(result.components)
     Q = nominal.configurations(meas.joint_names, meas.q)
-    measured = np.asarray(meas.points, dtype=float)
+    markers = np.asarray(meas.markers, dtype=float)
+    seen = ~np.isnan(markers).any(axis=2)
 
     # before: exactly as the identification starts (initial tool offset, Kabsch or known base)
     x0 = np.array([p.initial for p in result.parameters])
@@ -121,17 +155,27 @@ def compute(calibration_dir: str | Path, data_path: str | Path, urdf: str | Path
     if result.fix_base:
         base0 = result.instrument_T_base_se3()
     else:
-        base0 = kabsch(ev.base_positions(Q), measured, mask)
+        base0 = kabsch(ev.measure(Q, jacobian=False)[0][seen], markers[seen], mask)
     ev.set_parameters(x0, base0)
     n = len(meas)
-    before = np.empty((n, 3))
-    after = np.empty((n, 3))
-    chunks = range(0, n, CHUNK)
-    for s in progress(chunks, label="evaluating poses"):
+    before = np.empty((n, lay.n_markers, 3))
+    after = np.empty((n, lay.n_markers, 3))
+    R_before = np.empty((n, 3, 3)) if lay.tool_rotation else None
+    R_after = np.empty((n, 3, 3)) if lay.tool_rotation else None
+    for s in progress(range(0, n, CHUNK), label="evaluating poses"):
         rows = slice(s, min(s + CHUNK, n))
-        before[rows] = ev.positions(Q[rows])
-        after[rows] = cal.positions(meas.joint_names, meas.q[rows])
-    return ReportData(cal, meas, str(data_path), mask, measured, before, after)
+        before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
+        after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows])
+        if lay.tool_rotation:
+            R_before[rows], R_after[rows] = Rb, Ra
+    rot_b = rot_a = None
+    if lay.tool_rotation:
+        R_meas = meas.pose[:, :3, :3]
+        rot_b = np.linalg.norm(rotation_errors(R_before, R_meas), axis=1)
+        rot_a = np.linalg.norm(rotation_errors(R_after, R_meas), axis=1)
+    pose_index, marker = np.nonzero(seen)
+    return ReportData(cal, meas, str(data_path), mask, markers[seen], before[seen], after[seen],
+                      pose_index=pose_index, marker=marker + 1, rotation_before=rot_b, rotation_after=rot_a)
 
 
 # -- plots ------------------------------------------------------------------------------------------
@@ -270,7 +314,7 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
     rows = [
         ("robot, tool", f"{r.robot}, {r.tool}"),
         ("nominal URDF", str(r.urdf_path)),
-        ("data", f"{d.data_path}: {len(d.measured)} poses (identified on {r.n_poses})"),
+        ("data", f"{d.data_path}: {len(d.measurements)} poses (identified on {r.n_poses})"),
         ("measured components", r.components + (" (instrument = base, fix_base)" if r.fix_base else "")),
         ("error RMS before / after", f"{1e3 * _rms(nb):.4g} mm / {1e3 * _rms(na):.4g} mm ({red:.4f} % reduction)"),
         ("error max before / after", f"{1e3 * nb.max():.4g} mm / {1e3 * na.max():.4g} mm"),
@@ -281,6 +325,16 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
         rows.append((f"{AXES[k]}: RMS before / after, max |e| before / after",
                      f"{1e3 * _rms(b):.4g} / {1e3 * _rms(a):.4g} mm, {1e3 * np.abs(b).max():.4g} / "
                      f"{1e3 * np.abs(a).max():.4g} mm ({red_k:.4f} %)"))
+    if d.n_markers > 1:
+        for k in range(1, d.n_markers + 1):
+            sel = d.marker == k
+            rows.append((f"marker {k}: RMS before / after ({int(sel.sum())} points)",
+                         f"{1e3 * _rms(nb[sel]):.4g} mm / {1e3 * _rms(na[sel]):.4g} mm"))
+    if d.rotation_before is not None:
+        rb, ra = d.rotation_before, d.rotation_after
+        rows.append(("orientation error RMS before / after",
+                     f"{1e3 * _rms(rb):.4g} mrad / {1e3 * _rms(ra):.4g} mrad (max {1e3 * rb.max():.4g} / "
+                     f"{1e3 * ra.max():.4g} mrad)"))
     rows += [
         ("identifiable parameters", str(r.n_identifiable)),
         ("condition number", f"{r.condition_number:.3g}"),
@@ -346,18 +400,20 @@ def write_report(
     data_path: str | Path,
     urdf: str | Path | None = None,
     force: bool = False,
+    *,
+    units: str | None = None,
+    angles: str | None = None,
 ) -> ReportData:
-    """Compute and write the report folder atomically (PNGs and ``report.html``).
+    """Compute and write the report folder atomically (PNGs, ``report.html``, ``calib-manifest.json``).
 
     Raises:
         OutputExistsError: ``out`` exists and ``force`` is False (checked before any work).
         CalibError: matplotlib missing, inputs invalid (see :func:`compute`).
     """
-    from .exceptions import OutputExistsError
+    from .output import check_replaceable
 
-    if Path(out).exists() and not force:
-        raise OutputExistsError(out)
-    d = compute(calibration_dir, data_path, urdf)
+    check_replaceable(out, force, folder=True)
+    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles)
     _figure()  # fail early, before any folder is created, when matplotlib is missing
 
     def write(tmp: Path) -> None:

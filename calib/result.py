@@ -116,6 +116,9 @@ class CalibrationResult:
     #: range [min, max] of every joint of the campaign [rad or m]: a joint the campaign never moved
     #: is not calibrated in its motion (compensation holds it)
     joint_ranges: dict[str, list[float]] = field(default_factory=dict)
+    #: how the data were read (``units``, ``angles`` of a CSV): ``calib report`` reads its data the
+    #: same way by default
+    data_options: dict[str, str] = field(default_factory=lambda: {"units": "m", "angles": "rad"})
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -153,20 +156,98 @@ class CalibrationResult:
 
     @classmethod
     def from_dict(cls, d: dict) -> CalibrationResult:
+        """The result from its ``to_dict`` form, every field checked.
+
+        Raises:
+            ValueError: a field is missing, of the wrong type or shape, or not finite.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"expected a JSON object, got {type(d).__name__}")
         d = dict(d)
         if d.pop("schema", None) != SCHEMA:
             raise ValueError(f"not a {SCHEMA} document")
-        d["instrument_T_base"] = np.array(d["instrument_T_base"], dtype=float)
-        d["parameters"] = [ParameterEstimate(**p) for p in d["parameters"]]
-        d["weak_directions"] = [WeakDirection(**w) for w in d.get("weak_directions", [])]
-        return cls(**d)
+        try:
+            T = np.array(d["instrument_T_base"], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("instrument_T_base must be a 4 x 4 array of numbers") from None
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"instrument_T_base must be a finite 4 x 4 array, got shape {T.shape}")
+        if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > 1e-6 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
+            raise ValueError("instrument_T_base is not a rigid transform")
+        d["instrument_T_base"] = T
+        params = d.get("parameters")
+        if not isinstance(params, list) or not params or not all(isinstance(p, dict) for p in params):
+            raise ValueError("parameters must be a non-empty list of objects")
+        d["parameters"] = [ParameterEstimate(**p) for p in params]
+        for p in d["parameters"]:
+            if not isinstance(p.name, str) or p.unit not in ("m", "rad"):
+                raise ValueError(f"parameter {p.name!r}: name must be a string and unit 'm' or 'rad'")
+            for key in ("value", "initial") + (("std",) if p.std is not None else ()):
+                v = getattr(p, key)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                    raise ValueError(f"parameter {p.name!r}: {key} must be a finite number, got {v!r}")
+        weak = d.get("weak_directions", [])
+        if not isinstance(weak, list) or not all(isinstance(w, dict) for w in weak):
+            raise ValueError("weak_directions must be a list of objects")
+        d["weak_directions"] = [WeakDirection(**w) for w in weak]
+        r = cls(**d)
+        r._check_fields()
+        return r
+
+    def _check_fields(self) -> None:
+        """Types of the scalar fields a reader relies on (hand-edited result.json)."""
+        def number(name, v, optional=False):
+            if optional and v is None:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+
+        for name in ("rms_before", "max_before", "rms_after", "max_after", "condition_number", "noise_estimate",
+                     "prior"):
+            number(name, getattr(self, name))
+        for name in ("rotation_rms_before", "rotation_rms_after", "angular_noise_estimate", "prediction_std_rms"):
+            number(name, getattr(self, name), optional=True)
+        for name in ("n_poses", "n_identifiable", "n_markers", "nfev", "solver_status"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ValueError(f"{name} must be an integer, got {v!r}")
+        if self.n_markers < 1:
+            raise ValueError(f"n_markers must be >= 1, got {self.n_markers}")
+        for name in ("robot", "tool", "components", "measurement", "model", "loss", "solver_message"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
+        if self.measurement not in ("position", "pose"):
+            raise ValueError(f"measurement must be 'position' or 'pose', got {self.measurement!r}")
+        if not self.components or set(self.components) - set("xyz"):
+            raise ValueError(f"components must be letters of xyz, got {self.components!r}")
+        if self.urdf_path is not None and not isinstance(self.urdf_path, str):
+            raise ValueError(f"urdf_path must be a string or null, got {self.urdf_path!r}")
+        if not isinstance(self.joint_names, list) or not all(isinstance(n, str) for n in self.joint_names):
+            raise ValueError("joint_names must be a list of strings")
+        opts = self.data_options
+        if (not isinstance(opts, dict) or opts.get("units", "m") not in ("m", "mm")
+                or opts.get("angles", "rad") not in ("rad", "deg") or set(opts) - {"units", "angles"}):
+            raise ValueError(f"data_options must be {{'units': 'm'|'mm', 'angles': 'rad'|'deg'}}, got {opts!r}")
+        for name in ("outliers", "dropped"):
+            v = getattr(self, name)
+            if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
+                raise ValueError(f"{name} must be a list of integers")
+        for name in ("model_selection", "identifiability"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, dict):
+                raise ValueError(f"{name} must be an object or null")
+        if not isinstance(self.joint_ranges, dict):
+            raise ValueError("joint_ranges must be an object")
+        if not isinstance(self.correlations, list):
+            raise ValueError("correlations must be a list")
 
     @classmethod
     def load(cls, path: str | Path) -> CalibrationResult:
+        from .inputs import read_text
+
         path = Path(path)
+        text = read_text(path)
         try:
-            return cls.from_dict(json.loads(path.read_text()))
-        except FileNotFoundError:
-            raise InputFileError(path, "no such file") from None
-        except (OSError, ValueError, TypeError, KeyError) as e:
-            raise InputFileError(path, f"not a calib result.json: {e}") from e
+            return cls.from_dict(json.loads(text))
+        except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
+            raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e

@@ -85,16 +85,14 @@ def read_urdf_text(path: str | Path) -> str:
     """Read a URDF file, refusing DTDs and entity declarations before any XML parsing.
 
     Raises:
-        InputFileError: the file is missing or unreadable.
+        InputFileError: the file is missing, unreadable, not UTF-8, not a regular file or larger
+            than :data:`calib.inputs.MAX_TEXT_BYTES`.
         URDFError: it declares a DTD or entities (refused: no entity expansion).
     """
+    from .inputs import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputFileError(path, f"cannot read: {e}") from e
+    text = read_text(path)
     check_urdf_text(text, str(path))
     return text
 

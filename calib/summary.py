@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from .result import CalibrationResult
+
+
+def length(value: float, digits: int = 4) -> str:
+    """A length [m] written in the unit its magnitude reads best in: m, mm, um or nm
+    (``length(2.29e-3) == "2.29 mm"``, never "2.29e+03 um")."""
+    a = abs(float(value))
+    if a == 0 or not np.isfinite(a):
+        return f"{value:g} m"
+    for scale, unit in ((1.0, "m"), (1e3, "mm"), (1e6, "um")):
+        if a * scale >= 1.0:
+            return f"{value * scale:.{digits}g} {unit}"
+    return f"{value * 1e9:.{digits}g} nm"
 
 
 def _fmt(value: float, unit: str) -> tuple[str, str]:
@@ -20,15 +34,17 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     """Table of the significant identified errors, the aliases, and before/after residuals.
 
     A parameter is listed when it is identifiable and differs from its initial value by more than
-    two standard deviations (and more than 1 nm / 1 nrad).
+    two standard deviations (and more than 1 nm / 1 nrad). A parameter is either listed there or
+    among those "determined only in combination" (the natural order's absorbed ones), never both.
+    Lengths are written in the unit their magnitude reads best in (:func:`length`).
     """
     lines = [
         f"robot {result.robot}, tool {result.tool}, {result.n_poses} poses, components {result.components}",
-        f"residual RMS before {result.rms_before * 1e3:.4f} mm (max {result.max_before * 1e3:.4f} mm), "
-        f"after {result.rms_after * 1e3:.6f} mm (max {result.max_after * 1e3:.6f} mm): "
+        f"residual RMS before {length(result.rms_before)} (max {length(result.max_before)}), "
+        f"after {length(result.rms_after)} (max {length(result.max_after)}): "
         f"{100 * result.improvement:.2f} % reduction",
         f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
-        f"noise estimate {result.noise_estimate * 1e6:.3g} um, solver: {result.solver_message}",
+        f"noise estimate {length(result.noise_estimate, 3)}, solver: {result.solver_message}",
         _model_line(result),
     ]
     if result.rotation_rms_after is not None:
@@ -38,7 +54,7 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
             f"{(result.angular_noise_estimate or 0) * 1e3:.3g} mrad)"
         )
     if result.prediction_std_rms is not None:
-        lines.append(f"predicted position std at the measured poses: {result.prediction_std_rms * 1e3:.4g} mm RMS")
+        lines.append(f"predicted position std at the measured poses: {length(result.prediction_std_rms)} RMS")
     if result.outliers:
         kept = "dropped from the fit" if result.dropped else "kept in the fit (--drop-outliers to refit without)"
         lines.append(f"outliers (> 4 robust sigma): poses {', '.join(map(str, result.outliers))}; {kept}")
@@ -51,8 +67,10 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
         f"{'parameter':32s} {'value':>10s} {'std':>10s} unit",
     ]
     rows = []
+    nat = result.identifiability
+    absorbed = {name for name, coefs in (nat or {}).get("absorbed_by", {}).items() if coefs}
     for p in result.parameters:
-        if not p.identifiable or not p.free or p.name.startswith("base."):
+        if not p.identifiable or not p.free or p.name.startswith("base.") or p.name in absorbed:
             continue
         d = p.value - p.initial
         std = p.std or 0.0
@@ -63,7 +81,6 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     lines += rows[:max_rows] or ["(no significant joint error)"]
     if len(rows) > max_rows:
         lines.append(f"... {len(rows) - max_rows} more in result.json")
-    nat = result.identifiability
     if nat and nat.get("absorbed_by"):
         aliased = [(name, coefs) for name, coefs in nat["absorbed_by"].items() if coefs]
         lines += [
@@ -84,5 +101,5 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
         lines += ["", "weakest directions (relative singular value, std):"]
         for w in result.weak_directions[:3]:
             comps = ", ".join(f"{k} {v:+.2f}" for k, v in w.components.items())
-            lines.append(f"  {w.relative_singular_value:.2e}  {w.std * 1e3:.3g} mm  [{comps}]")
+            lines.append(f"  {w.relative_singular_value:.2e}  {length(w.std, 3)}  [{comps}]")
     return "\n".join(lines)

@@ -26,7 +26,9 @@ from .exceptions import (
     OutputError,
     OutputExistsError,
 )
+from . import inputs
 from .measurements import Measurements
+from .output import check_replaceable
 from .parametrisation import parse_components
 from .result import CalibrationResult
 from .robot import Robot
@@ -46,18 +48,15 @@ MAX_NPZ_BYTES = 2**30
 
 
 def check_input_file(path: str | Path) -> Path:
-    """An input path that exists, is a regular file and can be opened.
+    """An input data path that exists, is a regular file (not a device, FIFO or socket) of at most
+    :data:`calib.inputs.MAX_DATA_BYTES` and can be opened.
 
     For ``.npz`` files, also refuse a declared uncompressed size over :data:`MAX_NPZ_BYTES`.
 
     Raises:
-        InputFileError: missing, a folder, unreadable, or too large once uncompressed.
+        InputFileError: missing, a folder, not a regular file, unreadable, or too large.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputFileError(path, "is a folder, not a file")
-    if not path.exists():
-        raise InputFileError(path, "no such file")
+    path = inputs.regular_file(path, inputs.MAX_DATA_BYTES)
     try:
         with open(path, "rb") as f:
             f.read(1)
@@ -74,17 +73,27 @@ def check_input_file(path: str | Path) -> Path:
     return path
 
 
-def check_output_path(out: str | Path, inputs: Iterable[str | Path | None], force: bool = False) -> None:
-    """Refuse, before any work, an output that exists (without ``force``), is one of the inputs or a
-    folder holding one (``--force`` would delete it), or whose folder cannot be created.
+def check_output_path(
+    out: str | Path, inputs: Iterable[str | Path | None], force: bool = False, *, folder: bool = False
+) -> None:
+    """Refuse, before any work, an output that must not be written: one that exists (without
+    ``force``), that calib did not write (whatever ``force``, :func:`calib.output.check_replaceable`),
+    that is one of the inputs, a folder holding one or a path inside an input folder (a
+    calibration folder), or whose folder cannot be created.
+
+    Args:
+        out: the output path.
+        inputs: every file or folder the command reads (None entries are skipped): the data, the
+            URDF (also the one ``--robot`` names), the calibration folder and the nominal URDF
+            its ``result.json`` points to.
+        force: replace an existing output calib wrote.
+        folder: ``out`` is a folder (identify, report) rather than a file (simulate, compensate).
 
     Raises:
         OutputExistsError: ``out`` exists and ``force`` is False.
-        OutputError: naming the input that would be lost, or the folder that is not writable.
+        OutputError: naming the input that would be lost, or why ``out`` must not be replaced.
     """
     path = Path(out)
-    if (path.exists() or path.is_symlink()) and not force:
-        raise OutputExistsError(path)
     real_out = Path(os.path.realpath(path))
     for p in inputs:
         if p is None:
@@ -92,6 +101,9 @@ def check_output_path(out: str | Path, inputs: Iterable[str | Path | None], forc
         real_in = Path(os.path.realpath(p))
         if real_in == real_out or real_out in real_in.parents:
             raise OutputError(out, f"holds the input {p}; choose another output")
+        if real_in.is_dir() and real_in in real_out.parents:
+            raise OutputError(out, f"is inside the input folder {p}; choose another output")
+    check_replaceable(path, force, folder=folder)
     parent = Path(os.path.abspath(path)).parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent

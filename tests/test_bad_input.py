@@ -88,16 +88,18 @@ def test_data_is_a_folder(tmp_path, capsys):
 
 
 def test_unreadable_urdf(tmp_path, capsys, monkeypatch, truth):
+    import builtins
+
     urdf = tmp_path / "r.urdf"
     urdf.write_text(SCARA_TEXT)
-    real = Path.read_text
+    real = builtins.open
 
-    def deny(self, *a, **k):
-        if self.name == "r.urdf":
+    def deny(file, *a, **k):
+        if Path(str(file)).name == "r.urdf":
             raise PermissionError(13, "Permission denied")
-        return real(self, *a, **k)
+        return real(file, *a, **k)
 
-    monkeypatch.setattr(Path, "read_text", deny)
+    monkeypatch.setattr(builtins, "open", deny)
     calib.save_measurements(tmp_path / "m.npz", truth[0])
     before = snapshot(tmp_path)
     refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
@@ -143,14 +145,16 @@ def test_nan_in_q(tmp_path, capsys, truth):
     meas = truth[0]
     q = meas.q.copy()
     q[4, 1] = np.nan
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf", "row 4")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf",
+                     "pose 5 (index 4), joint 'joint2'")
 
 
 def test_inf_in_position(tmp_path, capsys, truth):
     meas = truth[0]
     pos = meas.position.copy()
     pos[7, 2] = -np.inf
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf", "row 7")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf",
+                     "pose 8 (index 7)")
 
 
 def test_row_count_mismatch(tmp_path, capsys, truth):
@@ -333,9 +337,9 @@ def test_bad_urdf(text, needle, tmp_path, capsys, truth):
 @pytest.mark.parametrize("existing", [False, True])
 def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
     out = tmp_path / "out"
-    if existing:
-        out.mkdir()
-        (out / "old.txt").write_text("previous")
+    if existing:  # an output calib wrote (with its manifest): --force may replace it
+        write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+        previous = snapshot(out)
 
     def write(tmp):
         (tmp / "half.txt").write_text("half written")
@@ -345,13 +349,14 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
         write_folder(out, write, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == (["out"] if existing else [])
     if existing:
-        assert snapshot(out) == {"old.txt": b"previous"}
+        assert snapshot(out) == previous and (out / "old.txt").read_text() == "previous"
 
 
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_write_file_failure_leaves_nothing(exc, tmp_path):
     out = tmp_path / "m.npz"
-    out.write_bytes(b"previous")
+    np.savez(out, **calib.output.npz_mark())  # an npz calib wrote: --force may replace it
+    previous = out.read_bytes()
 
     def write(tmp):
         tmp.write_bytes(b"half")
@@ -359,13 +364,13 @@ def test_write_file_failure_leaves_nothing(exc, tmp_path):
 
     with pytest.raises(type(exc)):
         write_file(out, write, force=True)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == previous
 
 
 def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypatch):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "old.txt").write_text("previous")
+    write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+    previous = snapshot(out)
     real = Path.rename
 
     def rename(self, target):
@@ -377,7 +382,7 @@ def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypat
     with pytest.raises(calib.CalibError, match="No space left"):
         write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
-    assert snapshot(out) == {"old.txt": b"previous"}
+    assert snapshot(out) == previous
 
 
 @pytest.mark.parametrize("where", ["solve", "write"])
@@ -630,3 +635,111 @@ def test_report_and_compensate_never_overwrite_their_inputs(calibration, tmp_pat
     refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(targets),
                       "--force"], "holds the input")
     assert snapshot(tmp_path) == before
+
+
+# -- issue 10: nothing lost, nothing silently wrong ------------------------------------------------
+
+
+def test_force_never_deletes_a_folder_calib_did_not_write(tmp_path, capsys, truth):
+    """`--out thesis/ --force` on the user's folder deleted thesis.tex; a calib output holding a
+    user's file too; a folder output over a regular file made it a folder (and left .old copies)."""
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    thesis = tmp_path / "thesis"
+    thesis.mkdir()
+    (thesis / "thesis.tex").write_text("\\chapter{mine}")
+    argv = ["identify", "--robot", "scara", "--data", str(data)]
+    before = snapshot(tmp_path)
+    for force in ([], ["--force"]):
+        refused(capsys, [*argv, "--out", str(thesis), *force], "not written by calib", "whatever --force")
+    assert snapshot(tmp_path) == before
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 0
+    manifest = (out / "calib-manifest.json").read_text()
+    assert '"calibrated.urdf"' in manifest and '"result.json"' in manifest and '"nominal.urdf"' in manifest
+    (out / "notes.txt").write_text("my notes")
+    capsys.readouterr()
+    refused(capsys, [*argv, "--out", str(out), "--force"], "notes.txt, which calib did not write")
+    assert (out / "notes.txt").read_text() == "my notes"
+    plain = tmp_path / "results.txt"
+    plain.write_text("a file")
+    before = snapshot(tmp_path)
+    refused(capsys, [*argv, "--out", str(plain), "--force"], "is a file, not a folder")
+    with pytest.raises(OutputError, match="is a file"):
+        write_folder(plain, lambda tmp: None, force=True)
+    assert snapshot(tmp_path) == before and plain.is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no hidden .old copies
+
+
+def test_force_never_replaces_a_file_calib_did_not_write(tmp_path, capsys):
+    mine = tmp_path / "m.npz"
+    np.savez(mine, q=np.zeros((2, 3)))
+    before = mine.read_bytes()
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(mine), "--force"], "not written by calib")
+    with pytest.raises(OutputError, match="not written by calib"):
+        write_file(mine, lambda tmp: tmp.write_bytes(b"x"), force=True)
+    assert mine.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
+
+
+def test_robot_urdf_chosen_by_name_is_an_input(tmp_path, capsys, monkeypatch, truth):
+    """`--robot scara --out robots --force` deleted robots/scara.urdf."""
+    robots = tmp_path / "robots"
+    robots.mkdir()
+    (robots / "scara.urdf").write_text(SCARA_TEXT)
+    monkeypatch.setattr(calib.robot, "ROBOTS_DIR", robots)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    before = snapshot(tmp_path)
+    err = refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(robots), "--force"],
+                  "holds the input")
+    assert "scara.urdf" in err
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(robots / "scara.urdf"), "--force"],
+            "holds the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_compensate_and_report_never_overwrite_the_nominal_urdf_or_the_calibration(tmp_path, capsys, truth):
+    """`compensate --out <the nominal URDF result.json points to> --force` overwrote it."""
+    urdf, data, targets = tmp_path / "r.urdf", tmp_path / "m.npz", tmp_path / "t.npz"
+    urdf.write_text(SCARA_TEXT)
+    calib.save_measurements(data, truth[0])
+    np.savez(targets, position=truth[0].position[:2])
+    cal = tmp_path / "cal"
+    assert main(["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(cal)]) == 0
+    capsys.readouterr()
+    before = snapshot(tmp_path)
+    comp = ["compensate", "--calibration", str(cal), "--targets", str(targets), "--force", "--out"]
+    refused(capsys, [*comp, str(urdf)], "holds the input")
+    for name in ("result.json", "calibrated.urdf", "nominal.urdf", "commands.npz"):
+        refused(capsys, [*comp, str(cal / name)], "inside the input folder")
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--force", "--out", str(tmp_path)],
+            "holds the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_sigterm_during_report_leaves_nothing(calibration, tmp_path, capsys, monkeypatch, truth):
+    """SIGTERM (like Ctrl-C) removes the temporary folder and exits 143; an existing report stays."""
+    import signal
+
+    import calib.report
+
+    data, out = tmp_path / "m.npz", tmp_path / "rep"
+    _save(data, truth[0].q, truth[0].position)
+    argv = ["report", "--calibration", str(calibration), "--data", str(data), "--out", str(out)]
+
+    def term(d):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not interrupt")
+
+    for existing in (False, True):
+        if existing:
+            assert main(argv) == 0
+        before = snapshot(tmp_path)
+        monkeypatch.setitem(calib.report._PLOTTERS, "errors", term)
+        assert main([*argv, "--force"]) == 143
+        monkeypatch.undo()
+        err = capsys.readouterr().err
+        assert "terminated; nothing written" in err and "Traceback" not in err
+        assert snapshot(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == sorted(
+            ["m.npz", *(["rep"] if existing else [])])
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))

@@ -9,6 +9,7 @@ from conftest import arm_urdf, refused, snapshot
 
 import calib
 from calib.cli import main
+from calib.summary import length
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +35,8 @@ def test_simulate_and_identify(tmp_path, capsys):
     assert (out / "calibrated.urdf").is_file() and (out / "result.json").is_file()
     result = calib.CalibrationResult.load(out / "result.json")
     assert "residual RMS before" in stdout and "after" in stdout
-    assert f"{result.rms_before * 1e3:.4f} mm" in stdout
-    assert f"{result.rms_after * 1e3:.6f} mm" in stdout
+    assert f"before {length(result.rms_before)}" in stdout
+    assert f"after {length(result.rms_after)}" in stdout
     assert result.rms_after < 2e-5 < 1e-3 < result.rms_before
 
 
@@ -57,23 +58,29 @@ def test_robots_lists_known(capsys):
 
 
 def test_existing_output_refused_without_force(campaign, tmp_path, capsys):
+    """An output calib wrote is replaced only with --force; one it did not write never."""
     inputs = snapshot(campaign.parent)
-    # simulate: an existing file
+    # simulate: an existing file calib did not write, then one it wrote
     target = tmp_path / "exists.npz"
     target.write_bytes(b"precious")
-    refused(capsys, ["simulate", "--robot", "scara", "--out", str(target)], "already exists", "--force")
+    for force in ([], ["--force"]):
+        refused(capsys, ["simulate", "--robot", "scara", "--out", str(target), *force], "not written by calib")
     assert target.read_bytes() == b"precious"
-    assert main(["simulate", "--robot", "scara", "--out", str(target), "--force"]) == 0
+    target.unlink()
+    assert main(["simulate", "--robot", "scara", "--out", str(target)]) == 0
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(target)], "already exists", "--force")
+    assert main(["simulate", "--robot", "scara", "--seed", "1", "--out", str(target), "--force"]) == 0
     assert len(calib.load_measurements(target)) == 50
-    # identify: an existing folder
+    # identify: an existing folder calib wrote
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_text("mine")
-    refused(capsys, ["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out)], "already exists")
-    assert snapshot(out) == {"keep.txt": b"mine"}
+    assert main(["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out)]) == 0
+    before = snapshot(out)
     capsys.readouterr()
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out)], "already exists")
+    assert snapshot(out) == before
     assert main(["identify", "--robot", "scara", "--data", str(campaign), "--out", str(out), "--force"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["calibrated.urdf", "result.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["calib-manifest.json", "calibrated.urdf", "nominal.urdf",
+                                                     "result.json"]
     assert snapshot(campaign.parent) == inputs
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exists.npz", "out"]  # no temporaries
 

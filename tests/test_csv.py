@@ -78,7 +78,7 @@ def test_markers_with_blank_cells(tmp_path):
     ("text", "match"),
     [
         ("a,b\n1,2\n", "no point columns"),
-        ("x,y,z,j1\n1,2,3,abc\n", "non-numeric"),
+        ("x,y,z,j1\n1,2,3,abc\n", r"line 2, column 4 \(D, 'j1'\): 'abc' is not a number"),
         ("x,y,z,j1\n", "at least one data row"),
         ("x,y,j1\n1,2,3\n", "no point columns|needs x"),
     ],

@@ -38,7 +38,9 @@ NAMES = ["scara", "ur5", "panda", "arm_continuous"]
 @pytest.mark.parametrize("name", NAMES)
 def test_calibrated_urdf_reproduces_model_in_pinocchio(calibrations, name):
     robot, result, folder = calibrations[name]
-    assert sorted(p.name for p in folder.iterdir()) == ["calibrated.urdf", "result.json"]
+    assert sorted(p.name for p in folder.iterdir()) == ["calib-manifest.json", "calibrated.urdf", "nominal.urdf",
+                                                        "result.json"]
+    assert (folder / "nominal.urdf").read_text() == robot.urdf_xml
     cal = calib.load_calibration(folder)
     assert cal.robot.tool == MEASURED_LINK
     assert cal.robot.chain_names == robot.chain_names

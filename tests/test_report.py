@@ -64,17 +64,21 @@ def test_report_with_kabsch_registration(scara, tmp_path):
 
 
 def test_report_refuses_existing_out_without_force(calibrated, tmp_path, capsys):
+    """A report calib wrote is replaced only with --force; a folder holding a user's file never."""
     d, _ = calibrated
     out = tmp_path / "report"
-    out.mkdir()
-    (out / "keep.txt").write_text("mine")
     argv = ["report", "--calibration", str(d / "cal"), "--data", str(d / "meas.npz"), "--out", str(out)]
+    assert main(argv) == 0
+    capsys.readouterr()
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "--force" in err and "Traceback" not in err
-    assert [p.name for p in out.iterdir()] == ["keep.txt"]
-    assert main([*argv, "--force"]) == 0
-    assert (out / "report.html").is_file() and not (out / "keep.txt").exists()
+    assert main([*argv, "--force"]) == 0 and (out / "report.html").is_file()
+    (out / "keep.txt").write_text("mine")
+    capsys.readouterr()
+    assert main([*argv, "--force"]) == 2
+    err = capsys.readouterr().err
+    assert "keep.txt, which calib did not write" in err and (out / "keep.txt").read_text() == "mine"
 
 
 def test_report_bad_input_is_one_line(calibrated, tmp_path, capsys):

@@ -1,0 +1,83 @@
+"""Opening input files safely: regular files only, and never more than a stated number of bytes.
+
+A device (``/dev/zero``), a FIFO or a socket is refused before it is opened (reading one would
+never end or grow without bound); so is a file larger than the limit of its kind:
+
+- data (``.npz``, ``.csv``, targets): :data:`MAX_DATA_BYTES` on disk, and for an ``.npz`` also
+  :data:`MAX_NPZ_BYTES` once uncompressed (a zip bomb is refused unread);
+- text calib parses as a whole (URDF, ``result.json``): :data:`MAX_TEXT_BYTES`.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from .exceptions import InputFileError
+
+#: Largest data file read [bytes] (1 GiB).
+MAX_DATA_BYTES = 2**30
+#: Largest uncompressed content of an input ``.npz`` [bytes] (1 GiB).
+MAX_NPZ_BYTES = 2**30
+#: Largest URDF or ``result.json`` read [bytes] (64 MiB).
+MAX_TEXT_BYTES = 64 * 2**20
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
+
+
+def regular_file(path: str | Path, limit: int = MAX_DATA_BYTES) -> Path:
+    """``path`` if it is a readable regular file of at most ``limit`` bytes.
+
+    Raises:
+        InputFileError: missing, a folder, not a regular file (device, FIFO, socket), larger
+            than ``limit``, or unreadable.
+    """
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise InputFileError(path, "no such file") from None
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
+    if stat.S_ISDIR(st.st_mode):
+        raise InputFileError(path, "is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError(path, "is not a regular file (a device, FIFO or socket); refused: give a file")
+    if st.st_size > limit:
+        raise InputFileError(path, f"is {_size(st.st_size)}, more than the {_size(limit)} calib reads; refused")
+    if not os.access(path, os.R_OK):
+        raise InputFileError(path, "cannot read: Permission denied")
+    return path
+
+
+def read_bytes(path: str | Path, limit: int) -> bytes:
+    """The content of a regular file of at most ``limit`` bytes (checked again while reading).
+
+    Raises:
+        InputFileError: see :func:`regular_file`.
+    """
+    path = regular_file(path, limit)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
+    if len(data) > limit:
+        raise InputFileError(path, f"is more than the {_size(limit)} calib reads; refused")
+    return data
+
+
+def read_text(path: str | Path, limit: int = MAX_TEXT_BYTES) -> str:
+    """UTF-8 text (a leading byte-order mark dropped) of a regular file of at most ``limit`` bytes.
+
+    Raises:
+        InputFileError: see :func:`regular_file`, or not UTF-8.
+    """
+    data = read_bytes(path, limit)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputFileError(path, f"cannot read: not UTF-8 text ({e})") from e
