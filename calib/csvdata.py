@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import DataError, InputFileError
-from .measurements import Measurements
+from .measurements import Measurements, spreadsheet_column
 
 _POINT = re.compile(r"^([xyz])(\d*)$")
 _ORIENTATION = {
@@ -53,17 +53,8 @@ def _orientation_columns(header: list[str]) -> tuple[str, list[str]] | None:
     return found[0] if found else None
 
 
-def _spreadsheet_column(c: int) -> str:
-    """Column number (1-based) as a spreadsheet names it: 1 -> A, 27 -> AA."""
-    name = ""
-    while c:
-        c, r = divmod(c - 1, 26)
-        name = chr(65 + r) + name
-    return name
-
-
 def _cell(line: int, col: int, header: list[str]) -> str:
-    return f"line {line}, column {col + 1} ({_spreadsheet_column(col + 1)}, {header[col]!r})"
+    return f"line {line}, column {col + 1} ({spreadsheet_column(col + 1)}, {header[col]!r})"
 
 
 def load_csv(path: str | Path, *, units: str = "m", angles: str = "rad", robot=None) -> Measurements:

@@ -77,13 +77,15 @@ class JointLimitError(DataError):
     """A joint value of the data lies outside the joint's URDF limits (refused with ``--strict``)."""
 
     def __init__(self, joint: str, value: float, lower: float, upper: float, row: int | None = None,
-                 unit: str = "rad") -> None:
+                 unit: str = "rad", where: str | None = None) -> None:
         self.joint = joint
         self.value = float(value)
         self.lower = float(lower)
         self.upper = float(upper)
-        self.row = row
-        where = "" if row is None else f" at row {row}"
+        self.row = row  # 0-based pose index
+        if where is None and row is not None:
+            where = f"pose {row + 1} (index {row})"
+        where = "" if where is None else f" at {where}"
         super().__init__(
             f"joint {joint!r} = {self.value:.6g} {unit}{where} is outside its limits "
             f"[{self.lower:.6g}, {self.upper:.6g}] {unit}"

@@ -28,8 +28,9 @@ def _size(n: int) -> str:
     return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
 
 
-def regular_file(path: str | Path, limit: int = MAX_DATA_BYTES) -> Path:
-    """``path`` if it is a readable regular file of at most ``limit`` bytes.
+def regular_file(path: str | Path, limit: int | None = None) -> Path:
+    """``path`` if it is a readable regular file of at most ``limit`` bytes (default
+    :data:`MAX_DATA_BYTES`).
 
     Raises:
         InputFileError: missing, a folder, not a regular file (device, FIFO, socket), larger
@@ -44,6 +45,7 @@ def regular_file(path: str | Path, limit: int = MAX_DATA_BYTES) -> Path:
         raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
     if stat.S_ISDIR(st.st_mode):
         raise InputFileError(path, "is a folder, not a file")
+    limit = MAX_DATA_BYTES if limit is None else limit
     if not stat.S_ISREG(st.st_mode):
         raise InputFileError(path, "is not a regular file (a device, FIFO or socket); refused: give a file")
     if st.st_size > limit:
@@ -70,13 +72,14 @@ def read_bytes(path: str | Path, limit: int) -> bytes:
     return data
 
 
-def read_text(path: str | Path, limit: int = MAX_TEXT_BYTES) -> str:
-    """UTF-8 text (a leading byte-order mark dropped) of a regular file of at most ``limit`` bytes.
+def read_text(path: str | Path, limit: int | None = None) -> str:
+    """UTF-8 text (a leading byte-order mark dropped) of a regular file of at most ``limit`` bytes
+    (default :data:`MAX_TEXT_BYTES`).
 
     Raises:
         InputFileError: see :func:`regular_file`, or not UTF-8.
     """
-    data = read_bytes(path, limit)
+    data = read_bytes(path, MAX_TEXT_BYTES if limit is None else limit)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:

@@ -32,6 +32,15 @@ _TRUTH_PREFIX = "true_"
 POSE_TOL = 1e-6
 
 
+def spreadsheet_column(c: int) -> str:
+    """Column number (1-based) as a spreadsheet names it: 1 -> A, 27 -> AA."""
+    name = ""
+    while c > 0:
+        c, r = divmod(c - 1, 26)
+        name = chr(65 + r) + name
+    return name
+
+
 @dataclass(frozen=True, eq=False)
 class Measurements:
     """N joint configurations and the instrument's measurement at each.
@@ -68,10 +77,11 @@ class Measurements:
 
     def joint_column(self, col: int) -> str:
         """Joint column ``col`` (0-based among the joints) as the user finds it: ``column 8
-        (joint2)`` in a CSV, else ``joint 'joint2'``."""
+        (H, joint2)`` in a CSV, else ``joint 'joint2'``."""
         name = self.joint_names[col]
         if self.columns and name in self.columns:
-            return f"column {self.columns[name]} ({name})"
+            c = self.columns[name]
+            return f"column {c} ({spreadsheet_column(c)}, {name})"
         return f"joint {name!r}"
 
     def __post_init__(self) -> None:
@@ -133,18 +143,18 @@ class Measurements:
         bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
         if (bottom > POSE_TOL).any():
             row = int(np.argmax(bottom > POSE_TOL))
-            raise DataError(f"pose at {self.where(row)}: bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
+            raise DataError(f"{self.where(row)}: the pose's bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
         R = pose[:, :3, :3]
         ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
         if (ortho > POSE_TOL).any():
             row = int(np.argmax(ortho > POSE_TOL))
-            raise DataError(f"pose at {self.where(row)}: the rotation is not orthonormal (max |R^T R - I| = "
+            raise DataError(f"{self.where(row)}: the pose's rotation is not orthonormal (max |R^T R - I| = "
                             f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
                             "export quaternions)")
         det = np.linalg.det(R)
         if (det < 0).any():
             row = int(np.argmax(det < 0))
-            raise DataError(f"pose at {self.where(row)}: the rotation is a reflection (det = {det[row]:.3g}); "
+            raise DataError(f"{self.where(row)}: the pose's rotation is a reflection (det = {det[row]:.3g}); "
                             "a left-handed frame? give a right-handed rotation")
 
     def duplicate_groups(self) -> np.ndarray:

@@ -191,12 +191,13 @@ def check_campaign(
         if len(out):
             row = int(out[0])
             if strict:
-                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind))
+                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind), where=meas.where(row))
             warnings.append(
                 f"joint {name!r}: {len(out)} value(s) outside its limits [{lo:.6g}, {hi:.6g}] {_unit(kind)} "
-                f"(first {v[row]:.6g} at row {row}); wrong limits or data? --strict refuses"
+                f"(first {v[row]:.6g} at {meas.where(row)}); wrong limits or data? --strict refuses"
             )
 
+    warnings += duplicate_warnings(meas)
     if n >= 2:
         spread = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
         limit = MM_FACTOR * robot.reach + MM_SLACK
@@ -207,6 +208,24 @@ def check_campaign(
                 "available)"
             )
     return warnings
+
+
+def duplicate_warnings(meas: Measurements) -> list[str]:
+    """A warning when poses repeat an earlier one exactly (same joint values and measurement):
+    a duplicated row weighs twice in the fit, and a copy in another cross-validation fold makes
+    the held-out error look better than it is (:meth:`calib.Measurements.duplicate_groups`)."""
+    groups = meas.duplicate_groups()
+    n_dup = len(groups) - len(np.unique(groups))
+    if not n_dup:
+        return []
+    first_of = {}
+    for i, g in enumerate(groups):
+        if g in first_of:
+            return [f"{n_dup} pose(s) repeat an earlier pose exactly (first: {meas.where(i)} = "
+                    f"{meas.where(first_of[g])}): duplicated rows? they weigh twice in the fit, and a copy "
+                    "in another cross-validation fold makes the held-out error look better than it is"]
+        first_of[g] = i
+    return []  # pragma: no cover
 
 
 def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: bool = False, seed: int = 0) -> list[str]:

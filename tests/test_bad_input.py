@@ -196,7 +196,7 @@ def test_joint_limits_warn(tmp_path, capsys, scara_robot, truth):
 
 def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
     q, pos = _wide_limits_campaign(scara_robot, truth)
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at row 0",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at pose 1 (index 0)",
                       "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
     meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
     with pytest.raises(JointLimitError) as e:
@@ -743,3 +743,254 @@ def test_sigterm_during_report_leaves_nothing(calibration, tmp_path, capsys, mon
         assert snapshot(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == sorted(
             ["m.npz", *(["rep"] if existing else [])])
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))
+
+
+def _csv(meas, names, units="m", angles="rad", robot=None) -> str:
+    """A campaign as CSV text, points in ``units`` and revolute joints in ``angles``."""
+    q = meas.q.copy()
+    if angles == "deg":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind != "prismatic":
+                q[:, c] = np.degrees(q[:, c])
+    if units == "mm":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind == "prismatic":
+                q[:, c] *= 1e3
+    pos = meas.position * (1e3 if units == "mm" else 1.0)
+    lines = [",".join([*names, "x", "y", "z"])]
+    lines += [",".join(repr(float(v)) for v in [*qi, *pi]) for qi, pi in zip(q, pos, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def test_report_reads_the_data_as_identify_did(tmp_path, capsys, scara_robot, truth):
+    """A mm/degree CSV that identify read with --units mm --angles deg: report read metres and
+    radians ('after 1.6e+06 mm', exit 0). It now reuses result.json's data_options."""
+    meas = truth[0]
+    data, cal, rep = tmp_path / "m.csv", tmp_path / "cal", tmp_path / "rep"
+    data.write_text(_csv(meas, scara_robot.chain_names, "mm", "deg", scara_robot))
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(cal), "--units", "mm",
+                 "--angles", "deg", "--model", "full"]) == 0
+    result = calib.CalibrationResult.load(cal / "result.json")
+    assert result.data_options == {"units": "mm", "angles": "deg"}
+    capsys.readouterr()
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
+    out = capsys.readouterr().out
+    r = calib.report.compute(cal, data)
+    rms_after = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
+    assert rms_after == pytest.approx(result.rms_after, rel=1e-6, abs=1e-12) and rms_after < 1e-9
+    assert "after" in out and "e+0" not in out
+    # an explicit --units overrides (and is then visibly wrong, not silently)
+    r = calib.report.compute(cal, data, units="m")
+    assert np.sqrt(np.mean(r.norm(r.error_after) ** 2)) > 1.0
+
+
+def _pose_campaign(robot, n, seed, n_markers=1, pose=False):
+    """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
+    from calib.simulate import random_errors, random_instrument, sample_joints
+
+    rng = np.random.default_rng(seed)
+    ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
+    lay0 = calib.ParameterLayout.for_robot(robot)
+    x0 = random_errors(robot, rng)
+    x = np.zeros(ev.layout.size)
+    for k in range(lay0.n_joints):
+        x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
+    for m in range(n_markers):
+        x[ev.layout.marker_slice(m)] = rng.uniform(-0.05, 0.05, 3)
+    ev.set_parameters(x, random_instrument(rng))
+    qv = sample_joints(robot, n, rng)
+    p, R, _, _ = ev.measure(robot.configurations(robot.chain_names, qv), jacobian=False)
+    names = tuple(robot.chain_names)
+    if pose:
+        T = np.tile(np.eye(4), (n, 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = R, p[:, 0]
+        return calib.Measurements(q=qv, joint_names=names, pose=T)
+    p[::4, 1] = np.nan  # marker 2 not seen at every 4th pose
+    return calib.Measurements(q=qv, joint_names=names, position=p)
+
+
+@pytest.mark.parametrize("kind", ["pose", "markers"])
+def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
+    """Before: 'nominal URDF does not match ... wrong --urdf?' for every pose or marker campaign."""
+    meas = _pose_campaign(ur5, 40, seed=3, n_markers=2 if kind == "markers" else 1, pose=kind == "pose")
+    result = calib.identify(ur5, meas, model="full")
+    data, cal, rep = tmp_path / "m.npz", tmp_path / "cal", tmp_path / "rep"
+    calib.save_measurements(data, meas)
+    calib.save_calibration(cal, ur5, result)
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
+    out = capsys.readouterr().out
+    r = calib.report.compute(cal, data)
+    rms_b = float(np.sqrt(np.mean(r.norm(r.error_before) ** 2)))
+    rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
+    assert rms_a < 1e-9 < 1e-3 < rms_b
+    page = (rep / "report.html").read_text()
+    if kind == "pose":
+        assert r.rotation_after.max() < 1e-9 < 1e-4 < r.rotation_before.max()
+        assert "orientation error RMS before" in out and "orientation error RMS" in page
+    else:
+        assert len(r.measured) == 80 - 10 and set(r.marker.tolist()) == {1, 2}
+        assert "marker 2: RMS before / after (30 points)" in page and "2 markers" in out
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("scaled", "pose 4 (index 3): the pose's rotation is not orthonormal"),
+        ("bottom_row", "pose 4 (index 3): the pose's bottom row is [0.0, 0.0, 0.1, 1.0]"),
+        ("noise", "not orthonormal (max |R^T R - I| ="),
+        ("zero", "not orthonormal"),
+        ("reflection", "pose 4 (index 3): the pose's rotation is a reflection (det = -1"),
+        ("nan", "pose contains NaN or inf (at pose 4 (index 3))"),
+    ],
+)
+def test_pose_matrices_are_validated(case, needle, tmp_path, capsys, ur5):
+    meas = _pose_campaign(ur5, 30, seed=4, pose=True)
+    T = meas.pose.copy()
+    if case == "scaled":
+        T[3, :3, :3] *= 2
+    elif case == "bottom_row":
+        T[3, 3] = [0.0, 0.0, 0.1, 1.0]
+    elif case == "noise":
+        T[3:, :3, :3] += 1e-3 * np.random.default_rng(0).standard_normal((27, 3, 3))
+    elif case == "zero":
+        T[3, :3, :3] = 0.0
+    elif case == "reflection":
+        T[3, :3, 2] *= -1
+    elif case == "nan":
+        T[3, 0, 0] = np.nan
+    _identifyrefused(capsys, tmp_path,
+                     lambda p: np.savez(p, q=meas.q, joint_names=np.array(meas.joint_names), pose=T), needle,
+                     urdf=ur5.urdf_path, extra=["--tool", "tool0"])
+    T_ok = meas.pose.copy()
+    T_ok[:, :3, :3] += 1e-9  # round-off of a file: accepted (tolerance 1e-6)
+    calib.Measurements(q=meas.q, joint_names=meas.joint_names, pose=T_ok)
+
+
+def test_non_regular_or_huge_input_refused(tmp_path, capsys, monkeypatch, truth):
+    """`--data /dev/zero` or `--urdf /dev/zero` grew to 8.5 GB; a FIFO hung."""
+    calib.save_measurements(tmp_path / "m.npz", truth[0])
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    out = str(tmp_path / "out")
+    for argv in (["--robot", "scara", "--data", "/dev/zero"], ["--urdf", "/dev/zero", "--data", str(tmp_path / "m.npz")],
+                 ["--robot", "scara", "--data", str(fifo)]):
+        refused(capsys, ["identify", *argv, "--out", out], "not a regular file")
+    refused(capsys, ["report", "--calibration", str(tmp_path), "--data", "/dev/zero", "--out", out],
+            "result.json: no such file")
+    monkeypatch.setattr(calib.inputs, "MAX_DATA_BYTES", 1000)
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out", out],
+            "more than the", "calib reads")
+    monkeypatch.setattr(calib.inputs, "MAX_TEXT_BYTES", 1000)
+    refused(capsys, ["simulate", "--urdf", str(SCARA), "--out", str(tmp_path / "s.npz")], "more than the")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz", "pipe.npz"]
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (bytes(range(7, 71)) * 3, "no zip archive header"),
+        (b"joint1,joint2,joint3,x,y,z\n0,0,0,1,2,3\n", "looks like CSV text; name it .csv"),
+        (b"", "is empty, not an npz file"),
+        (b"\x93NUMPY\x01\x00v\x00{'descr': '<f8'}", "single .npy array"),
+    ],
+    ids=["random_bytes", "csv_named_npz", "empty", "npy"],
+)
+def test_non_zip_input_says_what_it_is_not(content, needle, tmp_path, capsys):
+    """Every non-zip input was reported as 'contains pickled or object arrays'."""
+    err = _identifyrefused(capsys, tmp_path, lambda p: p.write_bytes(content), needle)
+    assert "pickled" not in err
+    (tmp_path / "d.txt").write_bytes(b"joint1,x,y,z\n0,1,2,3\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "d.txt"), "--out",
+                     str(tmp_path / "o")], "looks like CSV text")
+
+
+@pytest.mark.parametrize(
+    "edit, needle",
+    [
+        (lambda d: [1, 2], "expected a JSON object"),
+        (lambda d: {**d, "instrument_T_base": [[1, 0, 0], [0, 1, 0]]}, "instrument_T_base"),
+        (lambda d: {**d, "instrument_T_base": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+         "not a rigid transform"),
+        (lambda d: {**d, "parameters": "many"}, "parameters must be"),
+        (lambda d: {**d, "parameters": [{**d["parameters"][0], "value": "0.1"}] + d["parameters"][1:]},
+         "must be a finite number"),
+        (lambda d: {**d, "parameters": d["parameters"][:-2]}, "does not match"),
+        (lambda d: {**d, "n_markers": "two"}, "n_markers must be an integer"),
+        (lambda d: {**d, "n_markers": 3}, "measured_point_2"),
+        (lambda d: {**d, "measurement": "laser"}, "measurement must be"),
+        (lambda d: {**d, "components": 7}, "components must be"),
+        (lambda d: {k: v for k, v in d.items() if k != "rms_after"}, "rms_after"),
+        (lambda d: {**d, "unexpected": 1}, "unexpected"),
+        (lambda d: {**d, "data_options": {"units": "furlong"}}, "data_options"),
+        (lambda d: {**d, "urdf_path": 5}, "urdf_path"),
+    ],
+)
+def test_hand_broken_result_json_is_one_line(edit, needle, calibration, tmp_path, capsys, truth):
+    """A hand-edited result.json gave a traceback in report and compensate."""
+    import json
+
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    d = json.loads((cal / "result.json").read_text())
+    (cal / "result.json").write_text(json.dumps(edit(d)))
+    data, targets = tmp_path / "m.npz", tmp_path / "t.npz"
+    _save(data, truth[0].q, truth[0].position)
+    np.savez(targets, position=np.array([[0.5, 0.2, 0.0]]))
+    before = snapshot(tmp_path)
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "r")], needle)
+    if needle != "does not match":  # compensate does not need the nominal layout
+        refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
+                         str(tmp_path / "c.npz")], needle)
+    assert snapshot(tmp_path) == before
+
+
+def test_csv_with_byte_order_mark(tmp_path, capsys, scara_robot, truth):
+    """Spreadsheets save UTF-8 with a BOM: it failed with 'marker 1 needs x1, y1, z1'."""
+    text = _csv(truth[0], scara_robot.chain_names)
+    data = tmp_path / "m.csv"
+    data.write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    meas = calib.load_measurements(data)
+    assert meas.joint_names == ("joint1", "joint2", "joint3") and np.array_equal(meas.q, truth[0].q)
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"),
+                 "--model", "full"]) == 0
+
+
+def test_csv_errors_name_file_line_and_column(tmp_path, capsys, truth):
+    """'row 5, column 1' meant file line 7, column 8; a NaN in a pose gave no row number."""
+    meas = truth[0]
+    q = meas.q.astype(object)
+    q[4, 1] = "nan"  # 5th data row: file line 7 (a comment line and the header before it)
+    lines = ["# campaign of 2026-12-01", "x,y,z,joint1,joint2,joint3"]
+    lines += [",".join(map(str, [*p, *qi])) for p, qi in zip(meas.position, q, strict=True)]
+    data = tmp_path / "m.csv"
+    data.write_text("\n".join(lines) + "\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o")],
+            "q contains NaN or inf (first at line 7, column 5 (E, joint2))")
+    q = meas.q.copy()
+    q[0, 0] = -1.9
+    lines = lines[:2] + [",".join(map(str, [*p, *qi])) for p, qi in zip(meas.position, q, strict=True)]
+    data.write_text("\n".join(lines) + "\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"), "--strict"],
+            "joint 'joint1' = -1.9 rad at line 3 is outside its limits")
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[1, 2, 3] = np.nan
+    with pytest.raises(calib.DataError, match=r"pose contains NaN or inf \(at pose 2 \(index 1\)\)"):
+        calib.Measurements(q=np.zeros((3, 1)), joint_names=["joint1"], pose=T)
+    pose_csv = tmp_path / "p.csv"
+    pose_csv.write_text("joint1,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n0.1,0,0,,0,0,0,1\n")
+    with pytest.raises(calib.DataError, match="line 3: the position of a pose is empty"):
+        calib.load_measurements(pose_csv)
+
+
+def test_duplicated_rows_warn_and_share_a_group(tmp_path, capsys, truth):
+    meas = truth[0]
+    rows = np.r_[np.arange(30), [4, 4, 9]]
+    dup = meas.subset(rows)
+    groups = dup.duplicate_groups()
+    assert groups.tolist()[:30] == list(range(30)) and groups.tolist()[30:] == [4, 4, 9]
+    assert len(np.unique(meas.duplicate_groups())) == 30
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, dup)
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"),
+                 "--model", "full"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 3 pose(s) repeat an earlier pose exactly (first: pose 31 (index 30) = pose 5 (index 4))" in err

@@ -107,7 +107,7 @@ def test_partly_nan_marker_refused(ur5):
 def test_pose_without_any_marker_refused(ur5):
     p = np.zeros((5, 2, 3))
     p[3] = np.nan
-    with pytest.raises(calib.DataError, match="no marker seen at row 3"):
+    with pytest.raises(calib.DataError, match=r"no marker seen at pose 4 \(index 3\)"):
         calib.Measurements(q=np.zeros((5, 6)), joint_names=tuple(ur5.chain_names), position=p)
 
 
