@@ -30,7 +30,7 @@ from .export import Calibration, calibrated_urdf, load_calibration, save_calibra
 from .identification import IdentificationProblem, build_problem, identify
 from .measurements import Measurements, load_measurements, save_measurements
 from .result import CalibrationResult, ParameterEstimate
-from .robot import Robot, known_robots, load_robot
+from .robot import Robot, known_robots, load_robot, robot_from_xml
 from .simulate import simulate
 from .summary import summary
 
@@ -63,6 +63,7 @@ __all__ = [
     "load_calibration",
     "load_measurements",
     "load_robot",
+    "robot_from_xml",
     "save_calibration",
     "save_measurements",
     "simulate",

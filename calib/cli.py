@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json), for seeding and --nominal-joints")
     p.add_argument("--trajectory", action="store_true",
                    help="the targets are an ordered path: seed each from the previous solution")
-    p.add_argument("--tol", type=_nonneg_float, default=1e-10, help="tolerance on the distance [m] (default 1e-10)")
+    p.add_argument("--tol", type=_nonneg_float,
+                   help="tolerance on the distance [m] (default: the calibration's noise estimate, at least 1e-10)")
     p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
     p.add_argument("--components", help="instrument axes to reach, e.g. xy (default: those the calibration measured)")
     p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")

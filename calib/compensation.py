@@ -49,8 +49,16 @@ from .parametrisation import parse_components
 from .robot import Robot
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Default tolerance on the remaining distance [m].
+#: Smallest default tolerance on the remaining distance [m] (noise-free calibrations).
 TOLERANCE = 1e-10
+
+
+def default_tolerance(calibration: Calibration) -> float:
+    """The default tolerance on the remaining distance [m]: the calibration's own noise estimate
+    (a miss below the instrument's 1-sigma noise cannot be told from a hit), at least
+    :data:`TOLERANCE`."""
+    noise = calibration.result.noise_estimate
+    return float(max(noise, TOLERANCE)) if np.isfinite(noise) else TOLERANCE
 #: Default maximum number of accepted IK iterations per target.
 MAX_ITERATIONS = 100
 #: Damping [m^2]: initial, smallest and largest (beyond it the target is declared stuck).
@@ -201,7 +209,7 @@ class PointIK:
     def error_and_jacobian(self, q: np.ndarray, target_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """e = p_B(q) - target_B [m] along the instrument axes in ``components`` (k), and de/dv of
         the moving joints (k x n_moving); with all three axes, |e| is the distance."""
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
         e = self.data.oMf[self.frame_id].translation - target_base
         return self._R_mask @ e, self._R_mask @ J[:3, self._vcols]
 
@@ -212,7 +220,7 @@ class PointIK:
     def jacobian(self, values: np.ndarray) -> np.ndarray:
         """d p_I / d (moving joint values), instrument axes (3 x n_moving)."""
         q = self.configuration(np.asarray(values, float))
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
         return self.instrument_T_base.rotation @ J[:3, self._vcols]
 
     # -- solve ----------------------------------------------------------------------------------
@@ -245,28 +253,30 @@ class PointIK:
         return v
 
     def solve(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-              max_iter: int = MAX_ITERATIONS) -> tuple[np.ndarray, bool, float, int, bool]:
+              max_iter: int = MAX_ITERATIONS, accept: float | None = None) -> tuple[np.ndarray, bool, float, int, bool]:
         """Solve one target (instrument frame, [m]) from one row of seed joint values.
 
         Held joints stay exactly at the seed when the others reach the target; otherwise the
-        solve goes on from there with them weighted by ``HOLD_WEIGHT``.
+        solve goes on from there with them weighted by ``HOLD_WEIGHT``. The iterations go on
+        until |e| <= ``tol``; the target counts as reached when |e| <= ``accept`` (default ``tol``).
 
         Returns:
-            joint values (n), converged (|e| <= tol), remaining distance |e| [m], accepted
+            joint values (n), converged (|e| <= accept), remaining distance |e| [m], accepted
             iterations, whether a bounded joint sits on a limit.
         """
+        accept = tol if accept is None else max(accept, tol)
         self._hold_weight = 0.0
-        sol = self._solve(target, seed, tol, max_iter)
+        sol = self._solve(target, seed, tol, max_iter, accept)
         if sol[1] or not self._held.any():
             return sol
         self._hold_weight = HOLD_WEIGHT
         try:
-            more = self._solve(target, sol[0], tol, max_iter)
+            more = self._solve(target, sol[0], tol, max_iter, accept)
         finally:
             self._hold_weight = 0.0
         return more[0], more[1], more[2], sol[3] + more[3], more[4]
 
-    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int):
+    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int, accept: float):
         seed = np.asarray(seed, dtype=float)
         target_base = self.base_T_instrument.act(np.asarray(target, dtype=float))
         q = self._project(self.configuration(seed))
@@ -290,14 +300,15 @@ class PointIK:
                 break
         x = q[self._qidx]
         at_limit = bool(np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS))))
-        return self.values(q, seed), err <= tol, err, it, at_limit
+        return self.values(q, seed), err <= accept, err, it, at_limit
 
     def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0):
+                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0,
+                            accept: float | None = None):
         """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
         seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
         without a seed only: a restart may land on any branch."""
-        best = self.solve(target, seed, tol, max_iter)
+        best = self.solve(target, seed, tol, max_iter, accept)
         rng = np.random.default_rng(rng_seed)
         for _ in range(restarts):
             if best[1]:
@@ -310,7 +321,7 @@ class PointIK:
             x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
             for k, (c, _, _, _) in enumerate(self._cols):
                 s[c] = x[k]
-            attempt = self.solve(target, s, tol, max_iter)
+            attempt = self.solve(target, s, tol, max_iter, accept)
             if attempt[2] < best[2]:
                 best = attempt
         return best
@@ -371,6 +382,7 @@ class CompensationResult:
         seed: N x n joint values the IK started from (the first attempt, for targets solved with
             random restarts).
         tolerance: the convergence tolerance [m].
+        tolerance_source: how it was chosen (e.g. ``"the calibration's noise estimate"``).
     """
 
     q: np.ndarray
@@ -382,6 +394,7 @@ class CompensationResult:
     at_limit: np.ndarray
     seed: np.ndarray
     tolerance: float
+    tolerance_source: str = "given"
 
     def __post_init__(self) -> None:
         for name in ("q", "target", "converged", "residual", "iterations", "at_limit", "seed"):
@@ -401,12 +414,15 @@ class CompensationResult:
 
     def report(self, limit: int = 20) -> str:
         """One summary line, then one line per target not reached (at most ``limit``)."""
+        from .summary import length
+
         n, f = len(self), len(self.failed)
         ok = self.residual[self.converged]
-        lines = [
-            f"compensated {n} targets: {n - f} converged (max residual "
-            f"{ok.max() if len(ok) else 0.0:.3g} m, tolerance {self.tolerance:.3g} m), {f} not reached"
-        ]
+        tol = f"tolerance {length(self.tolerance, 3)}, {self.tolerance_source}"
+        done = f"{n - f} converged (max residual {length(ok.max(), 3)})" if len(ok) else "none converged"
+        miss = f", {f} not reached (largest miss {length(self.residual[self.failed].max(), 3)})" if f else \
+            ", all reached"
+        lines = [f"compensated {n} targets ({tol}): {done}{miss}"]
         for i in self.failed[:limit]:
             why = ", a joint at its limit" if self.at_limit[i] else ""
             lines.append(f"  target {i}: not reached, {self.residual[i]:.6g} m left{why}")
@@ -504,7 +520,7 @@ def compensate(
     *,
     nominal: Robot | None = None,
     trajectory: bool = False,
-    tol: float = TOLERANCE,
+    tol: float | None = None,
     max_iter: int = MAX_ITERATIONS,
     components: str | None = None,
     hold: list[str] | tuple[str, ...] | None = None,
@@ -521,7 +537,8 @@ def compensate(
         nominal: the nominal robot, used only to seed when ``q_seed`` is None.
         trajectory: the targets are an ordered path: target i is seeded from solution i-1 plus the
             seed increment ``q_seed[i] - q_seed[i-1]`` (plain solution i-1 without ``q_seed``).
-        tol: convergence tolerance on the distance [m].
+        tol: convergence tolerance on the distance [m]; default :func:`default_tolerance`, the
+            calibration's noise estimate (at least :data:`TOLERANCE`).
         max_iter: maximum accepted iterations per target.
         components: instrument axes to reach (default: those the calibration measured, its
             ``result.components``); the others are left free, the joints moving least.
@@ -535,8 +552,14 @@ def compensate(
     Raises:
         DataError: targets or seeds malformed, or joint names not matching the robot.
     """
+    source = "given"
+    if tol is None:
+        tol = default_tolerance(calibration)
+        source = ("the calibration's noise estimate" if tol > TOLERANCE else "the default for a noise-free "
+                  "calibration") + "; --tol to change"
     if not (np.isfinite(tol) and tol > 0):
         raise DataError(f"tolerance must be a positive number of metres, got {tol}")
+    accept, tol = tol, min(tol, TOLERANCE)  # iterate to TOLERANCE, count as reached within the tolerance
     if max_iter < 1:
         raise DataError(f"max_iter must be positive, got {max_iter}")
     targets = np.array(targets, dtype=float)
@@ -564,9 +587,9 @@ def compensate(
         prev = nominal_ik.mid_range()
         for i, p in enumerate(targets):
             if trajectory and i > 0:
-                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter)[0]
+                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
             else:
-                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i)[0]
+                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i, accept=accept)[0]
         given = True  # a seed per target, as if the planner had given it
     else:
         seeds = np.tile(ik.mid_range(), (n, 1))
@@ -584,13 +607,13 @@ def compensate(
             seed = q[last_ok] + (seeds[i] - seeds[last_ok]) if given else q[last_ok]
         used[i] = seed
         if given or (trajectory and last_ok is not None):
-            sol = ik.solve(p, seed, tol, max_iter)
+            sol = ik.solve(p, seed, tol, max_iter, accept)
         else:  # no seed at all: mid-range, then random restarts
-            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i)
+            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i, accept=accept)
         q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
         if converged[i]:
             last_ok = i
     return CompensationResult(
         q=q, joint_names=names, target=targets, converged=converged, residual=residual,
-        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(tol),
+        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(accept), tolerance_source=source,
     )

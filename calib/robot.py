@@ -30,10 +30,10 @@ _KNOWN_ROBOTS: dict[str, tuple[str, str | None]] = {
     "ur10": ("ur10_robot.urdf", "tool0"),
     "panda": ("panda.urdf", "panda_hand_tcp"),
     "xarm7": ("xarm7.urdf", None),
-    "kinova": ("kinova.urdf", None),
+    "kinova": ("kinova.urdf", "j2s6s200_end_effector"),
     "z1": ("z1.urdf", None),
     "so100": ("so100.urdf", None),
-    "talos_left_arm": ("talos_left_arm.urdf", None),
+    "talos_left_arm": ("talos_left_arm.urdf", "wrist_left_ft_tool_link"),
 }
 
 # Pinocchio joint models calib can calibrate, by kind.
@@ -224,8 +224,8 @@ def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:
     """Axis of a 1-DOF joint in its own frame, read from its motion subspace (no parsing)."""
     data = model.createData()
     pin.computeJointJacobians(model, data, pin.neutral(model))
-    J = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)
-    s = J[:, model.idx_vs[jid]]
+    J = np.asarray(pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)).reshape(6, model.nv)
+    s = J[:, model.idx_vs[jid]]  # (Pinocchio returns a flat 6-vector when nv == 1)
     return s[:3] if np.linalg.norm(s[:3]) > 0.5 else s[3:]
 
 
@@ -241,10 +241,11 @@ def load_robot(
     robot: str | None = None,
     tool: str | None = None,
 ) -> Robot:
-    """Load a robot from a URDF file or by name.
+    """Load a robot from a URDF file, URDF text or by name.
 
     Args:
-        urdf: path of a URDF file.
+        urdf: path of a URDF file, or URDF text (a string starting with ``<``, as
+            :func:`robot_from_xml`).
         robot: name of a known robot (see :func:`known_robots`) instead of ``urdf``.
         tool: tool link whose point or frame is measured. Default: the robot's known default tool,
             else the URDF's unique tip link (a leaf link moved by at least one joint).
@@ -261,6 +262,8 @@ def load_robot(
             raise UnknownRobotError(robot, robots)
         urdf = robots[robot]
         default_tool = _KNOWN_ROBOTS.get(robot, (None, None))[1]
+    if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
+        return robot_from_xml(urdf, tool=tool)
     path = Path(urdf)
     text = read_urdf_text(path)
     return robot_from_xml(text, tool=tool or default_tool, path=path)

@@ -272,6 +272,10 @@ def check_problem(problem) -> list[str]:
     seen = set(problem.names(problem.identifiable))
     unseen = [n for n in full if n not in seen]
     joints = {n.split(".")[0] for n in seen} & set(robot.chain_names)
+    generic_joints = {n.split(".")[0] for n in full} & set(robot.chain_names)
+    if not generic_joints:  # e.g. a one-joint chain: its joint frame is absorbed by instrument_T_base
+        return [f"no campaign of this chain determines a joint parameter ({len(robot.chain)} joint(s): their errors "
+                "are absorbed by the instrument frame and the tool point); calibrating those"]
     if not joints:
         raise DataError(
             f"the {len(meas)} poses determine no joint parameter (only the instrument frame and the tool point); "

@@ -994,3 +994,108 @@ def test_duplicated_rows_warn_and_share_a_group(tmp_path, capsys, truth):
                  "--model", "full"]) == 0
     err = capsys.readouterr().err
     assert "warning: 3 pose(s) repeat an earlier pose exactly (first: pose 31 (index 30) = pose 5 (index 4))" in err
+
+
+TURNTABLE = """<?xml version="1.0"?>
+<robot name="turntable"><link name="base"/><link name="plate"/><link name="tip"/>
+<joint name="table" type="revolute"><parent link="base"/><child link="plate"/><origin xyz="0 0 0.2"/>
+<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+<joint name="tip_joint" type="fixed"><parent link="plate"/><child link="tip"/><origin xyz="0.3 0.05 0.02"/></joint>
+</robot>
+"""
+
+
+def test_one_joint_robot_end_to_end_and_noise_relative_tolerance(tmp_path, capsys):
+    """A turntable crashed simulate (IndexError); identify then refused it ('no joint parameter');
+    compensate printed '0 converged (max residual 0 m)' and judged against 1e-10 m."""
+    urdf, data, cal = tmp_path / "t.urdf", tmp_path / "m.npz", tmp_path / "cal"
+    urdf.write_text(TURNTABLE)
+    assert main(["simulate", "--urdf", str(urdf), "--poses", "30", "--noise", "1e-5", "--seed", "2",
+                 "--out", str(data)]) == 0
+    assert main(["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(cal), "--model", "full"]) == 0
+    out, err = capsys.readouterr()
+    assert "note: no campaign of this chain determines a joint parameter" in err and "Traceback" not in err
+    c = calib.load_calibration(cal)
+    assert 5e-6 < c.result.noise_estimate < 2e-5 and c.result.rms_after < 2e-5
+    # targets the calibrated turntable reaches up to 2 um (less than its noise): reached
+    qv = np.linspace(-2, 2, 6)[:, None]
+    p = c.positions(["table"], qv) + np.array([0.0, 0.0, 2e-6])
+    targets = tmp_path / "t.npz"
+    np.savez(targets, position=p)
+    assert main(["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
+                 str(tmp_path / "c.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "the calibration's noise estimate" in out and "6 converged" in out and "all reached" in out
+    assert main(["compensate", "--calibration", str(cal), "--targets", str(targets), "--tol", "1e-10", "--out",
+                 str(tmp_path / "c2.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "none converged" in out and "max residual 0 m" not in out and "largest miss 1.9" in out
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "r")]) == 0
+
+
+def test_summary_units_by_magnitude_and_identified_or_absorbed(calibration):
+    """The summary listed tool.y as identified and as absorbed ('x-702'); noise '2.29e+03 um'."""
+    import dataclasses
+
+    from calib.summary import length
+
+    result = calib.load_calibration(calibration).result
+    assert [length(v) for v in (2.29e-3, 1.6, 3.2e-5, 4e-10, 0.0)] == ["2.29 mm", "1.6 m", "32 um", "0.4 nm", "0 m"]
+    nat = dict(result.identifiability)
+    nat["absorbed_by"] = {**nat["absorbed_by"], "tool.y": {"joint2.rz": -702.0}}
+    params = [dataclasses.replace(p, value=p.value + (1e-3 if p.name == "tool.y" else 0.0))
+              for p in result.parameters]
+    text = calib.summary(dataclasses.replace(result, identifiability=nat, noise_estimate=2.29e-3, parameters=params))
+    table, aliases = text.split("determined only in combination")
+    assert "noise estimate 2.29 mm" in table and "e+0" not in text
+    assert "tool.y" not in table and "tool.y" in aliases
+
+
+def test_simulate_writes_csv_when_asked(tmp_path, capsys):
+    """`simulate --out x.csv` wrote an npz under a .csv name."""
+    out = tmp_path / "m.csv"
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("# written by calib") and text.splitlines()[1] == "joint1,joint2,joint3,x,y,z"
+    back = calib.load_measurements(out)
+    npz = tmp_path / "m.npz"
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--out", str(npz)]) == 0
+    ref = calib.load_measurements(npz)
+    assert np.array_equal(back.q, ref.q) and np.array_equal(back.position, ref.position)  # 17 digits: exact
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--seed", "1", "--out", str(out), "--force"]) == 0
+
+
+@pytest.mark.parametrize("name", ["kinova", "talos_left_arm"])
+def test_every_curated_robot_has_a_default_tool(name):
+    if name not in calib.known_robots():
+        pytest.skip("example-robot-data not installed")
+    robot = calib.load_robot(robot=name)
+    assert robot.tool and len(robot.chain) >= 6
+
+
+def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, truth):
+    """load_robot(text) treated the text as a path; a calibration from a URDF string could not be
+    reported (the nominal URDF was not saved)."""
+    robot = calib.load_robot(SCARA_TEXT)
+    assert robot.urdf_path is None and calib.robot_from_xml is calib.robot.robot_from_xml
+    meas = truth[0]
+    result = calib.identify(robot, meas, model="full")
+    calib.save_calibration(tmp_path / "cal", robot, result)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, meas)
+    assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(data), "--out",
+                 str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "cal" / "nominal.urdf").read_text() == SCARA_TEXT
+
+
+def test_yourdfpy_is_a_test_dependency_only():
+    import subprocess
+    import sys
+    import tomllib
+
+    meta = tomllib.loads((Path(calib.__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert not any(d.startswith("yourdfpy") for d in meta["dependencies"])
+    assert any(d.startswith("yourdfpy") for d in meta["optional-dependencies"]["test"])
+    code = "import sys, calib, calib.cli, calib.report, calib.export; print('yourdfpy' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "False"
