@@ -134,12 +134,14 @@ def _cmd_simulate(args) -> int:
 def _cmd_identify(args) -> int:
     from .export import save_calibration
     from .measurements import load_measurements
+    from .progress import stage
     from .summary import summary
     from .validation import check_input_file, check_output_path, identify_checked
 
     check_output_path(args.out, [args.data, _robot_file(args)], force=args.force, folder=True)
     robot = _load_robot(args)
-    meas = load_measurements(check_input_file(args.data), units=args.units, angles=args.angles, robot=robot)
+    with stage(f"reading {args.data}"):
+        meas = load_measurements(check_input_file(args.data), units=args.units, angles=args.angles, robot=robot)
     result = identify_checked(
         robot,
         meas,
@@ -155,7 +157,8 @@ def _cmd_identify(args) -> int:
         angular_sigma=args.angular_sigma,
     )
     result.data_options = {"units": args.units, "angles": args.angles}
-    save_calibration(args.out, robot, result, force=args.force)
+    with stage(f"writing {args.out}"):
+        save_calibration(args.out, robot, result, force=args.force)
     if result.model_selection:
         from .selection import Selection
 

@@ -46,6 +46,7 @@ from .export import Calibration
 from .measurements import read_npz
 from .output import npz_mark, write_file
 from .parametrisation import parse_components
+from .progress import progress
 from .robot import Robot
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -585,7 +586,7 @@ def compensate(
         nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
         seeds = np.empty((n, len(names)))
         prev = nominal_ik.mid_range()
-        for i, p in enumerate(targets):
+        for i, p in progress(enumerate(targets), total=n, label="nominal seeds"):
             if trajectory and i > 0:
                 seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
             else:
@@ -601,7 +602,7 @@ def compensate(
     at_limit = np.zeros(n, bool)
     used = np.empty_like(q)
     last_ok: int | None = None
-    for i, p in enumerate(targets):
+    for i, p in progress(enumerate(targets), total=n, label="compensating targets"):
         seed = seeds[i]
         if trajectory and last_ok is not None:
             seed = q[last_ok] + (seeds[i] - seeds[last_ok]) if given else q[last_ok]

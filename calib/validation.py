@@ -320,20 +320,26 @@ def identify_checked(
     :func:`check_result` around it.
 
     ``warn`` receives, once the result has passed the checks, each warning (``"warning: ..."``) and
-    note (``"note: ..."``), one line each; a failed identification carries the warnings in its
+    note (``"note: ..."``), one line each. Each stage that lasts is logged on stderr when it is not
+    a terminal (:func:`calib.progress.stage`); a failed identification carries the warnings in its
     message instead, so that every refusal stays one line.
 
     Raises:
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
     from .identification import build_problem
+    from .progress import stage
 
-    warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
-    problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
-                            **options)
-    notes = [f"note: {n}" for n in check_problem(problem)]
+    with stage(f"checking {len(meas)} poses"):
+        warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
+    with stage("registration and identifiability"):
+        problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
+                                **options)
+    with stage("what the campaign determines"):
+        notes = [f"note: {n}" for n in check_problem(problem)]
     try:
-        result = problem.solve()
+        with stage("identification (model selection and fit)"):
+            result = problem.solve()
         check_result(robot, result)
     except IdentificationError as e:
         if warnings:  # what may explain the failure, on the same line

@@ -1099,3 +1099,29 @@ def test_yourdfpy_is_a_test_dependency_only():
     code = "import sys, calib, calib.cli, calib.report, calib.export; print('yourdfpy' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "False"
+
+
+def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monkeypatch, truth):
+    """100 000 poses ran 15 minutes without a line on a non-terminal stderr."""
+    import io
+
+    import calib.progress
+
+    monkeypatch.setattr(calib.progress, "LOG_AFTER", 0.0)
+    monkeypatch.setattr(calib.progress, "LOG_INTERVAL", 1000.0)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    for label in ("reading", "checking 30 poses", "registration and identifiability",
+                  "identification (model selection and fit)", "cross-validation folds", "writing"):
+        assert f"calib: {label}" in err, (label, err)
+    assert "identification (model selection and fit): done in " in err
+    log = io.StringIO()
+    assert list(calib.progress.progress(range(3), label="work", stream=log)) == [0, 1, 2]
+    assert log.getvalue().splitlines()[-1].startswith("calib: work: done, 3/3 in ")
+    monkeypatch.setattr(calib.progress, "LOG_AFTER", 5.0)
+    quiet = io.StringIO()
+    with calib.progress.stage("short", stream=quiet):
+        pass
+    assert quiet.getvalue() == ""  # short work stays silent: captured output of quick runs is clean
