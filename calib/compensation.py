@@ -94,6 +94,9 @@ class PointIK:
         hold: joints kept near their seed value (e.g. one the calibration campaign never moved,
             whose motion axis is therefore not calibrated): weighted by ``HOLD_WEIGHT`` in the
             damped least squares, they move only for what the other joints cannot reach.
+        mimics: URDF ``<mimic>`` couplings (:attr:`calib.Robot.mimics`): a mimic joint is not a
+            variable of the IK; it follows ``multiplier * q_primary + offset`` and its Jacobian
+            column is added, times the multiplier, to its primary's.
 
     Raises:
         DataError: a joint that moves the frame is not named, or a name is unknown or repeated.
@@ -107,6 +110,7 @@ class PointIK:
         joint_names: list[str] | tuple[str, ...],
         components: str = "xyz",
         hold: list[str] | tuple[str, ...] = (),
+        mimics: dict[str, tuple[str, float, float]] | None = None,
     ) -> None:
         self.model = model
         #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
@@ -127,14 +131,29 @@ class PointIK:
                 f"valid joint names: {', '.join(valid)}"
             )
         self.joint_names = tuple(names)
+        mimics = dict(mimics or {})
         support = list(model.supports[model.frames[self.frame_id].parentJoint])[1:]
-        missing = [model.names[j] for j in support if model.names[j] not in names]
+        coupled = [j for j in support if model.names[j] in mimics]
+        missing = [model.names[j] for j in support if model.names[j] not in names and j not in coupled]
         if missing:
             raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
+        moving = [j for j in support if j not in coupled]
+        for j in coupled:  # a named primary moves the tool through its mimic
+            pj = model.getJointId(mimics[model.names[j]][0])
+            if pj not in moving and model.names[pj] in names:
+                moving.append(pj)
         # moving columns: (column in joint_names, q index, v index, nq)
-        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in support]
+        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in moving]
+        moving_names = [model.names[j] for j in moving]
+        # mimic joints: (q index, v index, column of the primary in _cols or None, multiplier, offset)
+        self._mimic = []
+        for j in [j for j in range(1, model.njoints) if model.names[j] in mimics]:
+            primary, mult, off = mimics[model.names[j]]
+            k = moving_names.index(primary) if primary in moving_names else None
+            self._mimic.append((model.idx_qs[j], model.idx_vs[j], k, mult, off))
         self._other = [(c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
-                       for c, n in enumerate(names) if model.getJointId(n) not in support]
+                       for c, n in enumerate(names) if model.getJointId(n) not in moving and n not in mimics]
+        self._named_mimics = [(c, model.idx_qs[model.getJointId(n)]) for c, n in enumerate(names) if n in mimics]
         self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
         lo, hi = [], []
         for _, iq, _, nq in self._cols:
@@ -152,7 +171,7 @@ class PointIK:
         unknown = [h for h in hold if h not in names]
         if unknown:
             raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
-        self._held = np.array([model.names[j] in set(hold) for j in support], bool)
+        self._held = np.array([model.names[j] in set(hold) for j in moving], bool)
         self._hold_weight = 0.0
 
     # -- construction ---------------------------------------------------------------------------
@@ -162,7 +181,7 @@ class PointIK:
         """IK of the calibrated model's measured point (``calibrated.urdf`` + ``instrument_T_base``)."""
         robot = calibration.robot
         return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
-                   joint_names or robot.chain_names, components, hold)
+                   joint_names or _ik_names(robot), components, hold, robot.mimics)
 
     @classmethod
     def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None,
@@ -174,8 +193,8 @@ class PointIK:
             DataError: the nominal robot's chain differs from the calibrated one.
         """
         ev = nominal_evaluator(calibration, nominal)
-        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or nominal.chain_names, components,
-                   hold)
+        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or _ik_names(nominal), components,
+                   hold, nominal.mimics)
 
     # -- joint values <-> Pinocchio configurations ----------------------------------------------
     def configuration(self, values: np.ndarray) -> np.ndarray:
@@ -185,7 +204,21 @@ class PointIK:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
         for c, iq, nq in self._other:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
+        return self._couple(q)
+
+    def _couple(self, q: np.ndarray) -> np.ndarray:
+        """Set every mimic joint of configuration q from its primary (in place)."""
+        for iq, _, k, mult, off in self._mimic:
+            q[iq] = mult * (q[self._cols[k][1]] if k is not None else 0.0) + off
         return q
+
+    def _mimic_jacobian(self, J: np.ndarray) -> np.ndarray:
+        """Columns of the moving joints of J (rows x nv), mimic columns folded into their primaries."""
+        out = J[:, self._vcols].copy()
+        for _, iv, k, mult, _ in self._mimic:
+            if k is not None:
+                out[:, k] += mult * J[:, iv]
+        return out
 
     def values(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
         """Joint values from a configuration; continuous angles on the turn nearest ``seed``."""
@@ -196,6 +229,8 @@ class PointIK:
             else:
                 a = np.arctan2(q[iq + 1], q[iq])
                 out[c] = seed[c] + (a - seed[c] + np.pi) % (2 * np.pi) - np.pi
+        for c, iq in self._named_mimics:
+            out[c] = q[iq]
         return out
 
     def _moving(self, values: np.ndarray) -> np.ndarray:
@@ -212,7 +247,7 @@ class PointIK:
         the moving joints (k x n_moving); with all three axes, |e| is the distance."""
         J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
         e = self.data.oMf[self.frame_id].translation - target_base
-        return self._R_mask @ e, self._R_mask @ J[:3, self._vcols]
+        return self._R_mask @ e, self._R_mask @ self._mimic_jacobian(J[:3])
 
     def error(self, values: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Instrument-frame error p_I(q) - target [m] at joint values (n)."""
@@ -222,14 +257,14 @@ class PointIK:
         """d p_I / d (moving joint values), instrument axes (3 x n_moving)."""
         q = self.configuration(np.asarray(values, float))
         J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
-        return self.instrument_T_base.rotation @ J[:3, self._vcols]
+        return self.instrument_T_base.rotation @ self._mimic_jacobian(J[:3])
 
     # -- solve ----------------------------------------------------------------------------------
     def _project(self, q: np.ndarray) -> np.ndarray:
         b = self._bounded
         idx = self._qidx[b]
         q[idx] = np.clip(q[idx], self.lower[b], self.upper[b])
-        return q
+        return self._couple(q)
 
     def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
         """Weighted damped least-squares step (held joints weighted by ``HOLD_WEIGHT``: they move
@@ -334,6 +369,11 @@ class PointIK:
             if self._bounded[k]:
                 out[c] = 0.5 * (self.lower[k] + self.upper[k])
         return out
+
+
+def _ik_names(robot: Robot) -> list[str]:
+    """Default joint columns of the IK: the chain without its mimic joints (they follow)."""
+    return [n for n in robot.chain_names if n not in robot.mimics]
 
 
 def nominal_evaluator(calibration: Calibration, nominal: Robot) -> KinematicEvaluator:
@@ -571,7 +611,7 @@ def compensate(
     if not np.all(np.isfinite(targets)):
         raise DataError(f"targets contain NaN or inf (row {np.argwhere(~np.isfinite(targets))[0][0]})")
     n = targets.shape[0]
-    names = tuple(joint_names) if joint_names is not None else tuple(calibration.robot.chain_names)
+    names = tuple(joint_names) if joint_names is not None else tuple(_ik_names(calibration.robot))
     components = components or calibration.result.components
     if hold is None:
         ranges = calibration.result.joint_ranges

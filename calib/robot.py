@@ -154,6 +154,9 @@ class Robot:
     chain: tuple[JointInfo, ...]
     reach: float
     links: tuple[str, ...] = field(default=())
+    #: URDF ``<mimic>`` couplings: mimic joint -> (primary joint, multiplier, offset), meaning
+    #: q_mimic = multiplier * q_primary + offset [rad or m]
+    mimics: dict[str, tuple[str, float, float]] = field(default_factory=dict)
 
     @property
     def joint_names(self) -> list[str]:
@@ -184,7 +187,10 @@ class Robot:
         """Pinocchio configurations (N x nq) from user joint values (N x n, rad or m).
 
         Joints not named keep their neutral value. Continuous joints (nq = 2 in Pinocchio) take an
-        angle and are stored as (cos, sin).
+        angle and are stored as (cos, sin). A ``<mimic>`` joint always follows its primary:
+        ``q_mimic = multiplier * q_primary + offset`` (the primary at 0 when it is not named); a
+        value given for it is overwritten (:func:`calib.validation.check_campaign` refuses values
+        that disagree with the coupling).
 
         Raises:
             UnknownJointError: a name is not a moving joint of the model, or is repeated.
@@ -193,17 +199,36 @@ class Robot:
         names = self.check_joint_names(joint_names)
         model = self.model
         qs = np.tile(pin.neutral(model), (values.shape[0], 1))
-        for col, n in enumerate(names):
+        given = {n: values[:, col] for col, n in enumerate(names)}
+        given.update(self.mimic_values(given, values.shape[0]))
+        for n, v in given.items():
             jid = model.getJointId(n)
             idx, nq = model.idx_qs[jid], model.nqs[jid]
             if nq == 1:
-                qs[:, idx] = values[:, col]
+                qs[:, idx] = v
             elif nq == 2:
-                qs[:, idx] = np.cos(values[:, col])
-                qs[:, idx + 1] = np.sin(values[:, col])
+                qs[:, idx] = np.cos(v)
+                qs[:, idx + 1] = np.sin(v)
             else:  # pragma: no cover - rejected at load time for the chain
                 raise UnknownJointError([n], self.joint_names, reason="multi-DOF (unsupported)")
         return qs
+
+    def mimic_values(self, given: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+        """Values (n each) of every ``<mimic>`` joint from the named ``given`` values (a primary
+        not given is at 0; a mimic of a mimic follows the chain of couplings)."""
+        out: dict[str, np.ndarray] = {}
+
+        def value(name: str, depth: int = 0) -> np.ndarray:
+            if name in self.mimics and depth <= len(self.mimics):
+                if name not in out:
+                    primary, mult, off = self.mimics[name]
+                    out[name] = mult * value(primary, depth + 1) + off
+                return out[name]
+            return np.asarray(given.get(name, np.zeros(n)), dtype=float)
+
+        for m in self.mimics:
+            value(m)
+        return out
 
     def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits (rad or m) of the named joints, +-pi for continuous joints."""
@@ -310,6 +335,19 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
             raise URDFError(f"{where}: joint {name!r} ({short}) is not revolute, continuous or prismatic")
         chain.append(JointInfo(name, jid, kind, _joint_axis(model, jid)))
 
+    mimics = {}
+    for e in root.findall("joint"):
+        m = e.find("mimic")
+        if m is None or not model.existJointName(e.get("name", "")):
+            continue
+        try:
+            mimics[e.get("name")] = (m.get("joint"), float(m.get("multiplier", "1")), float(m.get("offset", "0")))
+        except ValueError as err:
+            raise URDFError(f"{where}: joint {e.get('name')!r}: <mimic> multiplier/offset must be numbers") from err
+        if not model.existJointName(m.get("joint") or "") or model.nqs[model.getJointId(e.get("name"))] != 1:
+            raise URDFError(f"{where}: joint {e.get('name')!r} mimics {m.get('joint')!r}, which is not a moving "
+                            "joint of the model (or the mimic joint is continuous)")
+
     reach = sum(np.linalg.norm(model.jointPlacements[j.joint_id].translation) for j in chain)
     reach += np.linalg.norm(model.frames[fid].placement.translation)
     return Robot(
@@ -322,4 +360,5 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
         chain=tuple(chain),
         reach=float(max(reach, 0.1)),
         links=tuple(links),
+        mimics=mimics,
     )

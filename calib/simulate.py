@@ -70,7 +70,8 @@ def sample_joints(
     margin: float = 0.05,
 ) -> np.ndarray:
     """Joint values of the chain (n x n_chain) [rad or m]: uniform within the limits shrunk by
-    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid)."""
+    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid).
+    A ``<mimic>`` joint's column follows its primary (``multiplier * q_primary + offset``)."""
     lo, hi = robot.joint_limits(robot.chain_names)
     if grid is not None:
         if len(grid) != len(lo):
@@ -78,9 +79,22 @@ def sample_joints(
         axes = [
             np.linspace(a, b, c) if c > 1 else np.array([(a + b) / 2]) for a, b, c in zip(lo, hi, grid, strict=True)
         ]
-        return np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(lo), -1).T
+        return _follow_mimics(robot, np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(lo), -1).T)
     span = hi - lo
-    return rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo)))
+    return _follow_mimics(robot, rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo))))
+
+
+def _follow_mimics(robot: Robot, qv: np.ndarray) -> np.ndarray:
+    """Chain joint values whose ``<mimic>`` columns follow their primaries (URDF coupling)."""
+    if not robot.mimics:
+        return qv
+    names = robot.chain_names
+    mimic = robot.mimic_values({n: qv[:, c] for c, n in enumerate(names)}, len(qv))
+    qv = qv.copy()
+    for c, n in enumerate(names):
+        if n in mimic:
+            qv[:, c] = mimic[n]
+    return qv
 
 
 def simulate(

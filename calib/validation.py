@@ -40,6 +40,8 @@ MM_SLACK = 1.0
 DEGREES_FACTOR = 1.5
 #: Tolerance on the joint limits [rad or m] (round-off of the user's files).
 LIMIT_TOL = 1e-9
+#: A mimic joint's column may differ from multiplier * primary + offset by this much [rad or m].
+MIMIC_TOL = 1e-6
 #: An identified model that still misses by more than this fraction of the reach (RMS) does not
 #: explain the data: outliers, wrong joint order, wrong robot.
 MAX_RMS_FRACTION = 0.01
@@ -140,15 +142,29 @@ def check_campaign(
     mask = parse_components(components)
     names = robot.check_joint_names(meas.joint_names)
     chain = robot.chain_names
-    on_chain = [n for n in chain if n in names]
+    driven = set(names) | {m for m, (p, _, _) in robot.mimics.items() if p in names}  # mimics follow
+    on_chain = [n for n in chain if n in driven]
     if not on_chain:
         raise DataError(
             f"the data move none of the joints from the root to tool {robot.tool!r} "
             f"(chain: {', '.join(chain)}; data: {', '.join(names) or 'none'}); wrong --tool or robot?"
         )
     warnings = [
-        f"chain joint {n!r} is not in the data; it is held at 0 for every pose" for n in chain if n not in names
+        f"chain joint {n!r} is not in the data; it is held at 0 for every pose"
+        for n in chain if n not in names and n not in robot.mimics
     ]
+    mimic = robot.mimic_values({n: meas.q[:, c] for c, n in enumerate(names)}, len(meas))
+    for c, n in enumerate(names):
+        if n in mimic:
+            gap = np.abs(meas.q[:, c] - mimic[n])
+            if gap.max() > MIMIC_TOL:
+                row = int(np.argmax(gap))
+                primary, mult, off = robot.mimics[n]
+                raise DataError(
+                    f"joint {n!r} mimics {primary!r} ({n} = {mult:g} {primary} + {off:g} in the URDF), but its values "
+                    f"differ from that by up to {gap.max():.3g} (at {meas.where(row)}); leave the column {n!r} out "
+                    "(it follows its primary) or fix the URDF's <mimic>"
+                )
     n = len(meas)
     if n >= 2 and np.all(np.ptp(meas.q, axis=0) == 0):
         raise DataError(f"all {n} poses have the same joint values: nothing can be identified; measure varied poses")

@@ -648,7 +648,7 @@ def test_force_never_deletes_a_folder_calib_did_not_write(tmp_path, capsys, trut
     thesis = tmp_path / "thesis"
     thesis.mkdir()
     (thesis / "thesis.tex").write_text("\\chapter{mine}")
-    argv = ["identify", "--robot", "scara", "--data", str(data)]
+    argv = ["identify", "--robot", "scara", "--data", str(data), "--model", "full"]
     before = snapshot(tmp_path)
     for force in ([], ["--force"]):
         refused(capsys, [*argv, "--out", str(thesis), *force], "not written by calib", "whatever --force")
@@ -1125,3 +1125,40 @@ def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monk
     with calib.progress.stage("short", stream=quiet):
         pass
     assert quiet.getvalue() == ""  # short work stays silent: captured output of quick runs is clean
+
+
+def test_mimic_joint_follows_its_primary(tmp_path, capsys):
+    """A <mimic> joint was calibrated as independent and held at 0 when not in the data, so a
+    perfect robot logged without its mimic joint was refused."""
+    from conftest import arm_urdf
+
+    text = arm_urdf(continuous=False).replace(
+        '<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0.6 0.8"/>\n    <mimic joint="j2" multiplier="-0.5" offset="0.1"/>')
+    urdf, data = tmp_path / "arm.urdf", tmp_path / "m.npz"
+    urdf.write_text(text)
+    robot = calib.load_robot(urdf)
+    assert robot.mimics == {"j3": ("j2", -0.5, 0.1)}
+    assert main(["simulate", "--urdf", str(urdf), "--poses", "40", "--seed", "5", "--out", str(data)]) == 0
+    meas = calib.load_measurements(data)
+    assert np.allclose(meas.q[:, 2], -0.5 * meas.q[:, 1] + 0.1)
+    logged = tmp_path / "logged.npz"  # the robot's log has no column for the mimic joint
+    np.savez(logged, q=meas.q[:, :2], joint_names=np.array(["j1", "j2"]), position=meas.position)
+    cal = tmp_path / "cal"
+    assert main(["identify", "--urdf", str(urdf), "--data", str(logged), "--out", str(cal), "--model", "full"]) == 0
+    out, err = capsys.readouterr()
+    assert "'j3' is not in the data" not in err
+    result = calib.CalibrationResult.load(cal / "result.json")
+    assert result.rms_after < 1e-9
+    # the mimic's column, when given, must agree with the coupling
+    q = meas.q.copy()
+    q[6, 2] += 0.05
+    np.savez(tmp_path / "bad.npz", q=q, joint_names=np.array(["j1", "j2", "j3"]), position=meas.position)
+    refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "bad.npz"), "--out",
+                     str(tmp_path / "o")], "joint 'j3' mimics 'j2' (j3 = -0.5 j2 + 0.1", "pose 7 (index 6)")
+    # compensation moves j1, j2; j3 follows
+    c = calib.load_calibration(cal)
+    qv = meas.q[:5, :2] + 0.05
+    targets = c.positions(["j1", "j2"], qv)
+    res = calib.compensate(c, targets, q_seed=meas.q[:5, :2], joint_names=["j1", "j2"])
+    assert res.all_converged and res.residual.max() <= 1e-10
+    assert np.abs(c.positions(["j1", "j2"], res.q) - targets).max() < 1e-9
