@@ -7,6 +7,7 @@ A thin layer over the Python API: it parses, calls, prints. Errors derived from
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -201,10 +202,9 @@ def _cmd_compensate(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    from .export import load_calibration
     from .report import PLOTS, write_report
     from .validation import check_output_path
-
-    from .export import load_calibration
 
     inputs = [args.calibration, args.data, args.urdf]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
@@ -333,6 +333,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Terminated:
         print("terminated; nothing written", file=sys.stderr)
         return 143
+    except BrokenPipeError:  # stdout closed early (| head): outputs are complete or absent, stay quiet
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        except (OSError, ValueError, AttributeError):
+            pass
+        return 141
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

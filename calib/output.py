@@ -73,15 +73,23 @@ def not_written_by_calib(out: Path) -> str | None:
     :data:`CSV_MARK`.
     """
     if out.is_dir():
-        entries = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if not p.is_dir() or
-                         not any(p.iterdir()))
-        if not entries:
+        if next(out.iterdir(), None) is None:
             return None
         listed = _manifest_files(out)
-        if listed is None:
+        if listed is None:  # refused before listing what may be a large folder
             return f"was not written by calib (no {MANIFEST} in it); refusing to replace it, whatever --force"
-        foreign = [e for e in entries if e not in listed]
+        foreign = []
+        for p in out.rglob("*"):
+            rel = p.relative_to(out).as_posix()
+            if p.is_symlink() or not p.is_dir():
+                if rel not in listed:
+                    foreign.append(rel)
+            elif next(p.iterdir(), None) is None:
+                foreign.append(rel + "/")
+            if len(foreign) > len(listed) + 10:
+                break
         if foreign:
+            foreign.sort()
             more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
             return f"holds {foreign[0]}{more}, which calib did not write; refusing to replace it, whatever --force"
         return None

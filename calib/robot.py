@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputFileError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
+from .exceptions import UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
 
 #: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"

@@ -18,15 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from . import inputs
 from .exceptions import (
     DataError,
     IdentificationError,
     InputFileError,
     JointLimitError,
     OutputError,
-    OutputExistsError,
 )
-from . import inputs
 from .measurements import Measurements
 from .output import check_replaceable
 from .parametrisation import parse_components

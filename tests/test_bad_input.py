@@ -872,7 +872,8 @@ def test_non_regular_or_huge_input_refused(tmp_path, capsys, monkeypatch, truth)
     fifo = tmp_path / "pipe.npz"
     os.mkfifo(fifo)
     out = str(tmp_path / "out")
-    for argv in (["--robot", "scara", "--data", "/dev/zero"], ["--urdf", "/dev/zero", "--data", str(tmp_path / "m.npz")],
+    for argv in (["--robot", "scara", "--data", "/dev/zero"],
+                 ["--urdf", "/dev/zero", "--data", str(tmp_path / "m.npz")],
                  ["--robot", "scara", "--data", str(fifo)]):
         refused(capsys, ["identify", *argv, "--out", out], "not a regular file")
     refused(capsys, ["report", "--calibration", str(tmp_path), "--data", "/dev/zero", "--out", out],
@@ -1091,11 +1092,11 @@ def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, trut
 def test_yourdfpy_is_a_test_dependency_only():
     import subprocess
     import sys
-    import tomllib
 
-    meta = tomllib.loads((Path(calib.__file__).parents[1] / "pyproject.toml").read_text())["project"]
-    assert not any(d.startswith("yourdfpy") for d in meta["dependencies"])
-    assert any(d.startswith("yourdfpy") for d in meta["optional-dependencies"]["test"])
+    text = (Path(calib.__file__).parents[1] / "pyproject.toml").read_text()
+    runtime = text.split("dependencies = [", 1)[1].split("]", 1)[0]
+    test_extra = text.split("\ntest = [", 1)[1].split("]", 1)[0]
+    assert "numpy" in runtime and "yourdfpy" not in runtime and "yourdfpy" in test_extra
     code = "import sys, calib, calib.cli, calib.report, calib.export; print('yourdfpy' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "False"
