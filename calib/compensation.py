@@ -549,7 +549,8 @@ def _joint_values(q, joint_names, n_rows: int | None) -> np.ndarray:
     if n_rows is not None and q.shape[0] != n_rows:
         raise DataError(f"joint values have {q.shape[0]} rows but there are {n_rows} targets")
     if not np.all(np.isfinite(q)):
-        raise DataError(f"joint values contain NaN or inf (row {np.argwhere(~np.isfinite(q))[0][0]})")
+        row = int(np.argwhere(~np.isfinite(q))[0][0])
+        raise DataError(f"joint values contain NaN or inf (row {row + 1}, index {row})")
     return q
 
 
@@ -609,7 +610,8 @@ def compensate(
     if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] == 0:
         raise DataError(f"targets must be N x 3 positions [m] with N >= 1, got shape {targets.shape}")
     if not np.all(np.isfinite(targets)):
-        raise DataError(f"targets contain NaN or inf (row {np.argwhere(~np.isfinite(targets))[0][0]})")
+        row = int(np.argwhere(~np.isfinite(targets))[0][0])
+        raise DataError(f"targets contain NaN or inf (target {row + 1}, index {row})")
     n = targets.shape[0]
     names = tuple(joint_names) if joint_names is not None else tuple(_ik_names(calibration.robot))
     components = components or calibration.result.components

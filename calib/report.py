@@ -37,6 +37,7 @@ from .output import write_folder
 from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
+from .summary import length
 
 PLOTS = ("workspace", "errors", "histogram", "parameters")
 AXES = "xyz"
@@ -338,7 +339,7 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
     rows += [
         ("identifiable parameters", str(r.n_identifiable)),
         ("condition number", f"{r.condition_number:.3g}"),
-        ("noise estimate", f"{1e6 * r.noise_estimate:.3g} um"),
+        ("noise estimate", length(r.noise_estimate, 3)),
         ("solver", f"{r.solver_message} ({r.nfev} evaluations)"),
         ("instrument_T_base", "<br>".join(" ".join(f"{v:+.6f}" for v in row) for row in r.instrument_T_base)),
     ]
@@ -357,14 +358,18 @@ def render_html(d: ReportData, pngs: dict[str, bytes]) -> str:
     e = html.escape
     rows = "\n".join(f"<tr><th>{e(k)}</th><td>{v if k == 'instrument_T_base' else e(v)}</td></tr>"
                      for k, v in summary_rows(d))
+    # a parameter is either identified or absorbed: the natural order's answer when there is one
+    natural = {k: v for k, v in ((r.identifiability or {}).get("absorbed_by") or {}).items() if v}
+    if not natural:
+        natural = {p.name: p.absorbed_by for p in r.parameters if not p.identifiable and p.absorbed_by}
     ident = "\n".join(
         f"<tr><td>{e(p.name)}</td><td>{_fmt(p.value, p.unit)}</td><td>{_fmt(p.std, p.unit)}</td></tr>"
-        for p in r.parameters if p.identifiable
+        for p in r.parameters if p.identifiable and p.name not in natural
     )
     absorbed = "\n".join(
-        f"<tr><td>{e(p.name)}</td><td>{e(', '.join(f'{k} x{v:+.3g}' for k, v in list(p.absorbed_by.items())[:4]))}"
+        f"<tr><td>{e(name)}</td><td>{e(', '.join(f'{k} x{v:+.3g}' for k, v in list(coefs.items())[:4]))}"
         "</td></tr>"
-        for p in r.parameters if not p.identifiable and p.absorbed_by
+        for name, coefs in natural.items()
     )
     imgs = "\n".join(
         f'<h2>{e(name)}</h2>\n<img alt="{e(name)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
