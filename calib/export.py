@@ -154,6 +154,13 @@ def load_calibration(directory: str | Path) -> Calibration:
         if f"{MEASURED_LINK}_{k}" not in robot.links:
             raise InputFileError(directory / "calibrated.urdf", f"has no link {MEASURED_LINK}_{k}, but result.json "
                                  f"says {result.n_markers} markers; not the pair calib wrote")
+    expected = list(result_layout(robot, result).names)
+    names = [p.name for p in result.parameters]
+    if names != expected:
+        missing = [n for n in expected if n not in names] or [n for n in names if n not in expected]
+        raise InputFileError(directory / "result.json", f"its parameters do not match calibrated.urdf's chain "
+                             f"({len(names)} given, {len(expected)} expected; first difference: {missing[:1]}); "
+                             "not the pair calib wrote")
     nominal = directory / NOMINAL_URDF
     if not nominal.is_file():
         nominal = Path(result.urdf_path) if result.urdf_path and Path(result.urdf_path).is_file() else None

@@ -236,8 +236,18 @@ class CalibrationResult:
             v = getattr(self, name)
             if v is not None and not isinstance(v, dict):
                 raise ValueError(f"{name} must be an object or null")
-        if not isinstance(self.joint_ranges, dict):
-            raise ValueError("joint_ranges must be an object")
+        if not isinstance(self.joint_ranges, dict) or not all(
+            isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                        for x in v)
+            for v in self.joint_ranges.values()
+        ):
+            raise ValueError("joint_ranges must be an object {joint: [min, max]}")
+        nat = self.identifiability or {}
+        absorbed = nat.get("absorbed_by", {})
+        if not isinstance(absorbed, dict) or not all(
+            isinstance(c, dict) and all(isinstance(v, (int, float)) for v in c.values()) for c in absorbed.values()
+        ):
+            raise ValueError("identifiability.absorbed_by must be an object {name: {name: coefficient}}")
         if not isinstance(self.correlations, list):
             raise ValueError("correlations must be a list")
 

@@ -915,7 +915,7 @@ def test_non_zip_input_says_what_it_is_not(content, needle, tmp_path, capsys):
         (lambda d: {**d, "parameters": "many"}, "parameters must be"),
         (lambda d: {**d, "parameters": [{**d["parameters"][0], "value": "0.1"}] + d["parameters"][1:]},
          "must be a finite number"),
-        (lambda d: {**d, "parameters": d["parameters"][:-2]}, "does not match"),
+        (lambda d: {**d, "parameters": d["parameters"][:-2]}, "parameters do not match"),
         (lambda d: {**d, "n_markers": "two"}, "n_markers must be an integer"),
         (lambda d: {**d, "n_markers": 3}, "measured_point_2"),
         (lambda d: {**d, "measurement": "laser"}, "measurement must be"),
@@ -924,6 +924,8 @@ def test_non_zip_input_says_what_it_is_not(content, needle, tmp_path, capsys):
         (lambda d: {**d, "unexpected": 1}, "unexpected"),
         (lambda d: {**d, "data_options": {"units": "furlong"}}, "data_options"),
         (lambda d: {**d, "urdf_path": 5}, "urdf_path"),
+        (lambda d: {**d, "joint_ranges": {"joint1": "wide"}}, "joint_ranges"),
+        (lambda d: {**d, "identifiability": {"absorbed_by": {"tool.y": 3}}}, "identifiability.absorbed_by"),
     ],
 )
 def test_hand_broken_result_json_is_one_line(edit, needle, calibration, tmp_path, capsys, truth):
@@ -938,9 +940,8 @@ def test_hand_broken_result_json_is_one_line(edit, needle, calibration, tmp_path
     np.savez(targets, position=np.array([[0.5, 0.2, 0.0]]))
     before = snapshot(tmp_path)
     refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "r")], needle)
-    if needle != "does not match":  # compensate does not need the nominal layout
-        refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
-                         str(tmp_path / "c.npz")], needle)
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
+                     str(tmp_path / "c.npz")], needle)
     assert snapshot(tmp_path) == before
 
 
