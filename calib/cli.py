@@ -170,11 +170,16 @@ def _cmd_identify(args) -> int:
 
 
 def _cmd_compensate(args) -> int:
+    from pathlib import Path
+
     from .compensation import compensate, load_joint_targets, nominal_targets
-    from .exceptions import InputFileError
+    from .exceptions import InputFileError, OutputError
     from .export import load_calibration
     from .validation import check_output_path
 
+    if Path(args.out).suffix.lower() == ".csv":
+        raise OutputError(args.out, "compensate writes an .npz (q, joint_names, converged, residual, ...); "
+                          "give a .npz name")
     inputs = [args.calibration, args.targets, args.nominal_joints, args.urdf]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force)

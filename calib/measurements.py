@@ -266,15 +266,21 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     """Load a campaign from an ``.npz`` file (see the module docstring for the keys), or from a
     ``.csv`` file (:func:`calib.csvdata.load_csv`, which takes ``csv_options``).
 
+    An ``.npz`` is in m and rad by its contract: ``units="mm"`` or ``angles="deg"`` for one is
+    refused rather than silently ignored.
+
     Raises:
         InputFileError: missing, unreadable, not an npz, or holding pickled/object arrays.
-        DataError: keys missing or arrays inconsistent.
+        DataError: keys missing or arrays inconsistent, or CSV-only options for an npz.
     """
     path = Path(path)
     if path.suffix.lower() == ".csv":
         from .csvdata import load_csv
 
         return load_csv(path, **csv_options)
+    if csv_options.get("units", "m") != "m" or csv_options.get("angles", "rad") != "rad":
+        raise DataError(f"{path}: --units mm / --angles deg apply to CSV files; an .npz is in m and rad "
+                        "(convert the arrays, or write a .csv)")
     arrays = read_npz(path)
     for key in ("q", "joint_names"):
         if key not in arrays:

@@ -1065,6 +1065,11 @@ def test_simulate_writes_csv_when_asked(tmp_path, capsys):
     ref = calib.load_measurements(npz)
     assert np.array_equal(back.q, ref.q) and np.array_equal(back.position, ref.position)  # 17 digits: exact
     assert main(["simulate", "--robot", "scara", "--poses", "20", "--seed", "1", "--out", str(out), "--force"]) == 0
+    # an npz is in m and rad: CSV reading options for it are refused, not ignored
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(npz), "--out", str(tmp_path / "o"), "--units",
+                     "mm"], "apply to CSV files")
+    refused(capsys, ["compensate", "--calibration", str(tmp_path), "--targets", str(npz), "--out",
+                     str(tmp_path / "c.csv")], "compensate writes an .npz")
 
 
 @pytest.mark.parametrize("name", ["kinova", "talos_left_arm"])
