@@ -206,10 +206,13 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
 
     Raises:
         OutputExistsError: ``out`` exists and ``force`` is False.
+        OutputError: ``out`` holds the robot's URDF file, or calib did not write it.
         URDFError: the exported URDF does not reproduce the identified model.
     """
     from .output import write_folder
+    from .validation import check_output_path
 
+    check_output_path(out, [robot.urdf_path], force=force, folder=True)  # never over the URDF read
     text = calibrated_urdf(robot, result)
     err = check_round_trip(robot, result, text)
     if err > 1e-9:

@@ -419,6 +419,10 @@ def write_report(
 
     check_replaceable(out, force, folder=True)
     d = compute(calibration_dir, data_path, urdf, units=units, angles=angles)
+    from .validation import check_output_path
+
+    inputs = [calibration_dir, data_path, urdf, d.calibration.nominal_path, d.calibration.result.urdf_path]
+    check_output_path(out, inputs, force=force, folder=True)  # never over an input
     _figure()  # fail early, before any folder is created, when matplotlib is missing
 
     def write(tmp: Path) -> None:

@@ -1169,3 +1169,20 @@ def test_mimic_joint_follows_its_primary(tmp_path, capsys):
     res = calib.compensate(c, targets, q_seed=meas.q[:5, :2], joint_names=["j1", "j2"])
     assert res.all_converged and res.residual.max() <= 1e-10
     assert np.abs(c.positions(["j1", "j2"], res.q) - targets).max() < 1e-9
+
+
+def test_python_api_protects_inputs_too(calibration, tmp_path, truth):
+    """save_calibration and write_report (the API) never replace an input, even with force."""
+    import calib.report
+
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    robot = calib.load_robot(cal / "nominal.urdf")
+    result = calib.load_calibration(cal).result
+    data = tmp_path / "m.npz"
+    _save(data, truth[0].q, truth[0].position)
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputError, match="holds the input"):
+        calib.save_calibration(cal, robot, result, force=True)
+    with pytest.raises(OutputError, match="holds the input"):
+        calib.report.write_report(cal, cal, data, force=True)
+    assert snapshot(tmp_path) == before
