@@ -31,7 +31,7 @@ from .identification import IdentificationProblem, build_problem, identify
 from .measurements import Measurements, load_measurements, save_measurements
 from .plan import Accuracy, Constraints, Plan, plan_poses, predict_accuracy
 from .result import CalibrationResult, ParameterEstimate
-from .robot import Robot, known_robots, load_robot
+from .robot import Robot, known_robots, load_robot, robot_from_xml
 from .simulate import simulate
 from .summary import summary
 
@@ -69,6 +69,7 @@ __all__ = [
     "load_robot",
     "plan_poses",
     "predict_accuracy",
+    "robot_from_xml",
     "save_calibration",
     "save_measurements",
     "simulate",

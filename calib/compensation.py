@@ -44,13 +44,22 @@ from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .export import Calibration
 from .measurements import read_npz
-from .output import write_file
+from .output import npz_mark, write_file
 from .parametrisation import parse_components
+from .progress import progress
 from .robot import Robot
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Default tolerance on the remaining distance [m].
+#: Smallest default tolerance on the remaining distance [m] (noise-free calibrations).
 TOLERANCE = 1e-10
+
+
+def default_tolerance(calibration: Calibration) -> float:
+    """The default tolerance on the remaining distance [m]: the calibration's own noise estimate
+    (a miss below the instrument's 1-sigma noise cannot be told from a hit), at least
+    :data:`TOLERANCE`."""
+    noise = calibration.result.noise_estimate
+    return float(max(noise, TOLERANCE)) if np.isfinite(noise) else TOLERANCE
 #: Default maximum number of accepted IK iterations per target.
 MAX_ITERATIONS = 100
 #: Damping [m^2]: initial, smallest and largest (beyond it the target is declared stuck).
@@ -85,6 +94,9 @@ class PointIK:
         hold: joints kept near their seed value (e.g. one the calibration campaign never moved,
             whose motion axis is therefore not calibrated): weighted by ``HOLD_WEIGHT`` in the
             damped least squares, they move only for what the other joints cannot reach.
+        mimics: URDF ``<mimic>`` couplings (:attr:`calib.Robot.mimics`): a mimic joint is not a
+            variable of the IK; it follows ``multiplier * q_primary + offset`` and its Jacobian
+            column is added, times the multiplier, to its primary's.
 
     Raises:
         DataError: a joint that moves the frame is not named, or a name is unknown or repeated.
@@ -98,6 +110,7 @@ class PointIK:
         joint_names: list[str] | tuple[str, ...],
         components: str = "xyz",
         hold: list[str] | tuple[str, ...] = (),
+        mimics: dict[str, tuple[str, float, float]] | None = None,
     ) -> None:
         self.model = model
         #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
@@ -118,14 +131,29 @@ class PointIK:
                 f"valid joint names: {', '.join(valid)}"
             )
         self.joint_names = tuple(names)
+        mimics = dict(mimics or {})
         support = list(model.supports[model.frames[self.frame_id].parentJoint])[1:]
-        missing = [model.names[j] for j in support if model.names[j] not in names]
+        coupled = [j for j in support if model.names[j] in mimics]
+        missing = [model.names[j] for j in support if model.names[j] not in names and j not in coupled]
         if missing:
             raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
+        moving = [j for j in support if j not in coupled]
+        for j in coupled:  # a named primary moves the tool through its mimic
+            pj = model.getJointId(mimics[model.names[j]][0])
+            if pj not in moving and model.names[pj] in names:
+                moving.append(pj)
         # moving columns: (column in joint_names, q index, v index, nq)
-        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in support]
+        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in moving]
+        moving_names = [model.names[j] for j in moving]
+        # mimic joints: (q index, v index, column of the primary in _cols or None, multiplier, offset)
+        self._mimic = []
+        for j in [j for j in range(1, model.njoints) if model.names[j] in mimics]:
+            primary, mult, off = mimics[model.names[j]]
+            k = moving_names.index(primary) if primary in moving_names else None
+            self._mimic.append((model.idx_qs[j], model.idx_vs[j], k, mult, off))
         self._other = [(c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
-                       for c, n in enumerate(names) if model.getJointId(n) not in support]
+                       for c, n in enumerate(names) if model.getJointId(n) not in moving and n not in mimics]
+        self._named_mimics = [(c, model.idx_qs[model.getJointId(n)]) for c, n in enumerate(names) if n in mimics]
         self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
         lo, hi = [], []
         for _, iq, _, nq in self._cols:
@@ -143,7 +171,7 @@ class PointIK:
         unknown = [h for h in hold if h not in names]
         if unknown:
             raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
-        self._held = np.array([model.names[j] in set(hold) for j in support], bool)
+        self._held = np.array([model.names[j] in set(hold) for j in moving], bool)
         self._hold_weight = 0.0
 
     # -- construction ---------------------------------------------------------------------------
@@ -153,7 +181,7 @@ class PointIK:
         """IK of the calibrated model's measured point (``calibrated.urdf`` + ``instrument_T_base``)."""
         robot = calibration.robot
         return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
-                   joint_names or robot.chain_names, components, hold)
+                   joint_names or _ik_names(robot), components, hold, robot.mimics)
 
     @classmethod
     def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None,
@@ -165,8 +193,8 @@ class PointIK:
             DataError: the nominal robot's chain differs from the calibrated one.
         """
         ev = nominal_evaluator(calibration, nominal)
-        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or nominal.chain_names, components,
-                   hold)
+        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or _ik_names(nominal), components,
+                   hold, nominal.mimics)
 
     # -- joint values <-> Pinocchio configurations ----------------------------------------------
     def configuration(self, values: np.ndarray) -> np.ndarray:
@@ -176,7 +204,21 @@ class PointIK:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
         for c, iq, nq in self._other:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
+        return self._couple(q)
+
+    def _couple(self, q: np.ndarray) -> np.ndarray:
+        """Set every mimic joint of configuration q from its primary (in place)."""
+        for iq, _, k, mult, off in self._mimic:
+            q[iq] = mult * (q[self._cols[k][1]] if k is not None else 0.0) + off
         return q
+
+    def _mimic_jacobian(self, J: np.ndarray) -> np.ndarray:
+        """Columns of the moving joints of J (rows x nv), mimic columns folded into their primaries."""
+        out = J[:, self._vcols].copy()
+        for _, iv, k, mult, _ in self._mimic:
+            if k is not None:
+                out[:, k] += mult * J[:, iv]
+        return out
 
     def values(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
         """Joint values from a configuration; continuous angles on the turn nearest ``seed``."""
@@ -187,6 +229,8 @@ class PointIK:
             else:
                 a = np.arctan2(q[iq + 1], q[iq])
                 out[c] = seed[c] + (a - seed[c] + np.pi) % (2 * np.pi) - np.pi
+        for c, iq in self._named_mimics:
+            out[c] = q[iq]
         return out
 
     def _moving(self, values: np.ndarray) -> np.ndarray:
@@ -201,9 +245,9 @@ class PointIK:
     def error_and_jacobian(self, q: np.ndarray, target_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """e = p_B(q) - target_B [m] along the instrument axes in ``components`` (k), and de/dv of
         the moving joints (k x n_moving); with all three axes, |e| is the distance."""
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
         e = self.data.oMf[self.frame_id].translation - target_base
-        return self._R_mask @ e, self._R_mask @ J[:3, self._vcols]
+        return self._R_mask @ e, self._R_mask @ self._mimic_jacobian(J[:3])
 
     def error(self, values: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Instrument-frame error p_I(q) - target [m] at joint values (n)."""
@@ -212,15 +256,15 @@ class PointIK:
     def jacobian(self, values: np.ndarray) -> np.ndarray:
         """d p_I / d (moving joint values), instrument axes (3 x n_moving)."""
         q = self.configuration(np.asarray(values, float))
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA)
-        return self.instrument_T_base.rotation @ J[:3, self._vcols]
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
+        return self.instrument_T_base.rotation @ self._mimic_jacobian(J[:3])
 
     # -- solve ----------------------------------------------------------------------------------
     def _project(self, q: np.ndarray) -> np.ndarray:
         b = self._bounded
         idx = self._qidx[b]
         q[idx] = np.clip(q[idx], self.lower[b], self.upper[b])
-        return q
+        return self._couple(q)
 
     def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
         """Weighted damped least-squares step (held joints weighted by ``HOLD_WEIGHT``: they move
@@ -245,28 +289,30 @@ class PointIK:
         return v
 
     def solve(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-              max_iter: int = MAX_ITERATIONS) -> tuple[np.ndarray, bool, float, int, bool]:
+              max_iter: int = MAX_ITERATIONS, accept: float | None = None) -> tuple[np.ndarray, bool, float, int, bool]:
         """Solve one target (instrument frame, [m]) from one row of seed joint values.
 
         Held joints stay exactly at the seed when the others reach the target; otherwise the
-        solve goes on from there with them weighted by ``HOLD_WEIGHT``.
+        solve goes on from there with them weighted by ``HOLD_WEIGHT``. The iterations go on
+        until |e| <= ``tol``; the target counts as reached when |e| <= ``accept`` (default ``tol``).
 
         Returns:
-            joint values (n), converged (|e| <= tol), remaining distance |e| [m], accepted
+            joint values (n), converged (|e| <= accept), remaining distance |e| [m], accepted
             iterations, whether a bounded joint sits on a limit.
         """
+        accept = tol if accept is None else max(accept, tol)
         self._hold_weight = 0.0
-        sol = self._solve(target, seed, tol, max_iter)
+        sol = self._solve(target, seed, tol, max_iter, accept)
         if sol[1] or not self._held.any():
             return sol
         self._hold_weight = HOLD_WEIGHT
         try:
-            more = self._solve(target, sol[0], tol, max_iter)
+            more = self._solve(target, sol[0], tol, max_iter, accept)
         finally:
             self._hold_weight = 0.0
         return more[0], more[1], more[2], sol[3] + more[3], more[4]
 
-    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int):
+    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int, accept: float):
         seed = np.asarray(seed, dtype=float)
         target_base = self.base_T_instrument.act(np.asarray(target, dtype=float))
         q = self._project(self.configuration(seed))
@@ -290,14 +336,15 @@ class PointIK:
                 break
         x = q[self._qidx]
         at_limit = bool(np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS))))
-        return self.values(q, seed), err <= tol, err, it, at_limit
+        return self.values(q, seed), err <= accept, err, it, at_limit
 
     def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0):
+                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0,
+                            accept: float | None = None):
         """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
         seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
         without a seed only: a restart may land on any branch."""
-        best = self.solve(target, seed, tol, max_iter)
+        best = self.solve(target, seed, tol, max_iter, accept)
         rng = np.random.default_rng(rng_seed)
         for _ in range(restarts):
             if best[1]:
@@ -310,7 +357,7 @@ class PointIK:
             x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
             for k, (c, _, _, _) in enumerate(self._cols):
                 s[c] = x[k]
-            attempt = self.solve(target, s, tol, max_iter)
+            attempt = self.solve(target, s, tol, max_iter, accept)
             if attempt[2] < best[2]:
                 best = attempt
         return best
@@ -322,6 +369,11 @@ class PointIK:
             if self._bounded[k]:
                 out[c] = 0.5 * (self.lower[k] + self.upper[k])
         return out
+
+
+def _ik_names(robot: Robot) -> list[str]:
+    """Default joint columns of the IK: the chain without its mimic joints (they follow)."""
+    return [n for n in robot.chain_names if n not in robot.mimics]
 
 
 def nominal_evaluator(calibration: Calibration, nominal: Robot) -> KinematicEvaluator:
@@ -371,6 +423,7 @@ class CompensationResult:
         seed: N x n joint values the IK started from (the first attempt, for targets solved with
             random restarts).
         tolerance: the convergence tolerance [m].
+        tolerance_source: how it was chosen (e.g. ``"the calibration's noise estimate"``).
     """
 
     q: np.ndarray
@@ -382,6 +435,7 @@ class CompensationResult:
     at_limit: np.ndarray
     seed: np.ndarray
     tolerance: float
+    tolerance_source: str = "given"
 
     def __post_init__(self) -> None:
         for name in ("q", "target", "converged", "residual", "iterations", "at_limit", "seed"):
@@ -401,12 +455,15 @@ class CompensationResult:
 
     def report(self, limit: int = 20) -> str:
         """One summary line, then one line per target not reached (at most ``limit``)."""
+        from .summary import length
+
         n, f = len(self), len(self.failed)
         ok = self.residual[self.converged]
-        lines = [
-            f"compensated {n} targets: {n - f} converged (max residual "
-            f"{ok.max() if len(ok) else 0.0:.3g} m, tolerance {self.tolerance:.3g} m), {f} not reached"
-        ]
+        tol = f"tolerance {length(self.tolerance, 3)}, {self.tolerance_source}"
+        done = f"{n - f} converged (max residual {length(ok.max(), 3)})" if len(ok) else "none converged"
+        miss = f", {f} not reached (largest miss {length(self.residual[self.failed].max(), 3)})" if f else \
+            ", all reached"
+        lines = [f"compensated {n} targets ({tol}): {done}{miss}"]
         for i in self.failed[:limit]:
             why = ", a joint at its limit" if self.at_limit[i] else ""
             lines.append(f"  target {i}: not reached, {self.residual[i]:.6g} m left{why}")
@@ -433,7 +490,7 @@ class CompensationResult:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays, **npz_mark())
 
         return write_file(path, write, force=force)
 
@@ -492,7 +549,8 @@ def _joint_values(q, joint_names, n_rows: int | None) -> np.ndarray:
     if n_rows is not None and q.shape[0] != n_rows:
         raise DataError(f"joint values have {q.shape[0]} rows but there are {n_rows} targets")
     if not np.all(np.isfinite(q)):
-        raise DataError(f"joint values contain NaN or inf (row {np.argwhere(~np.isfinite(q))[0][0]})")
+        row = int(np.argwhere(~np.isfinite(q))[0][0])
+        raise DataError(f"joint values contain NaN or inf (row {row + 1}, index {row})")
     return q
 
 
@@ -504,7 +562,7 @@ def compensate(
     *,
     nominal: Robot | None = None,
     trajectory: bool = False,
-    tol: float = TOLERANCE,
+    tol: float | None = None,
     max_iter: int = MAX_ITERATIONS,
     components: str | None = None,
     hold: list[str] | tuple[str, ...] | None = None,
@@ -521,7 +579,8 @@ def compensate(
         nominal: the nominal robot, used only to seed when ``q_seed`` is None.
         trajectory: the targets are an ordered path: target i is seeded from solution i-1 plus the
             seed increment ``q_seed[i] - q_seed[i-1]`` (plain solution i-1 without ``q_seed``).
-        tol: convergence tolerance on the distance [m].
+        tol: convergence tolerance on the distance [m]; default :func:`default_tolerance`, the
+            calibration's noise estimate (at least :data:`TOLERANCE`).
         max_iter: maximum accepted iterations per target.
         components: instrument axes to reach (default: those the calibration measured, its
             ``result.components``); the others are left free, the joints moving least.
@@ -535,8 +594,14 @@ def compensate(
     Raises:
         DataError: targets or seeds malformed, or joint names not matching the robot.
     """
+    source = "given"
+    if tol is None:
+        tol = default_tolerance(calibration)
+        source = ("the calibration's noise estimate" if tol > TOLERANCE else "the default for a noise-free "
+                  "calibration") + "; --tol to change"
     if not (np.isfinite(tol) and tol > 0):
         raise DataError(f"tolerance must be a positive number of metres, got {tol}")
+    accept, tol = tol, min(tol, TOLERANCE)  # iterate to TOLERANCE, count as reached within the tolerance
     if max_iter < 1:
         raise DataError(f"max_iter must be positive, got {max_iter}")
     targets = np.array(targets, dtype=float)
@@ -545,9 +610,10 @@ def compensate(
     if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] == 0:
         raise DataError(f"targets must be N x 3 positions [m] with N >= 1, got shape {targets.shape}")
     if not np.all(np.isfinite(targets)):
-        raise DataError(f"targets contain NaN or inf (row {np.argwhere(~np.isfinite(targets))[0][0]})")
+        row = int(np.argwhere(~np.isfinite(targets))[0][0])
+        raise DataError(f"targets contain NaN or inf (target {row + 1}, index {row})")
     n = targets.shape[0]
-    names = tuple(joint_names) if joint_names is not None else tuple(calibration.robot.chain_names)
+    names = tuple(joint_names) if joint_names is not None else tuple(_ik_names(calibration.robot))
     components = components or calibration.result.components
     if hold is None:
         ranges = calibration.result.joint_ranges
@@ -562,11 +628,11 @@ def compensate(
         nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
         seeds = np.empty((n, len(names)))
         prev = nominal_ik.mid_range()
-        for i, p in enumerate(targets):
+        for i, p in progress(enumerate(targets), total=n, label="nominal seeds"):
             if trajectory and i > 0:
-                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter)[0]
+                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
             else:
-                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i)[0]
+                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i, accept=accept)[0]
         given = True  # a seed per target, as if the planner had given it
     else:
         seeds = np.tile(ik.mid_range(), (n, 1))
@@ -578,19 +644,19 @@ def compensate(
     at_limit = np.zeros(n, bool)
     used = np.empty_like(q)
     last_ok: int | None = None
-    for i, p in enumerate(targets):
+    for i, p in progress(enumerate(targets), total=n, label="compensating targets"):
         seed = seeds[i]
         if trajectory and last_ok is not None:
             seed = q[last_ok] + (seeds[i] - seeds[last_ok]) if given else q[last_ok]
         used[i] = seed
         if given or (trajectory and last_ok is not None):
-            sol = ik.solve(p, seed, tol, max_iter)
+            sol = ik.solve(p, seed, tol, max_iter, accept)
         else:  # no seed at all: mid-range, then random restarts
-            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i)
+            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i, accept=accept)
         q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
         if converged[i]:
             last_ok = i
     return CompensationResult(
         q=q, joint_names=names, target=targets, converged=converged, residual=residual,
-        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(tol),
+        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(accept), tolerance_source=source,
     )

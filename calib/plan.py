@@ -48,7 +48,7 @@ from . import doptimal
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .identifiability import analyse_columns
-from .output import write_file
+from .output import npz_mark, write_file
 from .parametrisation import parse_components, priority_order, structural_parameters
 from .robot import Robot
 
@@ -483,7 +483,7 @@ class Plan:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, **arrays, **npz_mark())  # marked: a later --force may replace it
 
         write_file(path, write, force=force)
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputFileError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
+from .exceptions import UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
 
 #: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
@@ -30,10 +30,10 @@ _KNOWN_ROBOTS: dict[str, tuple[str, str | None]] = {
     "ur10": ("ur10_robot.urdf", "tool0"),
     "panda": ("panda.urdf", "panda_hand_tcp"),
     "xarm7": ("xarm7.urdf", None),
-    "kinova": ("kinova.urdf", None),
+    "kinova": ("kinova.urdf", "j2s6s200_end_effector"),
     "z1": ("z1.urdf", None),
     "so100": ("so100.urdf", None),
-    "talos_left_arm": ("talos_left_arm.urdf", None),
+    "talos_left_arm": ("talos_left_arm.urdf", "wrist_left_ft_tool_link"),
 }
 
 # Pinocchio joint models calib can calibrate, by kind.
@@ -85,16 +85,14 @@ def read_urdf_text(path: str | Path) -> str:
     """Read a URDF file, refusing DTDs and entity declarations before any XML parsing.
 
     Raises:
-        InputFileError: the file is missing or unreadable.
+        InputFileError: the file is missing, unreadable, not UTF-8, not a regular file or larger
+            than :data:`calib.inputs.MAX_TEXT_BYTES`.
         URDFError: it declares a DTD or entities (refused: no entity expansion).
     """
+    from .inputs import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputFileError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputFileError(path, f"cannot read: {e}") from e
+    text = read_text(path)
     check_urdf_text(text, str(path))
     return text
 
@@ -156,6 +154,9 @@ class Robot:
     chain: tuple[JointInfo, ...]
     reach: float
     links: tuple[str, ...] = field(default=())
+    #: URDF ``<mimic>`` couplings: mimic joint -> (primary joint, multiplier, offset), meaning
+    #: q_mimic = multiplier * q_primary + offset [rad or m]
+    mimics: dict[str, tuple[str, float, float]] = field(default_factory=dict)
 
     @property
     def joint_names(self) -> list[str]:
@@ -186,7 +187,10 @@ class Robot:
         """Pinocchio configurations (N x nq) from user joint values (N x n, rad or m).
 
         Joints not named keep their neutral value. Continuous joints (nq = 2 in Pinocchio) take an
-        angle and are stored as (cos, sin).
+        angle and are stored as (cos, sin). A ``<mimic>`` joint always follows its primary:
+        ``q_mimic = multiplier * q_primary + offset`` (the primary at 0 when it is not named); a
+        value given for it is overwritten (:func:`calib.validation.check_campaign` refuses values
+        that disagree with the coupling).
 
         Raises:
             UnknownJointError: a name is not a moving joint of the model, or is repeated.
@@ -195,17 +199,36 @@ class Robot:
         names = self.check_joint_names(joint_names)
         model = self.model
         qs = np.tile(pin.neutral(model), (values.shape[0], 1))
-        for col, n in enumerate(names):
+        given = {n: values[:, col] for col, n in enumerate(names)}
+        given.update(self.mimic_values(given, values.shape[0]))
+        for n, v in given.items():
             jid = model.getJointId(n)
             idx, nq = model.idx_qs[jid], model.nqs[jid]
             if nq == 1:
-                qs[:, idx] = values[:, col]
+                qs[:, idx] = v
             elif nq == 2:
-                qs[:, idx] = np.cos(values[:, col])
-                qs[:, idx + 1] = np.sin(values[:, col])
+                qs[:, idx] = np.cos(v)
+                qs[:, idx + 1] = np.sin(v)
             else:  # pragma: no cover - rejected at load time for the chain
                 raise UnknownJointError([n], self.joint_names, reason="multi-DOF (unsupported)")
         return qs
+
+    def mimic_values(self, given: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+        """Values (n each) of every ``<mimic>`` joint from the named ``given`` values (a primary
+        not given is at 0; a mimic of a mimic follows the chain of couplings)."""
+        out: dict[str, np.ndarray] = {}
+
+        def value(name: str, depth: int = 0) -> np.ndarray:
+            if name in self.mimics and depth <= len(self.mimics):
+                if name not in out:
+                    primary, mult, off = self.mimics[name]
+                    out[name] = mult * value(primary, depth + 1) + off
+                return out[name]
+            return np.asarray(given.get(name, np.zeros(n)), dtype=float)
+
+        for m in self.mimics:
+            value(m)
+        return out
 
     def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits (rad or m) of the named joints, +-pi for continuous joints."""
@@ -226,8 +249,8 @@ def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:
     """Axis of a 1-DOF joint in its own frame, read from its motion subspace (no parsing)."""
     data = model.createData()
     pin.computeJointJacobians(model, data, pin.neutral(model))
-    J = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)
-    s = J[:, model.idx_vs[jid]]
+    J = np.asarray(pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)).reshape(6, model.nv)
+    s = J[:, model.idx_vs[jid]]  # (Pinocchio returns a flat 6-vector when nv == 1)
     return s[:3] if np.linalg.norm(s[:3]) > 0.5 else s[3:]
 
 
@@ -243,10 +266,11 @@ def load_robot(
     robot: str | None = None,
     tool: str | None = None,
 ) -> Robot:
-    """Load a robot from a URDF file or by name.
+    """Load a robot from a URDF file, URDF text or by name.
 
     Args:
-        urdf: path of a URDF file.
+        urdf: path of a URDF file, or URDF text (a string starting with ``<``, as
+            :func:`robot_from_xml`).
         robot: name of a known robot (see :func:`known_robots`) instead of ``urdf``.
         tool: tool link whose point or frame is measured. Default: the robot's known default tool,
             else the URDF's unique tip link (a leaf link moved by at least one joint).
@@ -263,6 +287,8 @@ def load_robot(
             raise UnknownRobotError(robot, robots)
         urdf = robots[robot]
         default_tool = _KNOWN_ROBOTS.get(robot, (None, None))[1]
+    if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
+        return robot_from_xml(urdf, tool=tool)
     path = Path(urdf)
     text = read_urdf_text(path)
     return robot_from_xml(text, tool=tool or default_tool, path=path)
@@ -309,6 +335,19 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
             raise URDFError(f"{where}: joint {name!r} ({short}) is not revolute, continuous or prismatic")
         chain.append(JointInfo(name, jid, kind, _joint_axis(model, jid)))
 
+    mimics = {}
+    for e in root.findall("joint"):
+        m = e.find("mimic")
+        if m is None or not model.existJointName(e.get("name", "")):
+            continue
+        try:
+            mimics[e.get("name")] = (m.get("joint"), float(m.get("multiplier", "1")), float(m.get("offset", "0")))
+        except ValueError as err:
+            raise URDFError(f"{where}: joint {e.get('name')!r}: <mimic> multiplier/offset must be numbers") from err
+        if not model.existJointName(m.get("joint") or "") or model.nqs[model.getJointId(e.get("name"))] != 1:
+            raise URDFError(f"{where}: joint {e.get('name')!r} mimics {m.get('joint')!r}, which is not a moving "
+                            "joint of the model (or the mimic joint is continuous)")
+
     reach = sum(np.linalg.norm(model.jointPlacements[j.joint_id].translation) for j in chain)
     reach += np.linalg.norm(model.frames[fid].placement.translation)
     return Robot(
@@ -321,4 +360,5 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
         chain=tuple(chain),
         reach=float(max(reach, 0.1)),
         links=tuple(links),
+        mimics=mimics,
     )

@@ -83,10 +83,16 @@ class Selection:
         return "\n".join(lines)
 
 
-def fold_indices(n: int, folds: int, seed: int = 0) -> list[np.ndarray]:
-    """A seeded random partition of ``range(n)`` into ``folds`` near-equal parts."""
-    perm = np.random.default_rng(seed).permutation(n)
-    return [np.sort(p) for p in np.array_split(perm, folds)]
+def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = None) -> list[np.ndarray]:
+    """A seeded random partition of ``range(n)`` into ``folds`` near-equal parts; with ``groups``
+    (an id per index), every group in one part (duplicated poses: a copy in the training fold
+    would predict its twin in the test fold). Without repeated ids the parts are those of no
+    ``groups``."""
+    rng = np.random.default_rng(seed)
+    if groups is None:
+        return [np.sort(p) for p in np.array_split(rng.permutation(n), folds)]
+    ids = rng.permutation(np.unique(groups))
+    return [np.sort(np.flatnonzero(np.isin(groups, part))) for part in np.array_split(ids, folds)]
 
 
 def cross_validate(
@@ -113,7 +119,8 @@ def cross_validate(
     full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
     rows = problem.all_rows if rows is None else np.asarray(rows)
     starts = dict(starts or {})
-    parts = fold_indices(len(rows), folds, seed)  # positions into rows
+    groups = problem.measurements.duplicate_groups()[rows]
+    parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
     owner, marker, is_rot = problem.row_layout(rows)
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
@@ -182,7 +189,8 @@ def select_model(
 
     Args:
         problem: a built :class:`calib.problem.IdentificationProblem`.
-        folds: K (reduced to the number of poses if larger); at least 2.
+        folds: K (reduced to the number of distinct poses if larger); at least 2. Duplicated poses
+            stay in one fold (:meth:`calib.measurements.Measurements.duplicate_groups`).
         seed: seed of the fold partition.
         priors: lambda values tried for ``full`` (default :data:`PRIORS`).
         models: candidate models.
@@ -194,7 +202,8 @@ def select_model(
     Raises:
         DataError: fewer than 2 folds, or every candidate failed.
     """
-    folds = min(folds, len(problem.Q) if rows is None else len(rows))
+    rows_ = problem.all_rows if rows is None else np.asarray(rows)
+    folds = min(folds, len(np.unique(problem.measurements.duplicate_groups()[rows_])))
     if folds < 2:
         raise DataError(f"cross-validation needs at least 2 folds, got {folds}")
     priors = PRIORS if priors is None else tuple(priors)

@@ -18,15 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
+from . import inputs
 from .exceptions import (
     DataError,
     IdentificationError,
     InputFileError,
     JointLimitError,
     OutputError,
-    OutputExistsError,
 )
 from .measurements import Measurements
+from .output import check_replaceable
 from .parametrisation import parse_components
 from .result import CalibrationResult
 from .robot import Robot
@@ -38,6 +39,8 @@ MM_SLACK = 1.0
 DEGREES_FACTOR = 1.5
 #: Tolerance on the joint limits [rad or m] (round-off of the user's files).
 LIMIT_TOL = 1e-9
+#: A mimic joint's column may differ from multiplier * primary + offset by this much [rad or m].
+MIMIC_TOL = 1e-6
 #: An identified model that still misses by more than this fraction of the reach (RMS) does not
 #: explain the data: outliers, wrong joint order, wrong robot.
 MAX_RMS_FRACTION = 0.01
@@ -46,18 +49,15 @@ MAX_NPZ_BYTES = 2**30
 
 
 def check_input_file(path: str | Path) -> Path:
-    """An input path that exists, is a regular file and can be opened.
+    """An input data path that exists, is a regular file (not a device, FIFO or socket) of at most
+    :data:`calib.inputs.MAX_DATA_BYTES` and can be opened.
 
     For ``.npz`` files, also refuse a declared uncompressed size over :data:`MAX_NPZ_BYTES`.
 
     Raises:
-        InputFileError: missing, a folder, unreadable, or too large once uncompressed.
+        InputFileError: missing, a folder, not a regular file, unreadable, or too large.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise InputFileError(path, "is a folder, not a file")
-    if not path.exists():
-        raise InputFileError(path, "no such file")
+    path = inputs.regular_file(path, inputs.MAX_DATA_BYTES)
     try:
         with open(path, "rb") as f:
             f.read(1)
@@ -74,17 +74,27 @@ def check_input_file(path: str | Path) -> Path:
     return path
 
 
-def check_output_path(out: str | Path, inputs: Iterable[str | Path | None], force: bool = False) -> None:
-    """Refuse, before any work, an output that exists (without ``force``), is one of the inputs or a
-    folder holding one (``--force`` would delete it), or whose folder cannot be created.
+def check_output_path(
+    out: str | Path, inputs: Iterable[str | Path | None], force: bool = False, *, folder: bool = False
+) -> None:
+    """Refuse, before any work, an output that must not be written: one that exists (without
+    ``force``), that calib did not write (whatever ``force``, :func:`calib.output.check_replaceable`),
+    that is one of the inputs, a folder holding one or a path inside an input folder (a
+    calibration folder), or whose folder cannot be created.
+
+    Args:
+        out: the output path.
+        inputs: every file or folder the command reads (None entries are skipped): the data, the
+            URDF (also the one ``--robot`` names), the calibration folder and the nominal URDF
+            its ``result.json`` points to.
+        force: replace an existing output calib wrote.
+        folder: ``out`` is a folder (identify, report) rather than a file (simulate, compensate).
 
     Raises:
         OutputExistsError: ``out`` exists and ``force`` is False.
-        OutputError: naming the input that would be lost, or the folder that is not writable.
+        OutputError: naming the input that would be lost, or why ``out`` must not be replaced.
     """
     path = Path(out)
-    if (path.exists() or path.is_symlink()) and not force:
-        raise OutputExistsError(path)
     real_out = Path(os.path.realpath(path))
     for p in inputs:
         if p is None:
@@ -92,6 +102,9 @@ def check_output_path(out: str | Path, inputs: Iterable[str | Path | None], forc
         real_in = Path(os.path.realpath(p))
         if real_in == real_out or real_out in real_in.parents:
             raise OutputError(out, f"holds the input {p}; choose another output")
+        if real_in.is_dir() and real_in in real_out.parents:
+            raise OutputError(out, f"is inside the input folder {p}; choose another output")
+    check_replaceable(path, force, folder=folder)
     parent = Path(os.path.abspath(path)).parent
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -128,15 +141,29 @@ def check_campaign(
     mask = parse_components(components)
     names = robot.check_joint_names(meas.joint_names)
     chain = robot.chain_names
-    on_chain = [n for n in chain if n in names]
+    driven = set(names) | {m for m, (p, _, _) in robot.mimics.items() if p in names}  # mimics follow
+    on_chain = [n for n in chain if n in driven]
     if not on_chain:
         raise DataError(
             f"the data move none of the joints from the root to tool {robot.tool!r} "
             f"(chain: {', '.join(chain)}; data: {', '.join(names) or 'none'}); wrong --tool or robot?"
         )
     warnings = [
-        f"chain joint {n!r} is not in the data; it is held at 0 for every pose" for n in chain if n not in names
+        f"chain joint {n!r} is not in the data; it is held at 0 for every pose"
+        for n in chain if n not in names and n not in robot.mimics
     ]
+    mimic = robot.mimic_values({n: meas.q[:, c] for c, n in enumerate(names)}, len(meas))
+    for c, n in enumerate(names):
+        if n in mimic:
+            gap = np.abs(meas.q[:, c] - mimic[n])
+            if gap.max() > MIMIC_TOL:
+                row = int(np.argmax(gap))
+                primary, mult, off = robot.mimics[n]
+                raise DataError(
+                    f"joint {n!r} mimics {primary!r} ({n} = {mult:g} {primary} + {off:g} in the URDF), but its values "
+                    f"differ from that by up to {gap.max():.3g} (at {meas.where(row)}); leave the column {n!r} out "
+                    "(it follows its primary) or fix the URDF's <mimic>"
+                )
     n = len(meas)
     if n >= 2 and np.all(np.ptp(meas.q, axis=0) == 0):
         raise DataError(f"all {n} poses have the same joint values: nothing can be identified; measure varied poses")
@@ -179,12 +206,13 @@ def check_campaign(
         if len(out):
             row = int(out[0])
             if strict:
-                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind))
+                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind), where=meas.where(row))
             warnings.append(
                 f"joint {name!r}: {len(out)} value(s) outside its limits [{lo:.6g}, {hi:.6g}] {_unit(kind)} "
-                f"(first {v[row]:.6g} at row {row}); wrong limits or data? --strict refuses"
+                f"(first {v[row]:.6g} at {meas.where(row)}); wrong limits or data? --strict refuses"
             )
 
+    warnings += duplicate_warnings(meas)
     if n >= 2:
         spread = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
         limit = MM_FACTOR * robot.reach + MM_SLACK
@@ -195,6 +223,24 @@ def check_campaign(
                 "available)"
             )
     return warnings
+
+
+def duplicate_warnings(meas: Measurements) -> list[str]:
+    """A warning when poses repeat an earlier one exactly (same joint values and measurement):
+    a duplicated row weighs twice in the fit, and a copy in another cross-validation fold makes
+    the held-out error look better than it is (:meth:`calib.Measurements.duplicate_groups`)."""
+    groups = meas.duplicate_groups()
+    n_dup = len(groups) - len(np.unique(groups))
+    if not n_dup:
+        return []
+    first_of = {}
+    for i, g in enumerate(groups):
+        if g in first_of:
+            return [f"{n_dup} pose(s) repeat an earlier pose exactly (first: {meas.where(i)} = "
+                    f"{meas.where(first_of[g])}): duplicated rows? they weigh twice in the fit, and a copy "
+                    "in another cross-validation fold makes the held-out error look better than it is"]
+        first_of[g] = i
+    return []  # pragma: no cover
 
 
 def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: bool = False, seed: int = 0) -> list[str]:
@@ -241,6 +287,10 @@ def check_problem(problem) -> list[str]:
     seen = set(problem.names(problem.identifiable))
     unseen = [n for n in full if n not in seen]
     joints = {n.split(".")[0] for n in seen} & set(robot.chain_names)
+    generic_joints = {n.split(".")[0] for n in full} & set(robot.chain_names)
+    if not generic_joints:  # e.g. a one-joint chain: its joint frame is absorbed by instrument_T_base
+        return [f"no campaign of this chain determines a joint parameter ({len(robot.chain)} joint(s): their errors "
+                "are absorbed by the instrument frame and the tool point); calibrating those"]
     if not joints:
         raise DataError(
             f"the {len(meas)} poses determine no joint parameter (only the instrument frame and the tool point); "
@@ -285,20 +335,26 @@ def identify_checked(
     :func:`check_result` around it.
 
     ``warn`` receives, once the result has passed the checks, each warning (``"warning: ..."``) and
-    note (``"note: ..."``), one line each; a failed identification carries the warnings in its
+    note (``"note: ..."``), one line each. Each stage that lasts is logged on stderr when it is not
+    a terminal (:func:`calib.progress.stage`); a failed identification carries the warnings in its
     message instead, so that every refusal stays one line.
 
     Raises:
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
     from .identification import build_problem
+    from .progress import stage
 
-    warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
-    problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
-                            **options)
-    notes = [f"note: {n}" for n in check_problem(problem)]
+    with stage(f"checking {len(meas)} poses"):
+        warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
+    with stage("registration and identifiability"):
+        problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
+                                **options)
+    with stage("what the campaign determines"):
+        notes = [f"note: {n}" for n in check_problem(problem)]
     try:
-        result = problem.solve()
+        with stage("identification (model selection and fit)"):
+            result = problem.solve()
         check_result(robot, result)
     except IdentificationError as e:
         if warnings:  # what may explain the failure, on the same line

@@ -88,16 +88,18 @@ def test_data_is_a_folder(tmp_path, capsys):
 
 
 def test_unreadable_urdf(tmp_path, capsys, monkeypatch, truth):
+    import builtins
+
     urdf = tmp_path / "r.urdf"
     urdf.write_text(SCARA_TEXT)
-    real = Path.read_text
+    real = builtins.open
 
-    def deny(self, *a, **k):
-        if self.name == "r.urdf":
+    def deny(file, *a, **k):
+        if Path(str(file)).name == "r.urdf":
             raise PermissionError(13, "Permission denied")
-        return real(self, *a, **k)
+        return real(file, *a, **k)
 
-    monkeypatch.setattr(Path, "read_text", deny)
+    monkeypatch.setattr(builtins, "open", deny)
     calib.save_measurements(tmp_path / "m.npz", truth[0])
     before = snapshot(tmp_path)
     refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "m.npz"), "--out",
@@ -143,14 +145,16 @@ def test_nan_in_q(tmp_path, capsys, truth):
     meas = truth[0]
     q = meas.q.copy()
     q[4, 1] = np.nan
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf", "row 4")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, meas.position), "q contains NaN or inf",
+                     "pose 5 (index 4), joint 'joint2'")
 
 
 def test_inf_in_position(tmp_path, capsys, truth):
     meas = truth[0]
     pos = meas.position.copy()
     pos[7, 2] = -np.inf
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf", "row 7")
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, pos), "position contains NaN or inf",
+                     "pose 8 (index 7)")
 
 
 def test_row_count_mismatch(tmp_path, capsys, truth):
@@ -192,7 +196,7 @@ def test_joint_limits_warn(tmp_path, capsys, scara_robot, truth):
 
 def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
     q, pos = _wide_limits_campaign(scara_robot, truth)
-    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at row 0",
+    _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "joint 'joint1' = -1.9 rad at pose 1 (index 0)",
                       "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
     meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
     with pytest.raises(JointLimitError) as e:
@@ -333,9 +337,9 @@ def test_bad_urdf(text, needle, tmp_path, capsys, truth):
 @pytest.mark.parametrize("existing", [False, True])
 def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
     out = tmp_path / "out"
-    if existing:
-        out.mkdir()
-        (out / "old.txt").write_text("previous")
+    if existing:  # an output calib wrote (with its manifest): --force may replace it
+        write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+        previous = snapshot(out)
 
     def write(tmp):
         (tmp / "half.txt").write_text("half written")
@@ -345,13 +349,14 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
         write_folder(out, write, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == (["out"] if existing else [])
     if existing:
-        assert snapshot(out) == {"old.txt": b"previous"}
+        assert snapshot(out) == previous and (out / "old.txt").read_text() == "previous"
 
 
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_write_file_failure_leaves_nothing(exc, tmp_path):
     out = tmp_path / "m.npz"
-    out.write_bytes(b"previous")
+    np.savez(out, **calib.output.npz_mark())  # an npz calib wrote: --force may replace it
+    previous = out.read_bytes()
 
     def write(tmp):
         tmp.write_bytes(b"half")
@@ -359,13 +364,13 @@ def test_write_file_failure_leaves_nothing(exc, tmp_path):
 
     with pytest.raises(type(exc)):
         write_file(out, write, force=True)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == previous
 
 
 def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypatch):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "old.txt").write_text("previous")
+    write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+    previous = snapshot(out)
     real = Path.rename
 
     def rename(self, target):
@@ -377,7 +382,7 @@ def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypat
     with pytest.raises(calib.CalibError, match="No space left"):
         write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
-    assert snapshot(out) == {"old.txt": b"previous"}
+    assert snapshot(out) == previous
 
 
 @pytest.mark.parametrize("where", ["solve", "write"])
@@ -630,4 +635,555 @@ def test_report_and_compensate_never_overwrite_their_inputs(calibration, tmp_pat
              "holds the input")
     refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(targets),
                       "--force"], "holds the input")
+    assert snapshot(tmp_path) == before
+
+
+# -- issue 10: nothing lost, nothing silently wrong ------------------------------------------------
+
+
+def test_force_never_deletes_a_folder_calib_did_not_write(tmp_path, capsys, truth):
+    """`--out thesis/ --force` on the user's folder deleted thesis.tex; a calib output holding a
+    user's file too; a folder output over a regular file made it a folder (and left .old copies)."""
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    thesis = tmp_path / "thesis"
+    thesis.mkdir()
+    (thesis / "thesis.tex").write_text("\\chapter{mine}")
+    argv = ["identify", "--robot", "scara", "--data", str(data), "--model", "full"]
+    before = snapshot(tmp_path)
+    for force in ([], ["--force"]):
+        refused(capsys, [*argv, "--out", str(thesis), *force], "not written by calib", "whatever --force")
+    assert snapshot(tmp_path) == before
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 0
+    manifest = (out / "calib-manifest.json").read_text()
+    assert '"calibrated.urdf"' in manifest and '"result.json"' in manifest and '"nominal.urdf"' in manifest
+    (out / "notes.txt").write_text("my notes")
+    capsys.readouterr()
+    refused(capsys, [*argv, "--out", str(out), "--force"], "notes.txt, which calib did not write")
+    assert (out / "notes.txt").read_text() == "my notes"
+    plain = tmp_path / "results.txt"
+    plain.write_text("a file")
+    before = snapshot(tmp_path)
+    refused(capsys, [*argv, "--out", str(plain), "--force"], "is a file, not a folder")
+    with pytest.raises(OutputError, match="is a file"):
+        write_folder(plain, lambda tmp: None, force=True)
+    assert snapshot(tmp_path) == before and plain.is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no hidden .old copies
+
+
+def test_force_never_replaces_a_file_calib_did_not_write(tmp_path, capsys):
+    mine = tmp_path / "m.npz"
+    np.savez(mine, q=np.zeros((2, 3)))
+    before = mine.read_bytes()
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(mine), "--force"], "not written by calib")
+    with pytest.raises(OutputError, match="not written by calib"):
+        write_file(mine, lambda tmp: tmp.write_bytes(b"x"), force=True)
+    assert mine.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
+
+
+def test_robot_urdf_chosen_by_name_is_an_input(tmp_path, capsys, monkeypatch, truth):
+    """`--robot scara --out robots --force` deleted robots/scara.urdf."""
+    robots = tmp_path / "robots"
+    robots.mkdir()
+    (robots / "scara.urdf").write_text(SCARA_TEXT)
+    monkeypatch.setattr(calib.robot, "ROBOTS_DIR", robots)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    before = snapshot(tmp_path)
+    err = refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(robots), "--force"],
+                  "holds the input")
+    assert "scara.urdf" in err
+    refused(capsys, ["simulate", "--robot", "scara", "--out", str(robots / "scara.urdf"), "--force"],
+            "holds the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_compensate_and_report_never_overwrite_the_nominal_urdf_or_the_calibration(tmp_path, capsys, truth):
+    """`compensate --out <the nominal URDF result.json points to> --force` overwrote it."""
+    urdf, data, targets = tmp_path / "r.urdf", tmp_path / "m.npz", tmp_path / "t.npz"
+    urdf.write_text(SCARA_TEXT)
+    calib.save_measurements(data, truth[0])
+    np.savez(targets, position=truth[0].position[:2])
+    cal = tmp_path / "cal"
+    assert main(["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(cal)]) == 0
+    capsys.readouterr()
+    before = snapshot(tmp_path)
+    comp = ["compensate", "--calibration", str(cal), "--targets", str(targets), "--force", "--out"]
+    refused(capsys, [*comp, str(urdf)], "holds the input")
+    for name in ("result.json", "calibrated.urdf", "nominal.urdf", "commands.npz"):
+        refused(capsys, [*comp, str(cal / name)], "inside the input folder")
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--force", "--out", str(tmp_path)],
+            "holds the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_sigterm_during_report_leaves_nothing(calibration, tmp_path, capsys, monkeypatch, truth):
+    """SIGTERM (like Ctrl-C) removes the temporary folder and exits 143; an existing report stays."""
+    import signal
+
+    import calib.report
+
+    data, out = tmp_path / "m.npz", tmp_path / "rep"
+    _save(data, truth[0].q, truth[0].position)
+    argv = ["report", "--calibration", str(calibration), "--data", str(data), "--out", str(out)]
+
+    def term(d):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not interrupt")
+
+    for existing in (False, True):
+        if existing:
+            assert main(argv) == 0
+        before = snapshot(tmp_path)
+        monkeypatch.setitem(calib.report._PLOTTERS, "errors", term)
+        assert main([*argv, "--force"]) == 143
+        monkeypatch.undo()
+        err = capsys.readouterr().err
+        assert "terminated; nothing written" in err and "Traceback" not in err
+        assert snapshot(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == sorted(
+            ["m.npz", *(["rep"] if existing else [])])
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))
+
+
+def _csv(meas, names, units="m", angles="rad", robot=None) -> str:
+    """A campaign as CSV text, points in ``units`` and revolute joints in ``angles``."""
+    q = meas.q.copy()
+    if angles == "deg":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind != "prismatic":
+                q[:, c] = np.degrees(q[:, c])
+    if units == "mm":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind == "prismatic":
+                q[:, c] *= 1e3
+    pos = meas.position * (1e3 if units == "mm" else 1.0)
+    lines = [",".join([*names, "x", "y", "z"])]
+    lines += [",".join(repr(float(v)) for v in [*qi, *pi]) for qi, pi in zip(q, pos, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def test_report_reads_the_data_as_identify_did(tmp_path, capsys, scara_robot, truth):
+    """A mm/degree CSV that identify read with --units mm --angles deg: report read metres and
+    radians ('after 1.6e+06 mm', exit 0). It now reuses result.json's data_options."""
+    meas = truth[0]
+    data, cal, rep = tmp_path / "m.csv", tmp_path / "cal", tmp_path / "rep"
+    data.write_text(_csv(meas, scara_robot.chain_names, "mm", "deg", scara_robot))
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(cal), "--units", "mm",
+                 "--angles", "deg", "--model", "full"]) == 0
+    result = calib.CalibrationResult.load(cal / "result.json")
+    assert result.data_options == {"units": "mm", "angles": "deg"}
+    capsys.readouterr()
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
+    out = capsys.readouterr().out
+    r = calib.report.compute(cal, data)
+    rms_after = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
+    assert rms_after == pytest.approx(result.rms_after, rel=1e-6, abs=1e-12) and rms_after < 1e-9
+    assert "after" in out and "e+0" not in out
+    # an explicit --units overrides (and is then visibly wrong, not silently)
+    r = calib.report.compute(cal, data, units="m")
+    assert np.sqrt(np.mean(r.norm(r.error_after) ** 2)) > 1.0
+
+
+def _pose_campaign(robot, n, seed, n_markers=1, pose=False):
+    """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
+    from calib.simulate import random_errors, random_instrument, sample_joints
+
+    rng = np.random.default_rng(seed)
+    ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
+    lay0 = calib.ParameterLayout.for_robot(robot)
+    x0 = random_errors(robot, rng)
+    x = np.zeros(ev.layout.size)
+    for k in range(lay0.n_joints):
+        x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
+    for m in range(n_markers):
+        x[ev.layout.marker_slice(m)] = rng.uniform(-0.05, 0.05, 3)
+    ev.set_parameters(x, random_instrument(rng))
+    qv = sample_joints(robot, n, rng)
+    p, R, _, _ = ev.measure(robot.configurations(robot.chain_names, qv), jacobian=False)
+    names = tuple(robot.chain_names)
+    if pose:
+        T = np.tile(np.eye(4), (n, 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = R, p[:, 0]
+        return calib.Measurements(q=qv, joint_names=names, pose=T)
+    p[::4, 1] = np.nan  # marker 2 not seen at every 4th pose
+    return calib.Measurements(q=qv, joint_names=names, position=p)
+
+
+@pytest.mark.parametrize("kind", ["pose", "markers"])
+def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
+    """Before: 'nominal URDF does not match ... wrong --urdf?' for every pose or marker campaign."""
+    meas = _pose_campaign(ur5, 40, seed=3, n_markers=2 if kind == "markers" else 1, pose=kind == "pose")
+    result = calib.identify(ur5, meas, model="full")
+    data, cal, rep = tmp_path / "m.npz", tmp_path / "cal", tmp_path / "rep"
+    calib.save_measurements(data, meas)
+    calib.save_calibration(cal, ur5, result)
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
+    out = capsys.readouterr().out
+    r = calib.report.compute(cal, data)
+    rms_b = float(np.sqrt(np.mean(r.norm(r.error_before) ** 2)))
+    rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
+    assert rms_a < 1e-9 < 1e-3 < rms_b
+    page = (rep / "report.html").read_text()
+    if kind == "pose":
+        assert r.rotation_after.max() < 1e-9 < 1e-4 < r.rotation_before.max()
+        assert "orientation error RMS before" in out and "orientation error RMS" in page
+    else:
+        assert len(r.measured) == 80 - 10 and set(r.marker.tolist()) == {1, 2}
+        assert "marker 2: RMS before / after (30 points)" in page and "2 markers" in out
+
+
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("scaled", "pose 4 (index 3): the pose's rotation is not orthonormal"),
+        ("bottom_row", "pose 4 (index 3): the pose's bottom row is [0.0, 0.0, 0.1, 1.0]"),
+        ("noise", "not orthonormal (max |R^T R - I| ="),
+        ("zero", "not orthonormal"),
+        ("reflection", "pose 4 (index 3): the pose's rotation is a reflection (det = -1"),
+        ("nan", "pose contains NaN or inf (at pose 4 (index 3))"),
+    ],
+)
+def test_pose_matrices_are_validated(case, needle, tmp_path, capsys, ur5):
+    meas = _pose_campaign(ur5, 30, seed=4, pose=True)
+    T = meas.pose.copy()
+    if case == "scaled":
+        T[3, :3, :3] *= 2
+    elif case == "bottom_row":
+        T[3, 3] = [0.0, 0.0, 0.1, 1.0]
+    elif case == "noise":
+        T[3:, :3, :3] += 1e-3 * np.random.default_rng(0).standard_normal((27, 3, 3))
+    elif case == "zero":
+        T[3, :3, :3] = 0.0
+    elif case == "reflection":
+        T[3, :3, 2] *= -1
+    elif case == "nan":
+        T[3, 0, 0] = np.nan
+    _identifyrefused(capsys, tmp_path,
+                     lambda p: np.savez(p, q=meas.q, joint_names=np.array(meas.joint_names), pose=T), needle,
+                     urdf=ur5.urdf_path, extra=["--tool", "tool0"])
+    T_ok = meas.pose.copy()
+    T_ok[:, :3, :3] += 1e-9  # round-off of a file: accepted (tolerance 1e-6)
+    calib.Measurements(q=meas.q, joint_names=meas.joint_names, pose=T_ok)
+
+
+def test_non_regular_or_huge_input_refused(tmp_path, capsys, monkeypatch, truth):
+    """`--data /dev/zero` or `--urdf /dev/zero` grew to 8.5 GB; a FIFO hung."""
+    calib.save_measurements(tmp_path / "m.npz", truth[0])
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    out = str(tmp_path / "out")
+    for argv in (["--robot", "scara", "--data", "/dev/zero"],
+                 ["--urdf", "/dev/zero", "--data", str(tmp_path / "m.npz")],
+                 ["--robot", "scara", "--data", str(fifo)]):
+        refused(capsys, ["identify", *argv, "--out", out], "not a regular file")
+    refused(capsys, ["report", "--calibration", str(tmp_path), "--data", "/dev/zero", "--out", out],
+            "result.json: no such file")
+    monkeypatch.setattr(calib.inputs, "MAX_DATA_BYTES", 1000)
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out", out],
+            "more than the", "calib reads")
+    monkeypatch.setattr(calib.inputs, "MAX_TEXT_BYTES", 1000)
+    refused(capsys, ["simulate", "--urdf", str(SCARA), "--out", str(tmp_path / "s.npz")], "more than the")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz", "pipe.npz"]
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (bytes(range(7, 71)) * 3, "no zip archive header"),
+        (b"joint1,joint2,joint3,x,y,z\n0,0,0,1,2,3\n", "looks like CSV text; name it .csv"),
+        (b"", "is empty, not an npz file"),
+        (b"\x93NUMPY\x01\x00v\x00{'descr': '<f8'}", "single .npy array"),
+    ],
+    ids=["random_bytes", "csv_named_npz", "empty", "npy"],
+)
+def test_non_zip_input_says_what_it_is_not(content, needle, tmp_path, capsys):
+    """Every non-zip input was reported as 'contains pickled or object arrays'."""
+    err = _identifyrefused(capsys, tmp_path, lambda p: p.write_bytes(content), needle)
+    assert "pickled" not in err
+    (tmp_path / "d.txt").write_bytes(b"joint1,x,y,z\n0,1,2,3\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "d.txt"), "--out",
+                     str(tmp_path / "o")], "looks like CSV text")
+
+
+@pytest.mark.parametrize(
+    "edit, needle",
+    [
+        (lambda d: [1, 2], "expected a JSON object"),
+        (lambda d: {**d, "instrument_T_base": [[1, 0, 0], [0, 1, 0]]}, "instrument_T_base"),
+        (lambda d: {**d, "instrument_T_base": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+         "not a rigid transform"),
+        (lambda d: {**d, "parameters": "many"}, "parameters must be"),
+        (lambda d: {**d, "parameters": [{**d["parameters"][0], "value": "0.1"}] + d["parameters"][1:]},
+         "must be a finite number"),
+        (lambda d: {**d, "parameters": d["parameters"][:-2]}, "parameters do not match"),
+        (lambda d: {**d, "n_markers": "two"}, "n_markers must be an integer"),
+        (lambda d: {**d, "n_markers": 3}, "measured_point_2"),
+        (lambda d: {**d, "measurement": "laser"}, "measurement must be"),
+        (lambda d: {**d, "components": 7}, "components must be"),
+        (lambda d: {k: v for k, v in d.items() if k != "rms_after"}, "rms_after"),
+        (lambda d: {**d, "unexpected": 1}, "unexpected"),
+        (lambda d: {**d, "data_options": {"units": "furlong"}}, "data_options"),
+        (lambda d: {**d, "urdf_path": 5}, "urdf_path"),
+        (lambda d: {**d, "joint_ranges": {"joint1": "wide"}}, "joint_ranges"),
+        (lambda d: {**d, "identifiability": {"absorbed_by": {"tool.y": 3}}}, "identifiability.absorbed_by"),
+    ],
+)
+def test_hand_broken_result_json_is_one_line(edit, needle, calibration, tmp_path, capsys, truth):
+    """A hand-edited result.json gave a traceback in report and compensate."""
+    import json
+
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    d = json.loads((cal / "result.json").read_text())
+    (cal / "result.json").write_text(json.dumps(edit(d)))
+    data, targets = tmp_path / "m.npz", tmp_path / "t.npz"
+    _save(data, truth[0].q, truth[0].position)
+    np.savez(targets, position=np.array([[0.5, 0.2, 0.0]]))
+    before = snapshot(tmp_path)
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "r")], needle)
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
+                     str(tmp_path / "c.npz")], needle)
+    assert snapshot(tmp_path) == before
+
+
+def test_csv_with_byte_order_mark(tmp_path, capsys, scara_robot, truth):
+    """Spreadsheets save UTF-8 with a BOM: it failed with 'marker 1 needs x1, y1, z1'."""
+    text = _csv(truth[0], scara_robot.chain_names)
+    data = tmp_path / "m.csv"
+    data.write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    meas = calib.load_measurements(data)
+    assert meas.joint_names == ("joint1", "joint2", "joint3") and np.array_equal(meas.q, truth[0].q)
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"),
+                 "--model", "full"]) == 0
+
+
+def test_csv_errors_name_file_line_and_column(tmp_path, capsys, truth):
+    """'row 5, column 1' meant file line 7, column 8; a NaN in a pose gave no row number."""
+    meas = truth[0]
+    q = meas.q.astype(object)
+    q[4, 1] = "nan"  # 5th data row: file line 7 (a comment line and the header before it)
+    lines = ["# campaign of 2026-12-01", "x,y,z,joint1,joint2,joint3"]
+    lines += [",".join(map(str, [*p, *qi])) for p, qi in zip(meas.position, q, strict=True)]
+    data = tmp_path / "m.csv"
+    data.write_text("\n".join(lines) + "\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o")],
+            "q contains NaN or inf (first at line 7, column 5 (E, joint2))")
+    q = meas.q.copy()
+    q[0, 0] = -1.9
+    lines = lines[:2] + [",".join(map(str, [*p, *qi])) for p, qi in zip(meas.position, q, strict=True)]
+    data.write_text("\n".join(lines) + "\n")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"), "--strict"],
+            "joint 'joint1' = -1.9 rad at line 3 is outside its limits")
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[1, 2, 3] = np.nan
+    with pytest.raises(calib.DataError, match=r"pose contains NaN or inf \(at pose 2 \(index 1\)\)"):
+        calib.Measurements(q=np.zeros((3, 1)), joint_names=["joint1"], pose=T)
+    pose_csv = tmp_path / "p.csv"
+    pose_csv.write_text("joint1,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n0.1,0,0,,0,0,0,1\n")
+    with pytest.raises(calib.DataError, match="line 3: the position of a pose is empty"):
+        calib.load_measurements(pose_csv)
+
+
+def test_duplicated_rows_warn_and_share_a_group(tmp_path, capsys, truth):
+    meas = truth[0]
+    rows = np.r_[np.arange(30), [4, 4, 9]]
+    dup = meas.subset(rows)
+    groups = dup.duplicate_groups()
+    assert groups.tolist()[:30] == list(range(30)) and groups.tolist()[30:] == [4, 4, 9]
+    assert len(np.unique(meas.duplicate_groups())) == 30
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, dup)
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"),
+                 "--model", "full"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 3 pose(s) repeat an earlier pose exactly (first: pose 31 (index 30) = pose 5 (index 4))" in err
+
+
+TURNTABLE = """<?xml version="1.0"?>
+<robot name="turntable"><link name="base"/><link name="plate"/><link name="tip"/>
+<joint name="table" type="revolute"><parent link="base"/><child link="plate"/><origin xyz="0 0 0.2"/>
+<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+<joint name="tip_joint" type="fixed"><parent link="plate"/><child link="tip"/><origin xyz="0.3 0.05 0.02"/></joint>
+</robot>
+"""
+
+
+def test_one_joint_robot_end_to_end_and_noise_relative_tolerance(tmp_path, capsys):
+    """A turntable crashed simulate (IndexError); identify then refused it ('no joint parameter');
+    compensate printed '0 converged (max residual 0 m)' and judged against 1e-10 m."""
+    urdf, data, cal = tmp_path / "t.urdf", tmp_path / "m.npz", tmp_path / "cal"
+    urdf.write_text(TURNTABLE)
+    assert main(["simulate", "--urdf", str(urdf), "--poses", "30", "--noise", "1e-5", "--seed", "2",
+                 "--out", str(data)]) == 0
+    assert main(["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(cal), "--model", "full"]) == 0
+    out, err = capsys.readouterr()
+    assert "note: no campaign of this chain determines a joint parameter" in err and "Traceback" not in err
+    c = calib.load_calibration(cal)
+    assert 5e-6 < c.result.noise_estimate < 2e-5 and c.result.rms_after < 2e-5
+    # targets the calibrated turntable reaches up to 2 um (less than its noise): reached
+    qv = np.linspace(-2, 2, 6)[:, None]
+    p = c.positions(["table"], qv) + np.array([0.0, 0.0, 2e-6])
+    targets = tmp_path / "t.npz"
+    np.savez(targets, position=p)
+    assert main(["compensate", "--calibration", str(cal), "--targets", str(targets), "--out",
+                 str(tmp_path / "c.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "the calibration's noise estimate" in out and "6 converged" in out and "all reached" in out
+    assert main(["compensate", "--calibration", str(cal), "--targets", str(targets), "--tol", "1e-10", "--out",
+                 str(tmp_path / "c2.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "none converged" in out and "max residual 0 m" not in out and "largest miss 1.9" in out
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "r")]) == 0
+
+
+def test_summary_units_by_magnitude_and_identified_or_absorbed(calibration):
+    """The summary listed tool.y as identified and as absorbed ('x-702'); noise '2.29e+03 um'."""
+    import dataclasses
+
+    from calib.summary import length
+
+    result = calib.load_calibration(calibration).result
+    assert [length(v) for v in (2.29e-3, 1.6, 3.2e-5, 4e-10, 0.0)] == ["2.29 mm", "1.6 m", "32 um", "0.4 nm", "0 m"]
+    nat = dict(result.identifiability)
+    nat["absorbed_by"] = {**nat["absorbed_by"], "tool.y": {"joint2.rz": -702.0}}
+    params = [dataclasses.replace(p, value=p.value + (1e-3 if p.name == "tool.y" else 0.0))
+              for p in result.parameters]
+    text = calib.summary(dataclasses.replace(result, identifiability=nat, noise_estimate=2.29e-3, parameters=params))
+    table, aliases = text.split("determined only in combination")
+    assert "noise estimate 2.29 mm" in table and "e+0" not in text
+    assert "tool.y" not in table and "tool.y" in aliases
+
+
+def test_simulate_writes_csv_when_asked(tmp_path, capsys):
+    """`simulate --out x.csv` wrote an npz under a .csv name."""
+    out = tmp_path / "m.csv"
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("# written by calib") and text.splitlines()[1] == "joint1,joint2,joint3,x,y,z"
+    back = calib.load_measurements(out)
+    npz = tmp_path / "m.npz"
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--out", str(npz)]) == 0
+    ref = calib.load_measurements(npz)
+    assert np.array_equal(back.q, ref.q) and np.array_equal(back.position, ref.position)  # 17 digits: exact
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--seed", "1", "--out", str(out), "--force"]) == 0
+    # an npz is in m and rad: CSV reading options for it are refused, not ignored
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(npz), "--out", str(tmp_path / "o"), "--units",
+                     "mm"], "apply to CSV files")
+    refused(capsys, ["compensate", "--calibration", str(tmp_path), "--targets", str(npz), "--out",
+                     str(tmp_path / "c.csv")], "compensate writes an .npz")
+
+
+@pytest.mark.parametrize("name", ["kinova", "talos_left_arm"])
+def test_every_curated_robot_has_a_default_tool(name):
+    if name not in calib.known_robots():
+        pytest.skip("example-robot-data not installed")
+    robot = calib.load_robot(robot=name)
+    assert robot.tool and len(robot.chain) >= 6
+
+
+def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, truth):
+    """load_robot(text) treated the text as a path; a calibration from a URDF string could not be
+    reported (the nominal URDF was not saved)."""
+    robot = calib.load_robot(SCARA_TEXT)
+    assert robot.urdf_path is None and calib.robot_from_xml is calib.robot.robot_from_xml
+    meas = truth[0]
+    result = calib.identify(robot, meas, model="full")
+    calib.save_calibration(tmp_path / "cal", robot, result)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, meas)
+    assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(data), "--out",
+                 str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "cal" / "nominal.urdf").read_text() == SCARA_TEXT
+
+
+def test_yourdfpy_is_a_test_dependency_only():
+    import subprocess
+    import sys
+
+    text = (Path(calib.__file__).parents[1] / "pyproject.toml").read_text()
+    runtime = text.split("dependencies = [", 1)[1].split("]", 1)[0]
+    test_extra = text.split("\ntest = [", 1)[1].split("]", 1)[0]
+    assert "numpy" in runtime and "yourdfpy" not in runtime and "yourdfpy" in test_extra
+    code = "import sys, calib, calib.cli, calib.report, calib.export; print('yourdfpy' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "False"
+
+
+def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monkeypatch, truth):
+    """100 000 poses ran 15 minutes without a line on a non-terminal stderr."""
+    import io
+
+    import calib.progress
+
+    monkeypatch.setattr(calib.progress, "LOG_AFTER", 0.0)
+    monkeypatch.setattr(calib.progress, "LOG_INTERVAL", 1000.0)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    for label in ("reading", "checking 30 poses", "registration and identifiability",
+                  "identification (model selection and fit)", "cross-validation", "writing"):
+        assert f"calib: {label}" in err, (label, err)
+    assert "identification (model selection and fit): done in " in err
+    log = io.StringIO()
+    assert list(calib.progress.progress(range(3), label="work", stream=log)) == [0, 1, 2]
+    assert log.getvalue().splitlines()[-1].startswith("calib: work: done, 3/3 in ")
+    monkeypatch.setattr(calib.progress, "LOG_AFTER", 5.0)
+    quiet = io.StringIO()
+    with calib.progress.stage("short", stream=quiet):
+        pass
+    assert quiet.getvalue() == ""  # short work stays silent: captured output of quick runs is clean
+
+
+def test_mimic_joint_follows_its_primary(tmp_path, capsys):
+    """A <mimic> joint was calibrated as independent and held at 0 when not in the data, so a
+    perfect robot logged without its mimic joint was refused."""
+    from conftest import arm_urdf
+
+    text = arm_urdf(continuous=False).replace(
+        '<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0.6 0.8"/>\n    <mimic joint="j2" multiplier="-0.5" offset="0.1"/>')
+    urdf, data = tmp_path / "arm.urdf", tmp_path / "m.npz"
+    urdf.write_text(text)
+    robot = calib.load_robot(urdf)
+    assert robot.mimics == {"j3": ("j2", -0.5, 0.1)}
+    assert main(["simulate", "--urdf", str(urdf), "--poses", "40", "--seed", "5", "--out", str(data)]) == 0
+    meas = calib.load_measurements(data)
+    assert np.allclose(meas.q[:, 2], -0.5 * meas.q[:, 1] + 0.1)
+    logged = tmp_path / "logged.npz"  # the robot's log has no column for the mimic joint
+    np.savez(logged, q=meas.q[:, :2], joint_names=np.array(["j1", "j2"]), position=meas.position)
+    cal = tmp_path / "cal"
+    assert main(["identify", "--urdf", str(urdf), "--data", str(logged), "--out", str(cal), "--model", "full"]) == 0
+    out, err = capsys.readouterr()
+    assert "'j3' is not in the data" not in err
+    result = calib.CalibrationResult.load(cal / "result.json")
+    assert result.rms_after < 1e-9
+    # the mimic's column, when given, must agree with the coupling
+    q = meas.q.copy()
+    q[6, 2] += 0.05
+    np.savez(tmp_path / "bad.npz", q=q, joint_names=np.array(["j1", "j2", "j3"]), position=meas.position)
+    refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(tmp_path / "bad.npz"), "--out",
+                     str(tmp_path / "o")], "joint 'j3' mimics 'j2' (j3 = -0.5 j2 + 0.1", "pose 7 (index 6)")
+    # compensation moves j1, j2; j3 follows
+    c = calib.load_calibration(cal)
+    qv = meas.q[:5, :2] + 0.05
+    targets = c.positions(["j1", "j2"], qv)
+    res = calib.compensate(c, targets, q_seed=meas.q[:5, :2], joint_names=["j1", "j2"])
+    assert res.all_converged and res.residual.max() <= 1e-10
+    assert np.abs(c.positions(["j1", "j2"], res.q) - targets).max() < 1e-9
+
+
+def test_python_api_protects_inputs_too(calibration, tmp_path, truth):
+    """save_calibration and write_report (the API) never replace an input, even with force."""
+    import calib.report
+
+    cal = _copy_calibration(calibration, tmp_path / "cal")
+    robot = calib.load_robot(cal / "nominal.urdf")
+    result = calib.load_calibration(cal).result
+    data = tmp_path / "m.npz"
+    _save(data, truth[0].q, truth[0].position)
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputError, match="holds the input"):
+        calib.save_calibration(cal, robot, result, force=True)
+    with pytest.raises(OutputError, match="holds the input"):
+        calib.report.write_report(cal, cal, data, force=True)
     assert snapshot(tmp_path) == before

@@ -193,3 +193,17 @@ def test_linearised_cross_validation_matches_refitting(ur5, case):
     for c in cands:
         assert abs(lin[c] - ref[c]) <= 0.02 * ref[c], (c, lin[c], ref[c])
     assert min(lin, key=lin.get) == min(ref, key=ref.get)
+
+
+def test_duplicated_poses_stay_in_one_fold():
+    """Every group of identical ids lands in one part; without repeats the parts are the plain ones."""
+    from calib.selection import fold_indices
+
+    groups = np.array([0, 1, 1, 2, 3, 3, 3, 4, 5, 6, 7, 7])
+    parts = fold_indices(len(groups), 3, seed=2, groups=groups)
+    assert sorted(np.concatenate(parts).tolist()) == list(range(len(groups)))
+    for g in np.unique(groups):
+        assert sum(np.isin(np.flatnonzero(groups == g), p).any() for p in parts) == 1
+    plain = fold_indices(10, 3, seed=2)
+    same = fold_indices(10, 3, seed=2, groups=np.arange(10))
+    assert [p.tolist() for p in plain] == [p.tolist() for p in same]
