@@ -56,7 +56,7 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         W: matrix whose columns are in priority order (and comparably scaled).
         tol: relative singular-value threshold of the rank decision.
     """
-    W = np.asarray(W, dtype=float)
+    W = _triangular(W)
     m, n = W.shape
     smax = np.linalg.norm(W, 2) if W.size else 0.0
     if smax == 0.0:
@@ -100,11 +100,11 @@ def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         ``kept`` and ``dependent`` (held) columns, in the given order; ``absorbed_by`` from a
         least-squares fit of each held column by the kept ones.
     """
-    W = np.asarray(W, dtype=float)
+    W = _triangular(W)
     m, n = W.shape
     if n == 0:
         return ColumnAnalysis(np.zeros(0, int), np.zeros(0, int))
-    _, S, Vt = np.linalg.svd(W, full_matrices=True)
+    _, S, Vt = np.linalg.svd(W, full_matrices=True)  # n x n at most (see _triangular)
     S = np.concatenate([S, np.zeros(n - len(S))])
     if S[0] == 0.0:
         return ColumnAnalysis(np.zeros(0, int), np.arange(n), {}, np.zeros(n))
@@ -123,3 +123,13 @@ def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         beta, *_ = np.linalg.lstsq(W[:, kept], W[:, dep], rcond=None)
         absorbed = {int(d): beta[:, k] for k, d in enumerate(dep)}
     return ColumnAnalysis(kept, dep, absorbed, S / S[0])
+
+
+def _triangular(W: np.ndarray) -> np.ndarray:
+    """``R`` of ``W = Q R`` when ``W`` has more rows than columns, else ``W``: every quantity used
+    here (singular values and right vectors of any column subset, least-squares coefficients
+    between columns) is the same for ``R`` as for ``W``, at O(n^2) memory instead of O(m n)."""
+    W = np.asarray(W, dtype=float)
+    if W.shape[0] > W.shape[1] > 0:
+        return np.linalg.qr(W, mode="r")
+    return W

@@ -103,7 +103,8 @@ def fit(
         return x
 
     def fun(y):
-        r = problem.evaluate(x_of(y), rows, jacobian=False)[0]
+        # residual and Jacobian in one pass of the kinematics: scipy asks for jac at the same point
+        r = problem.evaluate(x_of(y), rows)[0]
         return np.concatenate([r, sq * D * (dx0 + y[joint])]) if sq else r
 
     def jac(y):
