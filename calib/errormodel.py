@@ -124,6 +124,12 @@ class KinematicEvaluator:
     ``set_parameters(x, instrument_T_base0)`` writes the errors into the copy's joint placements
     and the measured point into its OP_FRAME; ``positions`` and ``positions_and_jacobian`` then
     evaluate the measured point in the instrument frame at N configurations.
+
+    ``model`` (and ``data``) stay in the robot base frame. The evaluation runs on a second private
+    copy whose root joints' placements are pre-multiplied by ``instrument_T_base``: its world frame
+    is the instrument frame, so one forward pass and one regressor call per pose give the measured
+    frame and d p / d(twist on each placement) directly in instrument axes (the twists are still
+    right-multiplied on the same placements, so the regressor's columns mean the same thing).
     """
 
     def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1) -> None:
@@ -151,7 +157,16 @@ class KinematicEvaluator:
         ]
         self.data = self.model.createData()
         self._nominal = [pin.SE3(robot.model.jointPlacements[j.joint_id]) for j in robot.chain]
-        self._cols = np.concatenate([np.arange(6 * (j.joint_id - 1), 6 * j.joint_id) for j in robot.chain])
+        ids = [j.joint_id for j in robot.chain]
+        # the chain's regressor columns: one contiguous slice when its joints are consecutive
+        if ids == list(range(ids[0], ids[0] + len(ids))):
+            self._cols: slice | np.ndarray = slice(6 * (ids[0] - 1), 6 * ids[-1])
+        else:
+            self._cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in ids])
+        self._chain_ids = ids
+        self._roots = [j for j in range(1, self.model.njoints) if self.model.parents[j] == 0]
+        self._model_I = self.model.copy()
+        self._data_I = self._model_I.createData()
         self._x = np.zeros(self.layout.size)
         self._base0 = pin.SE3.Identity()
         self.set_parameters(self._x, self._base0)
@@ -171,6 +186,17 @@ class KinematicEvaluator:
             R = R_t if k == 0 else np.eye(3)
             self.model.frames[fid].placement = self._tool_placement * pin.SE3(R, x[lay.marker_slice(k)])
         self.instrument_T_base = self._base0 * pin.exp6(x[lay.base_slice()])
+        # the instrument-frame twin: same placements, root joints carried by instrument_T_base
+        self._R_tool = R_t
+        t0 = x[lay.marker_slice(0)]
+        self._marker_offsets = [x[lay.marker_slice(k)] - t0 for k in range(len(self.marker_ids))]
+        mI, T = self._model_I, self.instrument_T_base
+        for j in self._chain_ids:
+            mI.jointPlacements[j] = self.model.jointPlacements[j]
+        for j in self._roots:
+            mI.jointPlacements[j] = T * self.model.jointPlacements[j]
+        for fid in self.marker_ids:
+            mI.frames[fid].placement = self.model.frames[fid].placement
 
     def joint_placement_errors(self, x: np.ndarray) -> list[pin.SE3]:
         """The error frames E_j = exp6(x_j) of the chain joints."""
@@ -187,46 +213,59 @@ class KinematicEvaluator:
 
     def positions(self, Q: np.ndarray) -> np.ndarray:
         """Measured point in the instrument frame (N x 3) [m]."""
-        T = self.instrument_T_base
-        return self.base_positions(Q) @ T.rotation.T + T.translation
+        return self.measure(Q, jacobian=False)[0][:, 0]
 
     def positions_and_jacobian(self, Q: np.ndarray, tangent: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Instrument-frame positions (N x 3) and d p / d x for the full parameter vector (N x 3 x P).
+
+        The measured point is the first marker (``tool.x .. tool.z``); the columns of the other
+        markers and of the measured frame's rotation are zero.
 
         With ``tangent=True`` the base and joint columns are derivatives with respect to twists
         right-multiplied on the *current* placements (the regressor itself, without the exp6
         chain rule): the directions in which exact aliases are exact at every geometry.
         """
-        lay = self.layout
+        p, _, Jp, _ = self.measure(Q, tangent=tangent)
+        return p[:, 0], Jp[:, 0]
+
+    def _forward(
+        self, Q: np.ndarray, lin: np.ndarray | None = None, ang: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One pass of Pinocchio calls per pose on the instrument-frame twin.
+
+        Returns the measured frame's placement in the instrument frame (N x 4 x 4). With ``lin``
+        (and ``ang``), N x 3 x 6n arrays or views, writes rows 0:3 (and 3:6) of the frame's
+        LOCAL_WORLD_ALIGNED kinematic regressor, restricted to the chain's columns, into them.
+        """
+        m, d, fid = self._model_I, self._data_I, self.frame_id
         N = Q.shape[0]
-        nj = lay.n_joints
-        p_base = np.empty((N, 3))
-        R_tool = np.empty((N, 3, 3))
-        reg = np.empty((N, 3, 6 * nj))
-        for i, q in enumerate(Q):
-            pin.computeJointJacobians(self.model, self.data, q)
-            pin.updateFramePlacements(self.model, self.data)
-            W = pin.computeFrameKinematicRegressor(self.model, self.data, self.frame_id, LWA)
-            reg[i] = W[:3, self._cols]
-            oMf = self.data.oMf[self.frame_id]
-            p_base[i] = oMf.translation
-            R_tool[i] = oMf.rotation
-        T = self.instrument_T_base
-        R = T.rotation
-        J = np.empty((N, 3, lay.size))
-        # joints: chain rule through the right Jacobian of exp6
-        for k in range(nj):
-            Jexp = np.eye(6) if tangent else pin.Jexp6(self._x[lay.joint_slice(k)])
-            J[:, :, lay.joint_slice(k)] = np.einsum("ab,nbc,cd->nad", R, reg[:, :, 6 * k : 6 * k + 6], Jexp)
-        # base: p_I = T0 exp6(x_B) p_B; a right twist (v, w) moves p_I by R (v + w x p_B)
-        Jb = np.zeros((N, 3, 6))
-        Jb[:, :, :3] = np.eye(3)
-        Jb[:, :, 3:] = -_skew(p_base)
-        Jexp_b = np.eye(6) if tangent else pin.Jexp6(self._x[lay.base_slice()])
-        J[:, :, lay.base_slice()] = np.einsum("ab,nbc,cd->nad", R, Jb, Jexp_b)
-        # tool point, expressed in the tool link frame
-        J[:, :, lay.tool_slice()] = np.einsum("ab,nbc->nac", R, R_tool)
-        return p_base @ R.T + T.translation, J
+        H = np.empty((N, 4, 4))
+        fk = pin.forwardKinematics
+        if lin is None:
+            update = pin.updateFramePlacement
+            for i in range(N):
+                fk(m, d, Q[i])
+                H[i] = update(m, d, fid).homogeneous
+            return H
+        regressor, cols = pin.computeFrameKinematicRegressor, self._cols
+        oMf = d.oMf[fid]  # a reference into ``d``: the regressor call below updates it
+        for i in range(N):
+            fk(m, d, Q[i])
+            W = regressor(m, d, fid, LWA)
+            lin[i] = W[:3, cols]
+            if ang is not None:
+                ang[i] = W[3:, cols]
+            H[i] = oMf.homogeneous
+        if N and not np.array_equal(H[-1], d.oMf[fid].homogeneous):  # pragma: no cover
+            raise RuntimeError("pinocchio's data.oMf[i] is not a reference any more: calib cannot read it")
+        return H
+
+    def _chain_rule(self, J: np.ndarray) -> None:
+        """Map the base and joint columns of J (..., P) in place from tangent coordinates to x:
+        the twist block of each, times Jexp6 of its coordinates (one (rows x 6) @ (6 x 6) each)."""
+        lay, flat = self.layout, J.reshape(-1, J.shape[-1])
+        for s in [lay.base_slice()] + [lay.joint_slice(j) for j in range(lay.n_joints)]:
+            flat[:, s] = flat[:, s] @ pin.Jexp6(self._x[s])
 
     def measure(
         self, Q: np.ndarray, tangent: bool = False, jacobian: bool = True
@@ -235,6 +274,11 @@ class KinematicEvaluator:
 
         ``tangent`` as for :meth:`positions_and_jacobian` (base and joint columns without Jexp6);
         ``jacobian=False``: forward kinematics only, ``Jp`` and ``Jr`` are None.
+
+        Markers 2..K sit on the same link as the first: p_k = p_1 + R_link (t_k - t_1), and a
+        twist that turns the link at w moves them by d p_k = d p_1 + w x (p_k - p_1), so one
+        regressor call per pose serves every marker. The base and joint columns are built in tangent
+        coordinates and mapped to x by :meth:`_chain_rule`.
 
         Returns:
             ``p`` (N x K x 3) markers in the instrument frame [m]; ``R`` (N x 3 x 3) rotation of the
@@ -245,71 +289,129 @@ class KinematicEvaluator:
         """
         lay = self.layout
         N, K, P, nj = Q.shape[0], len(self.marker_ids), lay.size, lay.n_joints
+        js = slice(6, 6 + 6 * nj)  # the joints' columns follow the base's
+        Jp = Jr = w = None
+        if jacobian:
+            Jp = np.zeros((N, K, 3, P))
+            if lay.tool_rotation:
+                Jr = np.zeros((N, 3, P))
+                w = Jr[:, :, js]
+            elif K > 1:
+                w = np.empty((N, 3, 6 * nj))
+            H = self._forward(Q, Jp[:, 0, :, js], w)
+        else:
+            H = self._forward(Q)
+        p0 = H[:, :3, 3]
+        R0 = H[:, :3, :3]  # the measured frame, instrument axes
+        R_link = _rmul(R0, self._R_tool.T) if lay.tool_rotation else R0
+        p = np.empty((N, K, 3))
+        p[:, 0] = p0
+        for k in range(1, K):
+            p[:, k] = p0 + _rmul(R_link, self._marker_offsets[k][:, None])[..., 0]
+        R = np.ascontiguousarray(R0) if lay.tool_rotation else None
+        if not jacobian:
+            return p, R, None, None
+
+        for k in range(1, K):
+            # d p_k = d p_1 + w x (p_k - p_1) = d p_1 - (p_k - p_1) x w
+            Jp[:, k, :, js] = Jp[:, 0, :, js] - _cross(p[:, k] - p0, w)
+        # base: p_I = T0 exp6(x_B) p_B; a right twist (v, w) moves p_I by R (v + w x p_B),
+        # and R (w x p_B) = (R w) x (p_I - t) = -[p_I - t]x R w
         T = self.instrument_T_base
         RI = T.rotation
-        if not jacobian:
-            p_base = np.empty((N, K, 3))
-            R_frame = np.empty((N, 3, 3))
-            for i, q in enumerate(Q):
-                pin.forwardKinematics(self.model, self.data, q)
-                for k, fid in enumerate(self.marker_ids):
-                    M = pin.updateFramePlacement(self.model, self.data, fid)
-                    p_base[i, k] = M.translation
-                    if k == 0:
-                        R_frame[i] = M.rotation
-            p = p_base @ RI.T + T.translation
-            return p, (RI @ R_frame if lay.tool_rotation else None), None, None
-        p_base = np.empty((N, K, 3))
-        R_frame = np.empty((N, 3, 3))
-        R_link = np.empty((N, 3, 3))
-        reg = np.empty((N, K, 3, 6 * nj))
-        reg_w = np.empty((N, 3, 6 * nj))
-        for i, q in enumerate(Q):
-            pin.computeJointJacobians(self.model, self.data, q)
-            pin.updateFramePlacements(self.model, self.data)
-            for k, fid in enumerate(self.marker_ids):
-                W = pin.computeFrameKinematicRegressor(self.model, self.data, fid, LWA)
-                reg[i, k] = W[:3, self._cols]
-                p_base[i, k] = self.data.oMf[fid].translation
-                if k == 0:
-                    reg_w[i] = W[3:, self._cols]
-                    R_frame[i] = self.data.oMf[fid].rotation
-            R_link[i] = self.data.oMf[self.robot.tool_frame_id].rotation
-        Jp = np.zeros((N, K, 3, P))
-        Jr = np.zeros((N, 3, P))
-        for j in range(nj):
-            sl = lay.joint_slice(j)
-            Jexp = np.eye(6) if tangent else pin.Jexp6(self._x[sl])
-            Jp[..., sl] = np.einsum("ab,nkbc,cd->nkad", RI, reg[..., 6 * j : 6 * j + 6], Jexp)
-            Jr[..., sl] = np.einsum("ab,nbc,cd->nad", RI, reg_w[..., 6 * j : 6 * j + 6], Jexp)
-        Jexp_b = np.eye(6) if tangent else pin.Jexp6(self._x[lay.base_slice()])
-        Jb = np.zeros((N, K, 3, 6))
-        Jb[..., :3] = np.eye(3)
-        Jb[..., 3:] = -_skew(p_base)
-        Jp[..., lay.base_slice()] = np.einsum("ab,nkbc,cd->nkad", RI, Jb, Jexp_b)
-        Jr[..., lay.base_slice()] = (RI @ Jexp_b[3:])[None]
-        for k in range(K):
-            Jp[:, k, :, lay.marker_slice(k)] = np.einsum("ab,nbc->nac", RI, R_link)
-        p = p_base @ RI.T + T.translation
-        if not lay.tool_rotation:
-            return p, None, Jp, None
-        Jexp3 = pin.Jexp3(self._x[lay.tool_rotation_slice()])
-        Jr[..., lay.tool_rotation_slice()] = np.einsum("ab,nbc,cd->nad", RI, R_frame, Jexp3)
-        return p, RI @ R_frame, Jp, Jr
+        Jp[..., :3] = RI
+        Jp[..., 3:6] = -_rmul(_skew(p - T.translation), RI)
+        for k in range(K):  # tool points, expressed in the tool link frame
+            Jp[:, k, :, lay.marker_slice(k)] = R_link
+        if Jr is not None:
+            Jr[..., 3:6] = RI
+            Jr[..., lay.tool_rotation_slice()] = _rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
+        if not tangent:
+            self._chain_rule(Jp)
+            if Jr is not None:
+                self._chain_rule(Jr)
+        return p, R, Jp, Jr
+
+
+# -- SO(3) log and its Jacobian, batched --------------------------------------------------------
+# Pinocchio's log3 and Jlog3 (pinocchio/src/spatial/log.hxx, pin 3.x/4.x) evaluated on N rotations
+# at once with the same formulas, branches and thresholds; the near-pi branch (rotation errors of
+# almost half a turn) is left to Pinocchio itself, pose by pose.
+_EPS = np.finfo(float).eps
+_PREC2 = _EPS ** (1.0 / 3.0)  # TaylorSeriesExpansion<double>::precision<2>()
+_PREC3 = _EPS ** (1.0 / 4.0)  # TaylorSeriesExpansion<double>::precision<3>()
+
+
+def _log3(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``pin.log3`` of each rotation of R (N x 3 x 3): (log (N x 3), theta (N,), near_pi mask (N,))."""
+    # renormalize_rotation_matrix
+    c0 = R[:, :, 0] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 0], R[:, :, 0]))[:, None]
+    c1 = R[:, :, 1] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 1], R[:, :, 1]))[:, None]
+    c2 = np.cross(c0, c1)
+    c0 = np.cross(c1, c2)
+    tr = c0[:, 0] + c1[:, 1] + c2[:, 2]
+    cos_value = (tr - 1.0) / 2.0
+    acos_expansion = np.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+    with np.errstate(invalid="ignore"):
+        theta = np.where(
+            tr <= 3.0 - _PREC2,
+            np.where(tr >= -1.0 + _PREC2, np.arccos(np.clip(cos_value, -1.0, 1.0)), np.pi - acos_expansion),
+            acos_expansion,
+        )
+    antisym = 0.5 * np.stack([c1[:, 2] - c2[:, 1], c2[:, 0] - c0[:, 2], c0[:, 1] - c1[:, 0]], axis=1)
+    n2 = np.einsum("ni,ni->n", antisym, antisym)
+    small = theta < _PREC2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(small, 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0, theta / np.sin(theta))
+    return t[:, None] * antisym, theta, cos_value < -1.0 + _PREC2
 
 
 def rotation_errors(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """``log3(R_pred R_meas^T)`` per pose (N x 3) [rad], the rotation error in instrument axes."""
-    return np.array([pin.log3(a @ b.T) for a, b in zip(R_pred, R_meas, strict=True)])
+    E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
+    w, _, near_pi = _log3(E)
+    for i in np.flatnonzero(near_pi):
+        w[i] = pin.log3(E[i])
+    return w
 
 
 def rotation_error_jacobians(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """d log3(R_pred R_meas^T) / d omega for a left (instrument-axes) perturbation of R_pred:
     ``Jlog3(E) E^T`` with E = R_pred R_meas^T (N x 3 x 3)."""
-    out = np.empty((len(R_pred), 3, 3))
-    for i, (a, b) in enumerate(zip(R_pred, R_meas, strict=True)):
-        E = a @ b.T
-        out[i] = pin.Jlog3(E) @ E.T
+    E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
+    w, theta, near_pi = _log3(E)
+    st, ct = np.sin(theta), np.cos(theta)
+    small = theta < _PREC3
+    with np.errstate(invalid="ignore", divide="ignore"):
+        st_1mct = st / (1.0 - ct)
+        alpha = np.where(small, 1.0 / 12.0 + theta * theta / 720.0, 1.0 / (theta * theta) - st_1mct / (2.0 * theta))
+        diag = np.where(small, 0.5 * (2.0 - theta * theta / 6.0), 0.5 * (theta * st_1mct))
+    Jlog = alpha[:, None, None] * (w[:, :, None] * w[:, None, :])
+    Jlog[:, [0, 1, 2], [0, 1, 2]] += diag[:, None]
+    h = 0.5 * w
+    Jlog[:, 0, 1] -= h[:, 2]
+    Jlog[:, 0, 2] += h[:, 1]
+    Jlog[:, 1, 0] += h[:, 2]
+    Jlog[:, 1, 2] -= h[:, 0]
+    Jlog[:, 2, 0] -= h[:, 1]
+    Jlog[:, 2, 1] += h[:, 0]
+    for i in np.flatnonzero(near_pi):
+        Jlog[i] = pin.Jlog3(E[i])
+    return np.matmul(Jlog, np.swapaxes(E, -1, -2))
+
+
+def _rmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for a stack of matrices A (..., m, n) and one matrix B (n, k), as one 2-D product."""
+    return (A.reshape(-1, A.shape[-1]) @ B).reshape(A.shape[:-1] + (B.shape[-1],))
+
+
+def _cross(d: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``d x X[:, :, c]`` for every column c: d (N, 3), X (N, 3, C) -> (N, 3, C)."""
+    out = np.empty_like(X)
+    d0, d1, d2 = d[:, 0, None], d[:, 1, None], d[:, 2, None]
+    out[:, 0] = d1 * X[:, 2] - d2 * X[:, 1]
+    out[:, 1] = d2 * X[:, 0] - d0 * X[:, 2]
+    out[:, 2] = d0 * X[:, 1] - d1 * X[:, 0]
     return out
 
 
