@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .exceptions import CalibError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def _int_at_least(minimum: int, what: str):
@@ -54,6 +56,8 @@ def _noise(s: str) -> float:
 
 
 def _nonneg_float(s: str) -> float:
+    import numpy as np
+
     try:
         v = float(s)
     except ValueError:
@@ -64,6 +68,8 @@ def _nonneg_float(s: str) -> float:
 
 
 def _grid(s: str) -> tuple[int, ...]:
+    import numpy as np
+
     try:
         counts = tuple(int(c) for c in s.lower().split("x"))
     except ValueError:
@@ -76,6 +82,8 @@ def _grid(s: str) -> tuple[int, ...]:
 
 
 def _vector3(s: str) -> np.ndarray:
+    import numpy as np
+
     try:
         v = np.array([float(c) for c in s.split(",")])
     except ValueError:
@@ -183,6 +191,8 @@ def _cmd_compensate(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    import numpy as np
+
     from .report import PLOTS, write_report
     from .validation import check_output_path
 
