@@ -12,12 +12,14 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .exceptions import CalibError
 from .output import Terminated
+
+if TYPE_CHECKING:
+    import numpy as np  # imported by the functions that use it: `calib --help` loads no numerical stack
 
 
 def _length(v: float) -> str:
@@ -65,6 +67,8 @@ def _noise(s: str) -> float:
 
 
 def _nonneg_float(s: str) -> float:
+    import numpy as np
+
     try:
         v = float(s)
     except ValueError:
@@ -75,6 +79,8 @@ def _nonneg_float(s: str) -> float:
 
 
 def _grid(s: str) -> tuple[int, ...]:
+    import numpy as np
+
     try:
         counts = tuple(int(c) for c in s.lower().split("x"))
     except ValueError:
@@ -87,6 +93,8 @@ def _grid(s: str) -> tuple[int, ...]:
 
 
 def _vector3(s: str) -> np.ndarray:
+    import numpy as np
+
     try:
         v = np.array([float(c) for c in s.split(",")])
     except ValueError:
@@ -207,6 +215,8 @@ def _cmd_compensate(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    import numpy as np
+
     from .export import load_calibration
     from .report import PLOTS, write_report
     from .validation import check_output_path
@@ -229,6 +239,8 @@ def _cmd_report(args) -> int:
 
 def _float_list(s: str) -> np.ndarray:
     """argparse type: comma-separated finite numbers."""
+    import numpy as np
+
     try:
         v = np.array([float(c) for c in s.split(",")])
     except ValueError:

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import calib
 from calib.cli import main
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
