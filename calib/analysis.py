@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy.special import fdtri  # F quantile; scipy.stats costs 0.4-1 s to import
 
 from .exceptions import IdentificationError
 from .identifiability import analyse_columns
@@ -80,7 +80,7 @@ def significant(cost_small: float, cost_big: float, n_extra: int, m: int, p_big:
     dof = max(m - p_big, 1)
     noise = max(cost_big / dof, (ROUND_OFF**2))
     F = (cost_small - cost_big) / n_extra / noise
-    return bool(F > stats.f.ppf(SIGNIFICANCE, n_extra, dof))
+    return bool(F > fdtri(n_extra, dof, SIGNIFICANCE))
 
 
 def prune_undetermined(problem, J: np.ndarray, fitted: np.ndarray, r: np.ndarray) -> np.ndarray:

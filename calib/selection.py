@@ -10,7 +10,8 @@ folds, predict the held-out fold, pool the held-out position errors over the fol
 The simplest candidate within one standard error of the best wins.
 
 Cost: about one fit, not K x candidates. Each candidate is fitted once on all the poses (the prior
-path warm-started from the unregularised complete fit); a fold's fit is then the Gauss-Newton step
+path: one Gauss-Newton step with the prior from the unregularised complete fit); a fold's fit is then
+the Gauss-Newton step
 from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr +
 lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
 much leaving a fold out moves the solution (tests/test_selection.py checks it against refitting).
@@ -132,6 +133,9 @@ def cross_validate(
         try:
             if model == "base-tool":
                 x = starts["base-tool"]
+            elif model == "full" and prior > 0 and "full" in starts:
+                # the prior path: one Gauss-Newton step with the prior from the unregularised fit
+                x = _prior_step(problem, starts["full"], cols, prior, rows)
             elif model == "full":
                 x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
                                      strict=False)
@@ -143,9 +147,7 @@ def cross_validate(
             out.append(_failed(model, prior, folds, len(rows)))
             continue
         J = J[:, cols]
-        lay = problem.layout
-        joint = np.array([lay.group[c] not in ("base", "tool") for c in cols], bool)
-        D2 = np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0) ** 2, 0.0) * prior
+        D2 = prior * _prior_weights(problem, cols)
         pull = D2 * (x - problem.x0)[cols]
         sq_pos = np.empty(len(rows))
         sq_rot = np.empty(len(rows)) if problem.has_rotation else None
@@ -163,6 +165,26 @@ def cross_validate(
         out.append(cand)
     order = {c: k for k, c in enumerate(candidates)}
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, rows: np.ndarray) -> np.ndarray:
+    """``x`` moved by the Gauss-Newton step of the problem with a prior of strength ``prior`` on the
+    joint errors (:func:`calib.solver.fit`'s objective), linearised at ``x``."""
+    r, J = problem.evaluate(x, rows)
+    J = J[:, cols]
+    D2 = prior * _prior_weights(problem, cols)
+    d, *_ = np.linalg.lstsq(J.T @ J + np.diag(D2), -(J.T @ r + D2 * (x - problem.x0)[cols]), rcond=None)
+    out = x.copy()
+    out[cols] += d
+    return out
+
+
+def _prior_weights(problem, cols: np.ndarray) -> np.ndarray:
+    """D^2 of the prior per free parameter: 1 for joint translations, reach^2 for joint rotations
+    (rotations count as the displacement they cause at the reach), 0 for the base and the tool."""
+    lay = problem.layout
+    joint = np.array([lay.group[c] not in ("base", "tool") for c in cols], bool)
+    return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0) ** 2, 0.0)
 
 
 def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:

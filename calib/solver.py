@@ -10,6 +10,8 @@ model choice); it only minimises
 
 over the free parameters, with the analytic Jacobian (Pinocchio's regressor, :mod:`calib.errormodel`).
 
+Method: MINPACK's Levenberg-Marquardt (``method="lm"``) for least squares, TRF for the robust losses.
+
 Stopping rule: the free parameters are a full-rank set (the gauge removed every exact dependency),
 so Gauss-Newton steps converge quadratically to an isolated minimum; the solver stops once a step
 lowers the cost by less than ``tol`` relative to it (``ftol``) or moves the parameters by less than
@@ -125,11 +127,11 @@ def fit(
             fun,
             np.zeros(len(cols)),
             jac=jac,
-            method="trf",
-            tr_solver="exact",
+            # MINPACK's Levenberg-Marquardt (QR, no SVD per step) for least squares; TRF for the
+            # robust losses it does not have
+            **({"method": "lm"} if loss == "linear" else
+               {"method": "trf", "tr_solver": "exact", "loss": loss_fn, "f_scale": f_scale}),
             x_scale=STEP_SCALE * problem.col_scale[cols],
-            loss=loss_fn,
-            f_scale=f_scale,
             ftol=tol,
             xtol=tol,
             gtol=tol,
