@@ -225,25 +225,25 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal:
     fitted = np.asarray(fitted, int)
     x_sol, x = x, (nominal_joints(problem, x) if nominal else x)
     cols = np.array(list(problem.order) + [i for i in problem.solved if i not in set(problem.order.tolist())], int)
-    T_natural = problem.tangent_jacobian(x)
-    T = T_natural * problem.col_scale
-    Jx = problem.full_jacobian(x) * problem.col_scale
-    Jf = Jx[:, fitted]
     names = problem.layout.names
-    if len(fitted):
-        U, S, _ = np.linalg.svd(Jf, full_matrices=False)
-        U = U[:, S > EXACT_TOL * S[0]] if S[0] > 0 else U[:, :0]
-    else:
-        U = np.zeros((len(Jx), 0))
+    # Everything below needs only inner products of the columns: work on R of a QR of
+    # [fitted (exp coordinates) | every parameter (tangent)], scaled; O(p^2) memory after it.
+    nf = len(fitted)
+    scale = problem.col_scale
+    R = problem.stacked_r(lambda chunk: np.hstack([problem.full_jacobian(x, chunk)[:, fitted] * scale[fitted],
+                                                   problem.tangent_jacobian(x, chunk) * scale]))
+    T = R[:, nf:]
     norm = np.linalg.norm(T[:, cols], axis=0)
-    scale = max(np.linalg.norm(T, 2), 1e-300)
-    miss = np.linalg.norm(T[:, cols] - U @ (U.T @ T[:, cols]), axis=0)
-    in_span = (miss <= ALIAS_RESIDUAL * np.maximum(norm, 1e-300)) | (norm <= EXACT_TOL * scale)
+    miss = np.linalg.norm(T[nf:, cols], axis=0)  # what the fitted columns do not span
+    in_span = (miss <= ALIAS_RESIDUAL * np.maximum(norm, 1e-300)) | (norm <= EXACT_TOL * max(np.linalg.norm(T, 2),
+                                                                                             1e-300))
     inside, outside = cols[in_span], cols[~in_span]
     an = analyse_columns(T[:, inside], problem.rank_tol)
     kept, dep = inside[an.kept], inside[an.dependent]
-    # the coefficients are those of the solution's own geometry (the real link lengths)
-    absorbed = absorbed_by(problem, T_natural if x is x_sol else problem.tangent_jacobian(x_sol), kept, dep)
+    # the coefficients are those of the solution's own geometry (the real link lengths), in natural
+    # units: absorbed_by scales the columns itself
+    T_sol = T if x is x_sol else problem.stacked_r(lambda chunk: problem.tangent_jacobian(x_sol, chunk) * scale)
+    absorbed = absorbed_by(problem, T_sol / scale, kept, dep)
     return {
         "order": "natural",
         "identifiable": [names[i] for i in kept],

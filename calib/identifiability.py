@@ -56,7 +56,7 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         W: matrix whose columns are in priority order (and comparably scaled).
         tol: relative singular-value threshold of the rank decision.
     """
-    W = _triangular(W)
+    W = triangular(W)
     m, n = W.shape
     smax = np.linalg.norm(W, 2) if W.size else 0.0
     if smax == 0.0:
@@ -100,7 +100,7 @@ def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         ``kept`` and ``dependent`` (held) columns, in the given order; ``absorbed_by`` from a
         least-squares fit of each held column by the kept ones.
     """
-    W = _triangular(W)
+    W = triangular(W)
     m, n = W.shape
     if n == 0:
         return ColumnAnalysis(np.zeros(0, int), np.zeros(0, int))
@@ -125,7 +125,7 @@ def gauge_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
     return ColumnAnalysis(kept, dep, absorbed, S / S[0])
 
 
-def _triangular(W: np.ndarray) -> np.ndarray:
+def triangular(W: np.ndarray) -> np.ndarray:
     """``R`` of ``W = Q R`` when ``W`` has more rows than columns, else ``W``: every quantity used
     here (singular values and right vectors of any column subset, least-squares coefficients
     between columns) is the same for ``R`` as for ``W``, at O(n^2) memory instead of O(m n)."""

@@ -30,6 +30,7 @@ import pinocchio as pin
 
 from . import analysis
 from .exceptions import DataError, IdentificationError
+from .identifiability import triangular
 from .measurements import Measurements
 from .problem import MODELS, IdentificationProblem
 from .result import CalibrationResult, ParameterEstimate
@@ -165,12 +166,15 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
     r, J = problem.evaluate(x, rows)
     unc = analysis.uncertainty(problem, J, r, cols, prior, rows)
     analysis.check_sane(problem, x, unc.std)
-    before_pos, before_rot = problem.errors(problem.x0)
-    after_pos, after_rot = problem.errors(x)
-    J_all = problem.full_jacobian(x)
     free = set(cols.tolist())
     held = np.array([i for i in range(lay.size) if i not in free], int)
-    absorbed = analysis.absorbed_by(problem, J_all, cols, held)
+    # column relations only: R of the Jacobian (p x p) serves, and the N-row matrix can go
+    R = triangular(J if len(rows) == len(problem.all_rows) else problem.full_jacobian(x))
+    del J
+    problem.forget()
+    absorbed = analysis.absorbed_by(problem, R, cols, held)
+    before_pos, before_rot = problem.errors(problem.x0)
+    after_pos, after_rot = problem.errors(x)
     natural = analysis.natural_identifiability(problem, x, cols, nominal=not freed_weak)
     # identifiable: fitted here, or (held by a reduced model) determined in the complete model
     ident = free | (set(full_cols.tolist()) - free)

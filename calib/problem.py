@@ -49,6 +49,8 @@ PERTURBATION = 1e-2
 #: Relative tolerance of "dependent at the nominal geometry": URDFs write pi/2 to 9 or 10 digits,
 #: so their parallel axes are parallel to ~1e-9 only.
 NOMINAL_TOL = 1e-6
+#: Poses per block of the block-wise QR (:meth:`IdentificationProblem.stacked_r`).
+CHUNK = 8192
 #: Candidate models (:meth:`IdentificationProblem.model_columns`).
 MODELS = ("full", "offsets", "base-tool")
 
@@ -256,8 +258,21 @@ class IdentificationProblem:
         x = np.array(x, dtype=float, copy=True)
         if perturb:
             x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
-        W = self.tangent_jacobian(x, rows)[:, cols] * self.col_scale[cols]
+        W = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk)[:, cols] * self.col_scale[cols], rows)
         return (gauge_columns if gauge else analyse_columns)(W, self.rank_tol if tol is None else tol)
+
+    def stacked_r(self, block, rows: np.ndarray | None = None) -> np.ndarray:
+        """R of a QR of the matrix stacked from ``block(chunk)`` over chunks of :data:`CHUNK` poses
+        of ``rows`` (default all): what a rank test or a projection needs of an N-row matrix
+        (column inner products), in O(CHUNK p) memory."""
+        rows = self.all_rows if rows is None else np.asarray(rows)
+        R = None
+        for s in range(0, max(len(rows), 1), CHUNK):
+            B = block(rows[s : s + CHUNK])
+            R = B if R is None else np.vstack([R, B])
+            if R.shape[0] > R.shape[1]:
+                R = np.linalg.qr(R, mode="r")
+        return R
 
     # -- evaluation -----------------------------------------------------------------------------
     def tangent_jacobian(self, x: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
@@ -273,13 +288,17 @@ class IdentificationProblem:
         """Residual vector and Jacobian (all parameters) of the given poses' valid rows."""
         n = len(rows)
         d = (p - self.markers[rows])[:, :, self.mask].reshape(n, -1)
-        J = Jp[:, :, self.mask, :].reshape(n, -1, Jp.shape[-1])
+        # every axis measured: a view, not a copy (the Jacobian is the largest array here)
+        J = Jp if self.mask.all() else Jp[:, :, self.mask, :]
+        J = J.reshape(n, -1, Jp.shape[-1])
         if self.has_rotation:
             e = rotation_errors(R, self.R_meas[rows])
             Je = np.einsum("nab,nbp->nap", rotation_error_jacobians(R, self.R_meas[rows]), Jr)
             d = np.concatenate([d, self.rotation_weight * e], axis=1)
             J = np.concatenate([J, self.rotation_weight * Je], axis=1)
         valid = self.row_valid[rows]
+        if valid.all():
+            return np.nan_to_num(d.reshape(-1)), J.reshape(-1, J.shape[-1])
         return np.nan_to_num(d[valid]), J[valid]
 
     def _stack_residual(self, p, R, rows) -> np.ndarray:
@@ -295,6 +314,7 @@ class IdentificationProblem:
         c = self._cache
         if c is not None and c[0] is rows and np.array_equal(c[1], x) and (c[3] is not None or not jacobian):
             return c[2], c[3]
+        self._cache = None  # free the last Jacobian before computing the next one
         self.evaluator.set_parameters(x, self.base0)
         p, R, Jp, Jr = self.evaluator.measure(self.Q[rows], jacobian=jacobian)
         if jacobian:
@@ -303,6 +323,10 @@ class IdentificationProblem:
             r, J = self._stack_residual(p, R, rows), None
         self._cache = (rows, np.array(x, copy=True), r, J)
         return r, J
+
+    def forget(self) -> None:
+        """Drop the cached last evaluation (its Jacobian is N x P)."""
+        self._cache = None
 
     def residual(self, y: np.ndarray) -> np.ndarray:
         """Predicted minus measured, measured rows stacked per pose [m] (identifiable ``y``)."""
