@@ -141,6 +141,10 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_identify(args) -> int:
+    from pathlib import Path
+
+    if Path(args.data).is_dir():
+        return _cmd_fleet(args)
     from .export import save_calibration
     from .measurements import load_measurements
     from .progress import stage
@@ -174,6 +178,28 @@ def _cmd_identify(args) -> int:
         print(Selection.from_dict(result.model_selection).table() + "\n")
     print(summary(result))
     print(f"\nwrote {args.out}/calibrated.urdf and {args.out}/result.json")
+    return 0
+
+
+def _cmd_fleet(args) -> int:
+    """``calib identify --data FOLDER``: every campaign of the folder, in ``--jobs`` processes."""
+    from .fleet import SUMMARY, campaign_files, identify_fleet, table
+    from .validation import check_output_path
+
+    files = campaign_files(args.data)
+    check_output_path(args.out, [args.data, *files, _robot_file(args)], force=args.force, folder=True)
+    robot = _load_robot(args)  # refuse a bad URDF or tool once, before any work
+    source = {"urdf": args.urdf, "tool": robot.tool} if args.urdf else {"robot": args.robot, "tool": robot.tool}
+    options = {"units": args.units, "angles": args.angles, "strict": args.strict, "components": args.components,
+               "fix_base": args.fix_base, "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior,
+               "loss": args.loss, "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma}
+    rows = identify_fleet(source, args.data, args.out, options, jobs=args.jobs, force=args.force)
+    print(table(rows))
+    failed = [r for r in rows if r.status != "ok"]
+    print(f"\nwrote {args.out}/: {len(rows) - len(failed)} calibration folder(s) and {SUMMARY}")
+    if failed:
+        print(f"error: {len(failed)} of {len(rows)} campaigns failed (see {args.out}/{SUMMARY})", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -308,8 +334,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("identify", help="identify the errors from measurements, write a calibrated URDF")
     _add_robot_args(p)
     p.add_argument("--data", required=True,
-                   help="measurements (.npz: q, joint_names, position or pose; or .csv, see docs/real-data.md)")
-    p.add_argument("--out", required=True, help="output folder (calibrated.urdf, result.json)")
+                   help="measurements (.npz: q, joint_names, position or pose; or .csv, see docs/real-data.md); "
+                        "a folder: every .npz/.csv in it is one campaign (a fleet), identified in parallel")
+    p.add_argument("--out", required=True, help="output folder (calibrated.urdf, result.json; for a fleet, one "
+                                                "folder per campaign and fleet.csv)")
+    p.add_argument("--jobs", type=_positive_int, help="processes for a fleet (default: the number of cores)")
     p.add_argument("--components", default="xyz", help="measured axes of the instrument, e.g. xy (default xyz)")
     p.add_argument("--fix-base", action="store_true",
                    help="the data are already in the robot base frame: do not identify instrument_T_base")
