@@ -22,7 +22,8 @@ def test_fleet_folder_in_two_processes_matches_single_runs(tmp_path, capsys):
     before = {p.name: p.read_bytes() for p in camps.iterdir()}
     rc = main(["identify", "--robot", "ur5", "--data", str(camps), "--out", str(tmp_path / "fleet"), "--jobs", "2"])
     out, err = capsys.readouterr()
-    assert rc == 1 and err.strip().splitlines() == [f"error: 1 of 4 campaigns failed (see {tmp_path / 'fleet'}/fleet.csv)"]
+    summary = f"error: 1 of 4 campaigns failed (see {tmp_path / 'fleet'}/fleet.csv)"
+    assert rc == 1 and err.strip().splitlines() == [summary]
     assert {p.name: p.read_bytes() for p in camps.iterdir()} == before  # inputs untouched
     rows = list(csv.DictReader(open(tmp_path / "fleet" / "fleet.csv")))
     assert [r["campaign"] for r in rows] == ["arm1", "arm2", "arm3", "broken"]
