@@ -151,11 +151,12 @@ def cross_validate(
         pull = D2 * (x - problem.x0)[cols]
         sq_pos = np.empty(len(rows))
         sq_rot = np.empty(len(rows)) if problem.has_rotation else None
+        G, g = J.T @ J, J.T @ r  # a fold's training Gram matrix: the whole one less its test rows
         for test in parts:
             te = np.isin(owner, test)
-            A, b = J[~te], r[~te]
-            d, *_ = np.linalg.lstsq(A.T @ A + np.diag(D2), -(A.T @ b + pull), rcond=None)
-            pos, rot = problem.errors_from_residual(r[te] + J[te] @ d, owner[te], marker[te], is_rot[te], test)
+            J_te, r_te = J[te], r[te]
+            d, *_ = np.linalg.lstsq(G - J_te.T @ J_te + np.diag(D2), -(g - J_te.T @ r_te + pull), rcond=None)
+            pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test)
             sq_pos[test] = pos**2
             if sq_rot is not None:
                 sq_rot[test] = rot**2
