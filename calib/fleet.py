@@ -51,7 +51,8 @@ def campaign_files(folder: str | Path) -> list[Path]:
         raise InputFileError(folder, "is not a folder")
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUFFIXES and p.is_file())
     if not files:
-        raise InputFileError(folder, f"holds no campaign file ({', '.join(SUFFIXES)})")
+        raise InputFileError(folder, f"is a folder holding no campaign file ({', '.join(SUFFIXES)}): give a data "
+                                     "file, or a folder of them (a fleet)")
     stems = [p.stem for p in files]
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:

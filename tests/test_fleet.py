@@ -49,4 +49,4 @@ def test_empty_fleet_folder_is_refused(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["identify", "--robot", "ur5", "--data", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "holds no campaign file" in err and not (tmp_path / "o").exists()
+    assert err.startswith("error: ") and "holding no campaign file" in err and not (tmp_path / "o").exists()
