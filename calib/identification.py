@@ -121,6 +121,7 @@ def solve(
     if prior is not None and (not np.isfinite(prior) or not prior >= 0):
         raise DataError(f"prior must be a finite number >= 0, got {prior}")
     rows = problem.all_rows
+    n_eval0 = problem.n_evaluations
 
     # 1. the complete model on every pose: its free parameters, and the outliers of a robust fit
     full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
@@ -157,10 +158,11 @@ def solve(
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
     return _result(problem, x, cols, full_cols, freed, prior, rows, model, loss, problem.last_fit, outliers,
-                   dropped, selection)
+                   dropped, selection, problem.n_evaluations - n_eval0)
 
 
-def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, fit, outliers, dropped, selection):
+def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, fit, outliers, dropped, selection,
+            nfev):
     """4. the analysis at the solution (:mod:`calib.analysis`) and the result."""
     lay = problem.layout
     r, J = problem.evaluate(x, rows)
@@ -217,7 +219,7 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         solver_status=fit.status,
         solver_message=fit.message,
         solver_success=fit.success,
-        nfev=fit.nfev,
+        nfev=nfev,
         weak_directions=unc.weak,
         fix_base=problem.fix_base,
         measurement="pose" if problem.has_rotation else "position",

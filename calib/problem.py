@@ -108,6 +108,8 @@ class IdentificationProblem:
         folds: int = 5,
     ) -> None:
         self._cache: tuple | None = None
+        #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
+        self.n_evaluations = 0
         self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
                         "folds": folds}
         self.robot = robot
@@ -315,6 +317,7 @@ class IdentificationProblem:
         if c is not None and c[0] is rows and np.array_equal(c[1], x) and (c[3] is not None or not jacobian):
             return c[2], c[3]
         self._cache = None  # free the last Jacobian before computing the next one
+        self.n_evaluations += 1
         self.evaluator.set_parameters(x, self.base0)
         p, R, Jp, Jr = self.evaluator.measure(self.Q[rows], jacobian=jacobian)
         if jacobian:

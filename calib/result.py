@@ -71,6 +71,8 @@ class CalibrationResult:
     (lambda of the prior on the joint errors) are what was fitted and exported;
     ``model_selection`` holds the cross-validation table when they were chosen automatically.
     ``correlations``: pairs ``{a, b, rho}`` of fitted parameters with |rho| > 0.95.
+    ``nfev``: model evaluations of the whole solve (every fit, the model selection), each one
+    kinematics pass over the poses; ``solver_*``: scipy's status of the final fit.
     ``prediction_std_rms``: RMS over the measured poses of the model's predicted position std
     ``sigma sqrt(trace(J_i (J^T J)^-1 J_i^T))`` [m]. ``outliers``: indices of poses with a residual
     beyond 4 robust sigmas; ``dropped``: those left out of the fit (``drop_outliers``).
