@@ -376,8 +376,9 @@ class IdentificationProblem:
         :meth:`errors` computed from stacked residual rows ``r`` (with :meth:`row_layout`'s
         ``owner``, ``marker``, ``is_rot``): position RMS over the markers seen [m], rotation angle
         [rad] (the rotation rows divided by the rotation weight)."""
-        index = {int(p): i for i, p in enumerate(poses)}
-        at = np.array([index[int(o)] for o in owner], int)
+        poses = np.asarray(poses)
+        order = np.argsort(poses, kind="stable")
+        at = order[np.searchsorted(poses[order], owner)]
         n, K = len(poses), self.n_markers
         d2 = np.zeros((n, K))
         seen = np.zeros((n, K), bool)

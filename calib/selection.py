@@ -127,6 +127,7 @@ def cross_validate(
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
     out = []
     x_path = starts.get("full")
+    gram = None  # J^T J and J^T r at the unregularised complete fit, for the prior path
     for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
                                  label="cross-validation"):
         cols = full_columns if model == "full" else problem.model_columns(model)
@@ -135,7 +136,10 @@ def cross_validate(
                 x = starts["base-tool"]
             elif model == "full" and prior > 0 and "full" in starts:
                 # the prior path: one Gauss-Newton step with the prior from the unregularised fit
-                x = _prior_step(problem, starts["full"], cols, prior, rows)
+                if gram is None:
+                    r0, J0 = problem.evaluate(starts["full"], rows)
+                    gram = (J0[:, cols].T @ J0[:, cols], J0[:, cols].T @ r0)
+                x = _prior_step(problem, starts["full"], cols, prior, gram)
             elif model == "full":
                 x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
                                      strict=False)
@@ -168,13 +172,13 @@ def cross_validate(
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
 
 
-def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, rows: np.ndarray) -> np.ndarray:
+def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tuple) -> np.ndarray:
     """``x`` moved by the Gauss-Newton step of the problem with a prior of strength ``prior`` on the
-    joint errors (:func:`calib.solver.fit`'s objective), linearised at ``x``."""
-    r, J = problem.evaluate(x, rows)
-    J = J[:, cols]
+    joint errors (:func:`calib.solver.fit`'s objective), linearised at ``x`` (``gram``: ``J^T J``
+    and ``J^T r`` there, over the free columns ``cols``)."""
+    G, g = gram
     D2 = prior * _prior_weights(problem, cols)
-    d, *_ = np.linalg.lstsq(J.T @ J + np.diag(D2), -(J.T @ r + D2 * (x - problem.x0)[cols]), rcond=None)
+    d, *_ = np.linalg.lstsq(G + np.diag(D2), -(g + D2 * (x - problem.x0)[cols]), rcond=None)
     out = x.copy()
     out[cols] += d
     return out
