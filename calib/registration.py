@@ -27,7 +27,8 @@ def kabsch(points_base: np.ndarray, points_instrument: np.ndarray, components: n
         ``instrument_T_base`` as a ``pin.SE3`` (a proper rotation, det = +1).
 
     Raises:
-        DataError: fewer than 3 points, or all points (nearly) collinear.
+        DataError: fewer than 3 points, the measured points (nearly) collinear, or the source points
+            (the nominal model's) not spread like them (a measured point on the joint axes).
     """
     a = np.asarray(points_base, dtype=float)
     b = np.asarray(points_instrument, dtype=float)
@@ -38,10 +39,17 @@ def kabsch(points_base: np.ndarray, points_instrument: np.ndarray, components: n
     k = int(mask.sum())
     R = np.eye(3)
     if k == 3:
+        sa = np.linalg.svd(a - ca, compute_uv=False)
+        sb = np.linalg.svd(b - cb, compute_uv=False)
+        if sb[1] < 1e-9 * max(sb[0], 1e-300):
+            raise DataError("the measured points are (nearly) collinear: the instrument frame cannot be registered")
+        if sa[1] < 1e-6 * sb[1]:
+            raise DataError(
+                "the nominal model's measured point barely moves over these poses (with the initial tool offset it "
+                "lies on or near the joint axes): give its position on the tool link, --tool-offset x,y,z [m]"
+            )
         H = (a - ca).T @ (b - cb)
         U, s, Vt = np.linalg.svd(H)
-        if s[1] < 1e-9 * max(s[0], 1e-300):
-            raise DataError("the measured points are (nearly) collinear: the instrument frame cannot be registered")
         D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
         R = Vt.T @ D @ U.T
     elif k == 2:

@@ -243,9 +243,12 @@ def duplicate_warnings(meas: Measurements) -> list[str]:
     return []  # pragma: no cover
 
 
-def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: bool = False, seed: int = 0) -> list[str]:
+def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: bool = False, seed: int = 0,
+                         tool_offset: np.ndarray | None = None) -> list[str]:
     """Names of the parameters that a varied campaign (random poses within the limits, every chain
-    joint moving) identifies: the most any campaign of this robot and instrument can determine."""
+    joint moving, the measured point at ``tool_offset`` [m] on the tool link) identifies: the most
+    any campaign of this robot and instrument can determine. The campaign is made in the base
+    frame, so no registration is needed (a point on the joint axes could not be registered)."""
     import pinocchio as pin
 
     from .errormodel import KinematicEvaluator
@@ -256,10 +259,14 @@ def generic_identifiable(robot: Robot, *, components: str = "xyz", fix_base: boo
     ev = KinematicEvaluator(robot)
     n = max(30, 3 * ev.layout.size // k + 10)
     qv = sample_joints(robot, n, np.random.default_rng(seed))
-    ev.set_parameters(np.zeros(ev.layout.size), pin.SE3.Identity())
+    x = np.zeros(ev.layout.size)
+    if tool_offset is not None:
+        x[ev.layout.tool_slice()] = tool_offset
+    ev.set_parameters(x, pin.SE3.Identity())
     p = ev.positions(robot.configurations(robot.chain_names, qv))
     generic = Measurements(q=qv, joint_names=tuple(robot.chain_names), position=p)
-    problem = build_problem(robot, generic, components=components, fix_base=fix_base, seed=seed)
+    problem = build_problem(robot, generic, components=components, fix_base=fix_base, seed=seed,
+                            instrument_T_base=np.eye(4), tool_offset=tool_offset)
     return problem.names(problem.identifiable)
 
 
@@ -276,7 +283,8 @@ def check_problem(problem) -> list[str]:
         DataError.
     """
     robot, meas = problem.robot, problem.measurements
-    full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base)
+    full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base,
+                                tool_offset=problem.x0[problem.layout.tool_slice()])
     k = int(problem.mask.sum())
     n_rows = k * len(meas)
     if n_rows <= len(full):

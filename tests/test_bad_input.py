@@ -8,6 +8,7 @@ unknown joints, bad components, existing output, UR10 data on a UR5) are not rep
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -1187,3 +1188,21 @@ def test_python_api_protects_inputs_too(calibration, tmp_path, truth):
     with pytest.raises(OutputError, match="holds the input"):
         calib.report.write_report(cal, cal, data, force=True)
     assert snapshot(tmp_path) == before
+
+
+def test_point_on_the_joint_axis_asks_for_the_tool_offset(tmp_path, capsys):
+    """A turntable whose tool link origin is on its axis: the nominal point does not move, so the
+    instrument cannot be registered from it; the refusal says to give --tool-offset, which works."""
+    urdf = tmp_path / "t.urdf"
+    urdf.write_text('<robot name="t"><link name="b"/><link name="p"/><joint name="j" type="revolute"><parent link="b"/>'
+                    '<child link="p"/><origin xyz="0.3 0 0.1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" '
+                    'effort="1" velocity="1"/></joint></robot>')
+    data = tmp_path / "t.npz"
+    assert main(["simulate", "--urdf", str(urdf), "--poses", "20", "--noise", "1e-5", "--out", str(data)]) == 0
+    capsys.readouterr()
+    refused(capsys, ["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(tmp_path / "o")],
+            "--tool-offset")
+    assert not (tmp_path / "o").exists()
+    assert main(["identify", "--urdf", str(urdf), "--data", str(data), "--out", str(tmp_path / "o"),
+                 "--tool-offset", "0.05,0,0.02"]) == 0
+    assert json.loads((tmp_path / "o" / "result.json").read_text())["rms_after"] < 1e-4
