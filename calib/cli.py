@@ -104,6 +104,66 @@ def _vector3(s: str) -> np.ndarray:
     return v
 
 
+def _delimiter(s: str) -> str:
+    from .csvdialect import parse_delimiter
+    from .exceptions import DataError
+
+    try:
+        return parse_delimiter(s)
+    except DataError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _euler(s: str) -> str:
+    from .csvdata import check_euler
+    from .exceptions import DataError
+
+    try:
+        return check_euler(s)
+    except DataError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _column(s: str) -> tuple[str, str]:
+    key, eq, name = (p.strip() for p in s.partition("="))
+    if not eq or not key or not name:
+        raise argparse.ArgumentTypeError(f"expected KEY=NAME (e.g. x=measurement_x), got {s!r}")
+    return key, name
+
+
+def _add_reading_args(p: argparse.ArgumentParser, default: str) -> None:
+    """How a CSV is read (identify: the defaults; report: ``default`` says they come from result.json)."""
+    p.add_argument("--joint-angles", choices=["rad", "deg"],
+                   help=f"CSV revolute joints when they differ from --angles (default: {default})")
+    p.add_argument("--delimiter", type=_delimiter, help=f"CSV delimiter: ',', ';' or tab (default: {default})")
+    p.add_argument("--decimal", choices=[".", ","], help=f"CSV decimal mark (default: {default})")
+    p.add_argument("--columns", metavar="FILE",
+                   help="column mapping file, one 'key = header name' a line (see docs/data-formats.md)")
+    p.add_argument("--column", action="append", type=_column, metavar="KEY=NAME",
+                   help="map one of calib's column keys to a header name, e.g. x=measurement_x (repeatable; "
+                        "over --columns)")
+    p.add_argument("--euler", type=_euler, metavar="ORDER",
+                   help="the orientation angle columns are Euler angles: XYZ ... intrinsic, xyz ... extrinsic "
+                        f"(default: {default})")
+
+
+def _reading(args) -> dict:
+    """The reading options the command line gives (those not given left out)."""
+    from .csvdialect import read_column_map
+
+    columns = read_column_map(args.columns) if args.columns else {}
+    columns.update(dict(args.column or ()))
+    given = {"joint_angles": args.joint_angles, "delimiter": args.delimiter, "decimal": args.decimal,
+             "columns": columns or None, "euler": args.euler}
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def _note_ignored(meas) -> None:
+    if meas.ignored_columns:
+        print(f"note: ignored columns {', '.join(meas.ignored_columns)} (neither measurements nor joints of the "
+              "robot)", file=sys.stderr)
+
+
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--urdf", help="URDF file of the robot")
@@ -151,10 +211,12 @@ def _cmd_identify(args) -> int:
     from .summary import summary
     from .validation import check_input_file, check_output_path, identify_checked
 
-    check_output_path(args.out, [args.data, _robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, args.columns, _robot_file(args)], force=args.force, folder=True)
     robot = _load_robot(args)
+    reading = {"units": args.units, "angles": args.angles, **_reading(args)}
     with stage(f"reading {args.data}"):
-        meas = load_measurements(check_input_file(args.data), units=args.units, angles=args.angles, robot=robot)
+        meas = load_measurements(check_input_file(args.data), robot=robot, **reading)
+    _note_ignored(meas)
     result = identify_checked(
         robot,
         meas,
@@ -169,7 +231,7 @@ def _cmd_identify(args) -> int:
         drop_outliers=args.drop_outliers,
         angular_sigma=args.angular_sigma,
     )
-    result.data_options = {"units": args.units, "angles": args.angles}
+    result.data_options = reading
     with stage(f"writing {args.out}"):
         save_calibration(args.out, robot, result, force=args.force)
     if result.model_selection:
@@ -187,12 +249,13 @@ def _cmd_fleet(args) -> int:
     from .validation import check_output_path
 
     files = campaign_files(args.data)
-    check_output_path(args.out, [args.data, *files, _robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, *files, args.columns, _robot_file(args)], force=args.force, folder=True)
     robot = _load_robot(args)  # refuse a bad URDF or tool once, before any work
     source = {"urdf": args.urdf, "tool": robot.tool} if args.urdf else {"robot": args.robot, "tool": robot.tool}
-    options = {"units": args.units, "angles": args.angles, "strict": args.strict, "components": args.components,
-               "fix_base": args.fix_base, "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior,
-               "loss": args.loss, "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma}
+    options = {"units": args.units, "angles": args.angles, **_reading(args), "strict": args.strict,
+               "components": args.components, "fix_base": args.fix_base, "tool_offset": args.tool_offset,
+               "model": args.model, "prior": args.prior, "loss": args.loss, "drop_outliers": args.drop_outliers,
+               "angular_sigma": args.angular_sigma}
     rows = identify_fleet(source, args.data, args.out, options, jobs=args.jobs, force=args.force)
     print(table(rows))
     failed = [r for r in rows if r.status != "ok"]
@@ -247,11 +310,12 @@ def _cmd_report(args) -> int:
     from .report import PLOTS, write_report
     from .validation import check_output_path
 
-    inputs = [args.calibration, args.data, args.urdf]
+    inputs = [args.calibration, args.data, args.urdf, args.columns]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
-                     units=args.units, angles=args.angles)
+                     units=args.units, angles=args.angles, reading=_reading(args))
+    _note_ignored(d.measurements)
     nb, na = d.norm(d.error_before), d.norm(d.error_after)
     points = f" ({len(nb)} points, {d.n_markers} markers)" if d.n_markers > 1 else ""
     print(f"{len(d.measurements)} poses{points}: error RMS before {_length(np.sqrt(np.mean(nb**2)))}, "
@@ -356,6 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--units", choices=["m", "mm"], default="m", help="CSV positions and prismatic joints (default m)")
     p.add_argument("--angles", choices=["rad", "deg"], default="rad",
                    help="CSV orientation angles and revolute joints (default rad)")
+    _add_reading_args(p, "sniffed, or calib's conventions")
     p.add_argument("--angular-sigma", type=_nonneg_float,
                    help="orientation noise of pose data [rad] (default: estimated)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -401,6 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CSV positions and prismatic joints (default: as identify read its data, from result.json)")
     p.add_argument("--angles", choices=["rad", "deg"],
                    help="CSV orientation angles and revolute joints (default: as identify read its data)")
+    _add_reading_args(p, "as identify read its data")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_report)
 

@@ -68,8 +68,10 @@ def identify_campaign(robot_source: dict, data: str | Path, out: str | Path, opt
         robot_source: ``calib.load_robot`` keywords (``urdf`` or ``robot``, and ``tool``).
         data: the campaign file.
         out: its calibration folder (must not exist).
-        options: ``units``, ``angles`` (reading) and ``calib.validation.identify_checked`` keywords.
+        options: :data:`calib.csvdata.READING_OPTIONS` (reading) and ``calib.validation.identify_checked``
+            keywords.
     """
+    from .csvdata import READING_OPTIONS
     from .export import save_calibration
     from .measurements import load_measurements
     from .robot import load_robot
@@ -79,6 +81,10 @@ def identify_campaign(robot_source: dict, data: str | Path, out: str | Path, opt
     name = Path(data).stem
     opts = dict(options)
     reading = {"units": opts.pop("units", "m"), "angles": opts.pop("angles", "rad")}
+    for k in READING_OPTIONS[2:]:  # given only when not the default
+        v = opts.pop(k, None)
+        if v is not None:
+            reading[k] = v
     try:
         robot = load_robot(**robot_source)
         meas = load_measurements(check_input_file(data), robot=robot, **reading)

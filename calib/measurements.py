@@ -30,6 +30,9 @@ _TRUTH_PREFIX = "true_"
 #: A measured pose's rotation must satisfy max |R^T R - I| <= POSE_TOL and det R > 0, its bottom
 #: row be (0, 0, 0, 1) within POSE_TOL.
 POSE_TOL = 1e-6
+#: Extras with one row per pose (N x 3): per-measurement standard deviations a CSV may carry
+#: (read, not used by the fit yet); :meth:`Measurements.subset` takes their rows.
+PER_POSE_EXTRAS = ("position_std", "orientation_std")
 
 
 def spreadsheet_column(c: int) -> str:
@@ -51,10 +54,14 @@ class Measurements:
         position: N x 3 measured point in the instrument frame [m], N x K x 3 for K markers (NaN
             rows for markers not seen), or None.
         pose: N x 4 x 4 measured tool frame in the instrument frame, or None.
-        extras: other arrays stored with the campaign (e.g. a simulation's ``true_*`` values).
+        extras: other arrays stored with the campaign (e.g. a simulation's ``true_*`` values; the
+            per-pose :data:`PER_POSE_EXTRAS`: ``position_std`` N x 3 [m], ``orientation_std`` N x 3
+            [rad], the instrument's standard deviations of each measurement, not used by the fit).
         lines: for a campaign read from a text file, the file line (1-based, as an editor or a
             spreadsheet shows it) of every pose; errors and warnings name poses by it.
-        columns: for such a file, the column (1-based) of every header name.
+        columns: for such a file, the column (1-based) of every header name (calib's key for a
+            mapped column).
+        ignored_columns: for such a file, the header names left out (neither measurement nor joint).
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -67,6 +74,7 @@ class Measurements:
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     lines: tuple[int, ...] | None = None
     columns: dict[str, int] | None = None
+    ignored_columns: tuple[str, ...] = ()
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -92,6 +100,9 @@ class Measurements:
         object.__setattr__(self, "joint_names", names)
         if self.lines is not None and len(self.lines) != q.shape[0]:
             raise DataError(f"lines: {len(self.lines)} line numbers for {q.shape[0]} poses")
+        for k in PER_POSE_EXTRAS:
+            if k in self.extras and np.shape(self.extras[k]) != (q.shape[0], 3):
+                raise DataError(f"{k} must be N x 3 with N = {q.shape[0]}, got {np.shape(self.extras[k])}")
         if len(names) != q.shape[1]:
             raise DataError(f"q has {q.shape[1]} columns but joint_names has {len(names)} names")
         if not np.all(np.isfinite(q)):
@@ -200,9 +211,10 @@ class Measurements:
             joint_names=self.joint_names,
             position=None if self.position is None else self.position[rows],
             pose=None if self.pose is None else self.pose[rows],
-            extras=dict(self.extras),
+            extras={k: v[rows] if k in PER_POSE_EXTRAS else v for k, v in self.extras.items()},
             lines=None if self.lines is None else tuple(np.asarray(self.lines)[rows].tolist()),
             columns=self.columns,
+            ignored_columns=self.ignored_columns,
         )
 
 
@@ -278,9 +290,13 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
         from .csvdata import load_csv
 
         return load_csv(path, **csv_options)
-    if csv_options.get("units", "m") != "m" or csv_options.get("angles", "rad") != "rad":
+    if (csv_options.get("units", "m") != "m" or csv_options.get("angles", "rad") != "rad"
+            or csv_options.get("joint_angles") not in (None, "rad")):
         raise DataError(f"{path}: --units mm / --angles deg apply to CSV files; an .npz is in m and rad "
                         "(convert the arrays, or write a .csv)")
+    given = [k for k in ("delimiter", "decimal", "columns", "euler") if csv_options.get(k)]
+    if given:
+        raise DataError(f"{path}: {', '.join('--' + k for k in given)} apply to CSV files, not to an .npz")
     arrays = read_npz(path)
     for key in ("q", "joint_names"):
         if key not in arrays:
@@ -291,7 +307,8 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     for key in ("q", "position", "pose"):
         if key in arrays and arrays[key].dtype.kind not in "fiu":
             raise DataError(f"{path}: {key} must be numeric, got dtype {arrays[key].dtype}")
-    extras = {k: v for k, v in arrays.items() if k.startswith(_TRUTH_PREFIX) or k in ("noise", "seed")}
+    kept = ("noise", "seed", *PER_POSE_EXTRAS)
+    extras = {k: v for k, v in arrays.items() if k.startswith(_TRUTH_PREFIX) or k in kept}
     try:
         return Measurements(
             q=arrays["q"],

@@ -113,6 +113,7 @@ def compute(
     *,
     units: str | None = None,
     angles: str | None = None,
+    reading: dict | None = None,
 ) -> ReportData:
     """Load a calibration and a campaign; evaluate the nominal and the calibrated model on it.
 
@@ -123,6 +124,8 @@ def compute(
             ``result.json``).
         units, angles: how to read a CSV (default: as ``identify`` read its data, ``result.json``'s
             ``data_options``).
+        reading: other :data:`calib.csvdata.READING_OPTIONS` that replace those of ``data_options``
+            (``None`` values are left out).
 
     Raises:
         InputFileError: a file is missing or invalid, or the nominal URDF cannot be found.
@@ -139,6 +142,7 @@ def compute(
         options["units"] = units
     if angles is not None:
         options["angles"] = angles
+    options.update({k: v for k, v in (reading or {}).items() if v is not None})
     meas = load_measurements(data_path, robot=nominal, **options)
     lay = result_layout(nominal, result)
     names = [p.name for p in result.parameters]
@@ -472,6 +476,7 @@ def write_report(
     *,
     units: str | None = None,
     angles: str | None = None,
+    reading: dict | None = None,
 ) -> ReportData:
     """Compute and write the report folder atomically (PNGs, ``report.html``, ``calib-manifest.json``).
 
@@ -482,7 +487,7 @@ def write_report(
     from .output import check_replaceable
 
     check_replaceable(out, force, folder=True)
-    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles)
+    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading)
     from .validation import check_output_path
 
     inputs = [calibration_dir, data_path, urdf, d.calibration.nominal_path, d.calibration.result.urdf_path]

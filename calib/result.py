@@ -118,9 +118,9 @@ class CalibrationResult:
     #: range [min, max] of every joint of the campaign [rad or m]: a joint the campaign never moved
     #: is not calibrated in its motion (compensation holds it)
     joint_ranges: dict[str, list[float]] = field(default_factory=dict)
-    #: how the data were read (``units``, ``angles`` of a CSV): ``calib report`` reads its data the
-    #: same way by default
-    data_options: dict[str, str] = field(default_factory=lambda: {"units": "m", "angles": "rad"})
+    #: how the data were read (``units``, ``angles`` of a CSV and the other
+    #: :data:`calib.csvdata.READING_OPTIONS` given): ``calib report`` reads its data the same way by default
+    data_options: dict = field(default_factory=lambda: {"units": "m", "angles": "rad"})
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -226,10 +226,13 @@ class CalibrationResult:
             raise ValueError(f"urdf_path must be a string or null, got {self.urdf_path!r}")
         if not isinstance(self.joint_names, list) or not all(isinstance(n, str) for n in self.joint_names):
             raise ValueError("joint_names must be a list of strings")
-        opts = self.data_options
-        if (not isinstance(opts, dict) or opts.get("units", "m") not in ("m", "mm")
-                or opts.get("angles", "rad") not in ("rad", "deg") or set(opts) - {"units", "angles"}):
-            raise ValueError(f"data_options must be {{'units': 'm'|'mm', 'angles': 'rad'|'deg'}}, got {opts!r}")
+        from .csvdata import check_reading_options
+        from .exceptions import DataError
+
+        try:
+            check_reading_options(self.data_options)
+        except DataError as e:
+            raise ValueError(f"data_options: {e}") from None
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
