@@ -176,6 +176,9 @@ def test_cli_errors_are_one_line(tmp_path, capsys, ur5):
     assert err.count("\n") == 1 and "error: " in err and "column 'C' (mapped to 'z') is not in the header" in err
     assert main([*base, "--columns", str(tmp_path / "missing.map")]) == 2
     assert "missing.map: no such file" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main([*base, "--euler", "ZYZ"])
+    assert e.value.code == 2 and "proper Euler orders such as ZYZ" in capsys.readouterr().err
     calib.save_measurements(tmp_path / "m.npz", calib.simulate(ur5, 5, seed=0))
     assert main(["identify", "--robot", "ur5", "--data", str(tmp_path / "m.npz"), "--out", str(tmp_path / "o"),
                  "--delimiter", ";"]) == 2
