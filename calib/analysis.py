@@ -54,7 +54,7 @@ MAX_JOINT_ROTATION = np.pi / 4
 def nominal_joints(problem, x: np.ndarray) -> np.ndarray:
     """``x`` with the joint errors reset to their initial values (instrument frame and tool kept)."""
     x_nom = x.copy()
-    joints = np.array([i for i in range(len(x)) if problem.layout.group[i] not in ("base", "tool")], int)
+    joints = np.array([i for i in range(len(x)) if problem.layout.is_joint(i)], int)
     x_nom[joints] = problem.x0[joints]
     return x_nom
 
@@ -125,7 +125,7 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
     lay = problem.layout
     s_id = problem.col_scale[fitted]
     A = J[:, fitted] * s_id
-    joint = np.array([lay.group[i] not in ("base", "tool") for i in fitted], bool)
+    joint = np.array([lay.is_joint(i) for i in fitted], bool)
     m, n = A.shape
     if prior > 0:
         # posterior covariance: in scaled units the prior rows are sqrt(prior) * identity
@@ -162,10 +162,10 @@ def _prediction_std(problem, A, V_S, rows, sigma) -> float:
     valid = problem.row_valid[rows]
     first = np.zeros(valid.shape, bool)
     first[:, :k] = True
-    first = first[valid]
+    first = np.concatenate([first[valid], np.zeros(A.shape[0] - int(valid.sum()), bool)])  # distance rows
     owner = np.repeat(np.arange(len(rows))[:, None], valid.shape[1], axis=1)[valid]
     B = A[first] @ V_S  # rows of J_i (A^T A)^-1/2
-    var = np.bincount(owner[first], weights=np.sum(B**2, axis=1), minlength=len(rows))
+    var = np.bincount(owner[first[: len(owner)]], weights=np.sum(B**2, axis=1), minlength=len(rows))
     return float(sigma * np.sqrt(np.mean(var)))
 
 
@@ -263,7 +263,7 @@ def outliers(problem, x: np.ndarray, rows: np.ndarray, sigma: float, threshold: 
     r, _ = problem.evaluate(x, rows, jacobian=False)
     valid = problem.row_valid[rows]
     full = np.zeros(valid.shape)
-    full[valid] = r
+    full[valid] = r[: int(valid.sum())]  # fixed-point data: the known-distance rows are no pose's
     bad = np.abs(full).max(axis=1) > threshold * sigma
     # noise-free data: round-off is not an outlier
     bad &= np.abs(full).max(axis=1) > 1e-9

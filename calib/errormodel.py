@@ -35,6 +35,8 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 TWIST_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
 POINT_COMPONENTS = ("x", "y", "z")
 MEASURED_FRAME = "calib_measured_point"
+#: Parameter groups that are not joints (no prior, no sanity bound on joint errors).
+NON_JOINT_GROUPS = ("base", "tool", "points")
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,9 @@ class ParameterLayout:
             ``tool.x``, ``tool.y``, ``tool.z``.
         units: ``"m"`` or ``"rad"`` per parameter.
         is_rotation: True for the rad parameters.
-        group: ``"base"``, the joint name, or ``"tool"``, per parameter.
+        group: ``"base"``, the joint name, ``"tool"``, or ``"points"``, per parameter.
+        point_ids: for fixed-point data, the ids of the unknown fixed points; their coordinates in
+            the robot base frame, ``point<id>.x .. point<id>.z`` [m], come last (group ``"points"``).
     """
 
     names: tuple[str, ...]
@@ -56,10 +60,13 @@ class ParameterLayout:
     n_joints: int
     tool_rotation: bool = False
     n_markers: int = 1
+    point_ids: tuple[int, ...] = ()
 
     @classmethod
-    def for_robot(cls, robot: Robot, tool_rotation: bool = False, n_markers: int = 1) -> ParameterLayout:
-        """Layout for position data (default), pose data (``tool_rotation``) or K markers."""
+    def for_robot(cls, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
+                  point_ids: tuple[int, ...] = ()) -> ParameterLayout:
+        """Layout for position data (default), pose data (``tool_rotation``), K markers, or
+        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool)."""
         names, units, group = [], [], []
         for owner in ["base", *robot.chain_names]:
             for c in TWIST_COMPONENTS:
@@ -80,8 +87,14 @@ class ParameterLayout:
                 names.append(f"marker{k}.{c}")
                 units.append("m")
                 group.append("tool")
+        for i in point_ids:
+            for c in POINT_COMPONENTS:
+                names.append(f"point{i}.{c}")
+                units.append("m")
+                group.append("points")
         rot = np.array([u == "rad" for u in units])
-        return cls(tuple(names), tuple(units), rot, tuple(group), len(robot.chain), tool_rotation, n_markers)
+        return cls(tuple(names), tuple(units), rot, tuple(group), len(robot.chain), tool_rotation, n_markers,
+                   tuple(int(i) for i in point_ids))
 
     @property
     def size(self) -> int:
@@ -112,7 +125,15 @@ class ParameterLayout:
 
     def tool_parameters(self) -> np.ndarray:
         """Indices of every tool parameter (points, frame rotation, markers)."""
-        return np.arange(self.tool_slice().start, self.size)
+        return np.arange(self.tool_slice().start, self.point_slice().start)
+
+    def point_slice(self) -> slice:
+        """The fixed points' coordinates (3 per id of :attr:`point_ids`; empty without them)."""
+        return slice(self.size - 3 * len(self.point_ids), self.size)
+
+    def is_joint(self, i: int) -> bool:
+        """Whether parameter ``i`` is a joint error (not instrument, tool or fixed point)."""
+        return self.group[i] not in NON_JOINT_GROUPS
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -132,9 +153,10 @@ class KinematicEvaluator:
     right-multiplied on the same placements, so the regressor's columns mean the same thing).
     """
 
-    def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1) -> None:
+    def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
+                 point_ids: tuple[int, ...] = ()) -> None:
         self.robot = robot
-        self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers)
+        self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers, point_ids)
         self.model = robot.model.copy()
         tool = self.model.frames[robot.tool_frame_id]
         self._tool_placement = pin.SE3(tool.placement)
@@ -197,6 +219,13 @@ class KinematicEvaluator:
             mI.jointPlacements[j] = T * self.model.jointPlacements[j]
         for fid in self.marker_ids:
             mI.frames[fid].placement = self.model.frames[fid].placement
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The full parameter vector last applied by :meth:`set_parameters` (read-only copy)."""
+        x = self._x.view()
+        x.setflags(write=False)
+        return x
 
     def joint_placement_errors(self, x: np.ndarray) -> list[pin.SE3]:
         """The error frames E_j = exp6(x_j) of the chain joints."""

@@ -6,7 +6,11 @@ File format (``.npz``, loaded with ``allow_pickle=False``):
 - ``joint_names``: n strings, URDF joint names of the columns of ``q``;
 - ``position``: N x 3 float, the measured point in the instrument frame [m], or N x K x 3 for K
   markers on the tool (a marker not seen at a pose is a row of NaN: masked, not fatal); and/or
-- ``pose``: N x 4 x 4 float, the measured tool frame in the instrument frame (homogeneous, m).
+- ``pose``: N x 4 x 4 float, the measured tool frame in the instrument frame (homogeneous, m); or
+- ``point_id``: N integers, for fixed-point data (no instrument: a ball on the tool put into sockets):
+  configurations that put the measured point at the same unknown fixed point share an id (at least 2
+  per id); optionally ``distances``, K x 3 rows ``id_a, id_b, metres``, known distances between fixed
+  points (they set the scale, which such data cannot determine otherwise).
 
 With ``pose`` (and no ``position``), the position measured is the pose's translation.
 CSV files are read by :mod:`calib.csvdata` (``load_measurements`` dispatches on the suffix).
@@ -55,6 +59,11 @@ class Measurements:
         lines: for a campaign read from a text file, the file line (1-based, as an editor or a
             spreadsheet shows it) of every pose; errors and warnings name poses by it.
         columns: for such a file, the column (1-based) of every header name.
+        point_id: fixed-point data: N integers, one per pose; poses sharing an id put the
+            measured point at the same unknown point (at least 2 poses per id). No ``position``
+            or ``pose`` then.
+        distances: with ``point_id``, optional K x 3 rows ``(id_a, id_b, d)``: the known distance
+            d [m] between fixed points id_a and id_b.
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -67,6 +76,8 @@ class Measurements:
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     lines: tuple[int, ...] | None = None
     columns: dict[str, int] | None = None
+    point_id: np.ndarray | None = None
+    distances: np.ndarray | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -98,8 +109,10 @@ class Measurements:
             bad = np.argwhere(~np.isfinite(q))[0]
             raise DataError(f"q contains NaN or inf (first at {self.where(int(bad[0]))}, "
                             f"{self.joint_column(int(bad[1]))})")
-        if self.position is None and self.pose is None:
-            raise DataError("no measurements: give 'position' (N x 3) or 'pose' (N x 4 x 4)")
+        if self.point_id is not None or self.distances is not None:
+            self._check_fixed_points(q.shape[0])
+        elif self.position is None and self.pose is None:
+            raise DataError("no measurements: give 'position' (N x 3), 'pose' (N x 4 x 4) or 'point_id' (N ids)")
         pos = None if self.position is None else np.array(self.position, dtype=float)
         if pos is not None:
             if pos.ndim == 3 and pos.shape[0] == q.shape[0] and pos.shape[2] == 3 and pos.shape[1] >= 1:
@@ -133,6 +146,49 @@ class Measurements:
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
 
+    def _check_fixed_points(self, n: int) -> None:
+        """Check and freeze ``point_id`` and ``distances`` (fixed-point data)."""
+        if self.point_id is None:
+            raise DataError("distances given without point_id: known distances are between fixed points")
+        if self.position is not None or self.pose is not None:
+            raise DataError("point_id (fixed-point data) and position/pose are different kinds of data; give one")
+        ids = np.asarray(self.point_id)
+        if ids.shape != (n,) or ids.dtype.kind not in "iu" and not (
+                ids.dtype.kind == "f" and np.all(np.isfinite(ids)) and np.all(ids == np.round(ids))):
+            raise DataError(f"point_id must be {n} integers (one per row of q), got shape {ids.shape}, "
+                            f"dtype {ids.dtype}")
+        ids = ids.astype(np.int64)
+        uniq, counts = np.unique(ids, return_counts=True)
+        if (counts < 2).any():
+            i = int(uniq[np.argmax(counts < 2)])
+            raise DataError(f"point_id {i} has 1 configuration ({self.where(int(np.flatnonzero(ids == i)[0]))}); "
+                            "a fixed point needs at least 2")
+        if len(uniq) < 2 and self.distances is not None:
+            raise DataError("distances need at least 2 fixed points")
+        dist = None
+        if self.distances is not None:
+            dist = np.array(self.distances, dtype=float)
+            if dist.ndim != 2 or dist.shape[1] != 3 or not np.all(np.isfinite(dist)):
+                raise DataError(f"distances must be K x 3 finite rows (id_a, id_b, metres), got shape {dist.shape}")
+            for k, (a, b, d) in enumerate(dist):
+                bad = [v for v in (a, b) if v != round(v) or int(v) not in set(uniq.tolist())]
+                if bad:
+                    known = ", ".join(str(int(u)) for u in uniq[:10]) + (" ..." if len(uniq) > 10 else "")
+                    raise DataError(f"distances row {k + 1}: point id {bad[0]:g} is not a point_id of the data "
+                                    f"(ids: {known})")
+                if a == b or not d > 0:
+                    raise DataError(f"distances row {k + 1}: needs two different ids and a distance > 0, got "
+                                    f"{a:g}, {b:g}, {d:g}")
+            dist.setflags(write=False)
+        ids.setflags(write=False)
+        object.__setattr__(self, "point_id", ids)
+        object.__setattr__(self, "distances", dist)
+
+    @property
+    def kind(self) -> str:
+        """``"fixed-point"``, ``"pose"`` or ``"position"``."""
+        return "fixed-point" if self.point_id is not None else "pose" if self.pose is not None else "position"
+
     def _check_poses(self, pose: np.ndarray) -> None:
         """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
         and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
@@ -163,7 +219,7 @@ class Measurements:
         in order of first appearance. Cross-validation must keep a group in one fold, or a
         duplicated pose in the test fold is predicted by its copy in the training fold."""
         parts = [self.q.reshape(len(self), -1)]
-        for a in (self.position, self.pose):
+        for a in (self.position, self.pose, None if self.point_id is None else self.point_id[:, None]):
             if a is not None:
                 parts.append(np.nan_to_num(a.reshape(len(self), -1), nan=np.inf))
         rows = np.ascontiguousarray(np.concatenate(parts, axis=1) + 0.0)  # -0.0 == 0.0
@@ -182,7 +238,10 @@ class Measurements:
 
     @property
     def markers(self) -> np.ndarray:
-        """Measured points N x K x 3 [m] (NaN rows: not seen); the pose translation for poses."""
+        """Measured points N x K x 3 [m] (NaN rows: not seen); the pose translation for poses;
+        NaN for fixed-point data (nothing is measured: the points are unknowns)."""
+        if self.point_id is not None:
+            return np.full((len(self), 1, 3), np.nan)
         if self.position is None:
             return self.pose[:, None, :3, 3]
         return self.position if self.position.ndim == 3 else self.position[:, None, :]
@@ -203,7 +262,17 @@ class Measurements:
             extras=dict(self.extras),
             lines=None if self.lines is None else tuple(np.asarray(self.lines)[rows].tolist()),
             columns=self.columns,
+            point_id=None if self.point_id is None else self.point_id[rows],
+            distances=self._distances_within(rows),
         )
+
+    def _distances_within(self, rows) -> np.ndarray | None:
+        """The distances between fixed points that keep poses in ``rows``."""
+        if self.distances is None:
+            return None
+        left = set(self.point_id[rows].tolist())
+        d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
+        return d if len(d) else None
 
 
 def _not_npz(head: bytes) -> str:
@@ -288,7 +357,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     names = arrays["joint_names"]
     if names.dtype.kind not in "US" or names.ndim != 1:
         raise DataError(f"{path}: joint_names must be a 1-D array of strings")
-    for key in ("q", "position", "pose"):
+    for key in ("q", "position", "pose", "point_id", "distances"):
         if key in arrays and arrays[key].dtype.kind not in "fiu":
             raise DataError(f"{path}: {key} must be numeric, got dtype {arrays[key].dtype}")
     extras = {k: v for k, v in arrays.items() if k.startswith(_TRUTH_PREFIX) or k in ("noise", "seed")}
@@ -299,6 +368,8 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
             position=arrays.get("position"),
             pose=arrays.get("pose"),
             extras=extras,
+            point_id=arrays.get("point_id"),
+            distances=arrays.get("distances"),
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -325,6 +396,10 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         arrays["position"] = meas.position
     if meas.pose is not None:
         arrays["pose"] = meas.pose
+    if meas.point_id is not None:
+        arrays["point_id"] = meas.point_id
+    if meas.distances is not None:
+        arrays["distances"] = meas.distances
     arrays.update(meas.extras)
 
     def write(tmp: Path) -> None:

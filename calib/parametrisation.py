@@ -51,6 +51,7 @@ def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool 
         drop = {a, 3 + a} if j.kind != "prismatic" else {0, 1, 2, 3 + a}
         keep += [s + i for i in range(6) if i not in drop]
     keep += layout.tool_parameters().tolist()
+    keep += list(range(layout.point_slice().start, layout.size))
     return np.array(keep, int)
 
 
@@ -62,6 +63,7 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
     ``fix_base`` the instrument frame is known and left out.
     """
     order: list[int] = [] if fix_base else list(range(6))
+    order += list(range(layout.point_slice().start, layout.size))  # fixed points: where the instrument was
     offsets, translations, rotations = [], [], []
     for k, j in enumerate(robot.chain):
         s = layout.joint_slice(k).start
@@ -88,6 +90,9 @@ def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -
     the campaign never moved keeps its nominal origin and the frames after it carry the error.
     """
     order: list[int] = [] if fix_base else list(range(6))
+    # fixed points (fixed-point data) first, like the instrument frame: the rigid motion of the robot
+    # and its points together is theirs, so joint 1 keeps its URDF placement
+    order += list(range(layout.point_slice().start, layout.size))
     order += layout.tool_parameters().tolist()
     for k in reversed(range(len(robot.chain))):
         order += list(range(layout.joint_slice(k).start, layout.joint_slice(k).stop))

@@ -53,6 +53,12 @@ NOMINAL_TOL = 1e-6
 CHUNK = 8192
 #: Candidate models (:meth:`IdentificationProblem.model_columns`).
 MODELS = ("full", "offsets", "base-tool")
+#: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: 1, i.e. a
+#: known distance counts as one measured coordinate of the position noise (docs/error-model.md).
+DISTANCE_WEIGHT = 1.0
+#: Weight of the scale convention's row without a known distance (a constraint in all but name:
+#: the cost gained by shrinking is of the order of the noise).
+SCALE_GAUGE_WEIGHT = 1e3
 
 
 class IdentificationProblem:
@@ -81,6 +87,16 @@ class IdentificationProblem:
             (:func:`calib.selection.select_model`); the API default is ``"full"`` (the complete
             model, what precise data need), the command line's is ``"auto"``.
         folds: K of the cross-validation.
+        distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
+            d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
+
+    Fixed-point data (``measurements.point_id``): nothing is measured; the unknowns are the robot,
+    the measured point on the tool and one point ``c`` per id in the robot base frame (parameters
+    ``point<id>.x ..``); residual rows ``p_B(q_i) - c_{id(i)}`` (3 per pose) then one row per known
+    distance. There is no instrument: ``instrument_T_base`` is the identity, not identified (as with
+    ``fix_base``). The rigid motion of robot and points together is the points' (joint 1 keeps its
+    URDF placement, :meth:`_fixed_point_gauge`); without a known distance the scale is held by the
+    convention of :attr:`scale_gauge` (docs/error-model.md, "Fixed-point data").
 
     Raises:
         DataError: too few measured values for the identifiable parameters, degenerate data,
@@ -106,6 +122,7 @@ class IdentificationProblem:
         loss: str = "linear",
         drop_outliers: bool = False,
         folds: int = 5,
+        distance_weight: float = DISTANCE_WEIGHT,
     ) -> None:
         self._cache: tuple | None = None
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
@@ -116,15 +133,38 @@ class IdentificationProblem:
         self.measurements = measurements
         self.components = components
         self.mask = parse_components(components)
+        #: fixed-point data: the measured point's unknown fixed points are parameters
+        self.fixed_point = measurements.point_id is not None
+        if self.fixed_point:
+            if not self.mask.all():
+                raise DataError("fixed-point data constrain all three axes: components must be xyz")
+            if instrument_T_base is not None:
+                raise DataError("fixed-point data have no instrument: instrument_T_base is the identity")
+            if not (np.isfinite(distance_weight) and distance_weight > 0):
+                raise DataError(f"distance_weight must be a finite number > 0, got {distance_weight}")
+            fix_base = True
         self.fix_base = fix_base
         self.has_rotation = measurements.pose is not None
         self.n_markers = measurements.n_markers
-        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers)
+        point_ids = tuple(np.unique(measurements.point_id).tolist()) if self.fixed_point else ()
+        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers, point_ids)
         self.layout = self.evaluator.layout
         lay = self.layout
         self.Q = robot.configurations(measurements.joint_names, measurements.q)
         self.all_rows = np.arange(len(self.Q))
         self.markers = np.asarray(measurements.markers)  # N x K x 3, NaN rows not seen
+        if self.fixed_point:
+            self.markers = np.zeros((len(self.Q), 1, 3))  # replaced by the points of x (_targets)
+            #: per pose, the first column of its fixed point's coordinates
+            self.point_columns = lay.point_slice().start + 3 * np.searchsorted(point_ids, measurements.point_id)
+            dist = measurements.distances if measurements.distances is not None else np.zeros((0, 3))
+            #: known distances: (column of c_a, column of c_b, d [m]) rows
+            self.distance_pairs = [(lay.point_slice().start + 3 * point_ids.index(int(a)),
+                                    lay.point_slice().start + 3 * point_ids.index(int(b)), float(d),
+                                    float(distance_weight))
+                                   for a, b, d in dist]
+        else:
+            self.distance_pairs = []
         self.targets = np.asarray(measurements.points)
         self.R_meas = None if not self.has_rotation else np.asarray(measurements.pose)[:, :3, :3]
         seen = ~np.isnan(self.markers).any(axis=2)  # N x K
@@ -155,24 +195,48 @@ class IdentificationProblem:
             U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred, self.R_meas))
             R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
             self.x0[lay.tool_rotation_slice()] = pin.log3(R_t)
+        if self.fixed_point:
+            # each fixed point starts at the mean of the nominal model's points of its poses
+            p_base = self.evaluator.measure(self.Q, jacobian=False)[0][:, 0]
+            for c in np.unique(self.point_columns):
+                self.x0[c : c + 3] = p_base[self.point_columns == c].mean(axis=0)
 
         # rotations [rad] against translations [m]: rotation columns divided by the reach
         self.col_scale = np.where(lay.is_rotation, 1.0 / robot.reach, 1.0)
         order = priority_order(lay, robot, fix_base)
         #: every estimable parameter in the natural reporting order
         self.order = order
-        complete = set(structural_parameters(lay, robot, fix_base).tolist())
+        # fixed-point data: the complete set of position data with an instrument frame (joint 1's
+        # error frame is the instrument's), the fixed points in place of that frame
+        with_instrument = fix_base and not self.fixed_point
+        complete = set(structural_parameters(lay, robot, with_instrument).tolist()) - (
+            set(range(6)) if self.fixed_point else set())
         #: the complete parametrisation, in the gauge's order (:func:`calib.parametrisation.gauge_order`)
-        self.solved = np.array([i for i in gauge_order(lay, robot, fix_base) if i in complete], int)
+        self.solved = np.array([i for i in gauge_order(lay, robot, with_instrument) if i in complete], int)
         #: exact aliases, never solved for (held at their initial values)
         self.aliases = np.array([i for i in order if i not in complete], int)
         self.seed, self.rank_tol = seed, rank_tol
-        #: the gauge: rank test of the complete set at a perturbed geometry (module docstring)
-        self.analysis = self.rank_test(self.x0, seed=seed, tol=rank_tol, gauge=True)
-        #: the parameters solved for: the complete set less what has no effect on the data
-        self.identifiable = self.solved[self.analysis.kept]
-        #: complete-set parameters the data determine only in combination with identifiable ones
-        self.unresolved = self.solved[self.analysis.dependent]
+        if not self.fixed_point:
+            #: the gauge: rank test of the complete set at a perturbed geometry (module docstring)
+            self.analysis = self.rank_test(self.x0, seed=seed, tol=rank_tol, gauge=True)
+            #: the parameters solved for: the complete set less what has no effect on the data
+            self.identifiable = self.solved[self.analysis.kept]
+            #: complete-set parameters the data determine only in combination with identifiable ones
+            self.unresolved = self.solved[self.analysis.dependent]
+        else:
+            self._fixed_point_gauge()
+        #: fixed-point data without a known distance: the scale convention, ``(id_a, id_b, d0)``: the
+        #: distance between the two fixed points farthest apart is held at its value under the URDF,
+        #: d0 [m], by a row of weight :data:`SCALE_GAUGE_WEIGHT` (None otherwise)
+        self.scale_gauge = None
+        if self.fixed_point and not self.distance_pairs:
+            ids = lay.point_ids
+            c = self.x0[lay.point_slice()].reshape(-1, 3)
+            dd = np.linalg.norm(c[:, None] - c[None], axis=2)
+            a, b = np.unravel_index(int(np.argmax(dd)), dd.shape)
+            self.scale_gauge = (ids[a], ids[b], float(dd[a, b]))
+            s0 = lay.point_slice().start
+            self.distance_pairs = [(s0 + 3 * int(a), s0 + 3 * int(b), float(dd[a, b]), SCALE_GAUGE_WEIGHT)]
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
             raise DataError(
@@ -185,6 +249,28 @@ class IdentificationProblem:
             raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
         if self.has_rotation:
             self._set_rotation_weight(angular_sigma, position_sigma)
+
+    def _fixed_point_gauge(self) -> None:
+        """The gauge of fixed-point data (docs/error-model.md, "Fixed-point data"). A rigid motion of
+        the robot together with its fixed points leaves every residual's length unchanged but, at a
+        nonzero residual, not the residual itself (it turns it), so a rank test of this Jacobian
+        does not see the rotations. The rank test is therefore made as for position data with an
+        instrument frame, whose twist is that rigid motion: the instrument's six columns first, then
+        the tool and the joints (:func:`calib.parametrisation.gauge_order`); what depends on them
+        (joint 1's error frame, joint 2's components along joint 1's axis, ...) is held at its URDF
+        value. The fixed points are then solved with what is kept, and a second rank test with
+        their columns first holds whatever else the points absorb."""
+        pts = np.arange(self.layout.point_slice().start, self.layout.size)
+        rest = np.array([i for i in self.solved if i not in set(pts.tolist())], int)
+        cols = np.concatenate([np.arange(6), rest])
+        an = self.rank_test(self.x0, seed=self.seed, tol=self.rank_tol, gauge=True, columns=cols)
+        kept, dep = cols[an.kept], cols[an.dependent]
+        cand = np.concatenate([pts, kept[kept >= 6]])
+        an2 = self.rank_test(self.x0, seed=self.seed, tol=self.rank_tol, gauge=True, columns=cand)
+        self.analysis = an
+        self.identifiable = cand[an2.kept]
+        self.unresolved = np.array([i for i in self.solved if i not in set(self.identifiable.tolist())], int)
+        del dep
 
     # -- inspection -----------------------------------------------------------------------------
     def names(self, indices: np.ndarray) -> list[str]:
@@ -200,7 +286,8 @@ class IdentificationProblem:
         """Parameters (indices into x) free in a candidate model (priority order).
 
         - ``"full"``: the gauge-fixed complete parametrisation :attr:`identifiable`;
-        - ``"base-tool"``: the instrument frame (unless ``fix_base``) and the tool parameters;
+        - ``"base-tool"``: the instrument frame (unless ``fix_base``; for fixed-point data, the
+          fixed points) and the tool parameters;
         - ``"offsets"``: base-tool plus one offset per joint of the chain: rotation about a
           revolute joint's own axis (translation along a prismatic one), in its error frame, for
           every joint after the first (the first one's is the base's, unless ``fix_base``) and
@@ -216,7 +303,8 @@ class IdentificationProblem:
             DataError: unknown model name.
         """
         lay = self.layout
-        base = [] if self.fix_base else list(range(6))
+        # fixed points first: they, not joint 1, carry the rigid motion of robot and points
+        base = list(range(lay.point_slice().start, lay.size)) + ([] if self.fix_base else list(range(6)))
         tool = lay.tool_parameters().tolist()
         if model == "full":
             return self.identifiable.copy()
@@ -286,10 +374,45 @@ class IdentificationProblem:
         self.evaluator.set_parameters(x, self.base0)
         return self._stack(*self.evaluator.measure(self.Q[rows], tangent=True), rows)[1]
 
+    def _targets(self, rows: np.ndarray) -> np.ndarray:
+        """What the poses' points should be (N x K x 3): the measurements, or for fixed-point data
+        the fixed points of the parameters last set."""
+        if not self.fixed_point:
+            return self.markers[rows]
+        c = self.point_columns[rows][:, None] + np.arange(3)
+        return self.evaluator.parameters[c][:, None, :]
+
+    def _distance_rows(self, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Known-distance rows ``w (|c_a - c_b| - d)`` [m] and their Jacobian (K x P), from the
+        parameters last set: d/dc_a = w u^T, d/dc_b = -w u^T, u the unit vector from c_b to c_a."""
+        x = self.evaluator.parameters
+        r = np.empty(len(self.distance_pairs))
+        J = np.zeros((len(r), self.layout.size)) if jacobian else None
+        for k, (a, b, d, w) in enumerate(self.distance_pairs):
+            v = x[a : a + 3] - x[b : b + 3]
+            n = float(np.linalg.norm(v))
+            r[k] = w * (n - d)
+            if jacobian:
+                u = v / max(n, 1e-300)
+                J[k, a : a + 3], J[k, b : b + 3] = w * u, -w * u
+        return r, J
+
     def _stack(self, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
-        """Residual vector and Jacobian (all parameters) of the given poses' valid rows."""
+        """Residual vector and Jacobian (all parameters) of the given poses' valid rows (then, for
+        fixed-point data, the known-distance rows)."""
+        if self.fixed_point:
+            r, J = self._stack_poses(p, R, Jp, Jr, rows)
+            rd, Jd = self._distance_rows(True)
+            return np.concatenate([r, rd]), np.vstack([J, Jd])
+        return self._stack_poses(p, R, Jp, Jr, rows)
+
+    def _stack_poses(self, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
         n = len(rows)
-        d = (p - self.markers[rows])[:, :, self.mask].reshape(n, -1)
+        if self.fixed_point:  # d (p - c) / d c = -I
+            c = self.point_columns[rows]
+            for a in range(3):
+                Jp[np.arange(n), 0, a, c + a] = -1.0
+        d = (p - self._targets(rows))[:, :, self.mask].reshape(n, -1)
         # every axis measured: a view, not a copy (the Jacobian is the largest array here)
         J = Jp if self.mask.all() else Jp[:, :, self.mask, :]
         J = J.reshape(n, -1, Jp.shape[-1])
@@ -305,10 +428,11 @@ class IdentificationProblem:
 
     def _stack_residual(self, p, R, rows) -> np.ndarray:
         n = len(rows)
-        d = (p - self.markers[rows])[:, :, self.mask].reshape(n, -1)
+        d = (p - self._targets(rows))[:, :, self.mask].reshape(n, -1)
         if self.has_rotation:
             d = np.concatenate([d, self.rotation_weight * rotation_errors(R, self.R_meas[rows])], axis=1)
-        return np.nan_to_num(d[self.row_valid[rows]])
+        r = np.nan_to_num(d[self.row_valid[rows]])
+        return np.concatenate([r, self._distance_rows(False)[0]]) if self.fixed_point else r
 
     def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True) -> tuple:
         """Data residual and full-parameter Jacobian (None unless ``jacobian``) at ``x`` for the
@@ -351,7 +475,7 @@ class IdentificationProblem:
         self.evaluator.set_parameters(x, self.base0)
         self._cache = None
         p, R, _, _ = self.evaluator.measure(self.Q[rows], jacobian=False)
-        d2 = np.sum((p - self.markers[rows])[:, :, self.mask] ** 2, axis=2)  # N x K, NaN unseen
+        d2 = np.sum((p - self._targets(rows))[:, :, self.mask] ** 2, axis=2)  # N x K, NaN unseen
         pos = np.sqrt(np.nanmean(d2, axis=1))
         rot = None
         if self.has_rotation:
@@ -360,7 +484,9 @@ class IdentificationProblem:
 
     def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For every stacked residual row of the poses ``rows``: the pose (position in ``rows``),
-        the marker (-1 for rotation rows) and whether it is a rotation row."""
+        the marker (-1 for rotation rows) and whether it is a rotation row. Known-distance rows
+        (fixed-point data, last) belong to no pose: owner -1 (cross-validation keeps them in every
+        training fold)."""
         rows = self.all_rows if rows is None else np.asarray(rows)
         valid = self.row_valid[rows]
         k = int(self.mask.sum())
@@ -369,7 +495,13 @@ class IdentificationProblem:
         is_rot = col >= self.n_markers * k
         marker = np.where(is_rot, -1, col // max(k, 1))
         owner = np.repeat(np.arange(len(rows))[:, None], n_cols, axis=1)[valid]
-        return owner, np.broadcast_to(marker, valid.shape)[valid], np.broadcast_to(is_rot, valid.shape)[valid]
+        marker, is_rot = np.broadcast_to(marker, valid.shape)[valid], np.broadcast_to(is_rot, valid.shape)[valid]
+        n_d = len(self.distance_pairs)
+        if n_d:
+            owner = np.concatenate([owner, np.full(n_d, -1)])
+            marker = np.concatenate([marker, np.zeros(n_d, int)])
+            is_rot = np.concatenate([is_rot, np.zeros(n_d, bool)])
+        return owner, marker, is_rot
 
     def errors_from_residual(self, r, owner, marker, is_rot, poses) -> tuple[np.ndarray, np.ndarray | None]:
         """Per pose of ``poses`` (positions in the rows ``owner`` refers to), the errors of

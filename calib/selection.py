@@ -84,12 +84,27 @@ class Selection:
         return "\n".join(lines)
 
 
-def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = None) -> list[np.ndarray]:
+def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = None,
+                 strata: np.ndarray | None = None) -> list[np.ndarray]:
     """A seeded random partition of ``range(n)`` into ``folds`` near-equal parts; with ``groups``
     (an id per index), every group in one part (duplicated poses: a copy in the training fold
     would predict its twin in the test fold). Without repeated ids the parts are those of no
-    ``groups``."""
+    ``groups``.
+
+    With ``strata`` (fixed-point data: the point id of every index), the groups of each stratum are
+    dealt round-robin over the parts from a random start, so a part holds at most ceil(n_s /
+    folds) groups of a stratum of n_s: a stratum of at least 2 groups keeps some in every training
+    fold (a stratum of one group, only duplicates, has nothing to be predicted from)."""
     rng = np.random.default_rng(seed)
+    if strata is not None:
+        g = np.arange(n) if groups is None else np.asarray(groups)
+        part = np.empty(n, int)
+        for s in np.unique(strata):
+            ids = rng.permutation(np.unique(g[strata == s]))
+            start = int(rng.integers(folds))
+            for k, i in enumerate(ids):
+                part[g == i] = (start + k) % folds
+        return [np.flatnonzero(part == f) for f in range(folds)]
     if groups is None:
         return [np.sort(p) for p in np.array_split(rng.permutation(n), folds)]
     ids = rng.permutation(np.unique(groups))
@@ -121,7 +136,12 @@ def cross_validate(
     rows = problem.all_rows if rows is None else np.asarray(rows)
     starts = dict(starts or {})
     groups = problem.measurements.duplicate_groups()[rows]
-    parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
+    if problem.fixed_point:
+        # every fixed point keeps poses in every training fold: its held-out poses are scored against
+        # the point as the other poses of its id place it
+        parts = fold_indices(len(rows), folds, seed, groups, strata=problem.measurements.point_id[rows])
+    else:
+        parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
     owner, marker, is_rot = problem.row_layout(rows)
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
@@ -188,7 +208,7 @@ def _prior_weights(problem, cols: np.ndarray) -> np.ndarray:
     """D^2 of the prior per free parameter: 1 for joint translations, reach^2 for joint rotations
     (rotations count as the displacement they cause at the reach), 0 for the base and the tool."""
     lay = problem.layout
-    joint = np.array([lay.group[c] not in ("base", "tool") for c in cols], bool)
+    joint = np.array([lay.is_joint(c) for c in cols], bool)
     return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0) ** 2, 0.0)
 
 

@@ -195,3 +195,57 @@ def narrow_campaign(seed: int, n_train: int = 43, n_test: int = 40) -> tuple[Rob
     meas = simulate(robot, n_train + n_test, errors="random", noise=5e-4, seed=seed, joint_span=0.25,
                     transmission=2e-3, rotation_error=2e-3)
     return robot, meas.subset(np.arange(n_train)), meas.subset(np.arange(n_train, n_train + n_test))
+
+
+def simulate_fixed_points(
+    robot: Robot,
+    x_true: np.ndarray,
+    n_points: int,
+    per_point: int,
+    rng: np.random.Generator,
+    noise: float = 0.0,
+    spread: float = 0.6,
+) -> tuple[Measurements, np.ndarray]:
+    """A fixed-point (ball-in-socket) campaign of the robot with errors ``x_true`` (position
+    layout: joints and tool point; the base twist is ignored, there is no instrument).
+
+    Each fixed point is where the true robot puts the measured point at a random configuration;
+    ``per_point`` configurations reach it, from starts perturbed by ``spread`` [rad or m] per joint,
+    by damped least-squares IK on the true model (clamped to the limits) to the point plus a
+    normal error of std ``noise`` [m] per axis (the ball's play in the socket).
+
+    Returns:
+        The campaign (``point_id`` 0 .. n_points-1, no distances) and the true points (n_points x 3)
+        in the robot base frame [m].
+    """
+    ev = KinematicEvaluator(robot)
+    x = np.asarray(x_true, dtype=float).copy()
+    x[ev.layout.base_slice()] = 0.0
+    ev.set_parameters(x, pin.SE3.Identity())
+    model, data, fid = ev.model, ev.model.createData(), ev.frame_id
+    lo, hi = robot.joint_limits(robot.chain_names)
+    q_rows, ids, points = [], [], []
+    for k in range(n_points):
+        q_c = sample_joints(robot, 1, rng, margin=0.2)[0]
+        c = ev.base_positions(robot.configurations(robot.chain_names, q_c[None]))[0]
+        points.append(c)
+        done = 0
+        while done < per_point:  # a start from which the clamped IK does not converge is redrawn
+            target = c + noise * rng.standard_normal(3)
+            q = np.clip(q_c + spread * rng.uniform(-1, 1, len(q_c)), lo, hi)
+            for _ in range(100):
+                Q = robot.configurations(robot.chain_names, q[None])[0]
+                pin.forwardKinematics(model, data, Q)
+                e = pin.updateFramePlacement(model, data, fid).translation - target
+                if np.linalg.norm(e) < 1e-12:
+                    break
+                J = pin.computeFrameJacobian(model, data, Q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+                J = J[:, [model.idx_vs[j.joint_id] for j in robot.chain]]
+                q = np.clip(q - J.T @ np.linalg.solve(J @ J.T + 1e-12 * np.eye(3), e), lo, hi)
+            else:
+                continue
+            q_rows.append(q)
+            ids.append(k)
+            done += 1
+    meas = Measurements(q=np.array(q_rows), joint_names=tuple(robot.chain_names), point_id=np.array(ids))
+    return meas, np.array(points)

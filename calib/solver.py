@@ -94,7 +94,7 @@ def fit(
     cols = np.asarray(cols, int)
     lay = problem.layout
     x_start = (problem.x0 if start is None else start).copy()
-    joint = np.array([c for c in range(len(cols)) if lay.group[cols[c]] not in ("base", "tool")], int)
+    joint = np.array([c for c in range(len(cols)) if lay.is_joint(cols[c])], int)
     D = np.where(lay.is_rotation[cols[joint]], problem.robot.reach, 1.0)
     sq = np.sqrt(prior) if prior > 0 else 0.0
     dx0 = (x_start - problem.x0)[cols[joint]]
