@@ -192,7 +192,11 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
             free=i in free,
         )
         for i, name in enumerate(lay.names)
+        if lay.group[i] != "points"  # fixed points: result.fixed_points
     ]
+    fixed = _fixed_points(problem, x, unc.std) if problem.fixed_point else {}
+    if problem.fixed_point:
+        natural["undetermined"] = fixed.pop("undetermined")
     T = problem.base0 * pin.exp6(x[lay.base_slice()])
     w = problem.rotation_weight if problem.has_rotation else None
     meas = problem.measurements
@@ -222,7 +226,8 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         nfev=nfev,
         weak_directions=unc.weak,
         fix_base=problem.fix_base,
-        measurement="pose" if problem.has_rotation else "position",
+        measurement=problem.measurements.kind,
+        instrument_identified=not problem.fix_base,
         n_markers=problem.n_markers,
         model=model,
         prior=float(prior),
@@ -237,7 +242,35 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         model_selection=selection,
         identifiability=natural,
         residuals=after_pos,
+        **fixed,
     )
+
+
+def _fixed_points(problem: IdentificationProblem, x: np.ndarray, std: dict[int, float]) -> dict:
+    """Fixed-point data: the fixed points with their std, the known distances before (nominal
+    model, points at its mean) and after, and what such data cannot determine."""
+    lay = problem.layout
+    s0 = lay.point_slice().start
+    points = [{"id": int(pid), "xyz": [float(v) for v in x[s0 + 3 * k : s0 + 3 * k + 3]],
+               "std": [float(std.get(s0 + 3 * k + a, 0.0)) for a in range(3)]}
+              for k, pid in enumerate(lay.point_ids)]
+    dist = problem.measurements.distances
+    rows = []
+    for a, b, d in ([] if dist is None else dist):
+        ka, kb = lay.point_ids.index(int(a)), lay.point_ids.index(int(b))
+
+        def between(v, ka=ka, kb=kb):
+            return float(np.linalg.norm(v[s0 + 3 * ka : s0 + 3 * ka + 3] - v[s0 + 3 * kb : s0 + 3 * kb + 3]))
+
+        rows.append({"a": int(a), "b": int(b), "known": float(d), "before": between(problem.x0),
+                     "after": between(x)})
+    undetermined = ["base placement: the rigid motion of the robot and the fixed points together (6; joint 1 "
+                    "keeps its URDF placement, instrument_T_base is the identity, not identified)"]
+    if problem.scale_gauge is not None:
+        a, b, d0 = problem.scale_gauge
+        undetermined.append(f"scale: undetermined without a known distance (held by the distance between points "
+                            f"{a} and {b} at its value under the URDF, {d0:.6g} m)")
+    return {"fixed_points": points, "fixed_point_distances": rows, "undetermined": undetermined}
 
 
 def _rms(d: np.ndarray) -> float:

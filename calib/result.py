@@ -121,6 +121,13 @@ class CalibrationResult:
     #: how the data were read (``units``, ``angles`` of a CSV): ``calib report`` reads its data the
     #: same way by default
     data_options: dict[str, str] = field(default_factory=lambda: {"units": "m", "angles": "rad"})
+    #: False when ``instrument_T_base`` was given, not identified (``fix_base``; fixed-point data,
+    #: which have no instrument: the identity)
+    instrument_identified: bool = True
+    #: fixed-point data: ``[{"id", "xyz" [m], "std" [m]}]`` in the robot base frame
+    fixed_points: list[dict] | None = None
+    #: fixed-point data: known distances ``[{"a", "b", "known", "before", "after"}]`` [m]
+    fixed_point_distances: list[dict] = field(default_factory=list)
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -218,8 +225,11 @@ class CalibrationResult:
         for name in ("robot", "tool", "components", "measurement", "model", "loss", "solver_message"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
-        if self.measurement not in ("position", "pose"):
-            raise ValueError(f"measurement must be 'position' or 'pose', got {self.measurement!r}")
+        if self.measurement not in ("position", "pose", "fixed-point"):
+            raise ValueError(f"measurement must be 'position', 'pose' or 'fixed-point', got {self.measurement!r}")
+        if self.fixed_points is not None and not (isinstance(self.fixed_points, list) and all(
+                isinstance(p, dict) and len(p.get("xyz", [])) == 3 for p in self.fixed_points)):
+            raise ValueError("fixed_points must be a list of {id, xyz, std} objects or null")
         if not self.components or set(self.components) - set("xyz"):
             raise ValueError(f"components must be letters of xyz, got {self.components!r}")
         if self.urdf_path is not None and not isinstance(self.urdf_path, str):

@@ -97,6 +97,16 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     if nat and nat.get("weakly_determined"):
         lines += ["", "weakly determined (separable only through nearly parallel axes): "
                   + ", ".join(nat["weakly_determined"])]
+    if nat and nat.get("undetermined"):
+        lines += ["", "not determined by these data:"] + [f"  {u}" for u in nat["undetermined"]]
+    if result.fixed_points:
+        lines += ["", f"{len(result.fixed_points)} fixed points (robot base frame; xyz, std):"]
+        for p in result.fixed_points[:max_rows]:
+            xyz = ", ".join(f"{1e3 * v:.3f}" for v in p["xyz"])
+            lines.append(f"  point {p['id']}: ({xyz}) mm, std {length(float(np.linalg.norm(p['std'])), 3)}")
+    for d in result.fixed_point_distances[:max_rows]:
+        lines.append(f"  distance {d['a']}-{d['b']}: known {length(d['known'])}, before {length(d['before'])}, "
+                     f"after {length(d['after'])}")
     if result.weak_directions:
         lines += ["", "weakest directions (relative singular value, std):"]
         for w in result.weak_directions[:3]:
