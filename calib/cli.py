@@ -203,6 +203,21 @@ def _cmd_fleet(args) -> int:
     return 0
 
 
+def _cmd_sockets(args) -> int:
+    from .measurements import save_measurements
+    from .sockets import load_sockets
+    from .validation import check_output_path
+
+    check_output_path(args.out, [_robot_file(args)], force=args.force)
+    robot = _load_robot(args)
+    meas = load_sockets(args.folder, robot.chain_names, args.distance)
+    save_measurements(args.out, meas, force=args.force)
+    n_d = 0 if meas.distances is None else len(meas.distances)
+    print(f"wrote {args.out}: {len(meas)} configurations, {len(set(meas.point_id.tolist()))} fixed points, "
+          f"{n_d} known distances")
+    return 0
+
+
 def _cmd_compensate(args) -> int:
     from pathlib import Path
 
@@ -360,6 +375,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="orientation noise of pose data [rad] (default: estimated)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("sockets", help="ball-in-socket files as they come (one per socket) -> fixed-point .npz")
+    _add_robot_args(p)
+    p.add_argument("folder", help="a placement folder of socket files (hole_0.csv, ...: joint values, no header), "
+                                  "or a folder of such folders")
+    p.add_argument("--distance", type=_nonneg_float,
+                   help="known distance [m] between the sockets of one placement (default: none; the scale is then "
+                        "held by a convention)")
+    p.add_argument("--out", required=True, help="output .npz file (q, joint_names, point_id, distances)")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=_cmd_sockets)
 
     p = sub.add_parser("simulate", help="write a synthetic campaign with known errors")
     _add_robot_args(p)

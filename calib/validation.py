@@ -276,7 +276,12 @@ def check_problem(problem) -> list[str]:
         DataError.
     """
     robot, meas = problem.robot, problem.measurements
-    full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base)
+    fixed_point = getattr(problem, "fixed_point", False)
+    # fixed-point data: compared with position data with an instrument frame, whose six are the rigid
+    # motion the fixed points carry (joint 1 then stays at its URDF placement either way)
+    full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base and not fixed_point)
+    if fixed_point:
+        full = [n for n in full if not n.startswith("base.")]
     k = int(problem.mask.sum())
     n_rows = k * len(meas)
     if n_rows <= len(full):
