@@ -53,9 +53,11 @@ NOMINAL_TOL = 1e-6
 CHUNK = 8192
 #: Candidate models (:meth:`IdentificationProblem.model_columns`).
 MODELS = ("full", "offsets", "base-tool")
-#: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: 1, i.e. a
-#: known distance counts as one measured coordinate of the position noise (docs/error-model.md).
-DISTANCE_WEIGHT = 1.0
+#: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: a known
+#: distance (a machined socket plate, micrometres) counts as a coordinate 10 times more precise
+#: than the ball's seating; on the real Panda sockets 10 (and 100) predict held-out distances to
+#: 0.22 mm RMS, 1 to 0.38 mm (benchmarks/ball_socket.py, docs/error-model.md).
+DISTANCE_WEIGHT = 10.0
 #: Weight of the scale convention's row without a known distance (a constraint in all but name:
 #: the cost gained by shrinking is of the order of the noise).
 SCALE_GAUGE_WEIGHT = 1e3

@@ -192,3 +192,17 @@ def test_socket_files_as_they_come(panda, tmp_path):
     (tmp_path / "p" / "hole_0.csv").write_text("0.1,0.2\n0.3,0.4\n")
     with pytest.raises(DataError, match="line 1 has 2 values, expected 7"):
         load_sockets(tmp_path / "p", panda.chain_names)
+
+
+def test_ball_socket_benchmark_runs_small(capsys):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ball_socket.py"
+    spec = importlib.util.spec_from_file_location("ball_socket", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--small"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: [float(v) for v in line.split()[1:4]] for line in out.splitlines()
+            if line.split() and line.split()[0] in ("nominal", "base-tool", "full")}
+    assert rows["full"][0] < rows["nominal"][0] / 3  # held-out spread around the socket centres
