@@ -386,6 +386,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         OutputError: ``path`` exists and calib did not write it (never replaced).
     """
     if Path(path).suffix.lower() == ".csv":
+        if meas.point_id is not None:
+            raise DataError(f"{path}: fixed-point data (point_id, distances) are written as .npz")
         from .csvdata import csv_text
 
         text = csv_text(meas)

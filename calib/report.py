@@ -145,6 +145,9 @@ def compute(
     if list(lay.names) != names:
         raise DataError(f"the nominal URDF {urdf or cal.nominal_path} does not match the calibration's "
                         "parameters (different joints or tool); wrong --urdf?")
+    if meas.kind == "fixed-point" or result.measurement == "fixed-point":
+        raise DataError(f"{data_path}: calib report does not plot fixed-point data yet; the spread around the "
+                        "fixed points and the known distances are in result.json and calib identify's summary")
     kind = "pose" if meas.pose is not None and meas.position is None else "position"
     if kind != result.measurement or meas.n_markers != result.n_markers:
         raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
