@@ -197,6 +197,10 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
     fixed = _fixed_points(problem, x, unc.std) if problem.fixed_point else {}
     if problem.fixed_point:
         natural["undetermined"] = fixed.pop("undetermined")
+        # what the base-placement gauge holds is undetermined, not "weakly determined"
+        held = set(problem.names(problem.unresolved)) | {n for n in lay.names if n.startswith(
+            problem.robot.chain_names[0] + ".")}
+        natural["weakly_determined"] = [n for n in natural.get("weakly_determined", []) if n not in held]
     T = problem.base0 * pin.exp6(x[lay.base_slice()])
     w = problem.rotation_weight if problem.has_rotation else None
     meas = problem.measurements
@@ -264,8 +268,11 @@ def _fixed_points(problem: IdentificationProblem, x: np.ndarray, std: dict[int, 
 
         rows.append({"a": int(a), "b": int(b), "known": float(d), "before": between(problem.x0),
                      "after": between(x)})
-    undetermined = ["base placement: the rigid motion of the robot and the fixed points together (6; joint 1 "
-                    "keeps its URDF placement, instrument_T_base is the identity, not identified)"]
+    first = problem.robot.chain_names[0]
+    held = [n for n in problem.names(problem.unresolved) if not n.startswith(first + ".")]
+    undetermined = [f"base placement: the rigid motion of the robot and the fixed points together (6; {first}'s "
+                    f"error frame{' and ' + ', '.join(held) if held else ''} held at the URDF, instrument_T_base "
+                    "is the identity, not identified)"]
     if problem.scale_gauge is not None:
         a, b, d0 = problem.scale_gauge
         undetermined.append(f"scale: undetermined without a known distance (held by the distance between points "

@@ -206,3 +206,19 @@ def test_ball_socket_benchmark_runs_small(capsys):
     rows = {line.split()[0]: [float(v) for v in line.split()[1:4]] for line in out.splitlines()
             if line.split() and line.split()[0] in ("nominal", "base-tool", "full")}
     assert rows["full"][0] < rows["nominal"][0] / 3  # held-out spread around the socket centres
+
+
+def test_the_gauge_does_not_follow_the_solver_path(panda, campaign):
+    """Moving the joint values by 1e-12 rad moves the exported model by the solver's tolerance only (no flat
+    direction is left to the solver: the rigid motion and the scale are held by the convention)."""
+    _, train, pts, _, _ = campaign
+    for pairs in ([(0, 1)], []):
+        meas = with_distances(train, pts, pairs) if pairs else train
+        moved = Measurements(q=meas.q + 1e-12, joint_names=meas.joint_names, point_id=meas.point_id,
+                             distances=meas.distances)
+        a, b = calib.identify(panda, meas), calib.identify(panda, moved)
+        # a drift along a flat direction would move parameters by millimetres; a strongly correlated
+        # pair (joint 7's ty ~ rx, rho 0.999) moves by the solver's stopping tolerance only
+        assert np.abs(a.values - b.values).max() < 1e-6
+        assert np.abs(predicted_points(panda, a, meas) - predicted_points(panda, b, meas)).max() < 1e-9
+        assert "panda_joint1.rx" not in a.identifiability["weakly_determined"]
