@@ -112,6 +112,7 @@ class Uncertainty:
     noise: float
     std: dict[int, float]
     condition_number: float
+    chi2_per_dof: float | None = None
     weak: list[WeakDirection] = field(default_factory=list)
     correlations: list[dict] = field(default_factory=list)
     prediction_std_rms: float = 0.0
@@ -134,8 +135,10 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
     else:
         A_aug, n_eff = A, float(n)
     sigma = float(np.sqrt(r @ r / max(m - n_eff, 1)))
+    # rows in metres of the stated noise (weights): chi-square per degree of freedom, ~1 if it is right
+    chi2 = None if not getattr(problem, "noise_reference", None) else (sigma / problem.noise_reference) ** 2
     if n == 0:
-        return Uncertainty(sigma, {}, 1.0)
+        return Uncertainty(sigma, {}, 1.0, chi2)
     _, S, Vt = np.linalg.svd(A_aug, full_matrices=False)
     cond = float(S[0] / S[-1]) if S[-1] > 0 else float("inf")
     with np.errstate(divide="ignore"):
@@ -151,7 +154,7 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
         top = np.argsort(-np.abs(v))[:4]
         comps = {lay.names[fitted[t]]: float(v[t]) for t in top if abs(v[t]) > 0.1}
         weak.append(WeakDirection(float(rel), float(sigma / S[i]), comps))
-    return Uncertainty(sigma, dict(zip(fitted.tolist(), std.tolist(), strict=True)), cond, weak, correlations,
+    return Uncertainty(sigma, dict(zip(fitted.tolist(), std.tolist(), strict=True)), cond, chi2, weak, correlations,
                        _prediction_std(problem, A, V_S, rows, sigma))
 
 

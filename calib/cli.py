@@ -78,6 +78,13 @@ def _nonneg_float(s: str) -> float:
     return v
 
 
+def _positive_float(s: str) -> float:
+    v = _nonneg_float(s)
+    if v == 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {s!r}")
+    return v
+
+
 def _grid(s: str) -> tuple[int, ...]:
     import numpy as np
 
@@ -230,6 +237,7 @@ def _cmd_identify(args) -> int:
         loss=args.loss,
         drop_outliers=args.drop_outliers,
         angular_sigma=args.angular_sigma,
+        position_sigma=args.sigma,
     )
     result.data_options = reading
     with stage(f"writing {args.out}"):
@@ -255,7 +263,7 @@ def _cmd_fleet(args) -> int:
     options = {"units": args.units, "angles": args.angles, **_reading(args), "strict": args.strict,
                "components": args.components, "fix_base": args.fix_base, "tool_offset": args.tool_offset,
                "model": args.model, "prior": args.prior, "loss": args.loss, "drop_outliers": args.drop_outliers,
-               "angular_sigma": args.angular_sigma}
+               "angular_sigma": args.angular_sigma, "position_sigma": args.sigma}
     rows = identify_fleet(source, args.data, args.out, options, jobs=args.jobs, force=args.force)
     print(table(rows))
     failed = [r for r in rows if r.status != "ok"]
@@ -436,6 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--angles", choices=["rad", "deg"], default="rad",
                    help="CSV orientation angles and revolute joints (default rad)")
     _add_reading_args(p, "sniffed, or calib's conventions")
+    p.add_argument("--sigma", type=_positive_float,
+                   help="position noise of the instrument [m]: the result reports the chi-square per degree of "
+                        "freedom against it (per-measurement std columns of a CSV weigh every row instead)")
     p.add_argument("--angular-sigma", type=_nonneg_float,
                    help="orientation noise of pose data [rad] (default: estimated)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")

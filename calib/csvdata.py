@@ -12,8 +12,8 @@ Columns (any order; names are case-sensitive), by calib's column keys:
   ``rx, ry, rz`` or ``phix, phiy, phiz`` are Euler angles about x, y and z in that order instead;
 - optionally per-measurement standard deviations ``x_std, y_std, z_std`` (stored as
   ``extras["position_std"]``, N x 3 [m]) and ``rx_std, ry_std, rz_std`` (or ``phix_std, ...``:
-  ``extras["orientation_std"]``, N x 3 [rad], of the orientation columns as they are); read, not
-  used by the fit.
+  ``extras["orientation_std"]``, N x 3 [rad], of the orientation columns as they are); they weigh
+  the fit's rows (:meth:`calib.problem.IdentificationProblem._set_measurement_weights`).
 
 A ``columns`` mapping ``{key: header name}`` (:mod:`calib.csvdialect`) says which header name
 holds a key when the file does not use calib's names. With the robot given, a column that is

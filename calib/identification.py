@@ -224,6 +224,7 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         n_identifiable=len(cols),
         condition_number=unc.condition_number,
         noise_estimate=unc.noise,
+        chi2_per_dof=unc.chi2_per_dof,
         solver_status=fit.status,
         solver_message=fit.message,
         solver_success=fit.success,

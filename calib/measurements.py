@@ -35,7 +35,7 @@ _TRUTH_PREFIX = "true_"
 #: row be (0, 0, 0, 1) within POSE_TOL.
 POSE_TOL = 1e-6
 #: Extras with one row per pose (N x 3): per-measurement standard deviations a CSV may carry
-#: (read, not used by the fit yet); :meth:`Measurements.subset` takes their rows.
+#: (they weigh the fit's rows); :meth:`Measurements.subset` takes their rows.
 PER_POSE_EXTRAS = ("position_std", "orientation_std")
 
 
@@ -60,7 +60,7 @@ class Measurements:
         pose: N x 4 x 4 measured tool frame in the instrument frame, or None.
         extras: other arrays stored with the campaign (e.g. a simulation's ``true_*`` values; the
             per-pose :data:`PER_POSE_EXTRAS`: ``position_std`` N x 3 [m], ``orientation_std`` N x 3
-            [rad], the instrument's standard deviations of each measurement, not used by the fit).
+            [rad], the instrument's standard deviations of each measurement, which weigh the fit).
         lines: for a campaign read from a text file, the file line (1-based, as an editor or a
             spreadsheet shows it) of every pose; errors and warnings name poses by it.
         columns: for such a file, the column (1-based) of every header name (calib's key for a

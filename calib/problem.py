@@ -176,6 +176,7 @@ class IdentificationProblem:
             [np.repeat(seen, k, axis=1), np.ones((len(measurements), 3 if self.has_rotation else 0), bool)], axis=1
         )
         self.rotation_weight = robot.reach  # until estimated: rad against m through the reach
+        self._set_measurement_weights(position_sigma)
 
         self.x0 = np.zeros(lay.size)
         if tool_offset is not None:
@@ -418,11 +419,15 @@ class IdentificationProblem:
         # every axis measured: a view, not a copy (the Jacobian is the largest array here)
         J = Jp if self.mask.all() else Jp[:, :, self.mask, :]
         J = J.reshape(n, -1, Jp.shape[-1])
+        if self.position_weights is not None:
+            w = self.position_weights[rows]
+            d, J = d * w, J * w[:, :, None]
         if self.has_rotation:
             e = rotation_errors(R, self.R_meas[rows])
             Je = np.einsum("nab,nbp->nap", rotation_error_jacobians(R, self.R_meas[rows]), Jr)
-            d = np.concatenate([d, self.rotation_weight * e], axis=1)
-            J = np.concatenate([J, self.rotation_weight * Je], axis=1)
+            w = self._rotation_row_weights(rows)
+            d = np.concatenate([d, w * e], axis=1)
+            J = np.concatenate([J, w[:, :, None] * Je], axis=1)
         valid = self.row_valid[rows]
         if valid.all():
             return np.nan_to_num(d.reshape(-1)), J.reshape(-1, J.shape[-1])
@@ -431,8 +436,10 @@ class IdentificationProblem:
     def _stack_residual(self, p, R, rows) -> np.ndarray:
         n = len(rows)
         d = (p - self._targets(rows))[:, :, self.mask].reshape(n, -1)
+        if self.position_weights is not None:
+            d = d * self.position_weights[rows]
         if self.has_rotation:
-            d = np.concatenate([d, self.rotation_weight * rotation_errors(R, self.R_meas[rows])], axis=1)
+            d = np.concatenate([d, self._rotation_row_weights(rows) * rotation_errors(R, self.R_meas[rows])], axis=1)
         r = np.nan_to_num(d[self.row_valid[rows]])
         return np.concatenate([r, self._distance_rows(False)[0]]) if self.fixed_point else r
 
@@ -505,11 +512,27 @@ class IdentificationProblem:
             is_rot = np.concatenate([is_rot, np.zeros(n_d, bool)])
         return owner, marker, is_rot
 
-    def errors_from_residual(self, r, owner, marker, is_rot, poses) -> tuple[np.ndarray, np.ndarray | None]:
+    def row_weights(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The weight of every stacked residual row of the poses ``rows`` (:meth:`row_layout`'s
+        order): what a row was multiplied by, so that ``r / w`` is in metres or radians."""
+        rows = self.all_rows if rows is None else np.asarray(rows)
+        n, K, k = len(rows), self.n_markers, int(self.mask.sum())
+        parts = [np.ones((n, K * k)) if self.position_weights is None else self.position_weights[rows]]
+        if self.has_rotation:
+            parts.append(self._rotation_row_weights(rows))
+        w = np.concatenate(parts, axis=1)[self.row_valid[rows]]
+        return np.concatenate([w, np.ones(len(self.distance_pairs))]) if self.fixed_point else w
+
+    def errors_from_residual(self, r, owner, marker, is_rot, poses,
+                             weights=None) -> tuple[np.ndarray, np.ndarray | None]:
         """Per pose of ``poses`` (positions in the rows ``owner`` refers to), the errors of
         :meth:`errors` computed from stacked residual rows ``r`` (with :meth:`row_layout`'s
-        ``owner``, ``marker``, ``is_rot``): position RMS over the markers seen [m], rotation angle
-        [rad] (the rotation rows divided by the rotation weight)."""
+        ``owner``, ``marker``, ``is_rot`` and, for weighted rows, :meth:`row_weights`): position RMS
+        over the markers seen [m], rotation angle [rad]."""
+        if weights is not None:
+            r = r / weights
+        elif self.has_rotation:
+            r = np.where(is_rot, r / self.rotation_weight, r)
         poses = np.asarray(poses)
         order = np.argsort(poses, kind="stable")
         at = order[np.searchsorted(poses[order], owner)]
@@ -523,7 +546,7 @@ class IdentificationProblem:
         rot = None
         if self.has_rotation:
             e2 = np.zeros(n)
-            np.add.at(e2, at[is_rot], (r[is_rot] / self.rotation_weight) ** 2)
+            np.add.at(e2, at[is_rot], r[is_rot] ** 2)
             rot = np.sqrt(e2)
         return pos, rot
 
@@ -537,11 +560,53 @@ class IdentificationProblem:
         kind = kind[valid]
         return r[~kind], r[kind]
 
+    def _set_measurement_weights(self, position_sigma: float | None) -> None:
+        """Weights from the measurements' own standard deviations (``extras["position_std"]``, N x
+        3 [m], and ``extras["orientation_std"]``, N x 3 [rad], e.g. a laser tracker's per-point
+        std columns): every position row is multiplied by ``sigma_ref / sigma_i`` and, for pose
+        data with both, every rotation row by ``sigma_ref / sigma_rot_i`` [m/rad], sigma_ref the
+        median position std, so that rows stay in metres of the typical noise (a weighted least
+        squares, the maximum-likelihood fit for Gaussian noise). ``noise_reference`` is sigma_ref
+        (or the given ``position_sigma``): it makes the result's chi-square per degree of freedom
+        meaningful. Without std columns every row weighs 1, as before.
+
+        Raises:
+            DataError: std arrays of the wrong shape, not finite or not > 0.
+        """
+        ex, n = self.measurements.extras, len(self.measurements)
+        pos_std, rot_std = ex.get("position_std"), ex.get("orientation_std")
+        for name, a in (("position_std", pos_std), ("orientation_std", rot_std)):
+            if a is not None and (np.shape(a) != (n, 3) or not np.all(np.isfinite(a)) or not np.all(np.asarray(a) > 0)):
+                raise DataError(f"{name} must be N x 3 finite numbers > 0 (one std per measured component)")
+        #: the noise the weights refer to [m], when the data or the user state it (else None)
+        self.noise_reference = None if position_sigma is None else float(position_sigma)
+        #: per pose and position row (markers x measured axes), the row weight, or None
+        self.position_weights = None
+        self._rotation_weights = None
+        if pos_std is not None:
+            ref = float(np.median(pos_std))
+            self.noise_reference = ref
+            w = (ref / np.asarray(pos_std, float))[:, self.mask]
+            self.position_weights = np.tile(w, (1, self.n_markers))
+            if self.has_rotation and rot_std is not None:
+                self._rotation_weights = ref / np.asarray(rot_std, float)
+
+    def _rotation_row_weights(self, rows: np.ndarray) -> np.ndarray:
+        """The rotation rows' weights (len(rows) x 3) [m/rad]."""
+        if self._rotation_weights is not None:
+            return self._rotation_weights[rows]
+        return np.full((len(rows), 3), self.rotation_weight)
+
     def _set_rotation_weight(self, angular_sigma: float | None, position_sigma: float | None) -> None:
         """w = position_sigma / angular_sigma [m/rad]; missing ones from a base-tool fit weighted
         by the reach."""
         if angular_sigma is not None and angular_sigma <= 0 or position_sigma is not None and position_sigma <= 0:
             raise DataError("angular_sigma and position_sigma must be > 0")
+        if self._rotation_weights is not None:  # the data's own std weigh rotation against position
+            self.position_sigma = self.noise_reference
+            self.angular_sigma = float(np.median(self.noise_reference / self._rotation_weights))
+            self.rotation_weight = self.position_sigma / self.angular_sigma  # the typical one, for reports
+            return
         if angular_sigma is None or position_sigma is None:
             self.rotation_weight = self.robot.reach
             cols = self.model_columns("base-tool")

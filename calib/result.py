@@ -128,6 +128,9 @@ class CalibrationResult:
     fixed_points: list[dict] | None = None
     #: fixed-point data: known distances ``[{"a", "b", "known", "before", "after"}]`` [m]
     fixed_point_distances: list[dict] = field(default_factory=list)
+    #: chi-square per degree of freedom of the weighted residual, when the noise is stated (the
+    #: data's std columns, or ``position_sigma``): ~1 when the stated noise and the model are right
+    chi2_per_dof: float | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------

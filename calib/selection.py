@@ -143,6 +143,7 @@ def cross_validate(
     else:
         parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
     owner, marker, is_rot = problem.row_layout(rows)
+    weights = problem.row_weights(rows)
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
     out = []
@@ -180,7 +181,8 @@ def cross_validate(
             te = np.isin(owner, test)
             J_te, r_te = J[te], r[te]
             d, *_ = np.linalg.lstsq(G - J_te.T @ J_te + np.diag(D2), -(g - J_te.T @ r_te + pull), rcond=None)
-            pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test)
+            pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test,
+                                                    weights[te])
             sq_pos[test] = pos**2
             if sq_rot is not None:
                 sq_rot[test] = rot**2

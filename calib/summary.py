@@ -53,6 +53,9 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
             f"{result.rotation_rms_after * 1e3:.4f} mrad (angular noise estimate "
             f"{(result.angular_noise_estimate or 0) * 1e3:.3g} mrad)"
         )
+    if result.chi2_per_dof is not None:
+        lines.append(f"weighted by the stated measurement std: chi-square per degree of freedom "
+                     f"{result.chi2_per_dof:.3g} (about 1 when the stated noise and the model are right)")
     if result.prediction_std_rms is not None:
         lines.append(f"predicted position std at the measured poses: {length(result.prediction_std_rms)} RMS")
     if result.outliers:

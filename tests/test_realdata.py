@@ -64,3 +64,19 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
 def test_benchmark_runs(capsys):
     assert _benchmark().main(["--splits", "1"]) == 0
     assert "automatic choice" in capsys.readouterr().out
+
+
+def test_laser_tracker_benchmark_runs(capsys):
+    """benchmarks/laser_tracker.py on 300 rows of the shipped tracker file: the full model predicts
+    held-out poses better than base + tool (the README of the data: 0.83 against 0.44 mm)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("laser_tracker", Path(__file__).resolve().parents[1] / "benchmarks"
+                                                  / "laser_tracker.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--rows", "300", "--splits", "1"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: float(line.split()[1]) for line in out.splitlines()
+            if line.split() and line.split()[0] in mod.METHODS and not line.startswith("auto chose")}
+    assert rows["full"] < 0.8 * rows["base-tool"] and "auto chose" in out, out

@@ -1,0 +1,74 @@
+"""Per-measurement standard deviations weigh the residual rows (issue 13, item 2): the weighted fit
+reaches the Cramér-Rao bound computed with the weights, the unweighted one does not, and the
+chi-square per degree of freedom says whether the stated noise is right."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from conftest import held_out_joints, identified_positions, true_evaluator
+
+import calib
+
+N_TRAIN, N_TEST = 80, 100
+SEEDS = range(8)
+PRECISE, NOISY = 10e-6, 100e-6  # [m]: alternate poses measured by a better and a worse instrument
+
+
+def _campaign(robot, seed):
+    meas = calib.simulate(robot, N_TRAIN, errors="random", seed=seed)  # noise-free, noise added below
+    rng = np.random.default_rng(100 + seed)
+    sigma = np.where(np.arange(N_TRAIN) % 2 == 0, PRECISE, NOISY)[:, None] * np.ones(3)
+    noisy = meas.position + sigma * rng.standard_normal(sigma.shape)
+    weighted = dataclasses.replace(meas, position=noisy, extras={**meas.extras, "position_std": sigma})
+    return weighted, dataclasses.replace(weighted, extras=meas.extras), sigma
+
+
+def test_weighted_fit_reaches_the_weighted_cramer_rao_bound(robots):
+    robot = robots["ur5"]
+    rms_w, rms_u, crb, chi2 = [], [], [], []
+    for seed in SEEDS:
+        weighted, unweighted, sigma = _campaign(robot, seed)
+        problem = calib.build_problem(robot, weighted)
+        res_w = problem.solve()
+        res_u = calib.identify(robot, unweighted)
+        qt = held_out_joints(robot, N_TEST, seed)
+        truth = true_evaluator(robot, weighted)
+        p_true, Jt = truth.positions_and_jacobian(robot.configurations(robot.chain_names, qt))
+        _, J = truth.positions_and_jacobian(problem.Q)
+        cols, scale = problem.solved, problem.col_scale[problem.solved]
+        A = (J / sigma[:, :, None]).reshape(-1, J.shape[-1])[:, cols] * scale  # rows whitened by 1/sigma_i
+        B = Jt.reshape(-1, Jt.shape[-1])[:, cols] * scale
+        A_pinv = np.linalg.pinv(A, rcond=1e-9)
+        crb.append(np.sqrt(np.trace(B @ A_pinv @ A_pinv.T @ B.T) / N_TEST))
+        for res, out in ((res_w, rms_w), (res_u, rms_u)):
+            d = identified_positions(robot, res, qt) - p_true
+            out.append(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+        chi2.append(res_w.chi2_per_dof)
+        assert res_u.chi2_per_dof is None  # no stated noise, no chi-square
+    ratio = np.mean(rms_w) / np.mean(crb)
+    assert abs(ratio - 1) <= 0.15, (ratio, np.mean(rms_w), np.mean(crb))
+    assert np.mean(rms_u) > 1.3 * np.mean(rms_w), (np.mean(rms_u), np.mean(rms_w))
+    assert abs(np.mean(chi2) - 1) < 0.15, chi2
+
+
+def test_stated_sigma_gives_the_chi_square(robots):
+    """A single stated instrument noise (--sigma): chi-square ~1 when right, ~4 when half the truth."""
+    robot = robots["ur5"]
+    meas = calib.simulate(robot, 100, errors="random", noise=20e-6, seed=3)
+    right = calib.identify(robot, meas, position_sigma=20e-6).chi2_per_dof
+    low = calib.identify(robot, meas, position_sigma=10e-6).chi2_per_dof
+    assert abs(right - 1) < 0.2 and abs(low / right - 4) < 1e-6, (right, low)
+
+
+def test_bad_std_refused(robots):
+    robot = robots["ur5"]
+    meas = calib.simulate(robot, 30, errors="random", seed=1)
+    bad = dataclasses.replace(meas, extras={**meas.extras, "position_std": np.zeros((30, 3))})
+    try:
+        calib.build_problem(robot, bad)
+    except calib.DataError as e:
+        assert "position_std" in str(e)
+    else:
+        raise AssertionError("a zero std was accepted")
