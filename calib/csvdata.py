@@ -144,7 +144,7 @@ def _keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]
     if not columns:
         return keys
     known = {k + s for cols in _ORIENTATION.values() for k in cols for s in ("", "1")}
-    known |= {*_POSITION_STD, *(c for cols in _ORIENTATION_STD for c in cols)}
+    known |= {*_POSITION_STD, *(c for cols in _ORIENTATION_STD for c in cols), "point"}
     joints = set(robot.joint_names) if robot is not None else set()
     unknown = [k for k in columns if not (_POINT.match(k) or k in known or k in joints)]
     if unknown:
@@ -249,6 +249,11 @@ def load_csv(
         m = _POINT.match(n)
         if m:
             markers.setdefault(m.group(2), {})[m.group(1)] = col[n]
+    fixed_point = "point" in col  # ball-in-socket data: which unknown fixed point each row is at
+    if fixed_point and markers:
+        raise DataError(f"{path}: a point column (fixed-point data) with measured positions: give one or the other")
+    if fixed_point:
+        return _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units, joint_angles)
     if not markers:
         hint = "" if columns or len(header) > 1 else f" (read with {dialect.describe()}: give --delimiter?)"
         raise DataError(f"{path}: no point columns (x, y, z or x1, y1, z1, ...); header: {', '.join(header)}{hint}"
@@ -332,17 +337,7 @@ def load_csv(
     if not joint_cols:
         raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(ignored)})" if ignored else ""))
     names = [keys[i] for i in joint_cols]
-    q = values[:, joint_cols].copy()
-    if units == "mm" or joint_angles == "deg":
-        if robot is None:
-            raise DataError("converting joint values (units mm or angles deg) needs the robot")
-        kinds = {j.name: j.kind for j in robot.chain}
-        for c, n in enumerate(names):
-            k = kinds.get(n)
-            if k in ("revolute", "continuous") and joint_angles == "deg":
-                q[:, c] = np.deg2rad(q[:, c])
-            elif k == "prismatic" and units == "mm":
-                q[:, c] *= 1e-3
+    q = _joint_values(values[:, joint_cols], names, robot, units, joint_angles)
     source = {"lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)}, "ignored_columns": ignored,
               "extras": extras}
     try:
@@ -383,3 +378,53 @@ def csv_text(meas: Measurements) -> str:
             row += [repr(float(v)) for v in (qu.x, qu.y, qu.z, qu.w)]
         w.writerow(row)
     return out.getvalue()
+
+
+def _joint_values(q: np.ndarray, names: list[str], robot, units: str, joint_angles: str) -> np.ndarray:
+    """Joint columns in rad and m: revolute ones from degrees with ``joint_angles="deg"``,
+    prismatic ones from millimetres with ``units="mm"`` (both need the robot to know the kinds)."""
+    q = q.copy()
+    if units == "mm" or joint_angles == "deg":
+        if robot is None:
+            raise DataError("converting joint values (units mm or angles deg) needs the robot")
+        kinds = {j.name: j.kind for j in robot.chain}
+        for c, n in enumerate(names):
+            if kinds.get(n) in ("revolute", "continuous") and joint_angles == "deg":
+                q[:, c] = np.deg2rad(q[:, c])
+            elif kinds.get(n) == "prismatic" and units == "mm":
+                q[:, c] *= 1e-3
+    return q
+
+
+def _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units, joint_angles) -> Measurements:
+    """Fixed-point (ball-in-socket) CSV: the joint columns and a ``point`` column of integer ids
+    (rows with the same id put the measured point at the same unknown point); other columns are
+    ignored when the robot is known, as for measured data."""
+    joint_names = set(robot.joint_names) if robot is not None else None
+    rest = [i for i in range(len(header)) if i != col["point"]]
+    joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
+    ignored = tuple(header[i] for i in rest if i not in joint_cols)
+    if not joint_cols:
+        raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(ignored)})" if ignored else ""))
+    values = np.full((len(rows) - 1, len(header)), np.nan)
+    for i, (r, line) in enumerate(zip(rows[1:], lines[1:], strict=True)):
+        if len(r) != len(header):
+            raise DataError(f"{path}: line {line} has {len(r)} cells, the header (line {lines[0]}) {len(header)}"
+                            f" (read with {dialect.describe()})")
+        for c in [col["point"], *joint_cols]:
+            try:
+                values[i, c] = dialect.number(r[c])
+            except ValueError:
+                raise DataError(f"{path}: {_cell(line, c, header)}: {r[c].strip()!r} is not a number "
+                                f"({dialect.describe()})") from None
+    ids = values[:, col["point"]]
+    if not np.all(ids == np.round(ids)):
+        i = int(np.flatnonzero(ids != np.round(ids))[0])
+        raise DataError(f"{path}: {_cell(lines[1 + i], col['point'], header)}: a point id must be an integer")
+    names = [keys[i] for i in joint_cols]
+    q = _joint_values(values[:, joint_cols], names, robot, units, joint_angles)
+    try:
+        return Measurements(q=q, joint_names=tuple(names), point_id=ids.astype(int), lines=tuple(lines[1:]),
+                            columns={n: i + 1 for i, n in enumerate(keys)}, ignored_columns=ignored)
+    except DataError as e:
+        raise DataError(f"{path}: {e}") from e

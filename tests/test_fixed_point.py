@@ -222,3 +222,20 @@ def test_the_gauge_does_not_follow_the_solver_path(panda, campaign):
         assert np.abs(a.values - b.values).max() < 1e-6
         assert np.abs(predicted_points(panda, a, meas) - predicted_points(panda, b, meas)).max() < 1e-9
         assert "panda_joint1.rx" not in a.identifiability["weakly_determined"]
+
+
+def test_fixed_point_csv_with_a_point_column_equals_the_npz(tmp_path):
+    """The CSV form of fixed-point data (joint columns and a `point` column) reads as the npz does,
+    in a `;`/decimal-comma dialect too."""
+    robot = calib.load_robot(robot="panda")
+    rng = np.random.default_rng(2)
+    meas, _ = simulate_fixed_points(robot, random_errors(robot, rng), 3, 6, rng, noise=1e-4)
+    for sep, dec in ((",", "."), (";", ",")):
+        path = tmp_path / f"fp{sep == ';'}.csv"
+        rows = [sep.join([*meas.joint_names, "point"])]
+        rows += [sep.join([repr(float(v)).replace(".", dec) for v in q] + [str(int(i))])
+                 for q, i in zip(meas.q, meas.point_id, strict=True)]
+        path.write_text("\n".join(rows) + "\n")
+        back = calib.load_measurements(path, robot=robot)
+        assert back.point_id.tolist() == meas.point_id.tolist()
+        np.testing.assert_array_equal(back.q, meas.q)
