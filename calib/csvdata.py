@@ -13,7 +13,9 @@ Columns (any order; names are case-sensitive), by calib's column keys:
 - optionally per-measurement standard deviations ``x_std, y_std, z_std`` (stored as
   ``extras["position_std"]``, N x 3 [m]) and ``rx_std, ry_std, rz_std`` (or ``phix_std, ...``:
   ``extras["orientation_std"]``, N x 3 [rad], of the orientation columns as they are); read, not
-  used by the fit.
+  used by the fit;
+- optionally ``session``: the measurement session of every pose (integers or text labels; each
+  session has its own instrument frame, :attr:`calib.Measurements.session`); never a joint.
 
 A ``columns`` mapping ``{key: header name}`` (:mod:`calib.csvdialect`) says which header name
 holds a key when the file does not use calib's names. With the robot given, a column that is
@@ -55,6 +57,9 @@ _ORIENTATION = {
     "rpy": ("phix", "phiy", "phiz"),
 }
 _POSITION_STD = ("x_std", "y_std", "z_std")
+#: The optional column of measurement session labels (one instrument placement each): read as
+#: text, integers when every label is one; never a joint.
+SESSION = "session"
 _ORIENTATION_STD = tuple(tuple(f"{c}_std" for c in _ORIENTATION[k]) for k in ("rotvec", "rpy"))
 
 
@@ -144,12 +149,12 @@ def _keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]
     if not columns:
         return keys
     known = {k + s for cols in _ORIENTATION.values() for k in cols for s in ("", "1")}
-    known |= {*_POSITION_STD, *(c for cols in _ORIENTATION_STD for c in cols)}
+    known |= {*_POSITION_STD, *(c for cols in _ORIENTATION_STD for c in cols), SESSION}
     joints = set(robot.joint_names) if robot is not None else set()
     unknown = [k for k in columns if not (_POINT.match(k) or k in known or k in joints)]
     if unknown:
         valid = "x, y, z (x1, y1, z1, ...), qx, qy, qz, qw, rx, ry, rz, phix, phiy, phiz, x_std, y_std, z_std, " \
-                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std" + (", or a joint name" if joints else "")
+                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session" + (", or a joint name" if joints else "")
         raise DataError(f"unknown column key(s) {', '.join(map(repr, unknown))} in the column mapping; "
                         f"valid keys: {valid}")
     seen: dict[str, str] = {}
@@ -273,11 +278,14 @@ def load_csv(
         if cols and len(cols) != 3:
             raise DataError(f"{path}: {name} needs three columns, found {', '.join(cols)}")
         used |= {col[n] for n in cols}
+    session_col = col.get(SESSION)
+    if session_col is not None:
+        used.add(session_col)
     joint_names = set(robot.joint_names) if robot is not None else None
     rest = [i for i in range(len(header)) if i not in used]
     joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
     ignored = tuple(header[i] for i in rest if i not in joint_cols)
-    parsed = sorted(used | set(joint_cols))
+    parsed = sorted((used - {session_col}) | set(joint_cols))
 
     values = np.full((len(rows) - 1, len(header)), np.nan)
     for i, (r, line) in enumerate(zip(rows[1:], lines[1:], strict=True)):
@@ -343,7 +351,10 @@ def load_csv(
                 q[:, c] = np.deg2rad(q[:, c])
             elif k == "prismatic" and units == "mm":
                 q[:, c] *= 1e-3
-    source = {"lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)}, "ignored_columns": ignored,
+    session = None
+    if session_col is not None:
+        session = _session_labels([r[session_col] for r in rows[1:]], data_lines, session_col, header, path)
+    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)}, "ignored_columns": ignored,
               "extras": extras}
     try:
         if pose is not None:
@@ -352,6 +363,18 @@ def load_csv(
                             **source)
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
+
+
+def _session_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
+    """The ``session`` column: integers when every label is one, else the labels as text."""
+    labels = [c.strip() for c in cells]
+    for i, v in enumerate(labels):
+        if not v:
+            raise DataError(f"{path}: {_cell(lines[i], col, header)}: empty session label")
+    try:
+        return np.array([int(v) for v in labels], np.int64)
+    except ValueError:
+        return np.array(labels, dtype=str)
 
 
 def csv_text(meas: Measurements) -> str:
@@ -370,6 +393,8 @@ def csv_text(meas: Measurements) -> str:
     cols += ["x", "y", "z"] if K == 1 else [f"{a}{k}" for k in range(1, K + 1) for a in "xyz"]
     if meas.pose is not None and meas.position is None:
         cols += list(_ORIENTATION["quaternion"])
+    if meas.session is not None:
+        cols.append(SESSION)
     out = io.StringIO()
     out.write(f"{CSV_MARK} ({_version()})\n")
     w = csv.writer(out, lineterminator="\n")
@@ -381,5 +406,7 @@ def csv_text(meas: Measurements) -> str:
         if meas.pose is not None and meas.position is None:
             qu = pin.Quaternion(meas.pose[i, :3, :3].copy())
             row += [repr(float(v)) for v in (qu.x, qu.y, qu.z, qu.w)]
+        if meas.session is not None:
+            row.append(str(meas.session[i]))
         w.writerow(row)
     return out.getvalue()

@@ -11,6 +11,10 @@ File format (``.npz``, loaded with ``allow_pickle=False``):
   configurations that put the measured point at the same unknown fixed point share an id (at least 2
   per id); optionally ``distances``, K x 3 rows ``id_a, id_b, metres``, known distances between fixed
   points (they set the scale, which such data cannot determine otherwise).
+- ``session`` (optional, with ``position`` or ``pose``): N integers or strings, the measurement
+  session of every pose; each session has its own instrument <- base transform (the instrument was
+  re-stationed) and, on request, its own tool offset (docs/error-model.md, "Sessions"). At least
+  :data:`MIN_SESSION_POSES` poses per session.
 
 With ``pose`` (and no ``position``), the position measured is the pose's translation.
 CSV files are read by :mod:`calib.csvdata` (``load_measurements`` dispatches on the suffix).
@@ -37,6 +41,8 @@ POSE_TOL = 1e-6
 #: Extras with one row per pose (N x 3): per-measurement standard deviations a CSV may carry
 #: (read, not used by the fit yet); :meth:`Measurements.subset` takes their rows.
 PER_POSE_EXTRAS = ("position_std", "orientation_std")
+#: Poses a session needs at least: its instrument frame is registered from its own poses (Kabsch).
+MIN_SESSION_POSES = 3
 
 
 def spreadsheet_column(c: int) -> str:
@@ -71,6 +77,9 @@ class Measurements:
             or ``pose`` then.
         distances: with ``point_id``, optional K x 3 rows ``(id_a, id_b, d)``: the known distance
             d [m] between fixed points id_a and id_b.
+        session: optional N session labels (ints or strings, stored as given): poses measured
+            with the same instrument placement (and probe mount) share one; at least
+            :data:`MIN_SESSION_POSES` per session. Not with fixed-point data (no instrument).
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -86,6 +95,7 @@ class Measurements:
     ignored_columns: tuple[str, ...] = ()
     point_id: np.ndarray | None = None
     distances: np.ndarray | None = None
+    session: np.ndarray | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -120,6 +130,8 @@ class Measurements:
             bad = np.argwhere(~np.isfinite(q))[0]
             raise DataError(f"q contains NaN or inf (first at {self.where(int(bad[0]))}, "
                             f"{self.joint_column(int(bad[1]))})")
+        if self.session is not None:
+            self._check_sessions(q.shape[0])
         if self.point_id is not None or self.distances is not None:
             self._check_fixed_points(q.shape[0])
         elif self.position is None and self.pose is None:
@@ -156,6 +168,48 @@ class Measurements:
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
+
+    def _check_sessions(self, n: int) -> None:
+        """Check and freeze ``session``: N labels, every session with enough poses to register."""
+        if self.point_id is not None:
+            raise DataError("session given with fixed-point data (point_id): fixed-point data have no instrument")
+        s = np.asarray(self.session)
+        if s.ndim != 1 or s.shape[0] != n:
+            raise DataError(f"session must be {n} labels (one per row of q), got shape {s.shape}")
+        if s.dtype.kind == "f":
+            if not np.all(np.isfinite(s)) or np.any(s != np.round(s)):
+                raise DataError("session must be integers or strings, got non-integer numbers")
+            s = s.astype(np.int64)
+        elif s.dtype.kind not in "iuUS":
+            raise DataError(f"session must be integers or strings, got dtype {s.dtype}")
+        if s.dtype.kind == "S":
+            s = s.astype(str)
+        names, counts = np.unique(s, return_counts=True)
+        for name, c in zip(names, counts, strict=True):
+            if c < MIN_SESSION_POSES:
+                first = self.where(int(np.flatnonzero(s == name)[0]))
+                raise DataError(f"session {name!s} has {c} pose{'s' if c != 1 else ''} (first at {first}); "
+                                f"a session needs at least {MIN_SESSION_POSES} to register its instrument")
+        s = s.copy()
+        s.setflags(write=False)
+        object.__setattr__(self, "session", s)
+
+    @property
+    def session_names(self) -> tuple[str, ...]:
+        """The sessions' labels as text, in order of first appearance (one unnamed session without
+        ``session``)."""
+        if self.session is None:
+            return ("",)
+        _, first = np.unique(self.session, return_index=True)
+        return tuple(str(self.session[i]) for i in np.sort(first))
+
+    @property
+    def session_index(self) -> np.ndarray:
+        """Per pose, the index of its session in :attr:`session_names` (N ints; zeros without ``session``)."""
+        if self.session is None:
+            return np.zeros(len(self), int)
+        at = {name: k for k, name in enumerate(self.session_names)}
+        return np.array([at[str(v)] for v in self.session.tolist()], int)
 
     def _check_fixed_points(self, n: int) -> None:
         """Check and freeze ``point_id`` and ``distances`` (fixed-point data)."""
@@ -276,6 +330,7 @@ class Measurements:
             ignored_columns=self.ignored_columns,
             point_id=None if self.point_id is None else self.point_id[rows],
             distances=self._distances_within(rows),
+            session=None if self.session is None else self.session[rows],
         )
 
     def _distances_within(self, rows) -> np.ndarray | None:
@@ -387,6 +442,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
             extras=extras,
             point_id=arrays.get("point_id"),
             distances=arrays.get("distances"),
+            session=arrays.get("session"),
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -419,6 +475,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         arrays["point_id"] = meas.point_id
     if meas.distances is not None:
         arrays["distances"] = meas.distances
+    if meas.session is not None:
+        arrays["session"] = meas.session
     arrays.update(meas.extras)
 
     def write(tmp: Path) -> None:
