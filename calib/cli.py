@@ -230,6 +230,7 @@ def _cmd_identify(args) -> int:
         loss=args.loss,
         drop_outliers=args.drop_outliers,
         angular_sigma=args.angular_sigma,
+        tool_per_session=args.tool_per_session,
     )
     result.data_options = reading
     with stage(f"writing {args.out}"):
@@ -255,7 +256,7 @@ def _cmd_fleet(args) -> int:
     options = {"units": args.units, "angles": args.angles, **_reading(args), "strict": args.strict,
                "components": args.components, "fix_base": args.fix_base, "tool_offset": args.tool_offset,
                "model": args.model, "prior": args.prior, "loss": args.loss, "drop_outliers": args.drop_outliers,
-               "angular_sigma": args.angular_sigma}
+               "angular_sigma": args.angular_sigma, "tool_per_session": args.tool_per_session}
     rows = identify_fleet(source, args.data, args.out, options, jobs=args.jobs, force=args.force)
     print(table(rows))
     failed = [r for r in rows if r.status != "ok"]
@@ -422,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fix-base", action="store_true",
                    help="the data are already in the robot base frame: do not identify instrument_T_base")
     p.add_argument("--tool-offset", type=_vector3, help="initial measured point in the tool link frame, x,y,z [m]")
+    p.add_argument("--tool-per-session", action="store_true",
+                   help="data with a session column/array: every session has its own tool offset too (a different "
+                        "probe mount), not only its own instrument frame")
     p.add_argument("--strict", action="store_true", help="refuse joint values outside the URDF limits (default: warn)")
     p.add_argument("--model", choices=["auto", "full", "offsets", "base-tool"], default="auto",
                    help="error model: auto (default: chosen by 5-fold cross-validation), full, offsets, base-tool")

@@ -51,6 +51,10 @@ class ParameterLayout:
         group: ``"base"``, the joint name, ``"tool"``, or ``"points"``, per parameter.
         point_ids: for fixed-point data, the ids of the unknown fixed points; their coordinates in
             the robot base frame, ``point<id>.x .. point<id>.z`` [m], come last (group ``"points"``).
+        sessions: the measurement sessions' names (docs/error-model.md, "Sessions"); the first
+            session's instrument frame is ``base.*``, every other session ``s`` has its own,
+            ``base@s.tx .. base@s.rz`` (group ``"base"``), after the markers, and with
+            ``tool_per_session`` a copy of every tool parameter, ``tool@s.x`` ... (group ``"tool"``).
     """
 
     names: tuple[str, ...]
@@ -61,12 +65,17 @@ class ParameterLayout:
     tool_rotation: bool = False
     n_markers: int = 1
     point_ids: tuple[int, ...] = ()
+    sessions: tuple[str, ...] = ()
+    tool_per_session: bool = False
 
     @classmethod
     def for_robot(cls, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
-                  point_ids: tuple[int, ...] = ()) -> ParameterLayout:
-        """Layout for position data (default), pose data (``tool_rotation``), K markers, or
-        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool)."""
+                  point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
+                  tool_per_session: bool = False) -> ParameterLayout:
+        """Layout for position data (default), pose data (``tool_rotation``), K markers,
+        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool), or several
+        measurement ``sessions`` (an instrument frame, and with ``tool_per_session`` a tool, per
+        session beyond the first)."""
         names, units, group = [], [], []
         for owner in ["base", *robot.chain_names]:
             for c in TWIST_COMPONENTS:
@@ -87,6 +96,19 @@ class ParameterLayout:
                 names.append(f"marker{k}.{c}")
                 units.append("m")
                 group.append("tool")
+        n_tool = len(names) - 6 * (len(robot.chain) + 1)
+        tool_names, tool_units = names[-n_tool:], units[-n_tool:]
+        for name in sessions[1:]:
+            for c in TWIST_COMPONENTS:
+                names.append(f"base@{name}.{c}")
+                units.append("rad" if c.startswith("r") else "m")
+                group.append("base")
+            if tool_per_session:
+                for t, u in zip(tool_names, tool_units, strict=True):
+                    owner, c = t.split(".")
+                    names.append(f"{owner}@{name}.{c}")
+                    units.append(u)
+                    group.append("tool")
         for i in point_ids:
             for c in POINT_COMPONENTS:
                 names.append(f"point{i}.{c}")
@@ -94,7 +116,7 @@ class ParameterLayout:
                 group.append("points")
         rot = np.array([u == "rad" for u in units])
         return cls(tuple(names), tuple(units), rot, tuple(group), len(robot.chain), tool_rotation, n_markers,
-                   tuple(int(i) for i in point_ids))
+                   tuple(int(i) for i in point_ids), tuple(str(s) for s in sessions), bool(tool_per_session))
 
     @property
     def size(self) -> int:
@@ -124,8 +146,36 @@ class ParameterLayout:
         return slice(s, s + 3)
 
     def tool_parameters(self) -> np.ndarray:
-        """Indices of every tool parameter (points, frame rotation, markers)."""
-        return np.arange(self.tool_slice().start, self.point_slice().start)
+        """Indices of every tool parameter (points, frame rotation, markers; and the other
+        sessions' with ``tool_per_session``)."""
+        own = np.arange(self.tool_slice().start, self._sessions_start())
+        return np.concatenate([own, *(self.session_tool(s) for s in range(1, max(len(self.sessions), 1)))])
+
+    def _sessions_start(self) -> int:
+        return self.tool_rotation_slice().stop + 3 * (self.n_markers - 1)
+
+    def _session_block(self) -> int:
+        return 6 + (self._sessions_start() - self.tool_slice().start if self.tool_per_session else 0)
+
+    def session_base(self, s: int) -> np.ndarray:
+        """Indices of session ``s``'s instrument twist (0-based among :attr:`sessions`; 0: ``base.*``)."""
+        if s == 0:
+            return np.arange(6)
+        start = self._sessions_start() + (s - 1) * self._session_block()
+        return np.arange(start, start + 6)
+
+    def session_tool(self, s: int) -> np.ndarray:
+        """Indices of session ``s``'s tool parameters, in the order of the first session's
+        (:meth:`tool_slice`, rotation, markers); the first session's without ``tool_per_session``."""
+        own = np.arange(self.tool_slice().start, self._sessions_start())
+        if s == 0 or not self.tool_per_session:
+            return own
+        start = self._sessions_start() + (s - 1) * self._session_block() + 6
+        return np.arange(start, start + len(own))
+
+    def instrument_parameters(self) -> np.ndarray:
+        """Indices of every session's instrument twist (``base.*`` first)."""
+        return np.concatenate([self.session_base(s) for s in range(max(len(self.sessions), 1))])
 
     def point_slice(self) -> slice:
         """The fixed points' coordinates (3 per id of :attr:`point_ids`; empty without them)."""
@@ -154,9 +204,11 @@ class KinematicEvaluator:
     """
 
     def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
-                 point_ids: tuple[int, ...] = ()) -> None:
+                 point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
+                 tool_per_session: bool = False) -> None:
         self.robot = robot
-        self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers, point_ids)
+        self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers, point_ids, sessions,
+                                                tool_per_session)
         self.model = robot.model.copy()
         tool = self.model.frames[robot.tool_frame_id]
         self._tool_placement = pin.SE3(tool.placement)

@@ -106,15 +106,32 @@ class Calibration:
         path = urdf or self.nominal_path
         return None if path is None else load_robot(path, tool=self.result.tool)
 
-    def positions(self, joint_names, q: np.ndarray) -> np.ndarray:
-        """Predicted measured point in the instrument frame (N x 3) [m] at joint values q."""
+    def positions(self, joint_names, q: np.ndarray, session: str | int | None = None) -> np.ndarray:
+        """Predicted measured point in the instrument frame (N x 3) [m] at joint values q; with
+        ``session`` (a name of ``result.sessions``), in that session's instrument frame and, when
+        each session had its own tool, at its tool point (default: the first session's, the URDF's).
+
+        Raises:
+            KeyError: no such session.
+        """
         model, data = self.robot.model, self.robot.model.createData()
         Q = self.robot.configurations(joint_names, np.atleast_2d(q))
         fid = self.robot.tool_frame_id
+        T, offset = self.instrument_T_base, None
+        if session is not None:
+            entry = self.result.session(session)
+            T = self.result.instrument_T_base_se3(session)
+            if "tool_offset" in entry:
+                # the point in the measured_point frame: the tool link's point t_s, seen from t_0's frame
+                t0, R0 = self.result.tool_offset(), np.eye(3)
+                if self.result.measurement == "pose":
+                    R0 = pin.exp3(np.array([self.result.parameter(f"tool.{c}").value for c in ("rx", "ry", "rz")]))
+                offset = R0.T @ (np.asarray(entry["tool_offset"], dtype=float) - t0)
         out = np.empty((Q.shape[0], 3))
         for i, qi in enumerate(Q):
             pin.forwardKinematics(model, data, qi)
-            out[i] = self.instrument_T_base.act(pin.updateFramePlacement(model, data, fid).translation)
+            M = pin.updateFramePlacement(model, data, fid)
+            out[i] = T.act(M.translation if offset is None else M.act(offset))
         return out
 
     def measure(self, joint_names, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -170,14 +187,16 @@ def load_calibration(directory: str | Path) -> Calibration:
 
 def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
     """The parameter layout of ``result`` (position, pose or multi-marker data)."""
-    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers)
+    sessions = tuple(s["name"] for s in result.sessions) if result.sessions else ()
+    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers,
+                                     sessions=sessions, tool_per_session=result.tool_per_session)
 
 
 def identified_evaluator(robot: Robot, result: CalibrationResult) -> KinematicEvaluator:
     """The identified model of ``robot`` (before any URDF export), set to ``result``'s parameters;
     ``result.instrument_T_base`` already holds the base twist, so that twist is zeroed."""
     lay = result_layout(robot, result)
-    ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers)
+    ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers, (), lay.sessions, lay.tool_per_session)
     x = result.values.copy()
     x[lay.base_slice()] = 0.0
     ev.set_parameters(x, result.instrument_T_base_se3())

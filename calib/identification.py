@@ -246,8 +246,27 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         model_selection=selection,
         identifiability=natural,
         residuals=after_pos,
+        sessions=_sessions(problem, x, before_pos, after_pos),
+        tool_per_session=problem.tool_per_session,
         **fixed,
     )
+
+
+def _sessions(problem: IdentificationProblem, x: np.ndarray, before: np.ndarray, after: np.ndarray) -> list | None:
+    """Per session (data with ``session``): its instrument frame, poses and residuals before and after."""
+    lay = problem.layout
+    if problem.measurements.session is None:
+        return None
+    out = []
+    for s, name in enumerate(lay.sessions):
+        at = problem.session_index == s
+        entry = {"name": name, "instrument_T_base": [[float(v) for v in row] for row in
+                                                     problem.session_instrument_T_base(x, s).homogeneous],
+                 "n_poses": int(at.sum()), "rms_before": _rms(before[at]), "rms_after": _rms(after[at])}
+        if problem.tool_per_session:
+            entry["tool_offset"] = [float(v) for v in x[lay.session_tool(s)[:3]]]
+        out.append(entry)
+    return out
 
 
 def _fixed_points(problem: IdentificationProblem, x: np.ndarray, std: dict[int, float]) -> dict:

@@ -40,9 +40,10 @@ def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool 
 
     For an axis not aligned with a joint-frame axis, the coordinates most aligned with it are the
     ones removed. That leaves 4 per revolute, 2 per prismatic, 6 for the instrument, 3 for the tool
-    (6 with pose data, 3 more per extra marker).
+    (6 with pose data, 3 more per extra marker); 6 more per session beyond the first (and its tool's
+    with ``tool_per_session``).
     """
-    keep: list[int] = [] if fix_base else list(range(6))
+    keep: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     for k, j in enumerate(robot.chain):
         if k == 0 and not fix_base:
             continue
@@ -62,7 +63,7 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
     point, joint translations ("link lengths"), then the remaining joint rotations. With
     ``fix_base`` the instrument frame is known and left out.
     """
-    order: list[int] = [] if fix_base else list(range(6))
+    order: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     order += list(range(layout.point_slice().start, layout.size))  # fixed points: where the instrument was
     offsets, translations, rotations = [], [], []
     for k, j in enumerate(robot.chain):
@@ -89,7 +90,8 @@ def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -
     keeps its nominal value, so the URDF's joint origins stay right in its own base frame; a joint
     the campaign never moved keeps its nominal origin and the frames after it carry the error.
     """
-    order: list[int] = [] if fix_base else list(range(6))
+    # every session's instrument frame first: joint 1 keeps its URDF placement in each session
+    order: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     # fixed points (fixed-point data) first, like the instrument frame: the rigid motion of the robot
     # and its points together is theirs, so joint 1 keeps its URDF placement
     order += list(range(layout.point_slice().start, layout.size))

@@ -91,6 +91,13 @@ class IdentificationProblem:
         folds: K of the cross-validation.
         distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
             d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
+        tool_per_session: with several sessions (``measurements.session``), every session has its
+            own tool parameters too (a different probe mount), not only its own instrument frame.
+
+    Sessions (``measurements.session``, docs/error-model.md, "Sessions"): every session has its
+    own instrument <- base transform, registered from its own poses (parameters ``base@<s>.*``
+    beyond the first session's ``base.*``), the robot's parameters are shared; a pose's residual
+    uses its session's transform (:meth:`_measure`).
 
     Fixed-point data (``measurements.point_id``): nothing is measured; the unknowns are the robot,
     the measured point on the tool and one point ``c`` per id in the robot base frame (parameters
@@ -125,6 +132,7 @@ class IdentificationProblem:
         drop_outliers: bool = False,
         folds: int = 5,
         distance_weight: float = DISTANCE_WEIGHT,
+        tool_per_session: bool = False,
     ) -> None:
         self._cache: tuple | None = None
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
@@ -149,7 +157,10 @@ class IdentificationProblem:
         self.has_rotation = measurements.pose is not None
         self.n_markers = measurements.n_markers
         point_ids = tuple(np.unique(measurements.point_id).tolist()) if self.fixed_point else ()
-        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers, point_ids)
+        sessions = self._check_sessions(measurements, fix_base, instrument_T_base)
+        self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
+        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers, point_ids, sessions,
+                                            self.tool_per_session)
         self.layout = self.evaluator.layout
         lay = self.layout
         self.Q = robot.configurations(measurements.joint_names, measurements.q)
@@ -188,9 +199,13 @@ class IdentificationProblem:
         elif fix_base:
             self.base0 = pin.SE3.Identity()
         else:
-            p_base = self.evaluator.measure(self.Q)[0]
-            self.base0 = kabsch(p_base[seen], self.markers[seen], self.mask)
-        if self.has_rotation:
+            p_base = self.evaluator.measure(self.Q, jacobian=False)[0]
+            self.base0 = self._register(p_base, seen)
+        if fix_base or instrument_T_base is not None:
+            self.session_base0 = [self.base0]
+        if len(lay.sessions) > 1:
+            self._start_sessions()
+        elif self.has_rotation:
             # the measured frame's orientation on the tool link: closed form (chordal mean)
             self.evaluator.set_parameters(self.x0, self.base0)
             R_pred = self.evaluator.measure(self.Q)[1]
@@ -274,6 +289,95 @@ class IdentificationProblem:
         self.unresolved = np.array([i for i in self.solved if i not in set(self.identifiable.tolist())], int)
         del dep
 
+    # -- sessions (docs/error-model.md, "Sessions") ----------------------------------------------
+    def _check_sessions(self, measurements: Measurements, fix_base: bool, instrument_T_base) -> tuple[str, ...]:
+        """The sessions' names (none without ``measurements.session``); several sessions need
+        their instrument frames identified."""
+        #: per pose, the index of its session among ``layout.sessions``
+        self.session_index = measurements.session_index
+        if measurements.session is None:
+            return ()
+        names = measurements.session_names
+        if len(names) > 1 and (fix_base or instrument_T_base is not None):
+            raise DataError("several sessions each have their own instrument frame, identified: fix_base and "
+                            "instrument_T_base apply to one session")
+        return names
+
+    def _register(self, p_base: np.ndarray, seen: np.ndarray) -> pin.SE3:
+        """Closed-form registration of the nominal points ``p_base`` (N x K x 3, base frame) to the
+        measured ones, per session: keeps every session's in :attr:`session_base0` and returns the
+        first session's."""
+        #: per session, the registration its instrument twist ``base@<s>.*`` is around
+        self.session_base0 = []
+        for s in range(max(len(self.layout.sessions), 1)):
+            ok = seen & (self.session_index == s)[:, None]
+            self.session_base0.append(kabsch(p_base[ok], self.markers[ok], self.mask))
+        return self.session_base0[0]
+
+    def _start_sessions(self) -> None:
+        """Initial tool parameters of every session: the first session's; for pose data the measured
+        frame's orientation on the tool link by the chordal mean of each session's (one for all
+        without ``tool_per_session``)."""
+        lay = self.layout
+        for s in range(1, len(lay.sessions)):
+            self.x0[lay.session_tool(s)] = self.x0[lay.session_tool(0)]
+        if not self.has_rotation:
+            return
+        R_pred = self._measure(self.x0, self.all_rows, jacobian=False)[1]
+        groups = [self.session_index == s for s in range(len(lay.sessions))] if self.tool_per_session else \
+            [np.ones(len(self.Q), bool)]
+        rot = lay.tool_rotation_slice()
+        for s, at in enumerate(groups):
+            U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred[at], self.R_meas[at]))
+            R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+            self.x0[lay.session_tool(s)[rot.start - lay.tool_slice().start:][:3]] = pin.log3(R_t)
+
+    def session_instrument_T_base(self, x: np.ndarray, s: int) -> pin.SE3:
+        """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""
+        return self.session_base0[s] * pin.exp6(x[self.layout.session_base(s)])
+
+    def _measure(self, x: np.ndarray, rows: np.ndarray, *, jacobian: bool = True, tangent: bool = False) -> tuple:
+        """:meth:`calib.errormodel.KinematicEvaluator.measure` of the poses ``rows`` at ``x``, every
+        session's poses with its own instrument frame (and tool): the evaluator is given the session's
+        parameters in the places of the first session's, and the Jacobian columns it returns for
+        those are the session's own (the first session's are zero on its rows)."""
+        lay = self.layout
+        if len(lay.sessions) < 2:
+            self.evaluator.set_parameters(x, self.base0)
+            return self.evaluator.measure(self.Q[rows], tangent=tangent, jacobian=jacobian)
+        rows = np.asarray(rows)
+        sess = self.session_index[rows]
+        N, K, P = len(rows), self.n_markers, lay.size
+        p = np.empty((N, K, 3))
+        R = np.empty((N, 3, 3)) if self.has_rotation else None
+        Jp = np.empty((N, K, 3, P)) if jacobian else None
+        Jr = np.empty((N, 3, P)) if jacobian and self.has_rotation else None
+        own_base, own_tool = lay.session_base(0), lay.session_tool(0)
+        for s in np.unique(sess):
+            at = np.flatnonzero(sess == s)
+            base, tool = lay.session_base(s), lay.session_tool(s)
+            xs = np.array(x, dtype=float, copy=True)
+            xs[own_base], xs[own_tool] = x[base], x[tool]
+            self.evaluator.set_parameters(xs, self.session_base0[s])
+            ps, Rs, Jps, Jrs = self.evaluator.measure(self.Q[rows[at]], tangent=tangent, jacobian=jacobian)
+            p[at] = ps
+            if R is not None:
+                R[at] = Rs
+            if not jacobian:
+                continue
+            for J in (Jps, Jrs):
+                if J is None or s == 0:
+                    continue
+                J[..., base] = J[..., own_base]
+                J[..., own_base] = 0.0
+                if self.tool_per_session:
+                    J[..., tool] = J[..., own_tool]
+                    J[..., own_tool] = 0.0
+            Jp[at] = Jps
+            if Jr is not None:
+                Jr[at] = Jrs
+        return p, R, Jp, Jr
+
     # -- inspection -----------------------------------------------------------------------------
     def names(self, indices: np.ndarray) -> list[str]:
         return [self.layout.names[i] for i in indices]
@@ -306,7 +410,8 @@ class IdentificationProblem:
         """
         lay = self.layout
         # fixed points first: they, not joint 1, carry the rigid motion of robot and points
-        base = list(range(lay.point_slice().start, lay.size)) + ([] if self.fix_base else list(range(6)))
+        base = list(range(lay.point_slice().start, lay.size)) + (
+            [] if self.fix_base else lay.instrument_parameters().tolist())
         tool = lay.tool_parameters().tolist()
         if model == "full":
             return self.identifiable.copy()
@@ -373,8 +478,7 @@ class IdentificationProblem:
         aliases are exact at every geometry."""
         rows = self.all_rows if rows is None else np.asarray(rows)
         self._cache = None
-        self.evaluator.set_parameters(x, self.base0)
-        return self._stack(*self.evaluator.measure(self.Q[rows], tangent=True), rows)[1]
+        return self._stack(*self._measure(x, rows, tangent=True), rows)[1]
 
     def _targets(self, rows: np.ndarray) -> np.ndarray:
         """What the poses' points should be (N x K x 3): the measurements, or for fixed-point data
@@ -444,8 +548,7 @@ class IdentificationProblem:
             return c[2], c[3]
         self._cache = None  # free the last Jacobian before computing the next one
         self.n_evaluations += 1
-        self.evaluator.set_parameters(x, self.base0)
-        p, R, Jp, Jr = self.evaluator.measure(self.Q[rows], jacobian=jacobian)
+        p, R, Jp, Jr = self._measure(x, rows, jacobian=jacobian)
         if jacobian:
             r, J = self._stack(p, R, Jp, Jr, rows)
         else:
@@ -474,9 +577,8 @@ class IdentificationProblem:
         """Per pose: position error [m] (RMS over the markers seen of the distance over the
         measured axes) and, for pose data, rotation error angle [rad]."""
         rows = self.all_rows if rows is None else rows
-        self.evaluator.set_parameters(x, self.base0)
         self._cache = None
-        p, R, _, _ = self.evaluator.measure(self.Q[rows], jacobian=False)
+        p, R, _, _ = self._measure(x, rows, jacobian=False)
         d2 = np.sum((p - self._targets(rows))[:, :, self.mask] ** 2, axis=2)  # N x K, NaN unseen
         pos = np.sqrt(np.nanmean(d2, axis=1))
         rot = None

@@ -128,6 +128,12 @@ class CalibrationResult:
     fixed_points: list[dict] | None = None
     #: fixed-point data: known distances ``[{"a", "b", "known", "before", "after"}]`` [m]
     fixed_point_distances: list[dict] = field(default_factory=list)
+    #: data with sessions: ``[{"name", "instrument_T_base" (4 x 4), "n_poses", "rms_before",
+    #: "rms_after" [m], and with ``tool_per_session`` "tool_offset" (x, y, z) [m]}]`` in the order of
+    #: the parameter layout; the first session's transform is ``instrument_T_base``, its tool ``tool.*``
+    sessions: list[dict] | None = None
+    #: every session had its own tool parameters (``tool@<session>.*``)
+    tool_per_session: bool = False
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -150,8 +156,21 @@ class CalibrationResult:
     def tool_offset(self) -> np.ndarray:
         return np.array([self.parameter(f"tool.{c}").value for c in "xyz"])
 
-    def instrument_T_base_se3(self) -> pin.SE3:
-        return pin.SE3(self.instrument_T_base[:3, :3].copy(), self.instrument_T_base[:3, 3].copy())
+    def instrument_T_base_se3(self, session: str | int | None = None) -> pin.SE3:
+        """The instrument <- base transform (of ``session``, by name, with sessions; default the first).
+
+        Raises:
+            KeyError: no such session.
+        """
+        T = self.instrument_T_base if session is None else np.asarray(self.session(session)["instrument_T_base"])
+        return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+
+    def session(self, name: str | int) -> dict:
+        """The entry of :attr:`sessions` named ``name`` (compared as text)."""
+        for s in self.sessions or []:
+            if s["name"] == str(name):
+                return s
+        raise KeyError(f"no session {name!r}; sessions: {', '.join(s['name'] for s in self.sessions or []) or 'none'}")
 
     # -- serialisation --------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -199,6 +218,15 @@ class CalibrationResult:
         if not isinstance(weak, list) or not all(isinstance(w, dict) for w in weak):
             raise ValueError("weak_directions must be a list of objects")
         d["weak_directions"] = [WeakDirection(**w) for w in weak]
+        sessions = d.get("sessions")
+        if sessions is not None:
+            if not isinstance(sessions, list) or not all(isinstance(s, dict) and isinstance(s.get("name"), str)
+                                                         for s in sessions):
+                raise ValueError("sessions must be a list of {name, instrument_T_base, ...} objects or null")
+            for s in sessions:
+                T = np.array(s.get("instrument_T_base"), dtype=float)
+                if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                    raise ValueError(f"session {s['name']!r}: instrument_T_base must be a finite 4 x 4 array")
         r = cls(**d)
         r._check_fields()
         return r

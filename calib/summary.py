@@ -53,6 +53,11 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
             f"{result.rotation_rms_after * 1e3:.4f} mrad (angular noise estimate "
             f"{(result.angular_noise_estimate or 0) * 1e3:.3g} mrad)"
         )
+    for s in result.sessions or []:
+        tool = "" if "tool_offset" not in s else ", tool (" + ", ".join(f"{1e3 * v:.3f}" for v in s["tool_offset"]) + \
+            ") mm"
+        lines.append(f"session {s['name'] or '(one)'}: {s['n_poses']} poses, residual RMS before "
+                     f"{length(s['rms_before'])}, after {length(s['rms_after'])}{tool}")
     if result.prediction_std_rms is not None:
         lines.append(f"predicted position std at the measured poses: {length(result.prediction_std_rms)} RMS")
     if result.outliers:
