@@ -149,7 +149,8 @@ class ParameterLayout:
         """Indices of every tool parameter (points, frame rotation, markers; and the other
         sessions' with ``tool_per_session``)."""
         own = np.arange(self.tool_slice().start, self._sessions_start())
-        return np.concatenate([own, *(self.session_tool(s) for s in range(1, max(len(self.sessions), 1)))])
+        extra = range(1, len(self.sessions)) if self.tool_per_session else ()
+        return np.concatenate([own, *(self.session_tool(s) for s in extra)])
 
     def _sessions_start(self) -> int:
         return self.tool_rotation_slice().stop + 3 * (self.n_markers - 1)

@@ -140,6 +140,10 @@ def cross_validate(
         # every fixed point keeps poses in every training fold: its held-out poses are scored against
         # the point as the other poses of its id place it
         parts = fold_indices(len(rows), folds, seed, groups, strata=problem.measurements.point_id[rows])
+    elif len(problem.layout.sessions) > 1:
+        # every session keeps poses in every training fold: a held-out pose is predicted in its
+        # session's instrument frame as the session's training poses fit it
+        parts = fold_indices(len(rows), folds, seed, groups, strata=problem.session_index[rows])
     else:
         parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
     owner, marker, is_rot = problem.row_layout(rows)
