@@ -154,7 +154,8 @@ def _keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]
     unknown = [k for k in columns if not (_POINT.match(k) or k in known or k in joints)]
     if unknown:
         valid = "x, y, z (x1, y1, z1, ...), qx, qy, qz, qw, rx, ry, rz, phix, phiy, phiz, x_std, y_std, z_std, " \
-                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session" + (", or a joint name" if joints else "")
+                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session" + (
+                    ", or a joint name" if joints else "")
         raise DataError(f"unknown column key(s) {', '.join(map(repr, unknown))} in the column mapping; "
                         f"valid keys: {valid}")
     seen: dict[str, str] = {}
@@ -354,8 +355,8 @@ def load_csv(
     session = None
     if session_col is not None:
         session = _session_labels([r[session_col] for r in rows[1:]], data_lines, session_col, header, path)
-    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)}, "ignored_columns": ignored,
-              "extras": extras}
+    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
+              "ignored_columns": ignored, "extras": extras}
     try:
         if pose is not None:
             return Measurements(q=q, joint_names=tuple(names), pose=pose, **source)

@@ -1,0 +1,173 @@
+"""Several measurement sessions in one calibration (issue 13, item 4): each session its own
+instrument frame (and, with ``tool_per_session``, its own tool), the robot shared."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import calib
+from calib.cli import main
+from calib.errormodel import KinematicEvaluator
+from calib.exceptions import DataError
+from calib.measurements import load_measurements, save_measurements
+from calib.registration import kabsch
+from calib.simulate import random_errors, random_instrument, sample_joints
+from calib.summary import summary
+
+NOISE = 20e-6
+
+
+def _campaign(robot, n, seed, sessions, tools=None, noise=NOISE):
+    """A simulated campaign of the robot with random errors, poses dealt to ``sessions`` in turn,
+    each measured from its own instrument frame (2 m away, arbitrarily rotated) and, with ``tools``,
+    with its own measured point. Returns the data, the true parameters, the sessions' frames and
+    the base-frame evaluator of the truth (first tool)."""
+    rng = np.random.default_rng(seed)
+    x = random_errors(robot, rng)
+    lay = calib.KinematicEvaluator(robot).layout
+    if tools is not None:  # the last joint's errors move into the tool points: keep them out
+        x[lay.joint_slice(lay.n_joints - 1)] = 0.0
+    qv = sample_joints(robot, n, rng)
+    Q = robot.configurations(robot.chain_names, qv)
+    label = np.array([sessions[k % len(sessions)] for k in range(n)])
+    frames = {s: random_instrument(rng) for s in sessions}
+    p = np.empty((n, 3))
+    ev = KinematicEvaluator(robot)
+    for k, s in enumerate(sessions):
+        xs = x.copy()
+        if tools is not None:
+            xs[lay.tool_slice()] = tools[k]
+        ev.set_parameters(xs, frames[s])
+        p[label == s] = ev.positions(Q[label == s])
+    p += noise * rng.standard_normal(p.shape)
+    meas = calib.Measurements(q=qv, joint_names=robot.chain_names, position=p, session=label)
+    truth = KinematicEvaluator(robot)
+    truth.set_parameters(np.where(np.arange(len(x)) < 6, 0.0, x), pin.SE3.Identity())
+    return meas, x, frames, truth
+
+
+def _base_positions(cal: calib.Calibration, robot, qv) -> np.ndarray:
+    """The exported URDF's measured point in the robot base frame."""
+    return np.array([cal.instrument_T_base.actInv(p) for p in cal.positions(robot.chain_names, qv)])
+
+
+def test_sessions_recover_the_robot_of_one_session(ur5, tmp_path):
+    """3 sessions with very different instrument frames give the same robot (the exported URDF's
+    predictions in its base frame) as the same poses measured in one session, to noise level."""
+    meas, x_true, frames, truth = _campaign(ur5, 90, seed=5, sessions=["a", "b", "c"])
+    # the same poses measured from one instrument (the first session's)
+    T_a = frames["a"]
+    label = meas.session
+    one_pos = meas.position.copy()
+    for s, T in frames.items():
+        one_pos[label == s] = [T_a.act(T.actInv(p)) for p in meas.position[label == s]]
+    one = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=one_pos)
+    r1 = calib.identify(ur5, one)
+    r3 = calib.identify(ur5, meas)
+    calib.save_calibration(tmp_path / "one", ur5, r1)
+    calib.save_calibration(tmp_path / "three", ur5, r3)
+    c1, c3 = calib.load_calibration(tmp_path / "one"), calib.load_calibration(tmp_path / "three")
+    qv = sample_joints(ur5, 50, np.random.default_rng(11))
+    b1, b3 = _base_positions(c1, ur5, qv), _base_positions(c3, ur5, qv)
+    assert np.abs(b3 - b1).max() < NOISE  # measured: 8 um
+    # and the truth up to a rigid motion (joint 1's error frame is the instruments', by the gauge)
+    p_true = truth.base_positions(ur5.configurations(ur5.chain_names, qv))
+    M = kabsch(p_true, b3)
+    assert np.abs(np.array([M.act(p) for p in p_true]) - b3).max() < 3 * NOISE
+    # every session's residual at noise level, and its frame where the instrument was
+    assert [s["name"] for s in r3.sessions] == ["a", "b", "c"]
+    for s in r3.sessions:
+        assert s["n_poses"] == 30
+        assert 0.5 * NOISE < s["rms_after"] < 2 * NOISE
+        assert s["rms_before"] > 10 * s["rms_after"]
+        assert np.linalg.norm(np.asarray(s["instrument_T_base"])[:3, 3] - frames[s["name"]].translation) < 0.02
+        at = meas.session == s["name"]
+        pred = c3.positions(meas.joint_names, meas.q[at], session=s["name"])
+        rms = np.sqrt(np.mean(np.sum((pred - meas.position[at]) ** 2, axis=1)))
+        assert rms == pytest.approx(s["rms_after"], rel=1e-6)
+    assert r3.parameter("base@b.tx").unit == "m"
+    with pytest.raises(KeyError, match="no session 'z'"):
+        c3.positions(meas.joint_names, meas.q[:2], session="z")
+    text = summary(r3)
+    assert "session b: 30 poses" in text
+    saved = json.loads((tmp_path / "three" / "result.json").read_text())
+    assert len(saved["sessions"]) == 3 and np.shape(saved["sessions"][1]["instrument_T_base"]) == (4, 4)
+
+
+def test_tool_per_session_recovers_both_offsets(ur5, tmp_path):
+    """2 sessions with different probe mounts: ``tool_per_session`` recovers both tool offsets (and
+    without it the shared tool cannot fit both: residual far above the noise)."""
+    tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
+    meas, _, _, _ = _campaign(ur5, 60, seed=8, sessions=[1, 2], tools=tools)
+    path = tmp_path / "m.npz"
+    save_measurements(path, meas)
+    assert main(["identify", "--robot", "ur5", "--data", str(path), "--out", str(tmp_path / "out"),
+                 "--model", "full", "--tool-per-session"]) == 0
+    cal = calib.load_calibration(tmp_path / "out")
+    got = [np.asarray(s["tool_offset"]) for s in cal.result.sessions]
+    for t_est, t_true in zip(got, tools, strict=True):
+        assert np.abs(t_est - t_true).max() < 1e-4
+    assert cal.result.tool_per_session and cal.result.parameter("tool@2.x").value == pytest.approx(got[1][0])
+    for s in cal.result.sessions:
+        assert s["rms_after"] < 2 * NOISE
+        at = meas.session == int(s["name"])
+        pred = cal.positions(meas.joint_names, meas.q[at], session=s["name"])
+        assert np.sqrt(np.mean(np.sum((pred - meas.position[at]) ** 2, axis=1))) == pytest.approx(s["rms_after"],
+                                                                                                 rel=1e-6)
+    shared = calib.identify(ur5, meas, model="full")
+    assert shared.rms_after > 20 * NOISE
+
+
+def test_session_round_trips_npz_and_csv(tmp_path):
+    rng = np.random.default_rng(0)
+    q, p = rng.standard_normal((7, 2)), rng.standard_normal((7, 3))
+    for label in (np.array([3, 3, 3, 5, 5, 5, 5]), np.array(["day1"] * 3 + ["day 2"] * 4)):
+        meas = calib.Measurements(q=q, joint_names=("j1", "j2"), position=p, session=label)
+        assert meas.session_names == (str(label[0]), str(label[-1]))
+        assert meas.session_index.tolist() == [0, 0, 0, 1, 1, 1, 1]
+        for name in ("m.npz", "m.csv"):
+            save_measurements(tmp_path / name, meas, force=True)
+            back = load_measurements(tmp_path / name)
+            assert back.session.tolist() == label.tolist()
+            assert back.joint_names == ("j1", "j2")  # the session column is not a joint
+        assert meas.subset([0, 1, 2, 4, 5, 6]).session.tolist() == label[[0, 1, 2, 4, 5, 6]].tolist()
+
+
+def test_a_session_with_two_poses_is_refused(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    q, p = rng.standard_normal((6, 2)), rng.standard_normal((6, 3))
+    with pytest.raises(DataError, match=r"^session b has 2 poses \(first at pose 5 \(index 4\)\); a session needs "
+                                        r"at least 3"):
+        calib.Measurements(q=q, joint_names=("j1", "j2"), position=p, session=np.array(list("aaaabb")))
+    (tmp_path / "m.csv").write_text("j1,j2,x,y,z,session\n" + "".join(
+        f"{a},{b},{c},{d},{e},{s}\n" for (a, b), (c, d, e), s in zip(q, p, "aaaabb", strict=True)))
+    with pytest.raises(DataError, match=r"m.csv: session b has 2 poses \(first at line 6\)"):
+        load_measurements(tmp_path / "m.csv")
+
+
+def test_sessions_with_a_known_instrument_refused(ur5):
+    meas, *_ = _campaign(ur5, 12, seed=1, sessions=["a", "b"])
+    with pytest.raises(DataError, match="fix_base and instrument_T_base apply to one session"):
+        calib.build_problem(ur5, meas, fix_base=True)
+
+
+def test_session_jacobian_matches_finite_differences(ur5):
+    """The session bases' (and tools') columns: finite differences on the manifold (h = 1e-6)."""
+    tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
+    meas, *_ = _campaign(ur5, 20, seed=2, sessions=["a", "b"], tools=tools)
+    pr = calib.build_problem(ur5, meas, tool_per_session=True)
+    x = pr.x0 + 1e-3 * np.random.default_rng(3).standard_normal(len(pr.x0))
+    J = pr.full_jacobian(x)
+    r0 = pr.evaluate(x, pr.all_rows, jacobian=False)[0]
+    h = 1e-6
+    for i in [*pr.layout.session_base(1), *pr.layout.session_tool(1), 0, 7]:
+        xh = x.copy()
+        xh[i] += h
+        fd = (pr.evaluate(xh, pr.all_rows, jacobian=False)[0] - r0) / h
+        assert np.abs(fd - J[:, i]).max() < 1e-5, pr.layout.names[i]
+    rows_a = np.repeat(meas.session == "a", 3)
+    assert np.abs(J[rows_a][:, pr.layout.session_base(1)]).max() == 0.0
