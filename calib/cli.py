@@ -224,21 +224,7 @@ def _cmd_identify(args) -> int:
     with stage(f"reading {args.data}"):
         meas = load_measurements(check_input_file(args.data), robot=robot, **reading)
     _note_ignored(meas)
-    result = identify_checked(
-        robot,
-        meas,
-        strict=args.strict,
-        warn=lambda w: print(w, file=sys.stderr),
-        components=args.components,
-        fix_base=args.fix_base,
-        tool_offset=args.tool_offset,
-        model=args.model,
-        prior=args.prior,
-        loss=args.loss,
-        drop_outliers=args.drop_outliers,
-        angular_sigma=args.angular_sigma,
-        position_sigma=args.sigma,
-    )
+    result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), **_identify_options(args))
     result.data_options = reading
     with stage(f"writing {args.out}"):
         save_calibration(args.out, robot, result, force=args.force)
@@ -251,6 +237,14 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+def _identify_options(args) -> dict:
+    """The ``calib.validation.identify_checked`` keywords of ``calib identify`` (one campaign or a fleet)."""
+    return {"strict": args.strict, "components": args.components, "fix_base": args.fix_base,
+            "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
+            "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
+            "tool_per_session": args.tool_per_session}
+
+
 def _cmd_fleet(args) -> int:
     """``calib identify --data FOLDER``: every campaign of the folder, in ``--jobs`` processes."""
     from .fleet import SUMMARY, campaign_files, identify_fleet, table
@@ -260,10 +254,7 @@ def _cmd_fleet(args) -> int:
     check_output_path(args.out, [args.data, *files, args.columns, _robot_file(args)], force=args.force, folder=True)
     robot = _load_robot(args)  # refuse a bad URDF or tool once, before any work
     source = {"urdf": args.urdf, "tool": robot.tool} if args.urdf else {"robot": args.robot, "tool": robot.tool}
-    options = {"units": args.units, "angles": args.angles, **_reading(args), "strict": args.strict,
-               "components": args.components, "fix_base": args.fix_base, "tool_offset": args.tool_offset,
-               "model": args.model, "prior": args.prior, "loss": args.loss, "drop_outliers": args.drop_outliers,
-               "angular_sigma": args.angular_sigma, "position_sigma": args.sigma}
+    options = {"units": args.units, "angles": args.angles, **_reading(args), **_identify_options(args)}
     rows = identify_fleet(source, args.data, args.out, options, jobs=args.jobs, force=args.force)
     print(table(rows))
     failed = [r for r in rows if r.status != "ok"]
@@ -430,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fix-base", action="store_true",
                    help="the data are already in the robot base frame: do not identify instrument_T_base")
     p.add_argument("--tool-offset", type=_vector3, help="initial measured point in the tool link frame, x,y,z [m]")
+    p.add_argument("--tool-per-session", action="store_true",
+                   help="data with a session column/array: every session has its own tool offset too (a different "
+                        "probe mount), not only its own instrument frame")
     p.add_argument("--strict", action="store_true", help="refuse joint values outside the URDF limits (default: warn)")
     p.add_argument("--model", choices=["auto", "full", "offsets", "base-tool"], default="auto",
                    help="error model: auto (default: chosen by 5-fold cross-validation), full, offsets, base-tool")

@@ -56,6 +56,11 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     if result.chi2_per_dof is not None:
         lines.append(f"weighted by the stated measurement std: chi-square per degree of freedom "
                      f"{result.chi2_per_dof:.3g} (about 1 when the stated noise and the model are right)")
+    for s in result.sessions or []:
+        tool = "" if "tool_offset" not in s else ", tool (" + ", ".join(f"{1e3 * v:.3f}" for v in s["tool_offset"]) + \
+            ") mm"
+        lines.append(f"session {s['name'] or '(one)'}: {s['n_poses']} poses, residual RMS before "
+                     f"{length(s['rms_before'])}, after {length(s['rms_after'])}{tool}")
     if result.prediction_std_rms is not None:
         lines.append(f"predicted position std at the measured poses: {length(result.prediction_std_rms)} RMS")
     if result.outliers:
