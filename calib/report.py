@@ -133,6 +133,10 @@ def compute(
     """
     cal = load_calibration(calibration_dir)
     result = cal.result
+    if result.sessions and len(result.sessions) > 1:
+        # one registration over every pose would mix the sessions' instrument frames
+        raise DataError(f"{calibration_dir}: a calibration from {len(result.sessions)} sessions; the report "
+                        "handles one instrument frame (report each session's data with a calibration of its own)")
     nominal = cal.nominal(urdf)
     if nominal is None:
         raise InputFileError(result.urdf_path or Path(calibration_dir) / "result.json",

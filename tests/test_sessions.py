@@ -171,3 +171,15 @@ def test_session_jacobian_matches_finite_differences(ur5):
         assert np.abs(fd - J[:, i]).max() < 1e-5, pr.layout.names[i]
     rows_a = np.repeat(meas.session == "a", 3)
     assert np.abs(J[rows_a][:, pr.layout.session_base(1)]).max() == 0.0
+
+
+def test_report_refuses_a_calibration_of_several_sessions(ur5, tmp_path):
+    """calib report registers one instrument frame: on several sessions it would mix them, so it
+    says so instead of reporting wrong errors."""
+    from calib.report import compute
+
+    meas, *_ = _campaign(ur5, 30, seed=2, sessions=["a", "b"])
+    calib.save_calibration(tmp_path / "cal", ur5, calib.identify(ur5, meas))
+    calib.save_measurements(tmp_path / "m.npz", meas)
+    with pytest.raises(calib.DataError, match="2 sessions"):
+        compute(tmp_path / "cal", tmp_path / "m.npz")
