@@ -154,8 +154,10 @@ def compute(
         raise DataError(f"the nominal URDF {urdf or cal.nominal_path} does not match the calibration's "
                         "parameters (different joints or tool); wrong --urdf?")
     if meas.kind == "fixed-point" or result.measurement == "fixed-point":
-        raise DataError(f"{data_path}: calib report does not plot fixed-point data yet; the spread around the "
-                        "fixed points and the known distances are in result.json and calib identify's summary")
+        if meas.kind != result.measurement:
+            raise DataError(f"{data_path}: {meas.kind} data, but the calibration was made from {result.measurement} "
+                            "data")
+        return _fixed_point_data(cal, nominal, meas, data_path)
     kind = "pose" if meas.pose is not None and meas.position is None else "position"
     if kind != result.measurement or meas.n_markers != result.n_markers:
         raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
@@ -194,6 +196,31 @@ def compute(
     return ReportData(cal, meas, str(data_path), mask, markers[seen], before[seen], after[seen],
                       pose_index=pose_index, marker=marker + 1, rotation_before=rot_b, rotation_after=rot_a,
                       nominal=nominal)
+
+
+def _fixed_point_data(cal: Calibration, nominal: Robot, meas: Measurements, data_path) -> ReportData:
+    """Fixed-point data: a configuration's error is its point's offset from its fixed point, in the
+    robot base frame. After: the calibrated model against the identified fixed points (the mean of
+    the calibrated points for an id the calibration did not have, e.g. new sockets of a validation
+    campaign). Before: the nominal model's spread around its own mean per id, drawn at that point."""
+    result = cal.result
+    lay = result_layout(nominal, result)
+    ev = KinematicEvaluator(nominal, lay.tool_rotation, lay.n_markers)
+    ev.set_parameters(np.array([p.initial for p in result.parameters]), pin.SE3.Identity())
+    Q = nominal.configurations(meas.joint_names, meas.q)
+    p_nom = ev.measure(Q, jacobian=False)[0][:, 0]
+    after = cal.positions(meas.joint_names, meas.q)
+    known = {int(f["id"]): np.asarray(f["xyz"], float) for f in result.fixed_points or []}
+    ids = np.asarray(meas.point_id)
+    centre = np.empty_like(after)
+    before = np.empty_like(after)
+    for i in np.unique(ids):
+        rows = ids == i
+        centre[rows] = known.get(int(i), after[rows].mean(axis=0))
+        before[rows] = p_nom[rows] - p_nom[rows].mean(axis=0) + centre[rows]
+    n = len(meas)
+    return ReportData(cal, meas, str(data_path), np.ones(3, bool), centre, before, after,
+                      pose_index=np.arange(n), marker=np.ones(n, int), nominal=nominal)
 
 
 # -- plots ------------------------------------------------------------------------------------------

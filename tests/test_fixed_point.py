@@ -239,3 +239,22 @@ def test_fixed_point_csv_with_a_point_column_equals_the_npz(tmp_path):
         back = calib.load_measurements(path, robot=robot)
         assert back.point_id.tolist() == meas.point_id.tolist()
         np.testing.assert_array_equal(back.q, meas.q)
+
+
+def test_report_on_fixed_point_data(panda, campaign, tmp_path):
+    """calib report on a fixed-point calibration: after, each configuration's distance from its
+    identified fixed point (the identification's own residual); before, the nominal model's spread
+    around its own centre, larger; the HTML and plots are written."""
+    from calib.report import compute, write_report
+
+    _, train, pts, _, _ = campaign
+    meas = with_distances(train, pts, [(0, 1)])
+    result = calib.identify(panda, meas)
+    calib.save_calibration(tmp_path / "cal", panda, result)
+    save_measurements(tmp_path / "m.npz", meas)
+    d = compute(tmp_path / "cal", tmp_path / "m.npz")
+    after = np.linalg.norm(d.error_after, axis=1)
+    np.testing.assert_allclose(after, result.residuals, rtol=1e-6, atol=1e-9)
+    assert np.sqrt(np.mean(np.sum(d.error_before**2, axis=1))) > 5 * np.sqrt(np.mean(after**2))
+    write_report(tmp_path / "rep", tmp_path / "cal", tmp_path / "m.npz")
+    assert (tmp_path / "rep" / "report.html").is_file()
