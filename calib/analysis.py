@@ -167,7 +167,8 @@ def _prediction_std(problem, A, V_S, rows, sigma) -> float:
     first[:, :k] = True
     first = np.concatenate([first[valid], np.zeros(A.shape[0] - int(valid.sum()), bool)])  # distance rows
     owner = np.repeat(np.arange(len(rows))[:, None], valid.shape[1], axis=1)[valid]
-    B = A[first] @ V_S  # rows of J_i (A^T A)^-1/2
+    # rows of J_i (A^T A)^-1/2, J_i in metres: the weighted rows divided by their weights
+    B = (A[first] / problem.row_weights(rows)[first][:, None]) @ V_S
     var = np.bincount(owner[first[: len(owner)]], weights=np.sum(B**2, axis=1), minlength=len(rows))
     return float(sigma * np.sqrt(np.mean(var)))
 

@@ -38,6 +38,7 @@ class CampaignRow:
     rms_after: float | None
     seconds: float
     status: str
+    warnings: str = ""  #: what ``calib identify`` would print as warnings and notes, "; "-joined
 
 
 def campaign_files(folder: str | Path) -> list[Path]:
@@ -88,13 +89,14 @@ def identify_campaign(robot_source: dict, data: str | Path, out: str | Path, opt
     try:
         robot = load_robot(**robot_source)
         meas = load_measurements(check_input_file(data), robot=robot, **reading)
-        result = identify_checked(robot, meas, **opts)
+        warnings: list[str] = []
+        result = identify_checked(robot, meas, warn=warnings.append, **opts)
         result.data_options = reading
         save_calibration(out, robot, result)
     except CalibError as e:
         return CampaignRow(name, None, None, None, None, time.perf_counter() - t0, f"error: {e}")
     return CampaignRow(name, len(meas), result.model, result.rms_before, result.rms_after,
-                       time.perf_counter() - t0, "ok")
+                       time.perf_counter() - t0, "ok", "; ".join(warnings))
 
 
 def identify_fleet(robot_source: dict, folder: str | Path, out: str | Path, options: dict, jobs: int | None = None,
@@ -147,6 +149,7 @@ def table(rows: list[CampaignRow]) -> str:
         cells = ("-" if r.poses is None else str(r.poses), r.model or "-",
                  "-" if r.rms_before is None else length(r.rms_before),
                  "-" if r.rms_after is None else length(r.rms_after))
+        note = f" ({r.warnings.count('; ') + 1} warning(s)/note(s), see fleet.csv)" if r.warnings else ""
         lines.append(f"{r.campaign:24s} {cells[0]:>6s} {cells[1]:>9s} {cells[2]:>11s} {cells[3]:>11s} "
-                     f"{r.seconds:6.1f}s  {r.status}")
+                     f"{r.seconds:6.1f}s  {r.status}{note}")
     return "\n".join(lines)

@@ -72,6 +72,32 @@ def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
     return cols, x, x_bt, False
 
 
+def _check_groups_left(problem: IdentificationProblem, rows: np.ndarray, n_dropped: int) -> None:
+    """Dropping outliers must leave every session 3 poses (its instrument frame is fitted from them)
+    and every fixed point 2 configurations (the data contract): else the fit would report a frame
+    or a point that no kept pose determines.
+
+    Raises:
+        DataError: naming the session or the fixed point.
+    """
+    from .measurements import MIN_SESSION_POSES
+
+    meas = problem.measurements
+    if meas.session is not None and len(problem.layout.sessions) > 1:
+        left = np.bincount(problem.session_index[rows], minlength=len(problem.layout.sessions))
+        for s, n in enumerate(left):
+            if n < MIN_SESSION_POSES:
+                raise DataError(f"dropping the {n_dropped} outlier poses leaves session {problem.layout.sessions[s]} "
+                                f"{n} pose(s), fewer than the {MIN_SESSION_POSES} that fit its instrument frame; "
+                                "check that session's data, or identify without --drop-outliers")
+    if problem.fixed_point:
+        ids, counts = np.unique(meas.point_id[rows], return_counts=True)
+        lost = sorted(set(np.unique(meas.point_id).tolist()) - set(ids.tolist())) + ids[counts < 2].tolist()
+        if lost:
+            raise DataError(f"dropping the {n_dropped} outlier configurations leaves fixed point {lost[0]} fewer than "
+                            "2 configurations; check its data, or identify without --drop-outliers")
+
+
 def _reset(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray) -> np.ndarray:
     x = x.copy()
     x[cols] = problem.x0[cols]
@@ -138,6 +164,7 @@ def solve(
         rows = np.array([i for i in rows if i not in set(outliers)], int)
         if int(problem.row_valid[rows].sum()) <= len(full_cols):
             raise DataError(f"dropping {len(outliers)} outlier poses leaves too few measured values")
+        _check_groups_left(problem, rows, len(outliers))
         dropped = list(outliers)
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
 
@@ -216,10 +243,11 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         components=problem.components,
         instrument_T_base=T.homogeneous,
         parameters=params,
-        rms_before=_rms(before_pos),
-        max_before=float(before_pos.max()),
-        rms_after=_rms(after_pos),
-        max_after=float(after_pos.max()),
+        # over the poses fitted (dropped outliers left out); ``residuals`` keeps every pose
+        rms_before=_rms(before_pos[rows]),
+        max_before=float(before_pos[rows].max()),
+        rms_after=_rms(after_pos[rows]),
+        max_after=float(after_pos[rows].max()),
         n_poses=len(meas),
         n_identifiable=len(cols),
         condition_number=unc.condition_number,
@@ -237,8 +265,8 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         model=model,
         prior=float(prior),
         loss=loss,
-        rotation_rms_before=None if before_rot is None else _rms(before_rot),
-        rotation_rms_after=None if after_rot is None else _rms(after_rot),
+        rotation_rms_before=None if before_rot is None else _rms(before_rot[rows]),
+        rotation_rms_after=None if after_rot is None else _rms(after_rot[rows]),
         angular_noise_estimate=None if w is None else unc.noise / w,
         correlations=unc.correlations,
         prediction_std_rms=unc.prediction_std_rms,
@@ -247,20 +275,23 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         model_selection=selection,
         identifiability=natural,
         residuals=after_pos,
-        sessions=_sessions(problem, x, before_pos, after_pos),
+        sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         **fixed,
     )
 
 
-def _sessions(problem: IdentificationProblem, x: np.ndarray, before: np.ndarray, after: np.ndarray) -> list | None:
-    """Per session (data with ``session``): its instrument frame, poses and residuals before and after."""
+def _sessions(problem: IdentificationProblem, x: np.ndarray, before: np.ndarray, after: np.ndarray,
+              rows: np.ndarray) -> list | None:
+    """Per session (data with ``session``): its instrument frame, poses and residuals before and
+    after (over the poses fitted: dropped outliers left out)."""
     lay = problem.layout
     if problem.measurements.session is None:
         return None
     out = []
     for s, name in enumerate(lay.sessions):
-        at = problem.session_index == s
+        at = np.zeros(len(problem.all_rows), bool)
+        at[rows] = problem.session_index[rows] == s
         entry = {"name": name, "instrument_T_base": [[float(v) for v in row] for row in
                                                      problem.session_instrument_T_base(x, s).homogeneous],
                  "n_poses": int(at.sum()), "rms_before": _rms(before[at]), "rms_after": _rms(after[at])}

@@ -421,7 +421,9 @@ class IdentificationProblem:
         elif model == "offsets":
             offs = []
             for k, j in enumerate(self.robot.chain):
-                if (k == 0 and not self.fix_base) or k == len(self.robot.chain) - 1:
+                # joint 1's offset is the instrument's (or, for fixed-point data, the rotation of the
+                # robot and the points together: the base-placement gauge); the last's is the tool's
+                if (k == 0 and (not self.fix_base or self.fixed_point)) or k == len(self.robot.chain) - 1:
                     continue
                 a = int(np.argmax(np.abs(j.axis)))
                 offs.append(lay.joint_slice(k).start + (a if j.kind == "prismatic" else 3 + a))

@@ -43,10 +43,16 @@ def kabsch(points_base: np.ndarray, points_instrument: np.ndarray, components: n
         sb = np.linalg.svd(b - cb, compute_uv=False)
         if sb[1] < 1e-9 * max(sb[0], 1e-300):
             raise DataError("the measured points are (nearly) collinear: the instrument frame cannot be registered")
-        if sa[1] < 1e-6 * sb[1]:
+        if sa[0] < 1e-6 * sb[0]:
             raise DataError(
                 "the nominal model's measured point barely moves over these poses (with the initial tool offset it "
                 "lies on or near the joint axes): give its position on the tool link, --tool-offset x,y,z [m]"
+            )
+        if sa[1] < 1e-6 * sb[1]:
+            raise DataError(
+                "the nominal model's points lie on a line over these poses (one prismatic joint moving?): the "
+                "instrument's rotation about it cannot be registered; measure poses off that line, or give the "
+                "instrument frame (--fix-base for data in the robot base frame)"
             )
         H = (a - ca).T @ (b - cb)
         U, s, Vt = np.linalg.svd(H)

@@ -258,3 +258,32 @@ def test_report_on_fixed_point_data(panda, campaign, tmp_path):
     assert np.sqrt(np.mean(np.sum(d.error_before**2, axis=1))) > 5 * np.sqrt(np.mean(after**2))
     write_report(tmp_path / "rep", tmp_path / "cal", tmp_path / "m.npz")
     assert (tmp_path / "rep" / "report.html").is_file()
+
+
+def test_offsets_model_keeps_joint_1_at_the_urdf(panda, campaign):
+    """For fixed-point data joint 1's rotation about its axis turns the robot and the points together
+    (the base-placement gauge): the offsets model does not free it."""
+    _, train, pts, _, _ = campaign
+    meas = with_distances(train, pts, [(0, 1)])
+    problem = calib.build_problem(panda, meas)
+    names = problem.names(problem.model_columns("offsets"))
+    assert not any(n.startswith(panda.chain_names[0]) for n in names), names
+    result = problem.solve(model="offsets")
+    assert all(p.value == p.initial for p in result.parameters if p.name.startswith(panda.chain_names[0]))
+
+
+def test_dropping_outliers_never_empties_a_fixed_point(panda):
+    """Two configurations per point, one of them off by 20 mm: if dropping the flagged ones would
+    leave a point with fewer than 2 configurations, that is refused with the point named."""
+    rng = np.random.default_rng(3)
+    meas, _ = simulate_fixed_points(panda, random_errors(panda, rng, 5e-4, 5e-4, tool_offset=0.0), 12, 2, rng,
+                                    noise=NOISE)
+    q = meas.q.copy()
+    q[0, 0] += 0.02  # a configuration logged wrong
+    bad = Measurements(q=q, joint_names=meas.joint_names, point_id=meas.point_id)
+    try:
+        result = calib.identify(panda, bad, drop_outliers=True)
+    except DataError as e:
+        assert "fixed point" in str(e), e
+    else:
+        assert not result.dropped, result.dropped

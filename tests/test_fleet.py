@@ -28,6 +28,7 @@ def test_fleet_folder_in_two_processes_matches_single_runs(tmp_path, capsys):
     rows = list(csv.DictReader(open(tmp_path / "fleet" / "fleet.csv")))
     assert [r["campaign"] for r in rows] == ["arm1", "arm2", "arm3", "broken"]
     assert [r["status"] for r in rows[:3]] == ["ok"] * 3 and rows[3]["status"].startswith("error: ")
+    assert "warnings" in rows[0]  # what identify would print, kept per campaign
     assert sorted(p.name for p in (tmp_path / "fleet").iterdir()) == ["arm1", "arm2", "arm3", "calib-manifest.json",
                                                                        "fleet.csv"]
     # the same campaign alone, in this process: the same calibration

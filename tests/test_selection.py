@@ -207,3 +207,16 @@ def test_duplicated_poses_stay_in_one_fold():
     plain = fold_indices(10, 3, seed=2)
     same = fold_indices(10, 3, seed=2, groups=np.arange(10))
     assert [p.tolist() for p in plain] == [p.tolist() for p in same]
+
+
+def test_dropped_gross_outlier_does_not_fail_the_sanity_check(ur5):
+    """One pose 0.3 m off among 60 precise ones: flagged, dropped, and the result (its RMS over
+    the poses fitted) is accepted; the dropped pose keeps its residual in ``residuals``."""
+    from calib.validation import identify_checked
+
+    meas = calib.simulate(ur5, 60, noise=20e-6, seed=2)
+    pos = meas.position.copy()
+    pos[5] += 0.3
+    result = identify_checked(ur5, calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=pos),
+                              model="full", drop_outliers=True)
+    assert result.dropped == [5] and result.rms_after < 1e-4 and result.residuals[5] > 0.2

@@ -3,6 +3,7 @@ instrument frame (and, with ``tool_per_session``, its own tool), the robot share
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -183,3 +184,19 @@ def test_report_refuses_a_calibration_of_several_sessions(ur5, tmp_path):
     calib.save_measurements(tmp_path / "m.npz", meas)
     with pytest.raises(calib.DataError, match="2 sessions"):
         compute(tmp_path / "cal", tmp_path / "m.npz")
+
+
+def test_dropping_outliers_never_empties_a_session(ur5):
+    """A 4-pose session whose poses are all flagged (one 10 mm glitch there): refused with the
+    session named, instead of reporting an instrument frame no kept pose determines."""
+    meas, *_ = _campaign(ur5, 60, seed=4, sessions=["a"] * 14 + ["c"])
+    p = meas.position.copy()
+    p[14] += 0.01
+    bad = dataclasses.replace(meas, position=p)
+    try:
+        result = calib.identify(ur5, bad, drop_outliers=True)
+    except calib.DataError as e:
+        assert "session c" in str(e), e
+    else:  # not all flagged: then the session kept its 3 poses and is fitted
+        c = next(s for s in result.sessions if s["name"] == "c")
+        assert c["n_poses"] >= 3 and c["rms_after"] < 1e-3, c

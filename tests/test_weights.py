@@ -72,3 +72,21 @@ def test_bad_std_refused(robots):
         assert "position_std" in str(e)
     else:
         raise AssertionError("a zero std was accepted")
+
+
+def test_prediction_std_is_in_metres_with_weights(robots):
+    """The predicted position std at the measured poses is in metres whatever the weights: with the
+    std all scaled by 3 (the same weights, the noise estimated from the residual) it is unchanged;
+    at equal weights it is the unweighted fit's; half the poses at 10 um and half at 100 um give
+    about 10 um (the weighted rows taken as metres gave 34 um)."""
+    robot = robots["ur5"]
+    weighted, _, sigma = _campaign(robot, 0)
+    a = calib.identify(robot, weighted)
+    b = calib.identify(robot, dataclasses.replace(weighted, extras={**weighted.extras, "position_std": 3 * sigma}))
+    np.testing.assert_allclose(b.prediction_std_rms, a.prediction_std_rms, rtol=1e-6)
+    assert 3e-6 < a.prediction_std_rms < 15e-6, a.prediction_std_rms
+    flat = dataclasses.replace(weighted, extras={**weighted.extras, "position_std": np.full_like(sigma, 5e-5)})
+    plain = dataclasses.replace(weighted, extras={k: v for k, v in weighted.extras.items() if k != "position_std"})
+    r_flat, r_plain = calib.identify(robot, flat), calib.identify(robot, plain)
+    # equal weights: the same fit, and the noise is estimated from the residual either way
+    np.testing.assert_allclose(r_flat.prediction_std_rms, r_plain.prediction_std_rms, rtol=1e-6)
