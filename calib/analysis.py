@@ -263,12 +263,24 @@ def robust_sigma(problem, x: np.ndarray, rows: np.ndarray) -> float:
 
 
 def outliers(problem, x: np.ndarray, rows: np.ndarray, sigma: float, threshold: float) -> list[int]:
-    """Indices of the poses with a residual row beyond ``threshold`` robust sigmas."""
+    """Indices of the poses with a residual row beyond ``threshold`` robust sigmas (``sigma``; for
+    pose data each kind of row, position and rotation, against its own robust sigma)."""
     r, _ = problem.evaluate(x, rows, jacobian=False)
     valid = problem.row_valid[rows]
     full = np.zeros(valid.shape)
     full[valid] = r[: int(valid.sum())]  # fixed-point data: the known-distance rows are no pose's
-    bad = np.abs(full).max(axis=1) > threshold * sigma
+    scale = np.full(valid.shape[1], float(sigma))
+    if problem.has_rotation:
+        # position and rotation rows are on the same scale only if the rotation weight is right: each
+        # kind is judged against its own robust sigma
+        rot = np.zeros(valid.shape[1], bool)
+        rot[-3:] = True
+        for kind in (rot, ~rot):
+            vals = np.abs(full[:, kind][valid[:, kind]])
+            if vals.size:
+                scale[kind] = max(1.4826 * np.median(vals), 1e-15)
+    ratio = np.abs(full) / scale
+    bad = ratio.max(axis=1) > threshold
     # noise-free data: round-off is not an outlier
     bad &= np.abs(full).max(axis=1) > 1e-9
     return [int(i) for i in np.asarray(rows)[bad]]

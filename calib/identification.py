@@ -6,7 +6,8 @@
 Each step has its own module with a small contract: the problem and its gauge
 (:mod:`calib.problem`), the solver (:mod:`calib.solver`), model selection (:mod:`calib.selection`),
 the analysis at the solution (:mod:`calib.analysis`) and the result (:mod:`calib.result`). Data flow
-one way: nothing downstream changes the problem.
+one way: nothing downstream changes the problem, but for one refinement: pose data whose noises
+were estimated get them re-estimated from the complete fit (:meth:`IdentificationProblem.reestimate_rotation_weight`).
 
 Which parameters the complete model frees, in this order:
 
@@ -151,6 +152,8 @@ def solve(
 
     # 1. the complete model on every pose: its free parameters, and the outliers of a robust fit
     full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
+    if problem.reestimate_rotation_weight(x_full, full_cols, rows):  # pose data: noises from a better fit
+        full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     sigma = analysis.robust_sigma(problem, x_full, rows)
     try:
         x_rob = problem.fit(full_cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma, max_nfev=50,

@@ -711,6 +711,8 @@ class IdentificationProblem:
             self.angular_sigma = float(np.median(self.noise_reference / self._rotation_weights))
             self.rotation_weight = self.position_sigma / self.angular_sigma  # the typical one, for reports
             return
+        #: which of the two noises were estimated (so that a better fit may re-estimate them)
+        self.estimated_sigmas = {k for k, v in (("position", position_sigma), ("angular", angular_sigma)) if v is None}
         if angular_sigma is None or position_sigma is None:
             self.rotation_weight = self.robot.reach
             cols = self.model_columns("base-tool")
@@ -725,6 +727,26 @@ class IdentificationProblem:
         self.position_sigma, self.angular_sigma = float(position_sigma), float(angular_sigma)
         self.rotation_weight = self.position_sigma / self.angular_sigma
         self._cache = None
+
+    def reestimate_rotation_weight(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> bool:
+        """Pose data whose noises were estimated from the base-tool fit (dominated by the joint
+        errors it does not model): estimate them again from the residual of a better fit ``x`` (free
+        parameters ``cols``) on ``rows``. Returns whether the rotation weight changed by more than
+        10 % (then the fits before it should be redone)."""
+        if not self.has_rotation or not getattr(self, "estimated_sigmas", None):
+            return False
+        r, _ = self.evaluate(x, rows, jacobian=False)
+        dof = max(len(r) - len(cols), 1) / len(r)
+        r_pos, r_rot = self.rows_by_kind(r, rows)
+        if "position" in self.estimated_sigmas:
+            self.position_sigma = max(float(np.sqrt(np.mean(r_pos**2) / dof)), 1e-12)
+        if "angular" in self.estimated_sigmas:
+            self.angular_sigma = max(float(np.sqrt(np.mean((r_rot / self.rotation_weight) ** 2) / dof)), 1e-12)
+        w = self.position_sigma / self.angular_sigma
+        changed = abs(w / self.rotation_weight - 1) > 0.1
+        self.rotation_weight = w
+        self._cache = None
+        return changed
 
     # -- fitting (calib.solver) and solving (calib.identification) ------------------------------
     def fit(self, cols: np.ndarray, prior: float = 0.0, rows: np.ndarray | None = None, **options) -> np.ndarray:

@@ -138,3 +138,19 @@ def test_pose_and_markers_exported_to_the_urdf(ur5, tmp_path):
     p_true3, _, _, _ = truth3.measure(ur5.configurations(ur5.chain_names, qt), jacobian=False)
     cal3 = calib.Calibration(robot3, res3.instrument_T_base_se3(), res3)
     assert np.abs(cal3.positions(ur5.chain_names, qt) - p_true3[:, 2]).max() < TOL
+
+
+def test_clean_pose_data_have_no_outliers_and_the_right_noise(ur5):
+    """20 um and 0.1 mrad of noise, nothing else: no pose is flagged (each kind of row is judged
+    against its own robust sigma) and the noises estimated from the complete fit, not from the
+    base-tool fit that the joint errors dominate, are within 25 % of the truth (27 of 80 poses
+    were flagged and the position noise read 66 um before)."""
+    ev, rng = _truth(ur5, 5, tool_rotation=True)
+    qv, p, R = _campaign(ur5, ev, rng, 80, noise=20e-6)
+    R = np.array([pin.exp3(1e-4 * rng.standard_normal(3)) @ Ri for Ri in R])
+    pose = np.tile(np.eye(4), (80, 1, 1))
+    pose[:, :3, :3], pose[:, :3, 3] = R, p[:, 0]
+    res = calib.identify(ur5, calib.Measurements(q=qv, joint_names=ur5.chain_names, pose=pose), model="auto")
+    assert res.outliers == []
+    assert abs(res.noise_estimate / 20e-6 - 1) < 0.25, res.noise_estimate
+    assert abs(res.angular_noise_estimate / 1e-4 - 1) < 0.25, res.angular_noise_estimate
