@@ -341,12 +341,12 @@ def run(small: bool = False) -> dict:
         + (f" {full_failed} target(s) not reached." if full_failed else ""),
         "- c: Cramer-Rao RMS per axis = sigma * sqrt(trace(J_t (J^T J)^+ J_t^T) / n_t), J = "
         "problem.full_jacobian(truth)[:, problem.solved] (x, y rows), J_t at the true robot's commands. "
-        f"The noisy after RMS exceeds it by ~sqrt(p_estimate / p_truth): (rank at the truth, rank at the estimate) "
-        f"of J over the {len(ex.calib_solved)} solved columns = {', '.join(map(str, ex.ranks))}. The simulated robot's "
-        "axes are exactly parallel (Table 2 has only Tx, Ty, Rz errors), so at the truth J has extra exact "
-        "dependencies; at a noisy estimate the axes are no longer parallel, those directions become weakly "
-        "determined instead of null, and the solver fits noise along them. The last column, the same bound with "
-        "J at the estimate, accounts for that.",
+        f"(rank at the truth, rank at the estimate) of J over the {len(ex.calib_solved)} solved columns = "
+        f"{', '.join(map(str, ex.ranks))}. The simulated robot's axes are exactly parallel (Table 2 has only Tx, "
+        "Ty, Rz errors), so at the truth J has extra exact dependencies. Where the estimate's rank is the "
+        "truth's, what noise alone would separate (the tilts) was held at nominal (the gauge's F-test) and the "
+        "error meets the bound; a larger rank at the estimate means the solver fitted noise along weakly "
+        "determined directions, and the last column, the bound with J at the estimate, accounts for that.",
         "- the paper's 99.8 % against its own text: 1e-2 m -> 1e-3 m is a 90 % reduction; "
         "99.8 % of the 88 mm RMS before would leave ~0.18 mm.",
     ]
