@@ -627,16 +627,12 @@ class IdentificationProblem:
         w = np.concatenate(parts, axis=1)[self.row_valid[rows]]
         return np.concatenate([w, np.ones(len(self.distance_pairs))]) if self.fixed_point else w
 
-    def errors_from_residual(self, r, owner, marker, is_rot, poses,
-                             weights=None) -> tuple[np.ndarray, np.ndarray | None]:
+    def errors_from_residual(self, r, owner, marker, is_rot, poses, weights) -> tuple[np.ndarray, np.ndarray | None]:
         """Per pose of ``poses`` (positions in the rows ``owner`` refers to), the errors of
         :meth:`errors` computed from stacked residual rows ``r`` (with :meth:`row_layout`'s
-        ``owner``, ``marker``, ``is_rot`` and, for weighted rows, :meth:`row_weights`): position RMS
-        over the markers seen [m], rotation angle [rad]."""
-        if weights is not None:
-            r = r / weights
-        elif self.has_rotation:
-            r = np.where(is_rot, r / self.rotation_weight, r)
+        ``owner``, ``marker``, ``is_rot`` and :meth:`row_weights`): position RMS over the markers
+        seen [m], rotation angle [rad]."""
+        r = r / weights
         poses = np.asarray(poses)
         order = np.argsort(poses, kind="stable")
         at = order[np.searchsorted(poses[order], owner)]
@@ -716,17 +712,22 @@ class IdentificationProblem:
         if angular_sigma is None or position_sigma is None:
             self.rotation_weight = self.robot.reach
             cols = self.model_columns("base-tool")
-            x = self.fit(cols)
-            r, _ = self.evaluate(x, self.all_rows)
-            dof = max(len(r) - len(cols), 1) / len(r)
-            r_pos, r_rot = self.rows_by_kind(r)
-            sp = float(np.sqrt(np.mean(r_pos**2) / dof))
-            sa = float(np.sqrt(np.mean((r_rot / self.rotation_weight) ** 2) / dof))
-            position_sigma = position_sigma or max(sp, 1e-12)
-            angular_sigma = angular_sigma or max(sa, 1e-12)
+            sp, sa = self._noises(self.fit(cols), cols, self.all_rows)
+            position_sigma = position_sigma or sp
+            angular_sigma = angular_sigma or sa
         self.position_sigma, self.angular_sigma = float(position_sigma), float(angular_sigma)
         self.rotation_weight = self.position_sigma / self.angular_sigma
         self._cache = None
+
+    def _noises(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> tuple[float, float]:
+        """Position [m] and angular [rad] noise from the residual at ``x`` of a fit of ``cols`` on
+        ``rows`` (RMS per row kind, corrected for the degrees of freedom; at least 1e-12)."""
+        r, _ = self.evaluate(x, rows, jacobian=False)
+        dof = max(len(r) - len(cols), 1) / len(r)
+        r_pos, r_rot = self.rows_by_kind(r, rows)
+        sp = float(np.sqrt(np.mean(r_pos**2) / dof))
+        sa = float(np.sqrt(np.mean((r_rot / self.rotation_weight) ** 2) / dof))
+        return max(sp, 1e-12), max(sa, 1e-12)
 
     def reestimate_rotation_weight(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> bool:
         """Pose data whose noises were estimated from the base-tool fit (dominated by the joint
@@ -735,13 +736,11 @@ class IdentificationProblem:
         10 % (then the fits before it should be redone)."""
         if not self.has_rotation or not getattr(self, "estimated_sigmas", None):
             return False
-        r, _ = self.evaluate(x, rows, jacobian=False)
-        dof = max(len(r) - len(cols), 1) / len(r)
-        r_pos, r_rot = self.rows_by_kind(r, rows)
+        sp, sa = self._noises(x, cols, rows)
         if "position" in self.estimated_sigmas:
-            self.position_sigma = max(float(np.sqrt(np.mean(r_pos**2) / dof)), 1e-12)
+            self.position_sigma = sp
         if "angular" in self.estimated_sigmas:
-            self.angular_sigma = max(float(np.sqrt(np.mean((r_rot / self.rotation_weight) ** 2) / dof)), 1e-12)
+            self.angular_sigma = sa
         w = self.position_sigma / self.angular_sigma
         changed = abs(w / self.rotation_weight - 1) > 0.1
         self.rotation_weight = w

@@ -26,6 +26,7 @@ import numpy as np
 
 from .exceptions import CalibError, DataError
 from .progress import progress
+from .solver import prior_scale
 
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
@@ -176,7 +177,7 @@ def cross_validate(
             out.append(_failed(model, prior, folds, len(rows)))
             continue
         J = J[:, cols]
-        D2 = prior * _prior_weights(problem, cols)
+        D2 = prior * prior_scale(problem, cols) ** 2
         pull = D2 * (x - problem.x0)[cols]
         sq_pos = np.empty(len(rows))
         sq_rot = np.empty(len(rows)) if problem.has_rotation else None
@@ -203,19 +204,11 @@ def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tu
     joint errors (:func:`calib.solver.fit`'s objective), linearised at ``x`` (``gram``: ``J^T J``
     and ``J^T r`` there, over the free columns ``cols``)."""
     G, g = gram
-    D2 = prior * _prior_weights(problem, cols)
+    D2 = prior * prior_scale(problem, cols) ** 2
     d, *_ = np.linalg.lstsq(G + np.diag(D2), -(g + D2 * (x - problem.x0)[cols]), rcond=None)
     out = x.copy()
     out[cols] += d
     return out
-
-
-def _prior_weights(problem, cols: np.ndarray) -> np.ndarray:
-    """D^2 of the prior per free parameter: 1 for joint translations, reach^2 for joint rotations
-    (rotations count as the displacement they cause at the reach), 0 for the base and the tool."""
-    lay = problem.layout
-    joint = np.array([lay.is_joint(c) for c in cols], bool)
-    return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0) ** 2, 0.0)
 
 
 def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:

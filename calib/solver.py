@@ -92,10 +92,10 @@ def fit(
     """
     rows = problem.all_rows if rows is None else np.asarray(rows)
     cols = np.asarray(cols, int)
-    lay = problem.layout
     x_start = (problem.x0 if start is None else start).copy()
-    joint = np.array([c for c in range(len(cols)) if lay.is_joint(cols[c])], int)
-    D = np.where(lay.is_rotation[cols[joint]], problem.robot.reach, 1.0)
+    scale = prior_scale(problem, cols)
+    joint = np.flatnonzero(scale)
+    D = scale[joint]
     sq = np.sqrt(prior) if prior > 0 else 0.0
     dx0 = (x_start - problem.x0)[cols[joint]]
 
@@ -146,6 +146,16 @@ def fit(
     x = x_of(sol.x)
     r = problem.evaluate(x, rows, jacobian=False)[0]
     return Fit(x, cols, float(r @ r), int(sol.nfev), int(sol.status), str(sol.message), bool(sol.success))
+
+
+def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
+    """D of the prior per free parameter ``cols``: 1 for joint translations, the reach [m] for joint
+    rotations (a rotation counts as the displacement it causes at the reach), 0 for the instrument
+    frame and the tool, which the prior leaves free."""
+    lay = problem.layout
+    cols = np.asarray(cols, int)
+    joint = np.array([lay.is_joint(c) for c in cols], bool)
+    return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0), 0.0)
 
 
 def _data_only_loss(loss: str, n_data: int):
