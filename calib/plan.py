@@ -50,10 +50,9 @@ from .exceptions import DataError
 from .identifiability import analyse_columns
 from .output import npz_mark, write_file
 from .parametrisation import parse_components, priority_order, structural_parameters
+from .problem import PERTURBATION  # the identification's: plan and identify see the same aliases
 from .robot import Robot
 
-#: Random perturbation of the geometry for the rank test [m] and [rad] (as the identification).
-PERTURBATION = 1e-2
 #: Relative singular value below which a direction counts as not determined by any candidate.
 DETERMINED_TOL = 1e-9
 #: A design whose information matrix has a relative eigenvalue below this (condition number of
