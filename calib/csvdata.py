@@ -293,18 +293,7 @@ def load_csv(
     ignored = tuple(header[i] for i in rest if i not in joint_cols)
     parsed = sorted((used - {session_col}) | set(joint_cols))
 
-    values = np.full((len(rows) - 1, len(header)), np.nan)
-    for i, (r, line) in enumerate(zip(rows[1:], lines[1:], strict=True)):
-        if len(r) != len(header):
-            raise DataError(f"{path}: line {line} has {len(r)} cells, the header (line {lines[0]}) {len(header)}"
-                            f" (read with {dialect.describe()})")
-        for c in parsed:
-            try:
-                values[i, c] = dialect.number(r[c])
-            except ValueError as e:
-                why = str(e) if "decimal mark" in str(e) else f"{r[c].strip()!r} is not a number"
-                raise DataError(f"{path}: {_cell(line, c, header)}: {why} ({dialect.describe()}); "
-                                "the first row must be the header") from None
+    values = _numbers(path, rows, lines, header, parsed, dialect)
 
     scale = 1e-3 if units == "mm" else 1.0
     pts = np.stack([values[:, [markers[k][a] for a in "xyz"]] for k in marker_keys], axis=1) * scale
@@ -408,6 +397,28 @@ def csv_text(meas: Measurements) -> str:
     return out.getvalue()
 
 
+def _numbers(path, rows, lines, header, parsed, dialect) -> np.ndarray:
+    """The data rows' cells of the columns ``parsed`` as numbers (N x len(header), NaN elsewhere).
+
+    Raises:
+        DataError: a row of the wrong length, or a cell that is not a number (file line and
+            spreadsheet column named).
+    """
+    values = np.full((len(rows) - 1, len(header)), np.nan)
+    for i, (r, line) in enumerate(zip(rows[1:], lines[1:], strict=True)):
+        if len(r) != len(header):
+            raise DataError(f"{path}: line {line} has {len(r)} cells, the header (line {lines[0]}) {len(header)}"
+                            f" (read with {dialect.describe()})")
+        for c in parsed:
+            try:
+                values[i, c] = dialect.number(r[c])
+            except ValueError as e:
+                why = str(e) if "decimal mark" in str(e) else f"{r[c].strip()!r} is not a number"
+                raise DataError(f"{path}: {_cell(line, c, header)}: {why} ({dialect.describe()}); "
+                                "the first row must be the header") from None
+    return values
+
+
 def _joint_values(q: np.ndarray, names: list[str], robot, units: str, joint_angles: str) -> np.ndarray:
     """Joint columns in rad and m: revolute ones from degrees with ``joint_angles="deg"``,
     prismatic ones from millimetres with ``units="mm"`` (both need the robot to know the kinds)."""
@@ -434,17 +445,7 @@ def _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units
     ignored = tuple(header[i] for i in rest if i not in joint_cols)
     if not joint_cols:
         raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(ignored)})" if ignored else ""))
-    values = np.full((len(rows) - 1, len(header)), np.nan)
-    for i, (r, line) in enumerate(zip(rows[1:], lines[1:], strict=True)):
-        if len(r) != len(header):
-            raise DataError(f"{path}: line {line} has {len(r)} cells, the header (line {lines[0]}) {len(header)}"
-                            f" (read with {dialect.describe()})")
-        for c in [col["point"], *joint_cols]:
-            try:
-                values[i, c] = dialect.number(r[c])
-            except ValueError:
-                raise DataError(f"{path}: {_cell(line, c, header)}: {r[c].strip()!r} is not a number "
-                                f"({dialect.describe()})") from None
+    values = _numbers(path, rows, lines, header, [col["point"], *joint_cols], dialect)
     ids = values[:, col["point"]]
     if not np.all(ids == np.round(ids)):
         i = int(np.flatnonzero(ids != np.round(ids))[0])
