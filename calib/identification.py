@@ -181,8 +181,10 @@ def solve(
         model, prior, selection = sel.model, sel.prior, sel.to_dict()
     prior = 0.0 if prior is None else float(prior)
 
-    # 3. the final fit, warm-started
+    # 3. the final fit, warm-started (from the cross-validation's fit of the chosen candidate)
     cols, start = (full_cols, x_full) if model == "full" else (problem.model_columns(model), x_bt)
+    if selection is not None and sel.x is not None:
+        start = sel.x
     x = problem.fit(cols, prior, rows, start=start, max_nfev=max_nfev)
     if loss != "linear":
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)

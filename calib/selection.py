@@ -53,6 +53,8 @@ class Selection:
     folds: int
     seed: int
     candidates: list[Candidate] = field(default_factory=list)
+    #: the chosen candidate's parameters on all the poses (full vector; what the final fit starts from)
+    x: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         return {
@@ -151,41 +153,47 @@ def cross_validate(
     weights = problem.row_weights(rows)
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
+    tests = [np.isin(owner, test) for test in parts]
     out = []
-    x_path = starts.get("full")
-    gram = None  # J^T J and J^T r at the unregularised complete fit, for the prior path
+    x_path = None
+    shared = None  # the unregularised complete fit's J, r and per-fold test Grams: the prior path's
     for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
                                  label="cross-validation"):
         cols = full_columns if model == "full" else problem.model_columns(model)
         try:
-            if model == "base-tool":
-                x = starts["base-tool"]
-            elif model == "full" and prior > 0 and "full" in starts:
-                # the prior path: one Gauss-Newton step with the prior from the unregularised fit
-                if gram is None:
+            if model == "full" and "full" in starts:
+                # the prior path, linearised at the complete fit: one Jacobian and one set of fold
+                # Grams for every prior; a prior's solution is the Gauss-Newton step with it
+                if shared is None:
                     r0, J0 = problem.evaluate(starts["full"], rows)
-                    gram = (J0[:, cols].T @ J0[:, cols], J0[:, cols].T @ r0)
-                x = _prior_step(problem, starts["full"], cols, prior, gram)
-            elif model == "full":
-                x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
-                                     strict=False)
-                x = x_path
+                    shared = _linearisation(J0[:, cols], r0, tests)
+                x = starts["full"] if prior == 0 else _prior_step(problem, starts["full"], cols, prior, shared[:2])
+                r = shared[2] if prior == 0 else problem.evaluate(x, rows, jacobian=False)[0]
+                lin = shared
             else:
-                x = problem.fit(cols, prior, rows, start=starts["base-tool"], strict=False)
-            r, J = problem.evaluate(x, rows)
+                if model == "base-tool":
+                    x = starts["base-tool"]
+                elif model == "full":
+                    x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
+                                         strict=False)
+                    x = x_path
+                else:
+                    x = problem.fit(cols, prior, rows, start=starts["base-tool"], strict=False)
+                r, J = problem.evaluate(x, rows)
+                lin = _linearisation(J[:, cols], r, tests)
+                del J
         except CalibError:
             out.append(_failed(model, prior, folds, len(rows)))
             continue
-        J = J[:, cols]
+        G, _, _, J, folds_ = lin
         D2 = prior * prior_scale(problem, cols) ** 2
-        pull = D2 * (x - problem.x0)[cols]
+        g = J.T @ r + D2 * (x - problem.x0)[cols]
         sq_pos = np.empty(len(rows))
         sq_rot = np.empty(len(rows)) if problem.has_rotation else None
-        G, g = J.T @ J, J.T @ r  # a fold's training Gram matrix: the whole one less its test rows
-        for test in parts:
-            te = np.isin(owner, test)
+        for test, te, G_te in zip(parts, tests, folds_, strict=True):
+            # the fold's training Gram matrix and gradient: the whole ones less the test rows'
             J_te, r_te = J[te], r[te]
-            d, *_ = np.linalg.lstsq(G - J_te.T @ J_te + np.diag(D2), -(g - J_te.T @ r_te + pull), rcond=None)
+            d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
             pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test,
                                                     weights[te])
             sq_pos[test] = pos**2
@@ -194,9 +202,20 @@ def cross_validate(
         cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
                          None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0)
         cand._sq = sq_pos  # per held-out pose, for the paired rule
+        cand._x = x
         out.append(cand)
     order = {c: k for k, c in enumerate(candidates)}
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+def _linearisation(J: np.ndarray, r: np.ndarray, tests: list[np.ndarray]) -> tuple:
+    """``(J^T J, J^T r, r, J, [J_te^T J_te per fold])`` of the free columns ``J`` at a candidate's
+    solution: what every fold's Gauss-Newton step needs."""
+    folds = []
+    for te in tests:
+        J_te = J[te]
+        folds.append(J_te.T @ J_te)
+    return J.T @ J, J.T @ r, r, J, folds
 
 
 def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tuple) -> np.ndarray:
@@ -213,7 +232,7 @@ def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tu
 
 def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:
     cand = Candidate(model, float(prior), float("inf"), None, folds)
-    cand._sq = np.full(n, np.inf)
+    cand._sq, cand._x = np.full(n, np.inf), None
     return cand
 
 
@@ -269,6 +288,7 @@ def select_model(
         if np.mean(diff) <= c.cv_position_se:
             chosen = c
             break
+    x = chosen._x
     for c in scored:
-        del c._sq
-    return Selection(chosen.model, chosen.prior, folds, seed, scored)
+        del c._sq, c._x
+    return Selection(chosen.model, chosen.prior, folds, seed, scored, x)
