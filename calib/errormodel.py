@@ -342,20 +342,22 @@ class KinematicEvaluator:
             raise RuntimeError("pinocchio's data.oMf[i] is not a reference any more: calib cannot read it")
         return H
 
-    def _chain_rule(self, J: np.ndarray) -> None:
+    def _chain_rule(self, J: np.ndarray, joints: bool = True) -> None:
         """Map the base and joint columns of J (..., P) in place from tangent coordinates to x:
         the twist block of each, times Jexp6 of its coordinates (one (rows x 6) @ (6 x 6) each)."""
         lay, flat = self.layout, J.reshape(-1, J.shape[-1])
-        for s in [lay.base_slice()] + [lay.joint_slice(j) for j in range(lay.n_joints)]:
+        for s in [lay.base_slice()] + [lay.joint_slice(j) for j in range(lay.n_joints if joints else 0)]:
             flat[:, s] = flat[:, s] @ pin.Jexp6(self._x[s])
 
     def measure(
-        self, Q: np.ndarray, tangent: bool = False, jacobian: bool = True
+        self, Q: np.ndarray, tangent: bool = False, jacobian: bool = True, joints: bool = True
     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """Every marker and (for pose data) the measured frame's rotation, with their Jacobians.
 
         ``tangent`` as for :meth:`positions_and_jacobian` (base and joint columns without Jexp6);
-        ``jacobian=False``: forward kinematics only, ``Jp`` and ``Jr`` are None.
+        ``jacobian=False``: forward kinematics only, ``Jp`` and ``Jr`` are None; ``joints=False``:
+        the joint columns are left zero (forward kinematics only: a fit of the instrument and tool
+        frames needs no regressor).
 
         Markers 2..K sit on the same link as the first: p_k = p_1 + R_link (t_k - t_1), and a
         twist that turns the link at w moves them by d p_k = d p_1 + w x (p_k - p_1), so one
@@ -380,7 +382,7 @@ class KinematicEvaluator:
                 w = Jr[:, :, js]
             elif K > 1:
                 w = np.empty((N, 3, 6 * nj))
-            H = self._forward(Q, Jp[:, 0, :, js], w)
+            H = self._forward(Q, Jp[:, 0, :, js], w) if joints else self._forward(Q)
         else:
             H = self._forward(Q)
         p0 = H[:, :3, 3]
@@ -394,7 +396,7 @@ class KinematicEvaluator:
         if not jacobian:
             return p, R, None, None
 
-        for k in range(1, K):
+        for k in range(1, K if joints else 1):
             # d p_k = d p_1 + w x (p_k - p_1) = d p_1 - (p_k - p_1) x w
             Jp[:, k, :, js] = Jp[:, 0, :, js] - _cross(p[:, k] - p0, w)
         # base: p_I = T0 exp6(x_B) p_B; a right twist (v, w) moves p_I by R (v + w x p_B),
@@ -409,9 +411,9 @@ class KinematicEvaluator:
             Jr[..., 3:6] = RI
             Jr[..., lay.tool_rotation_slice()] = _rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
         if not tangent:
-            self._chain_rule(Jp)
+            self._chain_rule(Jp, joints)
             if Jr is not None:
-                self._chain_rule(Jr)
+                self._chain_rule(Jr, joints)
         return p, R, Jp, Jr
 
 

@@ -337,7 +337,8 @@ class IdentificationProblem:
         """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""
         return self.session_base0[s] * pin.exp6(x[self.layout.session_base(s)])
 
-    def _measure(self, x: np.ndarray, rows: np.ndarray, *, jacobian: bool = True, tangent: bool = False) -> tuple:
+    def _measure(self, x: np.ndarray, rows: np.ndarray, *, jacobian: bool = True, tangent: bool = False,
+                 joints: bool = True) -> tuple:
         """:meth:`calib.errormodel.KinematicEvaluator.measure` of the poses ``rows`` at ``x``, every
         session's poses with its own instrument frame (and tool): the evaluator is given the session's
         parameters in the places of the first session's, and the Jacobian columns it returns for
@@ -345,7 +346,7 @@ class IdentificationProblem:
         lay = self.layout
         if len(lay.sessions) < 2:
             self.evaluator.set_parameters(x, self.base0)
-            return self.evaluator.measure(self.Q[rows], tangent=tangent, jacobian=jacobian)
+            return self.evaluator.measure(self.Q[rows], tangent=tangent, jacobian=jacobian, joints=joints)
         rows = np.asarray(rows)
         sess = self.session_index[rows]
         N, K, P = len(rows), self.n_markers, lay.size
@@ -360,7 +361,8 @@ class IdentificationProblem:
             xs = np.array(x, dtype=float, copy=True)
             xs[own_base], xs[own_tool] = x[base], x[tool]
             self.evaluator.set_parameters(xs, self.session_base0[s])
-            ps, Rs, Jps, Jrs = self.evaluator.measure(self.Q[rows[at]], tangent=tangent, jacobian=jacobian)
+            ps, Rs, Jps, Jrs = self.evaluator.measure(self.Q[rows[at]], tangent=tangent, jacobian=jacobian,
+                                                      joints=joints)
             p[at] = ps
             if R is not None:
                 R[at] = Rs
@@ -480,7 +482,6 @@ class IdentificationProblem:
         (twists on the current placements, no exp6 chain rule): the directions in which exact
         aliases are exact at every geometry."""
         rows = self.all_rows if rows is None else np.asarray(rows)
-        self._cache = None
         return self._stack(*self._measure(x, rows, tangent=True), rows)[1]
 
     def _targets(self, rows: np.ndarray) -> np.ndarray:
@@ -549,20 +550,23 @@ class IdentificationProblem:
         r = np.nan_to_num(d[self.row_valid[rows]])
         return np.concatenate([r, self._distance_rows(False)[0]]) if self.fixed_point else r
 
-    def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True) -> tuple:
+    def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True, joints: bool = True) -> tuple:
         """Data residual and full-parameter Jacobian (None unless ``jacobian``) at ``x`` for the
-        given poses. The last evaluation is cached (scipy asks for fun and jac at the same x)."""
+        given poses; ``joints=False``: the joint columns are left zero (no regressor: for fits of
+        the other parameters). The last evaluation is cached (scipy asks for fun and jac at the
+        same x)."""
         c = self._cache
-        if c is not None and c[0] is rows and np.array_equal(c[1], x) and (c[3] is not None or not jacobian):
+        if (c is not None and c[0] is rows and np.array_equal(c[1], x)
+                and (not jacobian or c[3] is not None and (c[4] or not joints))):
             return c[2], c[3]
         self._cache = None  # free the last Jacobian before computing the next one
         self.n_evaluations += 1
-        p, R, Jp, Jr = self._measure(x, rows, jacobian=jacobian)
+        p, R, Jp, Jr = self._measure(x, rows, jacobian=jacobian, joints=joints)
         if jacobian:
             r, J = self._stack(p, R, Jp, Jr, rows)
         else:
             r, J = self._stack_residual(p, R, rows), None
-        self._cache = (rows, np.array(x, copy=True), r, J)
+        self._cache = (rows, np.array(x, copy=True), r, J, joints)
         return r, J
 
     def forget(self) -> None:
@@ -586,7 +590,6 @@ class IdentificationProblem:
         """Per pose: position error [m] (RMS over the markers seen of the distance over the
         measured axes) and, for pose data, rotation error angle [rad]."""
         rows = self.all_rows if rows is None else rows
-        self._cache = None
         p, R, _, _ = self._measure(x, rows, jacobian=False)
         d2 = np.sum((p - self._targets(rows))[:, :, self.mask] ** 2, axis=2)  # N x K, NaN unseen
         pos = np.sqrt(np.nanmean(d2, axis=1))

@@ -104,13 +104,16 @@ def fit(
         x[cols] += y
         return x
 
+    # a fit of no joint parameter (the instrument and tool frames) needs no kinematic regressor
+    joints = any(problem.layout.is_joint(int(c)) for c in cols)
+
     def fun(y):
         # residual and Jacobian in one pass of the kinematics: scipy asks for jac at the same point
-        r = problem.evaluate(x_of(y), rows)[0]
+        r = problem.evaluate(x_of(y), rows, joints=joints)[0]
         return np.concatenate([r, sq * D * (dx0 + y[joint])]) if sq else r
 
     def jac(y):
-        J = problem.evaluate(x_of(y), rows)[1][:, cols]
+        J = problem.evaluate(x_of(y), rows, joints=joints)[1][:, cols]
         if not sq:
             return J
         P = np.zeros((len(joint), len(cols)))

@@ -143,3 +143,38 @@ def test_problem_jacobian_planar_components(scara):
         e[i] = H
         J_fd[:, i] = (problem.residual(y + e) - problem.residual(y - e)) / (2 * H)
     assert np.abs(J - J_fd).max() <= RTOL * np.abs(J).max()
+
+
+@pytest.mark.parametrize("kind", ["point", "markers", "pose"])
+def test_jacobian_without_joint_columns_keeps_the_others(robots, kind):
+    """``joints=False`` (fits of the instrument and tool frames: no regressor) gives the same
+    markers, rotation and non-joint columns as the full Jacobian and zero joint columns, in
+    exp6 and tangent coordinates; the problem's cached value never serves a request for joints."""
+    robot = robots["ur5"]
+    ev = calib.KinematicEvaluator(robot, tool_rotation=kind == "pose", n_markers=3 if kind == "markers" else 1)
+    rng = np.random.default_rng(7)
+    ev.set_parameters(1e-2 * rng.standard_normal(ev.layout.size), random_instrument(rng))
+    lo, hi = robot.joint_limits(robot.chain_names)
+    Q = robot.configurations(robot.chain_names, rng.uniform(lo, hi, size=(6, len(lo))))
+    joint = np.array([ev.layout.is_joint(i) for i in range(ev.layout.size)])
+    for tangent in (False, True):
+        full = ev.measure(Q, tangent=tangent)
+        part = ev.measure(Q, tangent=tangent, joints=False)
+        for a, b in zip(full[:2], part[:2], strict=True):
+            np.testing.assert_array_equal(a, b)
+        for a, b in zip(full[2:], part[2:], strict=True):
+            if a is None:
+                assert b is None
+                continue
+            assert np.abs(a[..., joint]).max() > 0 and not b[..., joint].any()
+            np.testing.assert_allclose(b[..., ~joint], a[..., ~joint], rtol=0, atol=1e-14)
+
+    meas = calib.simulate(robot, 12, errors="random", seed=6)
+    problem = calib.build_problem(robot, meas)
+    x, rows = problem.x0 + 1e-3, problem.all_rows
+    r0, J0 = problem.evaluate(x, rows, joints=False)
+    r, J = problem.evaluate(x, rows)  # not the cached joint-free Jacobian
+    lay = problem.layout
+    joint = np.array([lay.is_joint(i) for i in range(lay.size)])
+    np.testing.assert_array_equal(r0, r)
+    assert np.abs(J[:, joint]).max() > 0
