@@ -15,7 +15,9 @@ the Gauss-Newton step
 from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr +
 lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
 much leaving a fold out moves the solution (tests/test_selection.py checks it against refitting).
-One Jacobian evaluation per candidate serves every fold.
+One Jacobian evaluation per candidate serves every fold; the priors share the complete fit's
+Jacobian and its per-fold Gram matrices (the prior path is linearised there), each with its own
+residual.
 """
 
 from __future__ import annotations
