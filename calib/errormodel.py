@@ -25,6 +25,7 @@ or by finite differences.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -230,7 +231,6 @@ class KinematicEvaluator:
             )
             for k in range(1, n_markers)
         ]
-        self.data = self.model.createData()
         self._nominal = [pin.SE3(robot.model.jointPlacements[j.joint_id]) for j in robot.chain]
         ids = [j.joint_id for j in robot.chain]
         # the chain's regressor columns: one contiguous slice when its joints are consecutive
@@ -245,6 +245,12 @@ class KinematicEvaluator:
         self._x = np.zeros(self.layout.size)
         self._base0 = pin.SE3.Identity()
         self.set_parameters(self._x, self._base0)
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """Data of ``model`` (base frame), made on first use: a large model's (a humanoid's
+        50 joints) costs milliseconds, and the identification evaluates on the instrument twin."""
+        return self.model.createData()
 
     # -- parameters -----------------------------------------------------------------------------
     def set_parameters(self, x: np.ndarray, instrument_T_base0: pin.SE3) -> None:
