@@ -205,7 +205,8 @@ def absorbed_by(problem, J: np.ndarray, kept: np.ndarray, dep: np.ndarray) -> di
     return out
 
 
-def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal: bool = False) -> dict:
+def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal: bool = False,
+                            solution_r: np.ndarray | None = None) -> dict:
     """What the fit determined, reported in the natural order (instrument frame, joint offsets,
     tool, link translations, other rotations) over *every* parameter, so that joint offsets and
     link lengths come before their aliases, whichever member the exported parametrisation keeps.
@@ -222,6 +223,9 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal:
     identifiable is a property of the model and the poses, not of the noise. The "absorbed by"
     coefficients are always those at ``x`` (the identified link lengths).
 
+    ``solution_r``: R of a QR of the Jacobian at ``x`` over every pose and parameter, if the
+    caller has it (then the solution's geometry costs no kinematics pass here).
+
     Returns:
         ``{"order": "natural", "identifiable": [names], "absorbed_by": {name: {name: coef}},
         "weakly_determined": [names]}``.
@@ -234,8 +238,12 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal:
     # [fitted (exp coordinates) | every parameter (tangent)], scaled; O(p^2) memory after it.
     nf = len(fitted)
     scale = problem.col_scale
-    R = problem.stacked_r(lambda chunk: np.hstack([problem.full_jacobian(x, chunk)[:, fitted] * scale[fitted],
-                                                   problem.tangent_jacobian(x, chunk) * scale]))
+
+    def block(chunk):
+        T = problem.tangent_jacobian(x, chunk)
+        return np.hstack([problem.tangent_to_coordinates(T, x)[:, fitted] * scale[fitted], T * scale])
+
+    R = problem.stacked_r(block)
     T = R[:, nf:]
     norm = np.linalg.norm(T[:, cols], axis=0)
     miss = np.linalg.norm(T[nf:, cols], axis=0)  # what the fitted columns do not span
@@ -246,8 +254,13 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal:
     kept, dep = inside[an.kept], inside[an.dependent]
     # the coefficients are those of the solution's own geometry (the real link lengths), in natural
     # units: absorbed_by scales the columns itself
-    T_sol = T if x is x_sol else problem.stacked_r(lambda chunk: problem.tangent_jacobian(x_sol, chunk) * scale)
-    absorbed = absorbed_by(problem, T_sol / scale, kept, dep)
+    if x is x_sol:
+        T_sol = T / scale
+    elif solution_r is not None:
+        T_sol = problem.tangent_to_coordinates(solution_r, x_sol, inverse=True)  # the same Gram as J_tangent's
+    else:
+        T_sol = problem.stacked_r(lambda chunk: problem.tangent_jacobian(x_sol, chunk))
+    absorbed = absorbed_by(problem, T_sol, kept, dep)
     return {
         "order": "natural",
         "identifiable": [names[i] for i in kept],

@@ -209,7 +209,7 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
     absorbed = analysis.absorbed_by(problem, R, cols, held)
     before_pos, before_rot = problem.errors(problem.x0)
     after_pos, after_rot = problem.errors(x)
-    natural = analysis.natural_identifiability(problem, x, cols, nominal=not freed_weak)
+    natural = analysis.natural_identifiability(problem, x, cols, nominal=not freed_weak, solution_r=R)
     # identifiable: fitted here, or (held by a reduced model) determined in the complete model
     ident = free | (set(full_cols.tolist()) - free)
     params = [

@@ -460,7 +460,18 @@ class IdentificationProblem:
         x = np.array(x, dtype=float, copy=True)
         if perturb:
             x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
-        W = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk)[:, cols] * self.col_scale[cols], rows)
+        if rows is None:
+            # R of every column at this geometry serves any column subset (R[:, cols] has the
+            # Gram matrix of J[:, cols]): the candidate models' tests share one kinematics pass
+            key = (x.tobytes(), getattr(self, "rotation_weight", None))
+            cache = self.__dict__.setdefault("_tangent_r", {})
+            if key not in cache:
+                if len(cache) >= 4:
+                    cache.pop(next(iter(cache)))
+                cache[key] = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk) * self.col_scale)
+            W = cache[key][:, cols]
+        else:
+            W = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk)[:, cols] * self.col_scale[cols], rows)
         return (gauge_columns if gauge else analyse_columns)(W, self.rank_tol if tol is None else tol)
 
     def stacked_r(self, block, rows: np.ndarray | None = None) -> np.ndarray:
@@ -483,6 +494,20 @@ class IdentificationProblem:
         aliases are exact at every geometry."""
         rows = self.all_rows if rows is None else np.asarray(rows)
         return self._stack(*self._measure(x, rows, tangent=True), rows)[1]
+
+    def tangent_to_coordinates(self, J: np.ndarray, x: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """Columns of a Jacobian at ``x`` (... x P) mapped from tangent directions to the
+        coordinates x (the exp6 chain rule: every instrument twist's and joint error's 6 columns
+        times ``Jexp6`` of its coordinates), or back with ``inverse``; a new array. The mapping is
+        linear in the columns, so it serves J itself or R of its QR."""
+        lay = self.layout
+        out = np.array(J, dtype=float, copy=True)
+        blocks = [lay.session_base(s) for s in range(max(len(lay.sessions), 1))]
+        blocks += [np.arange(lay.joint_slice(k).start, lay.joint_slice(k).stop) for k in range(lay.n_joints)]
+        for b in blocks:
+            M = pin.Jexp6(x[b])
+            out[..., b] = out[..., b] @ (np.linalg.inv(M) if inverse else M)
+        return out
 
     def _targets(self, rows: np.ndarray) -> np.ndarray:
         """What the poses' points should be (N x K x 3): the measurements, or for fixed-point data

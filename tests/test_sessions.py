@@ -200,3 +200,17 @@ def test_dropping_outliers_never_empties_a_session(ur5):
     else:  # not all flagged: then the session kept its 3 poses and is fitted
         c = next(s for s in result.sessions if s["name"] == "c")
         assert c["n_poses"] >= 3 and c["rms_after"] < 1e-3, c
+
+
+def test_tangent_to_coordinates_maps_the_tangent_jacobian_to_the_coordinates_one(ur5):
+    """The natural report derives the exp6-coordinate Jacobian (and back) from the tangent one by
+    the chain rule; with sessions each session's instrument twist has its own Jexp6."""
+    tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
+    meas, *_ = _campaign(ur5, 20, seed=4, sessions=["a", "b"], tools=tools)
+    pr = calib.build_problem(ur5, meas, tool_per_session=True)
+    x = pr.x0 + 3e-2 * np.random.default_rng(5).standard_normal(len(pr.x0))
+    T, J = pr.tangent_jacobian(x), pr.full_jacobian(x)
+    assert np.abs(T - J).max() > 1e-3  # the chain rule matters at this x
+    scale = np.abs(J).max()
+    np.testing.assert_allclose(pr.tangent_to_coordinates(T, x), J, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(pr.tangent_to_coordinates(J, x, inverse=True), T, rtol=0, atol=1e-12 * scale)
