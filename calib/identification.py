@@ -36,7 +36,7 @@ from .measurements import Measurements
 from .problem import MODELS, IdentificationProblem
 from .result import CalibrationResult, ParameterEstimate
 from .robot import Robot
-from .solver import LOSSES
+from .solver import LOSSES, fit_linearised
 
 #: Poses with a residual row beyond this many robust sigmas are reported as outliers.
 OUTLIER_THRESHOLD = 4.0
@@ -155,9 +155,8 @@ def solve(
     if problem.reestimate_rotation_weight(x_full, full_cols, rows):  # pose data: noises from a better fit
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     sigma = analysis.robust_sigma(problem, x_full, rows)
-    try:
-        x_rob = problem.fit(full_cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma, max_nfev=50,
-                            strict=False)
+    try:  # the outliers' robust fit, linearised at the complete fit (calib.solver.fit_linearised)
+        x_rob = fit_linearised(problem, x_full, full_cols, rows, "soft_l1", 2 * sigma)
     except IdentificationError:
         x_rob = x_full
     outliers = analysis.outliers(problem, x_rob, rows, analysis.robust_sigma(problem, x_rob, rows),

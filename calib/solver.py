@@ -151,6 +151,34 @@ def fit(
     return Fit(x, cols, float(r @ r), int(sol.nfev), int(sol.status), str(sol.message), bool(sol.success))
 
 
+def fit_linearised(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, loss: str, f_scale: float,
+                   max_nfev: int = 50) -> np.ndarray:
+    """The fit of ``cols`` with a robust ``loss`` (scipy's TRF, exact trust region) on the problem
+    linearised at ``x``, ``r(x) + J(x) d``: one Jacobian (usually the cached one of the fit that
+    ended at ``x``) instead of one per iteration. The parameters it returns are exact to first
+    order in how far the robust fit moves from ``x``; what is decided from them (which poses are
+    outliers) is scored on the exact residual there.
+
+    Raises:
+        IdentificationError: the solver failed or produced non-finite values.
+    """
+    rows, cols = np.asarray(rows), np.asarray(cols, int)
+    r, J = problem.evaluate(x, rows)
+    J = J[:, cols]
+    try:
+        sol = least_squares(lambda d: r + J @ d, np.zeros(len(cols)), jac=lambda d: J, method="trf",
+                            tr_solver="exact", loss=loss, f_scale=f_scale,
+                            x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
+                            max_nfev=max_nfev)
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise IdentificationError(f"least-squares solver failed: {e}") from e
+    if not np.all(np.isfinite(sol.x)):
+        raise IdentificationError("the solver produced non-finite values (diverged)")
+    out = np.array(x, dtype=float, copy=True)
+    out[cols] += sol.x
+    return out
+
+
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
     """D of the prior per free parameter ``cols``: 1 for joint translations, the reach [m] for joint
     rotations (a rotation counts as the displacement it causes at the reach), 0 for the instrument
