@@ -9,7 +9,8 @@ Cases (position data; every fit sees only its training poses):
   simulated poses — FIGAROH's example campaign sizes. Simulated: random errors (mm / mrad), 0.2 mm
   noise, 500 held-out poses compared with the true robot.
 
-Per solver it prints the fit time (the solve only: imports, simulation and file writing excluded;
+Per solver it prints the fit time (the best of ``--repeat`` runs, default 3, of the solve only:
+imports, simulation and file writing excluded;
 FIGAROH's time includes reading its CSV and building its parameter list, calib's includes its
 identifiability analysis), the number of evaluations (calib: the solver's residual evaluations,
 ``result.nfev``, Jacobians are analytic; FIGAROH: calls of its cost function, which include the
@@ -113,14 +114,16 @@ def ur10_splits(data: Path, splits: int, seed: int = 0) -> list[Campaign]:
 
 
 # -- calib -----------------------------------------------------------------------------------------
-def fit_calib(c: Campaign, model: str) -> Fit | str:
-    """calib's fit, or the reason it refused."""
-    t = time.perf_counter()
-    try:
-        result = calib.identify(c.robot, c.train, model=model)
-    except calib.CalibError as e:
-        return f"refused after {time.perf_counter() - t:.3f} s: {type(e).__name__}: {e}"
-    seconds = time.perf_counter() - t
+def fit_calib(c: Campaign, model: str, repeat: int = 1) -> Fit | str:
+    """calib's fit (the best time of ``repeat`` runs), or the reason it refused."""
+    seconds = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        try:
+            result = calib.identify(c.robot, c.train, model=model)
+        except calib.CalibError as e:
+            return f"refused after {time.perf_counter() - t:.3f} s: {type(e).__name__}: {e}"
+        seconds = min(seconds, time.perf_counter() - t)
     with tempfile.TemporaryDirectory() as d:
         calib.save_calibration(Path(d) / "cal", c.robot, result)
         cal = calib.load_calibration(Path(d) / "cal")
@@ -131,8 +134,8 @@ def fit_calib(c: Campaign, model: str) -> Fit | str:
 
 
 # -- FIGAROH ---------------------------------------------------------------------------------------
-def fit_figaroh(c: Campaign) -> Fit:
-    """FIGAROH's full_params calibration of the same training poses.
+def fit_figaroh(c: Campaign, repeat: int = 1) -> Fit:
+    """FIGAROH's full_params calibration of the same training poses (the best time of ``repeat``).
 
     Raises:
         RuntimeError: FIGAROH is missing or refused the case (the message says why).
@@ -180,14 +183,17 @@ def fit_figaroh(c: Campaign) -> Fit:
         handle = types.SimpleNamespace(model=model, data=model.createData(), q0=pin.neutral(model))
         quiet = io.StringIO()
         logging.getLogger("figaroh").setLevel(logging.ERROR)
+        seconds = np.inf
         try:
             with contextlib.redirect_stdout(quiet), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                t = time.perf_counter()
-                cal = Calibration(handle, str(d / "config.yaml"))
-                cal.initialize()
-                lm = cal.solve(enable_logging=False)
-                seconds = time.perf_counter() - t
+                for _ in range(repeat):
+                    counter["n"] = 0
+                    t = time.perf_counter()
+                    cal = Calibration(handle, str(d / "config.yaml"))
+                    cal.initialize()
+                    lm = cal.solve(enable_logging=False)
+                    seconds = min(seconds, time.perf_counter() - t)
         except Exception as e:  # noqa: BLE001 - report FIGAROH's own reason
             raise RuntimeError(f"FIGAROH failed: {type(e).__name__}: {e}") from e
 
@@ -208,15 +214,15 @@ def _row(label: str, f: Fit | str) -> str:
             f"   held-out {1e3 * f.held_out:8.4f} mm")
 
 
-def run(campaigns: list[Campaign]) -> list[dict]:
+def run(campaigns: list[Campaign], repeat: int = 3) -> list[dict]:
     rows = []
     for c in campaigns:
         print(c.name)
         fits: dict[str, Fit | str] = {}
         for model in ("full", "auto"):
-            fits[f"calib {model}"] = fit_calib(c, model)
+            fits[f"calib {model}"] = fit_calib(c, model, repeat)
         try:
-            fits["figaroh"] = fit_figaroh(c)
+            fits["figaroh"] = fit_figaroh(c, repeat)
         except RuntimeError as e:
             fits["figaroh"] = f"not run: {e}"
         for label, f in fits.items():
@@ -235,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--splits", type=int, default=5, help="random splits of the real UR10 data")
     ap.add_argument("--data", type=Path, default=DATA, help="folder of the UR10 camera campaign")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per fit; the best time is printed (default 3)")
     args = ap.parse_args(argv)
     if FIGAROH_ERROR:
         print(f"FIGAROH: {FIGAROH_ERROR}")
@@ -248,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         campaigns.append(simulated("tiago", "tiago", "arm_7_link", 34, args.seed + 1))
     if args.case in ("all", "talos"):
         campaigns.append(simulated("talos", "talos_reduced", "arm_left_7_link", 61, args.seed + 2))
-    run(campaigns)
+    run(campaigns, max(args.repeat, 1))
     return 0
 
 

@@ -199,7 +199,8 @@ class KinematicEvaluator:
     evaluate the measured point in the instrument frame at N configurations.
 
     ``model`` (and ``data``) stay in the robot base frame. The evaluation runs on a second private
-    copy whose root joints' placements are pre-multiplied by ``instrument_T_base``: its world frame
+    copy, reduced to the joints that move the measured frame (``pin.buildReducedModel`` locks the
+    others), whose root joints' placements are pre-multiplied by ``instrument_T_base``: its world frame
     is the instrument frame, so one forward pass and one regressor call per pose give the measured
     frame and d p / d(twist on each placement) directly in instrument axes (the twists are still
     right-multiplied on the same placements, so the regressor's columns mean the same thing).
@@ -232,16 +233,30 @@ class KinematicEvaluator:
             for k in range(1, n_markers)
         ]
         self._nominal = [pin.SE3(robot.model.jointPlacements[j.joint_id]) for j in robot.chain]
-        ids = [j.joint_id for j in robot.chain]
+        # The instrument-frame twin keeps only the joints that move the measured frame (a humanoid's
+        # other limbs, a mobile base's wheels are locked out): its kinematics pass and its Data
+        # cost what the chain costs. Its joints, frames and configuration entries are mapped by name.
+        m = self.model
+        support = set(m.supports[tool.parentJoint]) - {0}
+        lock = [j for j in range(1, m.njoints) if j not in support]
+        mI = pin.buildReducedModel(m, lock, pin.neutral(m)) if lock else m.copy()
+        twin = {j: mI.getJointId(m.names[j]) for j in support}  # joint id in model -> in the twin
+        self._q_I = None if not lock else np.concatenate(
+            [np.arange(m.idx_qs[jf], m.idx_qs[jf] + m.nqs[jf])
+             for jf in sorted(support, key=lambda jf: twin[jf])]).astype(int)
+        self._frames_I = [(fid, mI.getFrameId(m.frames[fid].name)) for fid in self.marker_ids]
+        self._frame_I = self._frames_I[0][1]
+        ids = [twin[j.joint_id] for j in robot.chain]
         # the chain's regressor columns: one contiguous slice when its joints are consecutive
         if ids == list(range(ids[0], ids[0] + len(ids))):
             self._cols: slice | np.ndarray = slice(6 * (ids[0] - 1), 6 * ids[-1])
         else:
             self._cols = np.concatenate([np.arange(6 * (j - 1), 6 * j) for j in ids])
-        self._chain_ids = ids
-        self._roots = [j for j in range(1, self.model.njoints) if self.model.parents[j] == 0]
-        self._model_I = self.model.copy()
-        self._data_I = self._model_I.createData()
+        self._chain_ids = [(twin[j.joint_id], j.joint_id) for j in robot.chain]
+        back = {v: k for k, v in twin.items()}
+        self._roots = [(j, back[j]) for j in range(1, mI.njoints) if mI.parents[j] == 0]
+        self._model_I = mI
+        self._data_I = mI.createData()
         self._x = np.zeros(self.layout.size)
         self._base0 = pin.SE3.Identity()
         self.set_parameters(self._x, self._base0)
@@ -272,12 +287,12 @@ class KinematicEvaluator:
         t0 = x[lay.marker_slice(0)]
         self._marker_offsets = [x[lay.marker_slice(k)] - t0 for k in range(len(self.marker_ids))]
         mI, T = self._model_I, self.instrument_T_base
-        for j in self._chain_ids:
-            mI.jointPlacements[j] = self.model.jointPlacements[j]
-        for j in self._roots:
-            mI.jointPlacements[j] = T * self.model.jointPlacements[j]
-        for fid in self.marker_ids:
-            mI.frames[fid].placement = self.model.frames[fid].placement
+        for j, jf in self._chain_ids:
+            mI.jointPlacements[j] = self.model.jointPlacements[jf]
+        for j, jf in self._roots:
+            mI.jointPlacements[j] = T * self.model.jointPlacements[jf]
+        for fid, f in self._frames_I:
+            mI.frames[f].placement = self.model.frames[fid].placement
 
     @property
     def parameters(self) -> np.ndarray:
@@ -325,7 +340,9 @@ class KinematicEvaluator:
         (and ``ang``), N x 3 x 6n arrays or views, writes rows 0:3 (and 3:6) of the frame's
         LOCAL_WORLD_ALIGNED kinematic regressor, restricted to the chain's columns, into them.
         """
-        m, d, fid = self._model_I, self._data_I, self.frame_id
+        m, d, fid = self._model_I, self._data_I, self._frame_I
+        if self._q_I is not None:
+            Q = Q[:, self._q_I]
         N = Q.shape[0]
         H = np.empty((N, 4, 4))
         fk = pin.forwardKinematics

@@ -115,6 +115,36 @@ def test_measure_matches_per_pose_reference(robots, name, tool_rotation, n_marke
     _close(ev.positions(Q), p_ref[:, 0])
 
 
+@pytest.fixture(scope="module")
+def tree_robots() -> dict[str, calib.Robot]:
+    """Robots whose measured link is one branch of a tree: the twin locks the other joints."""
+    return {"tiago": calib.load_robot(robot="tiago", tool="arm_7_link"),
+            "talos": calib.load_robot(robot="talos_reduced", tool="arm_left_7_link")}
+
+
+@pytest.mark.parametrize("name", ["tiago", "talos"])
+@pytest.mark.parametrize("tangent", [False, True])
+def test_measure_on_a_branch_of_a_tree_matches_the_full_model(tree_robots, name, tangent):
+    """TIAGo's arm on its mobile base (49 joints in the model, 8 moving the tool) and TALOS's left
+    arm: the reduced twin gives what the reference computes on the whole model, with the other
+    joints at random values (they must not matter)."""
+    robot = tree_robots[name]
+    ev, x, Q = _evaluator(robot, 8, True, 2, n_poses=15)
+    assert ev._model_I.njoints < robot.model.njoints
+    chain_q = np.zeros(robot.model.nq, bool)
+    for j in robot.chain:
+        chain_q[robot.model.idx_qs[j.joint_id] : robot.model.idx_qs[j.joint_id] + robot.model.nqs[j.joint_id]] = True
+    rng = np.random.default_rng(9)
+    other = np.flatnonzero(~chain_q & np.isfinite(robot.model.lowerPositionLimit)
+                           & np.isfinite(robot.model.upperPositionLimit))
+    lo, hi = robot.model.lowerPositionLimit[other], robot.model.upperPositionLimit[other]
+    Q[:, other] = rng.uniform(np.maximum(lo, -1.0), np.minimum(hi, 1.0), (len(Q), len(other)))
+    p, R, Jp, Jr = ev.measure(Q, tangent=tangent)
+    p_ref, R_ref, Jp_ref, Jr_ref = reference_measure(ev, x, Q, tangent)
+    for a, b in ((p, p_ref), (R, R_ref), (Jp, Jp_ref), (Jr, Jr_ref)):
+        _close(a, b)
+
+
 def test_evaluation_follows_set_parameters(ur5):
     """A second set_parameters moves the outputs (no stale instrument-frame copy)."""
     ev, x, Q = _evaluator(ur5, 3, n_markers=2)
