@@ -365,8 +365,11 @@ def _session_labels(cells: list[str], lines, col: int, header: list[str], path) 
 def csv_text(meas: Measurements) -> str:
     """A campaign as CSV text that :func:`load_csv` reads back (m, rad, 17 significant digits):
     the ``# written by calib`` line, the header (joint names, then ``x, y, z``, ``x1, y1, z1,
-    ...`` for several markers, ``qx, qy, qz, qw`` for poses), one line per pose (an empty cell
-    for a marker not seen). The ``extras`` (a simulation's truth) are not written."""
+    ...`` for several markers, ``qx, qy, qz, qw`` for poses), the per-measurement std columns
+    ``x_std, y_std, z_std`` [m] and ``rx_std, ry_std, rz_std`` [rad] when the campaign has them
+    (``extras["position_std"]``, ``extras["orientation_std"]``: they weigh the fit), one line per
+    pose (an empty cell for a marker not seen). The other ``extras`` (a simulation's truth) are
+    not written."""
     from .output import CSV_MARK, _version
 
     clash = [n for n in meas.joint_names if _POINT.match(n) or any(n in c for c in _ORIENTATION.values())]
@@ -378,6 +381,11 @@ def csv_text(meas: Measurements) -> str:
     cols += ["x", "y", "z"] if K == 1 else [f"{a}{k}" for k in range(1, K + 1) for a in "xyz"]
     if meas.pose is not None and meas.position is None:
         cols += list(_ORIENTATION["quaternion"])
+    stds = [(name, names) for name, names in (("position_std", _POSITION_STD),
+                                               ("orientation_std", _ORIENTATION_STD[0]))
+            if meas.extras.get(name) is not None and (name == "position_std" or meas.pose is not None)]
+    for _, names in stds:
+        cols += list(names)
     if meas.session is not None:
         cols.append(SESSION)
     out = io.StringIO()
@@ -391,6 +399,8 @@ def csv_text(meas: Measurements) -> str:
         if meas.pose is not None and meas.position is None:
             qu = pin.Quaternion(meas.pose[i, :3, :3].copy())
             row += [repr(float(v)) for v in (qu.x, qu.y, qu.z, qu.w)]
+        for name, _ in stds:
+            row += [repr(float(v)) for v in np.asarray(meas.extras[name][i], float)]
         if meas.session is not None:
             row.append(str(meas.session[i]))
         w.writerow(row)

@@ -90,3 +90,32 @@ def test_prediction_std_is_in_metres_with_weights(robots):
     r_flat, r_plain = calib.identify(robot, flat), calib.identify(robot, plain)
     # equal weights: the same fit, and the noise is estimated from the residual either way
     np.testing.assert_allclose(r_flat.prediction_std_rms, r_plain.prediction_std_rms, rtol=1e-6)
+
+
+def test_std_columns_survive_a_csv_round_trip(robots, tmp_path):
+    """save_measurements(.csv) writes the std columns that weigh the fit (it dropped them: the
+    campaign read back was fitted unweighted); position and pose data, values to the last bit, and
+    the weighted fit of the file read back is the same fit."""
+    import pinocchio as pin
+
+    robot = robots["ur5"]
+    weighted, _, _ = _campaign(robot, 0)
+    rng = np.random.default_rng(1)
+    T = np.tile(np.eye(4), (len(weighted), 1, 1))
+    T[:, :3, 3] = weighted.position
+    for i in range(len(T)):
+        T[i, :3, :3] = pin.exp3(rng.standard_normal(3))
+    pose = calib.Measurements(q=weighted.q, joint_names=weighted.joint_names, pose=T, extras={
+        "position_std": weighted.extras["position_std"], "orientation_std": rng.uniform(1e-4, 1e-3, (len(T), 3))})
+    for name, meas in (("position", weighted), ("pose", pose)):
+        path = tmp_path / f"{name}.csv"
+        calib.save_measurements(path, meas)
+        back = calib.load_measurements(path)
+        stds = [k for k in ("position_std", "orientation_std") if k in meas.extras]
+        assert sorted(k for k in back.extras if k.endswith("_std")) == sorted(stds)
+        for k in stds:
+            np.testing.assert_array_equal(back.extras[k], meas.extras[k])
+    a = calib.identify(robot, weighted, model="full")
+    b = calib.identify(robot, calib.load_measurements(tmp_path / "position.csv"), model="full")
+    assert abs(a.rms_after - b.rms_after) < 1e-12 and a.chi2_per_dof is not None
+    assert abs(a.chi2_per_dof - b.chi2_per_dof) < 1e-9
