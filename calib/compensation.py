@@ -26,9 +26,17 @@ the solution is the calibrated solution nearest the seed: seeding from the nomin
 its branch (elbow up/down, left/right arm). On a trajectory each target is seeded from the
 previous solution plus the nominal joint increment, which keeps the corrected path continuous.
 
+Batches: :meth:`PointIK.solve_many` is :meth:`PointIK.solve` on N targets at once. Every target
+keeps its own lambda, iteration count, limit handling and held-joint stage; the damped least
+squares of all the targets still iterating are stacked (``np.linalg.solve`` on k x k stacks,
+``matmul``), and only Pinocchio's kinematics, and its integration when a joint is not a plain
+revolute or prismatic one (a continuous joint), run target by target. The arithmetic per target is
+the same, so the results are those of ``solve`` (``tests/test_compensation.py`` compares them).
+
 Build, then solve::
 
     ik = PointIK.for_calibration(calibration, joint_names)   # inspect ik.error / ik.jacobian
+    q, converged, residual, iterations, at_limit = ik.solve_many(targets, seeds)
     result = compensate(calibration, targets, q_seed=q_nominal, joint_names=names)
 """
 
@@ -76,6 +84,11 @@ HOLD_WEIGHT = 1e-3
 RESTARTS = 8
 #: A joint closer than this to a limit [rad or m] is reported as at the limit.
 LIMIT_EPS = 1e-9
+#: Pinocchio joint types whose integration is q + v (nq = nv = 1).
+_VECTOR_SPACE_JOINTS = frozenset({
+    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+    "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
+})
 
 
 class PointIK:
@@ -173,6 +186,10 @@ class PointIK:
             raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
         self._held = np.array([model.names[j] in set(hold) for j in moving], bool)
         self._hold_weight = 0.0
+        # every joint of the model integrates as q + v (one coordinate, a vector space): the batch
+        # solve steps in numpy instead of calling pin.integrate per target
+        self._vector_space = all(model.joints[j].shortname() in _VECTOR_SPACE_JOINTS for j in range(1, model.njoints))
+        self._cq = np.array([c for c, _, _, _ in self._cols], int)  # columns of the moving joints
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -338,6 +355,165 @@ class PointIK:
         at_limit = bool(np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS))))
         return self.values(q, seed), err <= accept, err, it, at_limit
 
+    # -- batch solve ----------------------------------------------------------------------------
+    def solve_many(self, targets: np.ndarray, seeds: np.ndarray, tol: float = TOLERANCE,
+                   max_iter: int = MAX_ITERATIONS, accept: float | None = None):
+        """:meth:`solve` for N targets at once: the same iterations on every target (the same
+        arithmetic, so the same results), the damped least squares of all the targets still
+        iterating stacked into batched numpy; only Pinocchio's calls (kinematics, and integration
+        with a continuous joint) run target by target.
+
+        Args:
+            targets: N x 3 targets, instrument frame [m].
+            seeds: N x n seed joint values, or one row (n) for every target.
+
+        Returns:
+            joint values (N x n), converged (N bool), remaining distance (N [m]), accepted
+            iterations (N int), whether a bounded joint sits on a limit (N bool).
+
+        Raises:
+            DataError: targets or seeds of the wrong shape.
+        """
+        targets = np.asarray(targets, dtype=float)
+        if targets.ndim != 2 or targets.shape[1] != 3:
+            raise DataError(f"targets must be N x 3 positions [m], got shape {targets.shape}")
+        seeds = np.asarray(seeds, dtype=float)
+        shape = (targets.shape[0], len(self.joint_names))
+        if seeds.shape not in (shape, shape[1:]):
+            raise DataError(f"seeds must be {shape[0]} x {shape[1]} (or one row of {shape[1]}), "
+                            f"got shape {seeds.shape}")
+        seeds = np.array(np.broadcast_to(seeds, shape))
+        accept = tol if accept is None else max(accept, tol)
+        q, converged, err, it, at_limit = self._solve_many(targets, seeds, tol, max_iter, accept, 0.0)
+        redo = np.flatnonzero(~converged)
+        if redo.size and self._held.any():  # as solve: on from there with the held joints weighted
+            more = self._solve_many(targets[redo], q[redo], tol, max_iter, accept, HOLD_WEIGHT)
+            q[redo], converged[redo], err[redo], at_limit[redo] = more[0], more[1], more[2], more[4]
+            it[redo] += more[3]
+        return q, converged, err, it, at_limit
+
+    def _solve_many(self, targets, seeds, tol, max_iter, accept, hold_weight):
+        """:meth:`_solve` on every row, with the held joints' weight ``hold_weight``."""
+        N, nq = len(targets), self.model.nq
+        act = self.base_T_instrument.act
+        tb = np.empty((N, 3))
+        for i in range(N):
+            tb[i] = act(targets[i])
+        if self._vector_space:
+            Q = np.tile(pin.neutral(self.model), (N, 1))
+            Q[:, self._qidx] = seeds[:, self._cq]
+            for c, iq, _ in self._other:
+                Q[:, iq] = seeds[:, c]
+            Q = self._project_many(Q)
+        else:
+            Q = np.empty((N, nq))
+            for i in range(N):
+                Q[i] = self._project(self.configuration(seeds[i]))
+        E, J = self._kinematics_many(Q, tb)
+        err = _norms(E)
+        lam = np.full(N, LAMBDA_INIT)
+        it = np.zeros(N, int)
+        w = np.where(self._held, hold_weight, 1.0)
+        active = np.flatnonzero((err > tol) & (it < max_iter))
+        while active.size:  # one trial step of every active target: a new iteration or a retry
+            dq = self._step_many(Q[active][:, self._qidx], E[active], J[active], lam[active], w)
+            Qn = self._integrate_many(Q[active], dq)
+            En, Jn = self._kinematics_many(Qn, tb[active])
+            errn = _norms(En)
+            better = errn < err[active]
+            acc, rej = active[better], active[~better]
+            gain = err[acc] - errn[better]
+            Q[acc], E[acc], J[acc], err[acc] = Qn[better], En[better], Jn[better], errn[better]
+            it[acc] += 1
+            lam[acc] = np.maximum(lam[acc] / 10.0, LAMBDA_MIN)
+            retry = rej[lam[rej] < LAMBDA_MAX]  # the others: no descent within the limits, stop
+            lam[retry] *= 10.0
+            go = np.zeros(N, bool)
+            go[acc[(gain >= MIN_GAIN) & (err[acc] > tol) & (it[acc] < max_iter)]] = True
+            go[retry] = True
+            active = np.flatnonzero(go)
+        x = Q[:, self._qidx]
+        at_limit = np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS)), axis=1)
+        if self._vector_space:
+            values = seeds.copy()
+            values[:, self._cq] = x
+            for c, iq in self._named_mimics:
+                values[:, c] = Q[:, iq]
+        else:
+            values = np.empty_like(seeds)
+            for i in range(N):
+                values[i] = self.values(Q[i], seeds[i])
+        return values, err <= accept, err, it, at_limit
+
+    def _kinematics_many(self, Q: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`error_and_jacobian` of every row of Q (M x nq) for base-frame targets tb (M x 3):
+        e (M x k) and J (M x k x n_moving)."""
+        model, data, fid = self.model, self.data, self.frame_id
+        M = len(Q)
+        J6 = np.empty((M, 6, model.nv))
+        rows = J6[:, :, 0] if model.nv == 1 else J6  # Pinocchio returns a 6-vector for nv = 1
+        p = np.empty((M, 3))
+        oMf = data.oMf
+        jac = pin.computeFrameJacobian
+        for i in range(M):
+            rows[i] = jac(model, data, Q[i], fid, LWA)
+            p[i] = oMf[fid].translation
+        J = np.ascontiguousarray(J6[:, :3, self._vcols])
+        for _, iv, k, mult, _ in self._mimic:
+            if k is not None:
+                J[:, :, k] += mult * J6[:, :3, iv]
+        e = (self._R_mask @ (p - tb)[:, :, None])[:, :, 0]
+        return e, self._R_mask @ J
+
+    def _step_many(self, x: np.ndarray, e: np.ndarray, J: np.ndarray, lam: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """:meth:`_step` of M targets at once (moving joint values x, M x n; e, M x k; J, M x k x n;
+        lam, M): the joint steps dq (M x n), capped."""
+        M, k, n = J.shape
+        Jw = J * w
+        eye = np.eye(k)
+        b = self._bounded
+        low, high = (x <= self.lower + LIMIT_EPS) & b, (x >= self.upper - LIMIT_EPS) & b
+        dq = np.empty((M, n))
+        rows = np.arange(M)
+        Jr, er, lr = Jw, e[:, :, None], lam[:, None, None]
+        for _ in range(n + 1):  # while a joint on a limit steps outward: without it
+            JT = Jr.transpose(0, 2, 1)
+            d = -w * (JT @ np.linalg.solve(Jr @ JT + lr * eye, er))[:, :, 0]
+            out = (low[rows] & (d < 0)) | (high[rows] & (d > 0))
+            d[out] = 0.0
+            dq[rows] = d
+            hit = out.any(axis=1)
+            if not hit.any():
+                break
+            rows, out = rows[hit], out[hit]
+            Jr = np.where(out[:, None, :], 0.0, Jr[hit])
+            er, lr = er[hit], lr[hit]
+        m = np.abs(dq).max(axis=1)
+        big = m > MAX_STEP
+        dq[big] *= (MAX_STEP / m[big])[:, None]
+        return dq
+
+    def _integrate_many(self, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """pin.integrate of every row of Q by its moving joints' step dq, projected on the limits
+        (in place)."""
+        if self._vector_space:
+            Q[:, self._qidx] += dq
+        else:
+            v = np.zeros(self.model.nv)
+            for i in range(len(Q)):
+                v[self._vcols] = dq[i]
+                Q[i] = pin.integrate(self.model, Q[i], v)
+        return self._project_many(Q)
+
+    def _project_many(self, Q: np.ndarray) -> np.ndarray:
+        """:meth:`_project` of every row of Q (in place)."""
+        b = self._bounded
+        idx = self._qidx[b]
+        Q[:, idx] = np.clip(Q[:, idx], self.lower[b], self.upper[b])
+        for iq, _, k, mult, off in self._mimic:
+            Q[:, iq] = mult * (Q[:, self._cols[k][1]] if k is not None else 0.0) + off
+        return Q
+
     def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
                             max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0,
                             accept: float | None = None):
@@ -369,6 +545,12 @@ class PointIK:
             if self._bounded[k]:
                 out[c] = 0.5 * (self.lower[k] + self.upper[k])
         return out
+
+
+def _norms(e: np.ndarray) -> np.ndarray:
+    """|e| of every row (M x k), computed as ``np.linalg.norm`` of one row is (sqrt of a dot
+    product), so that the batch solve's decisions are those of the one-target solve."""
+    return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
 
 
 def _ik_names(robot: Robot) -> list[str]:

@@ -243,6 +243,125 @@ def test_mid_range_seed_with_restarts(scara):
     assert np.linalg.norm(scara.true_positions(res.q) - targets, axis=1).max() <= 1e-9
 
 
+# -- the batch solve ---------------------------------------------------------------------------
+def _same_as_solve(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, **options):
+    """solve_many, checked against solve target by target: the same operations on every target, so
+    the same accept/reject decisions (iterations, converged: equal) and the same values (observed
+    bit for bit; 1e-9 leaves room for a BLAS that sums a stack in another order)."""
+    batch = ik.solve_many(targets, seeds, **options)
+    rows = np.broadcast_to(seeds, (len(targets), len(ik.joint_names)))
+    sols = [ik.solve(p, s, **options) for p, s in zip(targets, rows, strict=True)]
+    q, converged, residual, iterations, at_limit = (np.array([s[k] for s in sols]) for k in range(5))
+    assert batch[0].shape == q.shape and batch[3].dtype.kind == "i"
+    np.testing.assert_array_equal(batch[1], converged)
+    np.testing.assert_array_equal(batch[3], iterations)
+    np.testing.assert_array_equal(batch[4], at_limit)
+    np.testing.assert_allclose(batch[0], q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(batch[2], residual, rtol=1e-9, atol=1e-15)
+    return batch
+
+
+def test_solve_many_equals_solve_ur5(ur5):
+    """Nominal seeds at reachable targets (a few iterations each), then the same targets from
+    mid-range (tens of iterations) with a looser acceptance than the tolerance."""
+    ik = PointIK.for_calibration(ur5.cal)
+    q_true = sample_joints(ur5.robot, 150, np.random.default_rng(20))
+    targets = ur5.true_positions(q_true)
+    seeds = ur5.nominal_ik_commands(targets, q_true)
+    _, converged, residual, iterations, _ = _same_as_solve(ik, targets, seeds)
+    assert converged.all() and residual.max() <= 1e-10 and iterations.min() >= 1
+    _, converged, _, iterations, _ = _same_as_solve(ik, targets, ik.mid_range(), tol=1e-10, accept=1e-6)
+    assert converged.all() and iterations.mean() > 10
+
+
+def test_solve_many_equals_solve_beyond_reach_and_limits(ur5):
+    """Targets beyond the arm's reach, and targets only reachable outside narrowed limits: not
+    converged, the distance left, a joint on its limit."""
+    rng = np.random.default_rng(21)
+    ik = PointIK.for_calibration(ur5.cal)
+    q = sample_joints(ur5.robot, 40, rng)
+    far = ur5.cal.positions(ur5.names, q) * 3.0 + np.array([0.0, 0.0, 1.0])
+    _, converged, residual, _, _ = _same_as_solve(ik, far, q)
+    assert not converged.any() and residual.min() > 0.1
+
+    model = pin.Model(ur5.cal.robot.model)  # limits 0.1 rad around q_mid, targets at q_mid + 0.4
+    q_mid = np.array([0.3, -1.2, 1.5, -1.0, 1.2, 0.4])
+    lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    lo[:6], hi[:6] = q_mid - 0.1, q_mid + 0.1
+    model.lowerPositionLimit, model.upperPositionLimit = lo, hi
+    narrow = PointIK(model, ur5.cal.robot.tool_frame_id, ur5.cal.instrument_T_base, ur5.names)
+    q_out = q_mid + rng.uniform(0.3, 0.5, (30, 6)) * rng.choice([-1, 1], (30, 6))
+    targets = ur5.cal.positions(ur5.names, q_out)
+    q, converged, residual, _, at_limit = _same_as_solve(narrow, targets, q_mid + rng.uniform(-0.1, 0.1, (30, 6)))
+    assert not converged.any() and at_limit.all() and residual.min() > 1e-3
+    assert _within_limits(narrow, q)
+
+
+def test_solve_many_equals_solve_held_joint(ur5):
+    """A held joint: targets the others reach with it at its seed (first stage only) and targets
+    that need it (second stage, weighted, iterations added)."""
+    ik = PointIK.for_calibration(ur5.cal, hold=["shoulder_pan_joint"])
+    rng = np.random.default_rng(22)
+    q_true = sample_joints(ur5.robot, 60, rng)
+    seeds = q_true + rng.normal(0.0, 0.02, q_true.shape)
+    q, converged, _, _, _ = _same_as_solve(ik, ur5.true_positions(q_true), seeds)
+    moved = q[:, 0] != seeds[:, 0]
+    assert moved.any() and (~moved).any()  # both stages are compared
+    assert converged[~moved].all()
+
+
+def test_solve_many_equals_solve_continuous_and_mimic_joints(arm_continuous):
+    """The continuous joint (nq = 2: pin.integrate, angles on the seed's turn) and a mimic joint
+    (coupled after every step, its column folded into its primary's)."""
+    from conftest import arm_urdf
+
+    rng = np.random.default_rng(23)
+    instrument_T_base = pin.SE3(pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.array([0.5, -0.2, 0.1]))
+    arm = arm_continuous
+    ik = PointIK(arm.model, arm.tool_frame_id, instrument_T_base, arm.chain_names)
+    assert not ik._vector_space
+    q_true = sample_joints(arm, 60, rng)
+    targets = np.array([ik.position(ik.configuration(x)) for x in q_true])
+    seeds = q_true + rng.normal(0.0, 0.3, q_true.shape)
+    seeds[::3, 1] += 2 * np.pi  # the continuous joint a turn away: the result stays on that turn
+    q, converged, _, _, _ = _same_as_solve(ik, targets, seeds)
+    assert converged.mean() > 0.8
+    assert np.abs(q[::3, 1] - q_true[::3, 1] - 2 * np.pi)[converged[::3]].max() < 0.5
+
+    mimic = calib.load_robot(arm_urdf(continuous=False).replace(
+        '<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0.6 0.8"/>\n    <mimic joint="j2" multiplier="-0.5" offset="0.1"/>'))
+    ik = PointIK(mimic.model, mimic.tool_frame_id, instrument_T_base, ["j1", "j2"], mimics=mimic.mimics)
+    assert ik._vector_space and ik._mimic
+    q_true = rng.uniform(-1.5, 1.5, (60, 2))
+    targets = np.array([ik.position(ik.configuration(x)) for x in q_true])
+    _, converged, _, _, _ = _same_as_solve(ik, targets, q_true + rng.normal(0.0, 0.2, q_true.shape))
+    assert converged.mean() > 0.8
+
+
+def test_solve_many_equals_solve_one_joint(ur5):
+    """One joint (nv = 1: Pinocchio's Jacobian is a 6-vector): the UR5 with all but its base
+    joint locked; targets on and off its circle."""
+    model = ur5.cal.robot.model
+    locked = [model.getJointId(n) for n in ur5.names[1:]]
+    reduced = pin.buildReducedModel(model, locked, pin.neutral(model) + 0.4)
+    frame = reduced.getFrameId(model.frames[ur5.cal.robot.tool_frame_id].name)
+    ik = PointIK(reduced, frame, ur5.cal.instrument_T_base, ur5.names[:1])
+    rng = np.random.default_rng(25)
+    q_true = rng.uniform(-3.0, 3.0, (20, 1))
+    targets = np.array([ik.position(ik.configuration(x)) for x in q_true])
+    targets[1::2] += rng.normal(0.0, 1e-3, (10, 3))
+    _, converged, _, _, _ = _same_as_solve(ik, targets, q_true + 0.3)
+    assert converged[::2].all() and not converged[1::2].any()
+
+
+def test_solve_many_bad_shapes(ur5):
+    ik = PointIK.for_calibration(ur5.cal)
+    with pytest.raises(calib.DataError, match="N x 3"):
+        ik.solve_many(np.zeros(3), ik.mid_range())
+    with pytest.raises(calib.DataError, match="seeds must be 2 x 6"):
+        ik.solve_many(np.zeros((2, 3)), np.zeros((3, 6)))
+
+
 # -- trajectories ------------------------------------------------------------------------------
 def test_trajectory_stays_continuous(ur5):
     s = np.linspace(0.0, 1.0, 150)[:, None]
