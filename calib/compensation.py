@@ -32,6 +32,8 @@ squares of all the targets still iterating are stacked (``np.linalg.solve`` on k
 ``matmul``), and only Pinocchio's kinematics, and its integration when a joint is not a plain
 revolute or prismatic one (a continuous joint), run target by target. The arithmetic per target is
 the same, so the results are those of ``solve`` (``tests/test_compensation.py`` compares them).
+:func:`compensate` solves independent targets that way, :data:`BATCH` at a time; a trajectory is
+solved target by target, each seed being the previous solution.
 
 Build, then solve::
 
@@ -84,6 +86,8 @@ HOLD_WEIGHT = 1e-3
 RESTARTS = 8
 #: A joint closer than this to a limit [rad or m] is reported as at the limit.
 LIMIT_EPS = 1e-9
+#: Targets per :meth:`PointIK.solve_many` call in :func:`compensate` (one progress step each).
+BATCH = 2000
 #: Pinocchio joint types whose integration is q + v (nq = nv = 1).
 _VECTOR_SPACE_JOINTS = frozenset({
     "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
@@ -520,7 +524,11 @@ class PointIK:
         """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
         seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
         without a seed only: a restart may land on any branch."""
-        best = self.solve(target, seed, tol, max_iter, accept)
+        return self._restart(target, seed, self.solve(target, seed, tol, max_iter, accept), tol, max_iter,
+                             restarts, rng_seed, accept)
+
+    def _restart(self, target, seed, best, tol, max_iter, restarts, rng_seed, accept):
+        """The restarts of :meth:`solve_with_restarts` after its first attempt ``best`` from ``seed``."""
         rng = np.random.default_rng(rng_seed)
         for _ in range(restarts):
             if best[1]:
@@ -808,17 +816,30 @@ def compensate(
         seeds = _joint_values(q_seed, names, n)
     elif nominal is not None:
         nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
-        seeds = np.empty((n, len(names)))
         prev = nominal_ik.mid_range()
-        for i, p in progress(enumerate(targets), total=n, label="nominal seeds"):
-            if trajectory and i > 0:
-                seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
-            else:
-                seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i, accept=accept)[0]
+        if trajectory:
+            seeds = np.empty((n, len(names)))
+            for i, p in progress(enumerate(targets), total=n, label="nominal seeds"):
+                if i > 0:
+                    seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
+                else:
+                    seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i, accept=accept)[0]
+        else:
+            seeds = _solve_batches(nominal_ik, targets, np.tile(prev, (n, 1)), tol, max_iter, accept,
+                                   restarts=True, label="nominal seeds")[0]
         given = True  # a seed per target, as if the planner had given it
     else:
         seeds = np.tile(ik.mid_range(), (n, 1))
 
+    if not trajectory:  # independent targets: solved in batches
+        q, converged, residual, iterations, at_limit = _solve_batches(
+            ik, targets, seeds, tol, max_iter, accept, restarts=not given, label="compensating targets")
+        return CompensationResult(
+            q=q, joint_names=names, target=targets, converged=converged, residual=residual,
+            iterations=iterations, at_limit=at_limit, seed=seeds, tolerance=float(accept), tolerance_source=source,
+        )
+
+    # a trajectory: each target seeded from the previous solution
     q = np.empty((n, len(names)))
     converged = np.zeros(n, bool)
     residual = np.empty(n)
@@ -842,3 +863,33 @@ def compensate(
         q=q, joint_names=names, target=targets, converged=converged, residual=residual,
         iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(accept), tolerance_source=source,
     )
+
+
+def _solve_batches(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, tol: float, max_iter: int,
+                   accept: float, restarts: bool, label: str):
+    """:meth:`PointIK.solve_many` of every target from its seed, :data:`BATCH` targets at a time
+    (a progress step each); with ``restarts``, a target not reached goes on as in
+    :meth:`PointIK.solve_with_restarts` with ``rng_seed`` its index, so the results are those of
+    that call on every target.
+
+    Returns:
+        (q, converged, residual, iterations, at_limit), N rows each.
+    """
+    n = len(targets)
+    q = np.empty_like(seeds)
+    converged, residual = np.zeros(n, bool), np.empty(n)
+    iterations, at_limit = np.zeros(n, int), np.zeros(n, bool)
+    batches = range(0, n, BATCH)
+    if len(batches) > 1:
+        label = f"{label}, batches of {BATCH}"  # what the progress counts
+    for start in progress(batches, label=label):
+        b = slice(start, start + BATCH)
+        q[b], converged[b], residual[b], iterations[b], at_limit[b] = ik.solve_many(
+            targets[b], seeds[b], tol, max_iter, accept)
+        if not restarts:
+            continue
+        for i in start + np.flatnonzero(~converged[b]):
+            first = (q[i].copy(), converged[i], residual[i], iterations[i], at_limit[i])
+            sol = ik._restart(targets[i], seeds[i], first, tol, max_iter, RESTARTS, int(i), accept)
+            q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
+    return q, converged, residual, iterations, at_limit

@@ -12,7 +12,7 @@ import pytest
 
 import calib
 from calib.cli import main
-from calib.compensation import PointIK, compensate, nominal_targets
+from calib.compensation import MAX_ITERATIONS, PointIK, compensate, nominal_targets
 from calib.errormodel import KinematicEvaluator
 from calib.simulate import sample_joints
 
@@ -360,6 +360,48 @@ def test_solve_many_bad_shapes(ur5):
         ik.solve_many(np.zeros(3), ik.mid_range())
     with pytest.raises(calib.DataError, match="seeds must be 2 x 6"):
         ik.solve_many(np.zeros((2, 3)), np.zeros((3, 6)))
+
+
+def test_compensate_in_batches_equals_target_by_target(scara, monkeypatch):
+    """compensate solves independent targets in batches; its results are those of the per-target
+    calls it replaces: solve from a given seed; no seed: solve_with_restarts from mid-range with
+    rng_seed the target's index; nominal seeds: the nominal model's solve_with_restarts. Batches of
+    7 targets, so the indices of later batches are checked too."""
+    import calib.compensation
+
+    monkeypatch.setattr(calib.compensation, "BATCH", 7)
+    rng = np.random.default_rng(24)
+    q_true = _scara_joints(rng, 30)
+    targets = scara.true_positions(q_true)
+    targets[3::8] += [0.7, 0.0, 0.0]  # beyond reach: every restart is tried
+    tol, accept, hold = 1e-10, 1e-7, ["joint3"]
+    ik = PointIK.for_calibration(scara.cal, hold=hold)
+    nominal_ik = PointIK.for_nominal(scara.cal, scara.robot, hold=hold)
+    mid = ik.mid_range()
+
+    def check(res, sols, seeds):
+        for k, name in enumerate(["q", "converged", "residual", "iterations", "at_limit"]):
+            want = np.array([s[k] for s in sols])
+            if name in ("q", "residual"):
+                np.testing.assert_allclose(getattr(res, name), want, rtol=1e-9, atol=1e-15)
+            else:
+                np.testing.assert_array_equal(getattr(res, name), want)
+        np.testing.assert_array_equal(res.seed, seeds)
+
+    given = q_true + 0.05
+    res = compensate(scara.cal, targets, q_seed=given, tol=accept, hold=hold)
+    check(res, [ik.solve(p, s, tol, MAX_ITERATIONS, accept) for p, s in zip(targets, given, strict=True)], given)
+    assert res.converged.sum() == 26
+
+    res = compensate(scara.cal, targets, tol=accept, hold=hold)
+    check(res, [ik.solve_with_restarts(p, mid, tol, rng_seed=i, accept=accept) for i, p in enumerate(targets)],
+          np.tile(mid, (30, 1)))
+    assert res.converged.sum() == 26
+
+    res = compensate(scara.cal, targets, nominal=scara.robot, tol=accept, hold=hold)
+    seeds = np.array([nominal_ik.solve_with_restarts(p, mid, tol, rng_seed=i, accept=accept)[0]
+                      for i, p in enumerate(targets)])
+    check(res, [ik.solve(p, s, tol, MAX_ITERATIONS, accept) for p, s in zip(targets, seeds, strict=True)], seeds)
 
 
 # -- trajectories ------------------------------------------------------------------------------
