@@ -2,7 +2,8 @@
 
 For each robot: a simulated campaign with random errors is identified, then a batch of reachable
 targets (the true robot at random joints) is solved twice, by the nominal model's IK (the planner's
-commands) and by :func:`calib.compensate` seeded from them. Prints targets/s for both.
+commands, :meth:`PointIK.solve_many` seeded at the true joints) and by :func:`calib.compensate`
+seeded from them. Prints targets/s for both.
 
     python benchmarks/compensation_speed.py            # UR5 and Panda, 2000 targets
     python benchmarks/compensation_speed.py --robot ur5 --targets 5000
@@ -39,7 +40,7 @@ def run(name: str, n_targets: int, n_poses: int, seed: int = 0) -> dict[str, flo
 
     nominal = PointIK.for_nominal(cal, robot)
     t = time.perf_counter()
-    q_nominal = np.array([nominal.solve(p, s)[0] for p, s in zip(targets, q_true, strict=True)])
+    q_nominal = nominal.solve_many(targets, q_true)[0]
     t_nominal = time.perf_counter() - t
 
     t = time.perf_counter()
