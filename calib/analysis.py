@@ -235,15 +235,13 @@ def natural_identifiability(problem, x: np.ndarray, fitted: np.ndarray, nominal:
     cols = np.array(list(problem.order) + [i for i in problem.solved if i not in set(problem.order.tolist())], int)
     names = problem.layout.names
     # Everything below needs only inner products of the columns: work on R of a QR of
-    # [fitted (exp coordinates) | every parameter (tangent)], scaled; O(p^2) memory after it.
+    # [fitted (exp coordinates) | every parameter (tangent)], scaled; O(p^2) memory. The tangent
+    # Jacobian's R serves for both blocks (the exp coordinates are its columns times the chain rule).
     nf = len(fitted)
     scale = problem.col_scale
-
-    def block(chunk):
-        T = problem.tangent_jacobian(x, chunk)
-        return np.hstack([problem.tangent_to_coordinates(T, x)[:, fitted] * scale[fitted], T * scale])
-
-    R = problem.stacked_r(block)
+    R_T = problem.tangent_r(x)
+    F = problem.tangent_to_coordinates(R_T / scale, x)[:, fitted] * scale[fitted]
+    R = np.linalg.qr(np.hstack([F, R_T]), mode="r")
     T = R[:, nf:]
     norm = np.linalg.norm(T[:, cols], axis=0)
     miss = np.linalg.norm(T[nf:, cols], axis=0)  # what the fitted columns do not span

@@ -461,18 +461,24 @@ class IdentificationProblem:
         if perturb:
             x[self.solved] += PERTURBATION * rng.standard_normal(len(self.solved))
         if rows is None:
-            # R of every column at this geometry serves any column subset (R[:, cols] has the
-            # Gram matrix of J[:, cols]): the candidate models' tests share one kinematics pass
-            key = (x.tobytes(), getattr(self, "rotation_weight", None))
-            cache = self.__dict__.setdefault("_tangent_r", {})
-            if key not in cache:
-                if len(cache) >= 4:
-                    cache.pop(next(iter(cache)))
-                cache[key] = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk) * self.col_scale)
-            W = cache[key][:, cols]
+            W = self.tangent_r(x)[:, cols]
         else:
             W = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk)[:, cols] * self.col_scale[cols], rows)
         return (gauge_columns if gauge else analyse_columns)(W, self.rank_tol if tol is None else tol)
+
+    def tangent_r(self, x: np.ndarray) -> np.ndarray:
+        """R (P x P) of a QR of the scaled tangent Jacobian (:meth:`tangent_jacobian` times
+        :attr:`col_scale`) at ``x`` over every pose, kept for the last few geometries: R[:, cols]
+        has the Gram matrix of J[:, cols], so the rank tests of every candidate model and the
+        natural report at one geometry share one kinematics pass."""
+        key = (np.asarray(x, float).tobytes(), getattr(self, "rotation_weight", None))
+        cache = self.__dict__.setdefault("_tangent_r", {})
+        if key not in cache:
+            if len(cache) >= 4:
+                cache.pop(next(iter(cache)))
+            x = np.array(x, dtype=float, copy=True)
+            cache[key] = self.stacked_r(lambda chunk: self.tangent_jacobian(x, chunk) * self.col_scale)
+        return cache[key]
 
     def stacked_r(self, block, rows: np.ndarray | None = None) -> np.ndarray:
         """R of a QR of the matrix stacked from ``block(chunk)`` over chunks of :data:`CHUNK` poses
