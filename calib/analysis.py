@@ -23,7 +23,7 @@ import numpy as np
 from scipy.special import fdtri  # F quantile; scipy.stats costs 0.4-1 s to import
 
 from .exceptions import IdentificationError
-from .identifiability import analyse_columns
+from .identifiability import analyse_columns, triangular
 from .problem import NOMINAL_TOL
 from .result import WeakDirection
 
@@ -90,9 +90,13 @@ def prune_undetermined(problem, J: np.ndarray, fitted: np.ndarray, r: np.ndarray
     parameters the last in the natural order goes first, then the test is redone."""
     rank = {int(i): k for k, i in enumerate(problem.order)}
     fitted = np.asarray(fitted, int)
+    m = J.shape[0]
+    # the std need only the columns' Gram matrix: R of the scaled columns serves every subset
+    R = triangular(J[:, fitted] * problem.col_scale[fitted])
+    at = {int(c): k for k, c in enumerate(fitted)}
     while len(fitted):
-        A = J[:, fitted] * problem.col_scale[fitted]
-        m, n = A.shape
+        A = R[:, [at[int(c)] for c in fitted]]
+        n = A.shape[1]
         sigma = np.sqrt(r @ r / max(m - n, 1))
         _, S, Vt = np.linalg.svd(A, full_matrices=False)
         with np.errstate(divide="ignore"):
@@ -139,7 +143,7 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
     chi2 = None if not getattr(problem, "noise_reference", None) else (sigma / problem.noise_reference) ** 2
     if n == 0:
         return Uncertainty(sigma, {}, 1.0, chi2)
-    _, S, Vt = np.linalg.svd(A_aug, full_matrices=False)
+    _, S, Vt = np.linalg.svd(triangular(A_aug), full_matrices=False)  # R: the same S and V, p x p
     cond = float(S[0] / S[-1]) if S[-1] > 0 else float("inf")
     with np.errstate(divide="ignore"):
         V_S = Vt.T / S

@@ -181,7 +181,8 @@ def cross_validate(
                     x = x_path
                 else:
                     x = problem.fit(cols, prior, rows, start=starts["base-tool"], strict=False)
-                r, J = problem.evaluate(x, rows)
+                # the base-tool candidate's columns need no regressor
+                r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
                 lin = _linearisation(J[:, cols], r, tests)
                 del J
         except CalibError:
