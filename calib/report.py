@@ -14,7 +14,10 @@ Errors are predicted minus measured, in the instrument frame [m]. "before" is co
 the identification does: the nominal model with the initial tool offset, registered to the data by
 the closed-form Kabsch fit over the measured components (or, with ``fix_base``, with the known
 ``instrument_T_base``). "after" is the calibrated model (``calibrated.urdf`` + ``instrument_T_base``).
-The data may be the identification campaign or a validation campaign.
+The data may be the identification campaign or a validation campaign. A calibration from several
+sessions needs the data's session labels: every session is registered and predicted in its own
+instrument frame (its errors are in that frame), and the workspace plot draws every session's points
+in the robot base frame.
 
 matplotlib is optional (``pip install "calib[plot]"``); it is imported only here, inside the
 functions, with the Agg canvas (no display, no pyplot global state).
@@ -101,6 +104,16 @@ class ReportData:
     def n_markers(self) -> int:
         return self.measurements.n_markers
 
+    @property
+    def sessions(self) -> list[tuple[str, np.ndarray]]:
+        """For a calibration from several sessions: (name, point rows) of each session in the
+        data (every error is in its session's instrument frame); else []."""
+        r = self.calibration.result
+        if not r.sessions or len(r.sessions) < 2 or self.measurements.session is None or self.pose_index is None:
+            return []
+        labels = np.asarray(self.measurements.session).astype(str)[self.pose_index]
+        return [(s["name"], np.flatnonzero(labels == s["name"])) for s in r.sessions if (labels == s["name"]).any()]
+
 
 def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
@@ -133,10 +146,6 @@ def compute(
     """
     cal = load_calibration(calibration_dir)
     result = cal.result
-    if result.sessions and len(result.sessions) > 1:
-        # one registration over every pose would mix the sessions' instrument frames
-        raise DataError(f"{calibration_dir}: a calibration from {len(result.sessions)} sessions; the report "
-                        "handles one instrument frame (report each session's data with a calibration of its own)")
     nominal = cal.nominal(urdf)
     if nominal is None:
         raise InputFileError(result.urdf_path or Path(calibration_dir) / "result.json",
@@ -162,31 +171,33 @@ def compute(
     if kind != result.measurement or meas.n_markers != result.n_markers:
         raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
                         f"made from {result.measurement} data with {result.n_markers} marker(s)")
+    sessions = _session_labels(result, meas, data_path)
     ev = KinematicEvaluator(nominal, lay.tool_rotation, lay.n_markers)
     mask = parse_components(result.components)
     Q = nominal.configurations(meas.joint_names, meas.q)
     markers = np.asarray(meas.markers, dtype=float)
     seen = ~np.isnan(markers).any(axis=2)
-
-    # before: exactly as the identification starts (initial tool offset, Kabsch or known base)
-    x0 = np.array([p.initial for p in result.parameters])
-    ev.set_parameters(x0, pin.SE3.Identity())
-    if result.fix_base:
-        base0 = result.instrument_T_base_se3()
-    else:
-        base0 = kabsch(ev.measure(Q, jacobian=False)[0][seen], markers[seen], mask)
-    ev.set_parameters(x0, base0)
     n = len(meas)
     before = np.empty((n, lay.n_markers, 3))
     after = np.empty((n, lay.n_markers, 3))
     R_before = np.empty((n, 3, 3)) if lay.tool_rotation else None
     R_after = np.empty((n, 3, 3)) if lay.tool_rotation else None
-    for s in progress(range(0, n, CHUNK), label="evaluating poses"):
-        rows = slice(s, min(s + CHUNK, n))
-        before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
-        after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows])
-        if lay.tool_rotation:
-            R_before[rows], R_after[rows] = Rb, Ra
+    # before: exactly as the identification starts (initial tool offset, Kabsch or known base); with
+    # several sessions each is registered and predicted in its own instrument frame
+    x0 = np.array([p.initial for p in result.parameters])
+    for name, at in sessions:
+        ev.set_parameters(x0, pin.SE3.Identity())
+        if result.fix_base:
+            base0 = result.instrument_T_base_se3()
+        else:
+            base0 = kabsch(ev.measure(Q[at], jacobian=False)[0][seen[at]], markers[at][seen[at]], mask)
+        ev.set_parameters(x0, base0)
+        for s in progress(range(0, len(at), CHUNK), label="evaluating poses"):
+            rows = at[s : s + CHUNK]
+            before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
+            after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name)
+            if lay.tool_rotation:
+                R_before[rows], R_after[rows] = Rb, Ra
     rot_b = rot_a = None
     if lay.tool_rotation:
         R_meas = meas.pose[:, :3, :3]
@@ -196,6 +207,29 @@ def compute(
     return ReportData(cal, meas, str(data_path), mask, markers[seen], before[seen], after[seen],
                       pose_index=pose_index, marker=marker + 1, rotation_before=rot_b, rotation_after=rot_a,
                       nominal=nominal)
+
+
+def _session_labels(result, meas: Measurements, data_path) -> list[tuple[str | None, np.ndarray]]:
+    """The poses of each session of a calibration from several sessions (each has its instrument
+    frame), or ``[(None, all poses)]`` for one.
+
+    Raises:
+        DataError: the data have no session labels, or labels the calibration does not have.
+    """
+    every = np.arange(len(meas))
+    if not result.sessions or len(result.sessions) < 2:
+        return [(None, every)]
+    known = [s["name"] for s in result.sessions]
+    if meas.session is None:
+        raise DataError(f"{data_path}: the calibration is from {len(known)} sessions ({', '.join(known)}), each "
+                        "with its own instrument frame: the data need a session column (array) naming each "
+                        "pose's")
+    labels = np.asarray(meas.session).astype(str)
+    unknown = sorted(set(labels.tolist()) - set(known))
+    if unknown:
+        raise DataError(f"{data_path}: session(s) {', '.join(unknown)} are not the calibration's "
+                        f"({', '.join(known)}); their instrument frames are unknown")
+    return [(name, every[labels == name]) for name in known if (labels == name).any()]
 
 
 def _fixed_point_data(cal: Calibration, nominal: Robot, meas: Measurements, data_path) -> ReportData:
@@ -261,11 +295,19 @@ def plot_workspace(d: ReportData) -> bytes:
     fig, ax = _figure()
     ax = ax[0, 0]
     i, j = _plane(d.mask)
-    ax.plot(d.before[:, i], d.before[:, j], "*", color="tab:blue", label="nominal model (registered)")
-    ax.plot(d.measured[:, i], d.measured[:, j], "o", mfc="none", color="tab:red", label="measured")
-    ax.plot(d.after[:, i], d.after[:, j], "+", color="tab:green", label="calibrated model")
-    ax.set_xlabel(f"{AXES[i]} [m] (instrument frame)")
-    ax.set_ylabel(f"{AXES[j]} [m] (instrument frame)")
+    before, measured, after, frame = d.before, d.measured, d.after, "instrument frame"
+    if d.sessions:  # several instrument frames: every session's points drawn in the robot base frame
+        before, measured, after = before.copy(), measured.copy(), after.copy()
+        for name, at in d.sessions:
+            T = d.calibration.result.instrument_T_base_se3(name).inverse()
+            for a in (before, measured, after):
+                a[at] = a[at] @ T.rotation.T + T.translation
+        frame = "robot base frame"
+    ax.plot(before[:, i], before[:, j], "*", color="tab:blue", label="nominal model (registered)")
+    ax.plot(measured[:, i], measured[:, j], "o", mfc="none", color="tab:red", label="measured")
+    ax.plot(after[:, i], after[:, j], "+", color="tab:green", label="calibrated model")
+    ax.set_xlabel(f"{AXES[i]} [m] ({frame})")
+    ax.set_ylabel(f"{AXES[j]} [m] ({frame})")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(f"{d.calibration.result.robot}: end-effector positions over the workspace")
     ax.legend(loc="best")
@@ -383,6 +425,8 @@ def plot_accuracy(d: ReportData) -> bytes:
     r = d.calibration.result
     if d.nominal is None or r.measurement != "position" or r.n_markers != 1:
         return _note("accuracy map: point data only")
+    if r.sessions and len(r.sessions) > 1:
+        return _note("accuracy map: one instrument frame only (this calibration has one per session)")
     names = list(d.measurements.joint_names)
     qv = np.column_stack([d.measurements.q[:, names.index(n)] if n in names else np.zeros(len(d.measurements))
                           for n in d.nominal.chain_names])
@@ -433,6 +477,9 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
             sel = d.marker == k
             rows.append((f"marker {k}: RMS before / after ({int(sel.sum())} points)",
                          f"{1e3 * _rms(nb[sel]):.4g} mm / {1e3 * _rms(na[sel]):.4g} mm"))
+    for name, at in d.sessions:
+        rows.append((f"session {name}: RMS before / after ({len(at)} points)",
+                     f"{1e3 * _rms(nb[at]):.4g} mm / {1e3 * _rms(na[at]):.4g} mm"))
     if d.rotation_before is not None:
         rb, ra = d.rotation_before, d.rotation_after
         rows.append(("orientation error RMS before / after",
@@ -483,8 +530,9 @@ def render_html(d: ReportData, pngs: dict[str, bytes]) -> str:
 td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left;font-family:monospace}}img{{max-width:100%}}</style>
 </head><body>
 <h1>Calibration report: {e(r.robot)}</h1>
-<p>Errors are predicted minus measured, instrument frame. Before: nominal model after the initial
-registration (as the identification starts); after: calibrated model.</p>
+<p>Errors are predicted minus measured, instrument frame{" (each session's own)" if d.sessions else ""}.
+Before: nominal model after the initial registration (as the identification starts); after:
+calibrated model.</p>
 <table>
 {rows}
 </table>

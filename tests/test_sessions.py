@@ -174,16 +174,38 @@ def test_session_jacobian_matches_finite_differences(ur5):
     assert np.abs(J[rows_a][:, pr.layout.session_base(1)]).max() == 0.0
 
 
-def test_report_refuses_a_calibration_of_several_sessions(ur5, tmp_path):
-    """calib report registers one instrument frame: on several sessions it would mix them, so it
-    says so instead of reporting wrong errors."""
+@pytest.mark.parametrize("tool_per_session", [False, True])
+def test_report_of_a_calibration_of_several_sessions(ur5, tmp_path, capsys, tool_per_session):
+    """calib report registers and predicts every session in its own instrument frame: after
+    calibration every session's errors are at the noise, and the per-session rows say so; data
+    without session labels, or with a session the calibration does not know, are refused."""
+    from calib.cli import main
     from calib.report import compute
 
-    meas, *_ = _campaign(ur5, 30, seed=2, sessions=["a", "b"])
-    calib.save_calibration(tmp_path / "cal", ur5, calib.identify(ur5, meas))
+    tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])] if tool_per_session else None
+    meas, *_ = _campaign(ur5, 40, seed=2, sessions=["a", "b"], tools=tools)
+    result = calib.identify(ur5, meas, tool_per_session=tool_per_session)
+    calib.save_calibration(tmp_path / "cal", ur5, result)
     calib.save_measurements(tmp_path / "m.npz", meas)
-    with pytest.raises(calib.DataError, match="2 sessions"):
-        compute(tmp_path / "cal", tmp_path / "m.npz")
+    d = compute(tmp_path / "cal", tmp_path / "m.npz")
+    after, before = d.norm(d.error_after), d.norm(d.error_before)
+    assert np.sqrt(np.mean(after**2)) < 3 * NOISE < 1e-3 < np.sqrt(np.mean(before**2))
+    for s in result.sessions:  # the report's after-errors are the identification's own, per session
+        at = np.asarray(meas.session) == s["name"]
+        assert abs(np.sqrt(np.mean(after[at] ** 2)) - s["rms_after"]) < 1e-9
+    assert [name for name, _ in d.sessions] == ["a", "b"]
+    assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(tmp_path / "m.npz"),
+                 "--out", str(tmp_path / "rep")]) == 0
+    page = (tmp_path / "rep" / "report.html").read_text()
+    assert "session a: RMS before / after (20 points)" in page and "each session's own" in page
+
+    calib.save_measurements(tmp_path / "none.npz", dataclasses.replace(meas, session=None))
+    with pytest.raises(calib.DataError, match="2 sessions .a, b.*session column"):
+        compute(tmp_path / "cal", tmp_path / "none.npz")
+    other = np.where(np.asarray(meas.session) == "b", "c", "a")
+    calib.save_measurements(tmp_path / "other.npz", dataclasses.replace(meas, session=other))
+    with pytest.raises(calib.DataError, match="session.s. c are not the calibration's"):
+        compute(tmp_path / "cal", tmp_path / "other.npz")
 
 
 def test_dropping_outliers_never_empties_a_session(ur5):
