@@ -3,7 +3,8 @@
 For each robot (SCARA from ``robots/scara.urdf``, UR5, Panda, TALOS torso + left arm) and each
 campaign size (10 ... 100 000 poses, up to ``--max-poses``) a simulated campaign (random errors,
 20 um noise) is identified with ``model="full"`` and ``model="auto"``: the table gives the fit's
-wall time and the peak of the memory it allocated (tracemalloc, the campaign itself excluded).
+wall time and, from a second run under tracemalloc (which slows allocations, so it is not timed),
+the peak of the memory it allocated (the campaign itself excluded).
 Then, per robot, ``calib.compensate`` solves a batch of targets on a calibration of 200 poses
 (100 with ``--small``): targets per second. With matplotlib installed the times and memory are
 also drawn to a PNG.
@@ -46,17 +47,20 @@ def load(name: str) -> calib.Robot:
 
 
 def fit_point(robot: calib.Robot, meas: calib.Measurements, model: str) -> dict:
-    """Wall time of ``calib.identify`` and the peak of the memory it allocates (tracemalloc:
-    Python objects and numpy arrays; Pinocchio's own small C++ buffers are not traced)."""
-    tracemalloc.start()
+    """Wall time of ``calib.identify``, and in a second, traced run the peak of the memory it
+    allocates (tracemalloc: Python objects and numpy arrays; Pinocchio's own small C++ buffers are
+    not traced). Tracing slows every allocation, so the time is never taken under it."""
     t = time.perf_counter()
     try:
         result = calib.identify(robot, meas, model=model)
     except calib.CalibError as e:
         return {"seconds": time.perf_counter() - t, "error": f"{type(e).__name__}: {e}"}
-    finally:
-        seconds = time.perf_counter() - t
+    seconds = time.perf_counter() - t
+    tracemalloc.start()
+    try:
+        calib.identify(robot, meas, model=model)
         peak = tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
         tracemalloc.stop()
     return {"seconds": seconds, "peak_mb": peak, "nfev": int(result.nfev), "rms_after": result.rms_after}
 
