@@ -244,7 +244,8 @@ class KinematicEvaluator:
         self._q_I = None if not lock else np.concatenate(
             [np.arange(m.idx_qs[jf], m.idx_qs[jf] + m.nqs[jf])
              for jf in sorted(support, key=lambda jf: twin[jf])]).astype(int)
-        self._frames_I = [(fid, mI.getFrameId(m.frames[fid].name)) for fid in self.marker_ids]
+        # (by name and type: a URDF may have a link of the same name, a BODY frame)
+        self._frames_I = [(fid, mI.getFrameId(m.frames[fid].name, pin.FrameType.OP_FRAME)) for fid in self.marker_ids]
         self._frame_I = self._frames_I[0][1]
         ids = [twin[j.joint_id] for j in robot.chain]
         # the chain's regressor columns: one contiguous slice when its joints are consecutive

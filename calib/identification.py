@@ -156,7 +156,7 @@ def solve(
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     sigma = analysis.robust_sigma(problem, x_full, rows)
     try:  # the outliers' robust fit, linearised at the complete fit (calib.solver.fit_linearised)
-        x_rob = fit_linearised(problem, x_full, full_cols, rows, "soft_l1", 2 * sigma)
+        x_rob = fit_linearised(problem, x_full, full_cols, rows, "soft_l1", 2 * sigma, tol=max(0.01 * sigma, 1e-9))
     except IdentificationError:
         x_rob = x_full
     outliers = analysis.outliers(problem, x_rob, rows, analysis.robust_sigma(problem, x_rob, rows),

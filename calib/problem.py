@@ -255,6 +255,7 @@ class IdentificationProblem:
             self.scale_gauge = (ids[a], ids[b], float(dd[a, b]))
             s0 = lay.point_slice().start
             self.distance_pairs = [(s0 + 3 * int(a), s0 + 3 * int(b), float(dd[a, b]), SCALE_GAUGE_WEIGHT)]
+            self._tangent_r = {}  # the gauge's rank tests were made without this row
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
             raise DataError(
@@ -486,8 +487,11 @@ class IdentificationProblem:
         (column inner products), in O(CHUNK p) memory."""
         rows = self.all_rows if rows is None else np.asarray(rows)
         R = None
+        extra = len(self.distance_pairs) if self.fixed_point else 0  # rows every block ends with
         for s in range(0, max(len(rows), 1), CHUNK):
             B = block(rows[s : s + CHUNK])
+            if extra and s + CHUNK < len(rows):
+                B = B[:-extra]  # fixed-point data: the known-distance rows once, with the last chunk
             R = B if R is None else np.vstack([R, B])
             if R.shape[0] > R.shape[1]:
                 R = np.linalg.qr(R, mode="r")

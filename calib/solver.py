@@ -152,31 +152,36 @@ def fit(
 
 
 def fit_linearised(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, loss: str, f_scale: float,
-                   max_nfev: int = 50) -> np.ndarray:
+                   tol: float, max_nfev: int = 50, max_linearisations: int = 5) -> np.ndarray:
     """The fit of ``cols`` with a robust ``loss`` (scipy's TRF, exact trust region) on the problem
     linearised at ``x``, ``r(x) + J(x) d``: one Jacobian (usually the cached one of the fit that
-    ended at ``x``) instead of one per iteration. The parameters it returns are exact to first
-    order in how far the robust fit moves from ``x``; what is decided from them (which poses are
-    outliers) is scored on the exact residual there.
+    ended at ``x``) instead of one per iteration. Where the exact residual at its solution differs
+    from the linear model's by more than ``tol`` [m] in a row (the fit moved far: many gross
+    outliers pulled the starting fit), it is linearised again there, at most
+    ``max_linearisations`` times in all.
 
     Raises:
         IdentificationError: the solver failed or produced non-finite values.
     """
     rows, cols = np.asarray(rows), np.asarray(cols, int)
-    r, J = problem.evaluate(x, rows)
-    J = J[:, cols]
-    try:
-        sol = least_squares(lambda d: r + J @ d, np.zeros(len(cols)), jac=lambda d: J, method="trf",
-                            tr_solver="exact", loss=loss, f_scale=f_scale,
-                            x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
-                            max_nfev=max_nfev)
-    except (ValueError, np.linalg.LinAlgError) as e:
-        raise IdentificationError(f"least-squares solver failed: {e}") from e
-    if not np.all(np.isfinite(sol.x)):
-        raise IdentificationError("the solver produced non-finite values (diverged)")
-    out = np.array(x, dtype=float, copy=True)
-    out[cols] += sol.x
-    return out
+    x = np.array(x, dtype=float, copy=True)
+    for _ in range(max_linearisations):
+        r, J = problem.evaluate(x, rows)
+        J = J[:, cols]
+        try:
+            sol = least_squares(lambda d, r=r, J=J: r + J @ d, np.zeros(len(cols)), jac=lambda d, J=J: J, method="trf",
+                                tr_solver="exact", loss=loss, f_scale=f_scale,
+                                x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
+                                max_nfev=max_nfev)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            raise IdentificationError(f"least-squares solver failed: {e}") from e
+        if not np.all(np.isfinite(sol.x)):
+            raise IdentificationError("the solver produced non-finite values (diverged)")
+        predicted = r + J @ sol.x
+        x[cols] += sol.x
+        if np.abs(problem.evaluate(x, rows, jacobian=False)[0] - predicted).max() <= tol:
+            break
+    return x
 
 
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:

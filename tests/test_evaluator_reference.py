@@ -145,6 +145,25 @@ def test_measure_on_a_branch_of_a_tree_matches_the_full_model(tree_robots, name,
         _close(a, b)
 
 
+def test_a_urdf_link_named_like_the_measured_frame(robots):
+    """The evaluator adds its own frame ``calib_measured_point``: a URDF link of that name (a BODY
+    frame) must not be taken for it in the instrument-frame twin."""
+    from conftest import arm_urdf
+
+    from calib.errormodel import MEASURED_FRAME
+
+    urdf = arm_urdf(False).replace("</robot>", f"""  <link name="{MEASURED_FRAME}"/>
+  <joint name="marker_mount" type="fixed"><parent link="base"/><child link="{MEASURED_FRAME}"/>
+    <origin xyz="0.5 0 0"/></joint>
+</robot>""")
+    robot = calib.load_robot(urdf, tool="tip")
+    ev, x, Q = _evaluator(robot, 10, True, 2, n_poses=6)
+    p, R, Jp, Jr = ev.measure(Q)
+    p_ref, R_ref, Jp_ref, Jr_ref = reference_measure(ev, x, Q, False)
+    for a, b in ((p, p_ref), (R, R_ref), (Jp, Jp_ref), (Jr, Jr_ref)):
+        _close(a, b)
+
+
 def test_evaluation_follows_set_parameters(ur5):
     """A second set_parameters moves the outputs (no stale instrument-frame copy)."""
     ev, x, Q = _evaluator(ur5, 3, n_markers=2)

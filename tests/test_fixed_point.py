@@ -287,3 +287,26 @@ def test_dropping_outliers_never_empties_a_fixed_point(panda):
         assert "fixed point" in str(e), e
     else:
         assert not result.dropped, result.dropped
+
+
+@pytest.mark.parametrize("known_distance", [False, True])
+def test_chunked_r_counts_the_distance_rows_once_and_is_not_stale(panda, campaign, monkeypatch, known_distance):
+    """The block-wise R behind every rank test has the Gram matrix of the whole tangent Jacobian:
+    the known-distance (or scale-gauge) rows once, however many chunks the poses take, and the
+    scale-gauge row included although the gauge's own rank tests ran before it was set."""
+    import calib.problem as problem_module
+
+    _, train, pts, _, _ = campaign
+    meas = with_distances(train, pts, [(0, 3)]) if known_distance else train
+    monkeypatch.setattr(problem_module, "CHUNK", 40)  # 150 configurations: 4 chunks
+    problem = calib.build_problem(panda, meas)
+    assert len(problem.distance_pairs) == 1
+    x = problem.x0 + 1e-3 * np.random.default_rng(3).standard_normal(problem.layout.size)
+    xp = problem.x0.copy()  # the perturbed geometry of the gauge's rank tests (cached before the scale row)
+    xp[problem.solved] += problem_module.PERTURBATION * np.random.default_rng(problem.seed).standard_normal(
+        len(problem.solved))
+    for at in (x, xp):
+        J = problem.tangent_jacobian(at) * problem.col_scale
+        R = problem.tangent_r(at)
+        G, G_R = J.T @ J, R.T @ R
+        assert np.abs(G_R - G).max() <= 1e-9 * np.abs(G).max()

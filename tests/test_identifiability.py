@@ -189,3 +189,17 @@ def test_natural_report_keeps_joint_offsets_before_their_aliases(scara, ur5):
         # in the exported (complete) parametrisation the same offset is an exact alias
         assert not result.parameter(offset).identifiable
     assert len(nat["identifiable"]) == result.n_identifiable == 27
+
+
+def test_natural_report_of_a_small_campaign_spans_the_fitted_parameters(ur5):
+    """16 poses give fewer rows (48) than fitted plus all parameters: the natural report must still
+    project on the triangular factor (it took the raw rows and called every parameter weakly
+    determined). Its identifiable parameters are a basis of what the fit determined: as many as
+    were fitted, nothing weakly determined on noise-free data with the complete model."""
+    meas = calib.simulate(ur5, 16, errors="random", seed=11)
+    result = calib.identify(ur5, meas, model="full")
+    nat = result.identifiability
+    assert len(nat["identifiable"]) == result.n_identifiable > 20
+    assert nat["weakly_determined"] == []
+    named = set(nat["identifiable"]) | set(nat["absorbed_by"])
+    assert named == {p.name for p in result.parameters}

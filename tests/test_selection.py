@@ -103,18 +103,21 @@ def test_outliers_flagged_and_dropped(ur5):
     assert e["dropped"] < 1.5 * e["clean"], e
 
 
-@pytest.mark.parametrize("n, size", [(25, 30e-3), (60, 4e-3), (300, 5e-3)])
-def test_linearised_robust_fit_flags_what_the_nonlinear_one_flags(ur5, n, size):
-    """The outliers' robust fit is linearised at the complete fit: on narrow, mm-noise campaigns
-    with planted outliers (4 to 30 mm per axis) it flags the planted poses, the same ones as the
+@pytest.mark.parametrize("n, size, share, noise, span", [(25, 30e-3, 0.05, 5e-4, 0.6), (60, 4e-3, 0.05, 5e-4, 0.6),
+                                                      (300, 5e-3, 0.05, 5e-4, 0.6), (60, 0.2, 0.25, 1e-4, None)])
+def test_linearised_robust_fit_flags_what_the_nonlinear_one_flags(ur5, n, size, share, noise, span):
+    """The outliers' robust fit is linearised at the complete fit (and again where that is not
+    accurate): on narrow, mm-noise campaigns with planted outliers (4 to 30 mm per axis), and on a
+    campaign a quarter of whose poses are 20 cm off (the complete fit is pulled far from the robust
+    one: a single linearisation missed one), it flags the planted poses, the same ones as the
     nonlinear robust fit, and its parameters agree with that fit's to a fraction of its step."""
     from calib import analysis
     from calib.identification import complete_fit
     from calib.solver import fit_linearised
 
-    meas = calib.simulate(ur5, n, noise=5e-4, seed=n, joint_span=0.6)
+    meas = calib.simulate(ur5, n, noise=noise, seed=n, joint_span=span)
     rng = np.random.default_rng(n)
-    planted = np.sort(rng.choice(n, max(2, n // 20), replace=False))
+    planted = np.sort(rng.choice(n, max(2, int(share * n)), replace=False))
     p = meas.position.copy()
     p[planted] += size * rng.choice([-1.0, 1.0], (len(planted), 3))
     problem = calib.build_problem(ur5, calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=p))
@@ -122,7 +125,7 @@ def test_linearised_robust_fit_flags_what_the_nonlinear_one_flags(ur5, n, size):
     cols, x_full, _, _ = complete_fit(problem, rows)
     sigma = analysis.robust_sigma(problem, x_full, rows)
     x_nl = problem.fit(cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma, strict=False)
-    x_li = fit_linearised(problem, x_full, cols, rows, "soft_l1", 2 * sigma)
+    x_li = fit_linearised(problem, x_full, cols, rows, "soft_l1", 2 * sigma, tol=0.01 * sigma)
 
     def flagged(x):
         return analysis.outliers(problem, x, rows, analysis.robust_sigma(problem, x, rows), 4.0)
