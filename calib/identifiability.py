@@ -56,8 +56,11 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
         W: matrix whose columns are in priority order (and comparably scaled).
         tol: relative singular-value threshold of the rank decision.
     """
-    W = triangular(W)
+    W = np.asarray(W, dtype=float)
     m, n = W.shape
+    # R of W (upper trapezoidal): the columns up to i have no entries below row i, so each trial's
+    # SVD takes only the rows up to its last column
+    W = np.linalg.qr(W, mode="r") if W.size else W
     smax = np.linalg.norm(W, 2) if W.size else 0.0
     if smax == 0.0:
         return ColumnAnalysis(np.zeros(0, int), np.arange(n), {}, np.zeros(n))
@@ -66,7 +69,7 @@ def analyse_columns(W: np.ndarray, tol: float = 1e-9) -> ColumnAnalysis:
     res = np.zeros(n)
     for i in range(n):
         trial = kept + [i]
-        s = np.linalg.svd(W[:, trial], compute_uv=False)
+        s = np.linalg.svd(W[: i + 1, trial], compute_uv=False)
         res[i] = s[-1] / smax if len(s) == len(trial) else 0.0
         if res[i] > tol:
             kept.append(i)

@@ -42,6 +42,35 @@ def test_analyse_columns_detects_hidden_combination():
     np.testing.assert_allclose(a.absorbed_by[2], [0.3, -2.0, 0.0], atol=1e-12)
 
 
+def _one_column_at_a_time(W, tol):
+    """The definition, on W itself: column i is kept when the kept columns before it with it have
+    a smallest singular value above tol times the largest of W."""
+    smax = np.linalg.norm(W, 2)
+    kept = []
+    for i in range(W.shape[1]):
+        s = np.linalg.svd(W[:, kept + [i]], compute_uv=False)
+        if len(s) == len(kept) + 1 and s[-1] > tol * smax:
+            kept.append(i)
+    return kept
+
+
+@pytest.mark.parametrize(("seed", "m"), [(0, 40), (1, 40), (2, 40), (3, 12), (4, 12), (5, 30)])
+def test_analyse_columns_equals_the_definition(seed, m):
+    """Exact aliases, near ones (just above and below the threshold), a zero and a repeated column,
+    tall and wide matrices: the triangularised test keeps exactly the columns the definition keeps."""
+    rng = np.random.default_rng(seed)
+    n = 30
+    W = rng.standard_normal((m, n))
+    for j in rng.choice(np.arange(3, n), 8, replace=False):
+        src = rng.choice(j, 3, replace=False)
+        W[:, j] = W[:, src] @ rng.standard_normal(3) + rng.choice([0.0, 1e-12, 1e-7, 1e-3]) * rng.standard_normal(m)
+    W[:, rng.integers(n)] = 0.0
+    W[:, 5] = W[:, 2]
+    an = analyse_columns(W, 1e-9)
+    assert an.kept.tolist() == _one_column_at_a_time(W, 1e-9)
+    assert len(an.dependent) >= 2 and sorted(an.kept.tolist() + an.dependent.tolist()) == list(range(n))
+
+
 def test_analyse_columns_zero_matrix():
     a = analyse_columns(np.zeros((5, 3)))
     assert a.rank == 0 and a.dependent.tolist() == [0, 1, 2]
