@@ -484,7 +484,9 @@ class IdentificationProblem:
     def stacked_r(self, block, rows: np.ndarray | None = None) -> np.ndarray:
         """R of a QR of the matrix stacked from ``block(chunk)`` over chunks of :data:`CHUNK` poses
         of ``rows`` (default all): what a rank test or a projection needs of an N-row matrix
-        (column inner products), in O(CHUNK p) memory."""
+        (column inner products), in O(CHUNK p) memory. ``block`` returns the rows of its poses as
+        :meth:`evaluate` stacks them, so for fixed-point data followed by the known-distance rows:
+        those are kept once, with the last chunk."""
         rows = self.all_rows if rows is None else np.asarray(rows)
         R = None
         extra = len(self.distance_pairs) if self.fixed_point else 0  # rows every block ends with
