@@ -132,7 +132,7 @@ class Calibration:
             return self.instrument_T_base, None
         entry = self.result.session(session)
         T = self.result.instrument_T_base_se3(session)
-        if "tool_offset" not in entry:
+        if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's point
             return T, None
         # the point in the measured_point frame: the tool link's point t_s, seen from t_0's frame
         t0, R0 = self.result.tool_offset(), np.eye(3)

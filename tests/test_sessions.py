@@ -236,3 +236,37 @@ def test_tangent_to_coordinates_maps_the_tangent_jacobian_to_the_coordinates_one
     scale = np.abs(J).max()
     np.testing.assert_allclose(pr.tangent_to_coordinates(T, x), J, rtol=0, atol=1e-13 * scale)
     np.testing.assert_allclose(pr.tangent_to_coordinates(J, x, inverse=True), T, rtol=0, atol=1e-12 * scale)
+
+
+def test_report_of_pose_data_from_several_sessions(ur5, tmp_path):
+    """Pose data from two sessions: the report's errors are at the noise in position and rotation.
+    With a tool per session it is refused in one line (result.json keeps a session's tool point,
+    not its tool rotation) instead of predicting the second session's rotations wrong."""
+    from calib.report import compute
+
+    rng = np.random.default_rng(1)
+    ev = KinematicEvaluator(ur5, tool_rotation=True)
+    lay0 = calib.ParameterLayout.for_robot(ur5)
+    x0, x = random_errors(ur5, rng), np.zeros(ev.layout.size)
+    for k in range(lay0.n_joints):
+        x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
+    x[ev.layout.marker_slice(0)] = [0.02, 0.01, 0.05]
+    qv = sample_joints(ur5, 60, rng)
+    Q = ur5.configurations(ur5.chain_names, qv)
+    label = np.array(["a", "b"] * 30)
+    T = np.tile(np.eye(4), (60, 1, 1))
+    for s in ("a", "b"):
+        ev.set_parameters(x, random_instrument(rng))
+        p, R, _, _ = ev.measure(Q[label == s], jacobian=False)
+        T[label == s, :3, :3], T[label == s, :3, 3] = R, p[:, 0]
+    T[:, :3, 3] += NOISE * rng.standard_normal((60, 3))
+    meas = calib.Measurements(q=qv, joint_names=ur5.chain_names, pose=T, session=label)
+    calib.save_measurements(tmp_path / "m.npz", meas)
+    calib.save_calibration(tmp_path / "cal", ur5, calib.identify(ur5, meas))
+    d = compute(tmp_path / "cal", tmp_path / "m.npz")
+    after, before = d.norm(d.error_after), d.norm(d.error_before)
+    assert np.sqrt(np.mean(after**2)) < 3 * NOISE < 1e-3 < np.sqrt(np.mean(before**2))
+    assert d.rotation_after.max() < 1e-6 < d.rotation_before.max()
+    calib.save_calibration(tmp_path / "cal2", ur5, calib.identify(ur5, meas, tool_per_session=True))
+    with pytest.raises(calib.DataError, match="session 'b' has its own tool"):
+        compute(tmp_path / "cal2", tmp_path / "m.npz")
