@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errormodel import KinematicEvaluator, ParameterLayout
-from .exceptions import DataError, InputFileError, URDFError
+from .exceptions import InputFileError, URDFError
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
@@ -114,60 +114,56 @@ class Calibration:
         Raises:
             KeyError: no such session.
         """
-        model, data = self.robot.model, self.robot.model.createData()
-        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
-        fid = self.robot.tool_frame_id
-        T, offset = self._session_frame(session)
-        out = np.empty((Q.shape[0], 3))
-        for i, qi in enumerate(Q):
-            pin.forwardKinematics(model, data, qi)
-            M = pin.updateFramePlacement(model, data, fid)
-            out[i] = T.act(M.translation if offset is None else M.act(offset))
-        return out
+        return self.measure(joint_names, q, session)[0][:, 0]
 
-    def _session_frame(self, session: str | int | None) -> tuple[pin.SE3, np.ndarray | None]:
-        """The session's instrument <- base transform and, when each session had its own tool, its
-        point in the ``measured_point`` frame (None: the calibrated URDF's point)."""
+    def _session_frame(self, session: str | int | None) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
+        """The session's instrument <- base transform and, when each session had its own tool (its
+        parameters ``tool@<s>.*``, ``marker<k>@<s>.*`` in ``result.parameters``): per marker, the
+        session's point in the frame of that marker's link of ``calibrated.urdf``, and the rotation
+        of its measured frame relative to the URDF's (pose data). None: the URDF's own."""
         if session is None:
-            return self.instrument_T_base, None
+            return self.instrument_T_base, None, None
         entry = self.result.session(session)
         T = self.result.instrument_T_base_se3(session)
-        if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's point
-            return T, None
-        # the point in the measured_point frame: the tool link's point t_s, seen from t_0's frame
-        t0, R0 = self.result.tool_offset(), np.eye(3)
-        if self.result.measurement == "pose":
-            R0 = pin.exp3(np.array([self.result.parameter(f"tool.{c}").value for c in ("rx", "ry", "rz")]))
-        return T, R0.T @ (np.asarray(entry["tool_offset"], dtype=float) - t0)
+        if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's tool
+            return T, None, None
+        r, name = self.result, entry["name"]
+
+        def values(owner: str, comps: tuple[str, ...]) -> np.ndarray:
+            return np.array([r.parameter(f"{owner}.{c}").value for c in comps])
+
+        pose = r.measurement == "pose"
+        R0 = pin.exp3(values("tool", ("rx", "ry", "rz"))) if pose else np.eye(3)
+        owners = ["tool"] + [f"marker{k}" for k in range(2, r.n_markers + 1)]
+        # the URDF's marker links carry the URDF's tool rotation R0 at their points t_k: the session's
+        # point t_k,s is R0^T (t_k,s - t_k) there
+        offsets = [R0.T @ (values(f"{o}@{name}", ("x", "y", "z")) - values(o, ("x", "y", "z"))) for o in owners]
+        R_off = R0.T @ pin.exp3(values(f"tool@{name}", ("rx", "ry", "rz"))) if pose else None
+        return T, offsets, R_off
 
     def measure(self, joint_names, q: np.ndarray, session: str | int | None = None
                 ) -> tuple[np.ndarray, np.ndarray | None]:
         """Every predicted marker (N x K x 3) [m] and, for pose data, the predicted rotation of the
-        measured frame (N x 3 x 3), in the instrument frame (with ``session``, that session's, at
-        its own tool point if it had one), at joint values q.
+        measured frame (N x 3 x 3), in the instrument frame (with ``session``, that session's, with
+        its own tool if it had one), at joint values q.
 
         Raises:
             KeyError: no such session.
-            DataError: a session's own tool with several markers or pose data (``result.json``
-                keeps a session's tool point, not its other markers or its tool rotation).
         """
         model, data = self.robot.model, self.robot.model.createData()
         Q = self.robot.configurations(joint_names, np.atleast_2d(q))
         names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, self.result.n_markers + 1)]
         fids = [model.getFrameId(n, pin.FrameType.BODY) for n in names]
-        T, offset = self._session_frame(session)
-        if offset is not None and (len(fids) > 1 or self.result.measurement == "pose"):
-            raise DataError(f"session {session!r} has its own tool: its predictions are of its tool point only "
-                            "(result.json keeps no other marker or tool rotation of a session)")
+        T, offsets, R_off = self._session_frame(session)
         p = np.empty((Q.shape[0], len(fids), 3))
         R = np.empty((Q.shape[0], 3, 3))
         for i, qi in enumerate(Q):
             pin.forwardKinematics(model, data, qi)
             for k, fid in enumerate(fids):
                 M = T * pin.updateFramePlacement(model, data, fid)
-                p[i, k] = M.translation if offset is None else M.act(offset)
+                p[i, k] = M.translation if offsets is None else M.act(offsets[k])
                 if k == 0:
-                    R[i] = M.rotation
+                    R[i] = M.rotation if R_off is None else M.rotation @ R_off
         return p, (R if self.result.measurement == "pose" else None)
 
 

@@ -238,35 +238,39 @@ def test_tangent_to_coordinates_maps_the_tangent_jacobian_to_the_coordinates_one
     np.testing.assert_allclose(pr.tangent_to_coordinates(J, x, inverse=True), T, rtol=0, atol=1e-12 * scale)
 
 
-def test_report_of_pose_data_from_several_sessions(ur5, tmp_path):
-    """Pose data from two sessions: the report's errors are at the noise in position and rotation.
-    With a tool per session it is refused in one line (result.json keeps a session's tool point,
-    not its tool rotation) instead of predicting the second session's rotations wrong."""
+@pytest.mark.parametrize("tool_per_session", [False, True])
+def test_report_of_pose_data_from_several_sessions(ur5, tmp_path, tool_per_session):
+    """Pose data from two sessions (with a tool per session: each its own measured frame, offset and
+    rotated): the report's errors are at the noise in position and rotation, every session
+    predicted in its own instrument frame with its own tool (``tool@b.*`` of the result)."""
     from calib.report import compute
 
     rng = np.random.default_rng(1)
     ev = KinematicEvaluator(ur5, tool_rotation=True)
     lay0 = calib.ParameterLayout.for_robot(ur5)
     x0, x = random_errors(ur5, rng), np.zeros(ev.layout.size)
-    for k in range(lay0.n_joints):
+    for k in range(lay0.n_joints - 1):  # the last joint's errors would move into the tools
         x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
-    x[ev.layout.marker_slice(0)] = [0.02, 0.01, 0.05]
     qv = sample_joints(ur5, 60, rng)
     Q = ur5.configurations(ur5.chain_names, qv)
     label = np.array(["a", "b"] * 30)
     T = np.tile(np.eye(4), (60, 1, 1))
+    tools = {"a": ([0.02, 0.01, 0.05], [0.0, 0.0, 0.0]), "b": ([-0.03, 0.04, 0.07], [0.3, -0.2, 0.5])}
     for s in ("a", "b"):
+        t, r = tools[s] if tool_per_session else tools["a"]
+        x[ev.layout.marker_slice(0)], x[ev.layout.tool_rotation_slice()] = t, r
         ev.set_parameters(x, random_instrument(rng))
         p, R, _, _ = ev.measure(Q[label == s], jacobian=False)
         T[label == s, :3, :3], T[label == s, :3, 3] = R, p[:, 0]
     T[:, :3, 3] += NOISE * rng.standard_normal((60, 3))
     meas = calib.Measurements(q=qv, joint_names=ur5.chain_names, pose=T, session=label)
     calib.save_measurements(tmp_path / "m.npz", meas)
-    calib.save_calibration(tmp_path / "cal", ur5, calib.identify(ur5, meas))
+    result = calib.identify(ur5, meas, tool_per_session=tool_per_session)
+    calib.save_calibration(tmp_path / "cal", ur5, result)
     d = compute(tmp_path / "cal", tmp_path / "m.npz")
     after, before = d.norm(d.error_after), d.norm(d.error_before)
     assert np.sqrt(np.mean(after**2)) < 3 * NOISE < 1e-3 < np.sqrt(np.mean(before**2))
-    assert d.rotation_after.max() < 1e-6 < d.rotation_before.max()
-    calib.save_calibration(tmp_path / "cal2", ur5, calib.identify(ur5, meas, tool_per_session=True))
-    with pytest.raises(calib.DataError, match="session 'b' has its own tool"):
-        compute(tmp_path / "cal2", tmp_path / "m.npz")
+    assert d.rotation_after.max() < 1e-6 < 1e-3 < d.rotation_before.max()
+    for s in result.sessions:  # the report's after-errors are the identification's own, per session
+        at = label == s["name"]
+        assert abs(np.sqrt(np.mean(after[at] ** 2)) - s["rms_after"]) < 1e-9
