@@ -114,7 +114,16 @@ class Calibration:
         Raises:
             KeyError: no such session.
         """
-        return self.measure(joint_names, q, session)[0][:, 0]
+        model, data = self.robot.model, self.robot.model.createData()
+        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        fid = self.robot.tool_frame_id
+        T, offsets, _ = self._session_frame(session)
+        out = np.empty((Q.shape[0], 3))
+        for i, qi in enumerate(Q):
+            pin.forwardKinematics(model, data, qi)
+            M = pin.updateFramePlacement(model, data, fid)
+            out[i] = T.act(M.translation if offsets is None else M.act(offsets[0]))
+        return out
 
     def _session_frame(self, session: str | int | None) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
         """The session's instrument <- base transform and, when each session had its own tool (its
