@@ -393,16 +393,19 @@ class KinematicEvaluator:
             measured frame in the instrument frame, or None without ``tool_rotation``; ``Jp`` (N x K x
             3 x P) d p / d x; ``Jr`` (N x 3 x P) the instrument-axes angular velocity of the
             measured frame per unit x (rows 3:6 of the regressor, chain rule through Jexp6/Jexp3),
-            or None.
+            or None. ``Jp`` and ``Jr`` are views of one (N x (3K + 3) x P) array (``Jp.base``).
         """
         lay = self.layout
         N, K, P, nj = Q.shape[0], len(self.marker_ids), lay.size, lay.n_joints
         js = slice(6, 6 + 6 * nj)  # the joints' columns follow the base's
         Jp = Jr = w = None
         if jacobian:
-            Jp = np.zeros((N, K, 3, P))
+            # one array for every row of a pose: the markers' 3K, then (pose data) 3 rotation rows;
+            # Jp and Jr are views of it, so the problem stacks them without a copy
+            rows = np.zeros((N, 3 * K + (3 if lay.tool_rotation else 0), P))
+            Jp = rows[:, : 3 * K].reshape(N, K, 3, P)
             if lay.tool_rotation:
-                Jr = np.zeros((N, 3, P))
+                Jr = rows[:, 3 * K :]
                 w = Jr[:, :, js]
             elif K > 1:
                 w = np.empty((N, 3, 6 * nj))
@@ -435,9 +438,7 @@ class KinematicEvaluator:
             Jr[..., 3:6] = RI
             Jr[..., lay.tool_rotation_slice()] = _rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
         if not tangent:
-            self._chain_rule(Jp, joints)
-            if Jr is not None:
-                self._chain_rule(Jr, joints)
+            self._chain_rule(rows, joints)  # the markers' and the rotation rows at once
         return p, R, Jp, Jr
 
 

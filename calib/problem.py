@@ -209,7 +209,7 @@ class IdentificationProblem:
         elif self.has_rotation:
             # the measured frame's orientation on the tool link: closed form (chordal mean)
             self.evaluator.set_parameters(self.x0, self.base0)
-            R_pred = self.evaluator.measure(self.Q)[1]
+            R_pred = self.evaluator.measure(self.Q, jacobian=False)[1]
             U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred, self.R_meas))
             R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
             self.x0[lay.tool_rotation_slice()] = pin.log3(R_t)
@@ -568,10 +568,20 @@ class IdentificationProblem:
             d, J = d * w, J * w[:, :, None]
         if self.has_rotation:
             e = rotation_errors(R, self.R_meas[rows])
-            Je = np.einsum("nab,nbp->nap", rotation_error_jacobians(R, self.R_meas[rows]), Jr)
             w = self._rotation_row_weights(rows)
             d = np.concatenate([d, w * e], axis=1)
-            J = np.concatenate([J, w[:, :, None] * Je], axis=1)
+            Jl = rotation_error_jacobians(R, self.R_meas[rows])
+            whole = J.base
+            if whole is not None and whole is Jr.base and whole.shape == (n, J.shape[1] + 3, J.shape[2]):
+                # the evaluator's one array of every row (J and Jr are views of it): rotation rows in place
+                np.multiply(np.matmul(Jl, Jr), w[:, :, None], out=Jr)
+                J = whole
+            else:
+                out = np.empty((n, J.shape[1] + 3, J.shape[2]))
+                out[:, : J.shape[1]] = J
+                np.matmul(Jl, Jr, out=out[:, J.shape[1] :])
+                out[:, J.shape[1] :] *= w[:, :, None]
+                J = out
         valid = self.row_valid[rows]
         if valid.all():
             return np.nan_to_num(d.reshape(-1)), J.reshape(-1, J.shape[-1])
