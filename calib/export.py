@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errormodel import KinematicEvaluator, ParameterLayout
-from .exceptions import InputFileError, URDFError
+from .exceptions import DataError, InputFileError, URDFError
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
@@ -113,11 +113,19 @@ class Calibration:
 
         Raises:
             KeyError: no such session.
+            DataError: a session with its own tool, and the robot's tool is not one of the
+                ``measured_point`` links (the session's points are known only there).
         """
         model, data = self.robot.model, self.robot.model.createData()
         Q = self.robot.configurations(joint_names, np.atleast_2d(q))
         fid = self.robot.tool_frame_id
         T, offsets, _ = self._session_frame(session)
+        if offsets is not None:  # the session's own point of the marker the robot's tool is
+            links = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, len(offsets) + 1)]
+            if self.robot.tool not in links:
+                raise DataError(f"session {session!r} has its own tool: its points are those of the "
+                               f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
+            offsets = [offsets[links.index(self.robot.tool)]]
         out = np.empty((Q.shape[0], 3))
         for i, qi in enumerate(Q):
             pin.forwardKinematics(model, data, qi)

@@ -184,8 +184,13 @@ def compute(
     R_after = np.empty((n, 3, 3)) if lay.tool_rotation else None
     # before: exactly as the identification starts (initial tool offset, Kabsch or known base); with
     # several sessions each is registered and predicted in its own instrument frame
-    x0 = np.array([p.initial for p in result.parameters])
+    x0_all = np.array([p.initial for p in result.parameters])
     for name, at in sessions:
+        x0 = x0_all
+        if name is not None and result.tool_per_session and lay.sessions.index(name) > 0:
+            # the session's own tool starts where the identification started it
+            x0 = x0_all.copy()
+            x0[lay.session_tool(0)] = x0_all[lay.session_tool(lay.sessions.index(name))]
         ev.set_parameters(x0, pin.SE3.Identity())
         if result.fix_base:
             base0 = result.instrument_T_base_se3()
@@ -217,9 +222,14 @@ def _session_labels(result, meas: Measurements, data_path) -> list[tuple[str | N
         DataError: the data have no session labels, or labels the calibration does not have.
     """
     every = np.arange(len(meas))
-    if not result.sessions or len(result.sessions) < 2:
+    known = [s["name"] for s in result.sessions or []]
+    if len(known) == 1 and meas.session is not None:
+        other = sorted(set(np.asarray(meas.session).astype(str).tolist()) - set(known))
+        if other:
+            raise DataError(f"{data_path}: session(s) {', '.join(other)} are not the calibration's ({known[0]}); "
+                            "its instrument frame is that session's")
+    if len(known) < 2:
         return [(None, every)]
-    known = [s["name"] for s in result.sessions]
     if meas.session is None:
         raise DataError(f"{data_path}: the calibration is from {len(known)} sessions ({', '.join(known)}), each "
                         "with its own instrument frame: the data need a session column (array) naming each "
@@ -297,7 +307,8 @@ def plot_workspace(d: ReportData) -> bytes:
     i, j = _plane(d.mask)
     before, measured, after, frame = d.before, d.measured, d.after, "instrument frame"
     if d.sessions:  # several instrument frames: every session's points drawn in the robot base frame
-        before, measured, after = before.copy(), measured.copy(), after.copy()
+        # (an axis not measured takes the calibrated model's value: the instrument holds none there)
+        before, measured, after = before.copy(), np.where(d.mask, measured, after), after.copy()
         for name, at in d.sessions:
             T = d.calibration.result.instrument_T_base_se3(name).inverse()
             for a in (before, measured, after):
@@ -478,8 +489,13 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
             rows.append((f"marker {k}: RMS before / after ({int(sel.sum())} points)",
                          f"{1e3 * _rms(nb[sel]):.4g} mm / {1e3 * _rms(na[sel]):.4g} mm"))
     for name, at in d.sessions:
+        rot = ""
+        if d.rotation_before is not None:
+            poses = np.unique(d.pose_index[at])
+            rot = (f", orientation {1e3 * _rms(d.rotation_before[poses]):.4g} mrad / "
+                   f"{1e3 * _rms(d.rotation_after[poses]):.4g} mrad")
         rows.append((f"session {name}: RMS before / after ({len(at)} points)",
-                     f"{1e3 * _rms(nb[at]):.4g} mm / {1e3 * _rms(na[at]):.4g} mm"))
+                     f"{1e3 * _rms(nb[at]):.4g} mm / {1e3 * _rms(na[at]):.4g} mm{rot}"))
     if d.rotation_before is not None:
         rb, ra = d.rotation_before, d.rotation_after
         rows.append(("orientation error RMS before / after",

@@ -255,7 +255,7 @@ def test_report_of_pose_data_from_several_sessions(ur5, tmp_path, tool_per_sessi
     Q = ur5.configurations(ur5.chain_names, qv)
     label = np.array(["a", "b"] * 30)
     T = np.tile(np.eye(4), (60, 1, 1))
-    tools = {"a": ([0.02, 0.01, 0.05], [0.0, 0.0, 0.0]), "b": ([-0.03, 0.04, 0.07], [0.3, -0.2, 0.5])}
+    tools = {"a": ([0.02, 0.01, 0.05], [0.2, 0.1, -0.3]), "b": ([-0.03, 0.04, 0.07], [0.3, -0.2, 0.5])}
     for s in ("a", "b"):
         t, r = tools[s] if tool_per_session else tools["a"]
         x[ev.layout.marker_slice(0)], x[ev.layout.tool_rotation_slice()] = t, r
@@ -271,6 +271,77 @@ def test_report_of_pose_data_from_several_sessions(ur5, tmp_path, tool_per_sessi
     after, before = d.norm(d.error_after), d.norm(d.error_before)
     assert np.sqrt(np.mean(after**2)) < 3 * NOISE < 1e-3 < np.sqrt(np.mean(before**2))
     assert d.rotation_after.max() < 1e-6 < 1e-3 < d.rotation_before.max()
-    for s in result.sessions:  # the report's after-errors are the identification's own, per session
+    # before and after, per session and pose, are the identification's own (its start and solution)
+    problem = calib.build_problem(ur5, meas, tool_per_session=tool_per_session)
+    x = np.array([p.value for p in result.parameters])
+    for at_x, pos, rot in ((problem.x0, before, d.rotation_before), (x, after, d.rotation_after)):
+        pos_ref, rot_ref = problem.errors(at_x)
+        assert np.abs(pos - pos_ref).max() < 1e-9 and np.abs(rot - rot_ref).max() < 1e-9
+    for s in result.sessions:
         at = label == s["name"]
         assert abs(np.sqrt(np.mean(after[at] ** 2)) - s["rms_after"]) < 1e-9
+
+
+def test_report_sessions_refused_or_drawn_right(ur5, tmp_path, monkeypatch):
+    """A calibration from one named session refuses data of another (its instrument frame is that
+    session's); with several sessions measured in x and y only, the workspace plot draws the
+    measured points where the calibrated model puts them (their z is the model's)."""
+    from calib.report import compute, plot_workspace
+
+    meas, *_ = _campaign(ur5, 30, seed=5, sessions=["a"])
+    calib.save_calibration(tmp_path / "one", ur5, calib.identify(ur5, meas))
+    calib.save_measurements(tmp_path / "b.npz", dataclasses.replace(meas, session=np.full(len(meas), "b")))
+    with pytest.raises(calib.DataError, match=r"session\(s\) b are not the calibration's \(a\)"):
+        compute(tmp_path / "one", tmp_path / "b.npz")
+
+    meas, *_ = _campaign(ur5, 40, seed=6, sessions=["a", "b"])
+    flat = meas.position.copy()
+    flat[:, 2] = 0.0  # a planar instrument holds nothing in z
+    planar = dataclasses.replace(meas, position=flat)
+    calib.save_calibration(tmp_path / "xy", ur5, calib.identify(ur5, planar, components="xy"))
+    calib.save_measurements(tmp_path / "xy.npz", planar)
+    d = compute(tmp_path / "xy", tmp_path / "xy.npz")
+    assert np.sqrt(np.mean(d.norm(d.error_after) ** 2)) < 3 * NOISE
+    import calib.report as report
+
+    figures = []
+    monkeypatch.setattr(report, "_png", lambda fig: figures.append(fig) or b"")
+    plot_workspace(d)
+    drawn = {line.get_label(): np.asarray(line.get_xydata()) for line in figures[0].axes[0].get_lines()}
+    gap = np.linalg.norm(drawn["measured"] - drawn["calibrated model"], axis=1)
+    assert gap.max() < 5 * NOISE
+
+
+def test_session_tools_of_every_marker(ur5, tmp_path):
+    """Two markers, a tool per session: the report's errors are the identification's, and
+    ``positions(session=)`` of a calibrated URDF loaded with the second marker link as its tool is
+    that marker's own point in the session (it took the first marker's offset)."""
+    from calib.report import compute
+
+    rng = np.random.default_rng(2)
+    ev = KinematicEvaluator(ur5, n_markers=2)
+    lay0 = calib.ParameterLayout.for_robot(ur5)
+    x0, x = random_errors(ur5, rng), np.zeros(ev.layout.size)
+    for k in range(lay0.n_joints - 1):
+        x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
+    qv = sample_joints(ur5, 60, rng)
+    Q = ur5.configurations(ur5.chain_names, qv)
+    label, P = np.array(["a", "b"] * 30), np.empty((60, 2, 3))
+    tools = {"a": ([0.02, 0.01, 0.05], [0.06, 0.0, 0.05]), "b": ([-0.03, 0.04, 0.07], [0.0, 0.05, 0.09])}
+    for s in "ab":
+        x[ev.layout.marker_slice(0)], x[ev.layout.marker_slice(1)] = tools[s]
+        ev.set_parameters(x, random_instrument(rng))
+        P[label == s] = ev.measure(Q[label == s], jacobian=False)[0]
+    P += NOISE * rng.standard_normal(P.shape)
+    meas = calib.Measurements(q=qv, joint_names=ur5.chain_names, position=P, session=label)
+    result = calib.identify(ur5, meas, tool_per_session=True)
+    calib.save_calibration(tmp_path / "cal", ur5, result)
+    calib.save_measurements(tmp_path / "m.npz", meas)
+    d = compute(tmp_path / "cal", tmp_path / "m.npz")
+    assert abs(np.sqrt(np.mean(d.norm(d.error_after) ** 2)) - result.rms_after) < 1e-12
+    cal = calib.load_calibration(tmp_path / "cal")
+    second = calib.robot.robot_from_xml((tmp_path / "cal" / "calibrated.urdf").read_text(), tool="measured_point_2")
+    cal2 = calib.Calibration(second, cal.instrument_T_base, cal.result)
+    for s in ("a", "b"):
+        np.testing.assert_allclose(cal2.positions(meas.joint_names, qv[:5], session=s),
+                                   cal.measure(meas.joint_names, qv[:5], session=s)[0][:, 1], rtol=0, atol=1e-12)
