@@ -134,7 +134,8 @@ class IdentificationProblem:
         distance_weight: float = DISTANCE_WEIGHT,
         tool_per_session: bool = False,
     ) -> None:
-        self._cache: tuple | None = None
+        self._cache: tuple | None = None  # the last evaluation with a Jacobian
+        self._cache_r: tuple | None = None  # the last residual alone
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
         self.n_evaluations = 0
         self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
@@ -606,19 +607,25 @@ class IdentificationProblem:
         if (c is not None and c[0] is rows and np.array_equal(c[1], x)
                 and (not jacobian or c[3] is not None and (c[4] or not joints))):
             return c[2], c[3]
+        if not jacobian:  # kept apart: a residual alone never evicts the last Jacobian
+            c = self._cache_r
+            if c is not None and c[0] is rows and np.array_equal(c[1], x):
+                return c[2], None
+            self.n_evaluations += 1
+            p, R, _, _ = self._measure(x, rows, jacobian=False)
+            r = self._stack_residual(p, R, rows)
+            self._cache_r = (rows, np.array(x, copy=True), r)
+            return r, None
         self._cache = None  # free the last Jacobian before computing the next one
         self.n_evaluations += 1
-        p, R, Jp, Jr = self._measure(x, rows, jacobian=jacobian, joints=joints)
-        if jacobian:
-            r, J = self._stack(p, R, Jp, Jr, rows)
-        else:
-            r, J = self._stack_residual(p, R, rows), None
+        p, R, Jp, Jr = self._measure(x, rows, jacobian=True, joints=joints)
+        r, J = self._stack(p, R, Jp, Jr, rows)
         self._cache = (rows, np.array(x, copy=True), r, J, joints)
         return r, J
 
     def forget(self) -> None:
-        """Drop the cached last evaluation (its Jacobian is N x P)."""
-        self._cache = None
+        """Drop the cached last evaluations (a Jacobian is N x P)."""
+        self._cache = self._cache_r = None
 
     def residual(self, y: np.ndarray) -> np.ndarray:
         """Predicted minus measured, measured rows stacked per pose [m] (identifiable ``y``)."""
@@ -767,7 +774,7 @@ class IdentificationProblem:
             angular_sigma = angular_sigma or sa
         self.position_sigma, self.angular_sigma = float(position_sigma), float(angular_sigma)
         self.rotation_weight = self.position_sigma / self.angular_sigma
-        self._cache = None
+        self.forget()
 
     def _noises(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> tuple[float, float]:
         """Position [m] and angular [rad] noise from the residual at ``x`` of a fit of ``cols`` on
@@ -794,7 +801,7 @@ class IdentificationProblem:
         w = self.position_sigma / self.angular_sigma
         changed = abs(w / self.rotation_weight - 1) > 0.1
         self.rotation_weight = w
-        self._cache = None
+        self.forget()
         return changed
 
     # -- fitting (calib.solver) and solving (calib.identification) ------------------------------

@@ -158,17 +158,23 @@ def cross_validate(
     tests = [np.isin(owner, test) for test in parts]
     out = []
     x_path = None
-    shared = None  # the unregularised complete fit's J, r and per-fold test Grams: the prior path's
+    # the unregularised complete fit's linearisation, for the prior path (first: its Jacobian is
+    # usually the one the outlier step left in the problem's cache)
+    shared = None
+    if "full" in starts and any(m == "full" for m, _ in candidates):
+        try:
+            r0, J0 = problem.evaluate(starts["full"], rows)
+            shared = _linearisation(J0[:, full_columns], r0, tests, keep=True)
+            del J0
+        except CalibError:
+            shared = None
     for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
                                  label="cross-validation"):
         cols = full_columns if model == "full" else problem.model_columns(model)
         try:
-            if model == "full" and "full" in starts:
+            if model == "full" and shared is not None:
                 # the prior path, linearised at the complete fit: one Jacobian and one set of fold
                 # Grams for every prior; a prior's solution is the Gauss-Newton step with it
-                if shared is None:
-                    r0, J0 = problem.evaluate(starts["full"], rows)
-                    shared = _linearisation(J0[:, cols], r0, tests)
                 x = starts["full"] if prior == 0 else _prior_step(problem, starts["full"], cols, prior, shared[:2])
                 r = shared[2] if prior == 0 else problem.evaluate(x, rows, jacobian=False)[0]
                 lin = shared
@@ -193,9 +199,10 @@ def cross_validate(
         g = J.T @ r + D2 * (x - problem.x0)[cols]
         sq_pos = np.empty(len(rows))
         sq_rot = np.empty(len(rows)) if problem.has_rotation else None
-        for test, te, G_te in zip(parts, tests, folds_, strict=True):
+        for test, te, (G_te, J_te) in zip(parts, tests, folds_, strict=True):
             # the fold's training Gram matrix and gradient: the whole ones less the test rows'
-            J_te, r_te = J[te], r[te]
+            J_te = J[te] if J_te is None else J_te
+            r_te = r[te]
             d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
             pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test,
                                                     weights[te])
@@ -211,13 +218,14 @@ def cross_validate(
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
 
 
-def _linearisation(J: np.ndarray, r: np.ndarray, tests: list[np.ndarray]) -> tuple:
-    """``(J^T J, J^T r, r, J, [J_te^T J_te per fold])`` of the free columns ``J`` at a candidate's
-    solution: what every fold's Gauss-Newton step needs."""
+def _linearisation(J: np.ndarray, r: np.ndarray, tests: list[np.ndarray], keep: bool = False) -> tuple:
+    """``(J^T J, J^T r, r, J, [(J_te^T J_te, J_te or None) per fold])`` of the free columns ``J`` at
+    a candidate's solution: what every fold's Gauss-Newton step needs (with ``keep``, the test
+    rows' J_te too, for a linearisation that serves many candidates)."""
     folds = []
     for te in tests:
         J_te = J[te]
-        folds.append(J_te.T @ J_te)
+        folds.append((J_te.T @ J_te, J_te if keep else None))
     return J.T @ J, J.T @ r, r, J, folds
 
 
