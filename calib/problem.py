@@ -63,6 +63,14 @@ DISTANCE_WEIGHT = 10.0
 SCALE_GAUGE_WEIGHT = 1e3
 
 
+def _tool_rotation(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
+    """The measured frame's orientation on the tool link in closed form (chordal mean): log3 of the
+    rotation R_t maximising sum_i tr(R_t^T R_pred_i^T R_meas_i), R_pred the frames predicted with
+    no tool rotation (N x 3 x 3)."""
+    U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred, R_meas))
+    return pin.log3(U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt)
+
+
 class IdentificationProblem:
     """A built identification problem: data, registration, gauge, residual, Jacobian.
 
@@ -211,9 +219,7 @@ class IdentificationProblem:
             # the measured frame's orientation on the tool link: closed form (chordal mean)
             self.evaluator.set_parameters(self.x0, self.base0)
             R_pred = self.evaluator.measure(self.Q, jacobian=False)[1]
-            U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred, self.R_meas))
-            R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-            self.x0[lay.tool_rotation_slice()] = pin.log3(R_t)
+            self.x0[lay.tool_rotation_slice()] = _tool_rotation(R_pred, self.R_meas)
         if self.fixed_point:
             # each fixed point starts at the mean of the nominal model's points of its poses
             p_base = self.evaluator.measure(self.Q, jacobian=False)[0][:, 0]
@@ -331,9 +337,8 @@ class IdentificationProblem:
             [np.ones(len(self.Q), bool)]
         rot = lay.tool_rotation_slice()
         for s, at in enumerate(groups):
-            U, _, Vt = np.linalg.svd(np.einsum("nba,nbc->ac", R_pred[at], self.R_meas[at]))
-            R_t = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-            self.x0[lay.session_tool(s)[rot.start - lay.tool_slice().start:][:3]] = pin.log3(R_t)
+            self.x0[lay.session_tool(s)[rot.start - lay.tool_slice().start:][:3]] = _tool_rotation(R_pred[at],
+                                                                                                 self.R_meas[at])
 
     def session_instrument_T_base(self, x: np.ndarray, s: int) -> pin.SE3:
         """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""
@@ -560,17 +565,14 @@ class IdentificationProblem:
             c = self.point_columns[rows]
             for a in range(3):
                 Jp[np.arange(n), 0, a, c + a] = -1.0
-        d = (p - self._targets(rows))[:, :, self.mask].reshape(n, -1)
+        d = self._pose_residuals(p, R, rows)
         # every axis measured: a view, not a copy (the Jacobian is the largest array here)
         J = Jp if self.mask.all() else Jp[:, :, self.mask, :]
         J = J.reshape(n, -1, Jp.shape[-1])
         if self.position_weights is not None:
-            w = self.position_weights[rows]
-            d, J = d * w, J * w[:, :, None]
+            J = J * self.position_weights[rows][:, :, None]
         if self.has_rotation:
-            e = rotation_errors(R, self.R_meas[rows])
             w = self._rotation_row_weights(rows)
-            d = np.concatenate([d, w * e], axis=1)
             Jl = rotation_error_jacobians(R, self.R_meas[rows])
             whole = J.base
             if whole is not None and whole is Jr.base and whole.shape == (n, J.shape[1] + 3, J.shape[2]):
@@ -588,14 +590,18 @@ class IdentificationProblem:
             return np.nan_to_num(d.reshape(-1)), J.reshape(-1, J.shape[-1])
         return np.nan_to_num(d[valid]), J[valid]
 
-    def _stack_residual(self, p, R, rows) -> np.ndarray:
-        n = len(rows)
-        d = (p - self._targets(rows))[:, :, self.mask].reshape(n, -1)
+    def _pose_residuals(self, p, R, rows) -> np.ndarray:
+        """The weighted residual rows of the poses ``rows`` (len(rows) x rows per pose; NaN for a
+        marker not seen): the measured components of every marker, then the rotation rows."""
+        d = (p - self._targets(rows))[:, :, self.mask].reshape(len(rows), -1)
         if self.position_weights is not None:
             d = d * self.position_weights[rows]
         if self.has_rotation:
             d = np.concatenate([d, self._rotation_row_weights(rows) * rotation_errors(R, self.R_meas[rows])], axis=1)
-        r = np.nan_to_num(d[self.row_valid[rows]])
+        return d
+
+    def _stack_residual(self, p, R, rows) -> np.ndarray:
+        r = np.nan_to_num(self._pose_residuals(p, R, rows)[self.row_valid[rows]])
         return np.concatenate([r, self._distance_rows(False)[0]]) if self.fixed_point else r
 
     def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True, joints: bool = True) -> tuple:
