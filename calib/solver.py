@@ -125,25 +125,20 @@ def fit(
     if len(cols) == 0:
         r = problem.evaluate(x_start, rows, jacobian=False)[0]
         return Fit(x_start, cols, float(r @ r), 1, 1, "nothing to fit", True)
-    try:
-        sol = least_squares(
-            fun,
-            np.zeros(len(cols)),
-            jac=jac,
-            # MINPACK's Levenberg-Marquardt (QR, no SVD per step) for least squares; TRF for the
-            # robust losses it does not have
-            **({"method": "lm"} if loss == "linear" else
-               {"method": "trf", "tr_solver": "exact", "loss": loss_fn, "f_scale": f_scale}),
-            x_scale=STEP_SCALE * problem.col_scale[cols],
-            ftol=tol,
-            xtol=tol,
-            gtol=tol,
-            max_nfev=max_nfev or 100 * (len(cols) + 1),
-        )
-    except (ValueError, np.linalg.LinAlgError) as e:
-        raise IdentificationError(f"least-squares solver failed: {e}") from e
-    if not np.all(np.isfinite(sol.x)) or not np.all(np.isfinite(sol.fun)):
-        raise IdentificationError("the solver produced non-finite values (diverged)")
+    sol = _least_squares(
+        fun,
+        len(cols),
+        jac=jac,
+        # MINPACK's Levenberg-Marquardt (QR, no SVD per step) for least squares; TRF for the
+        # robust losses it does not have
+        **({"method": "lm"} if loss == "linear" else
+           {"method": "trf", "tr_solver": "exact", "loss": loss_fn, "f_scale": f_scale}),
+        x_scale=STEP_SCALE * problem.col_scale[cols],
+        ftol=tol,
+        xtol=tol,
+        gtol=tol,
+        max_nfev=max_nfev or 100 * (len(cols) + 1),
+    )
     if sol.status < 0 or (strict and sol.status == 0):
         raise IdentificationError(f"the solver did not converge: {sol.message}")
     x = x_of(sol.x)
@@ -168,20 +163,30 @@ def fit_linearised(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, l
     for _ in range(max_linearisations):
         r, J = problem.evaluate(x, rows)
         J = J[:, cols]
-        try:
-            sol = least_squares(lambda d, r=r, J=J: r + J @ d, np.zeros(len(cols)), jac=lambda d, J=J: J, method="trf",
-                                tr_solver="exact", loss=loss, f_scale=f_scale,
-                                x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
-                                max_nfev=max_nfev)
-        except (ValueError, np.linalg.LinAlgError) as e:
-            raise IdentificationError(f"least-squares solver failed: {e}") from e
-        if not np.all(np.isfinite(sol.x)):
-            raise IdentificationError("the solver produced non-finite values (diverged)")
+        sol = _least_squares(lambda d, r=r, J=J: r + J @ d, len(cols), jac=lambda d, J=J: J, method="trf",
+                             tr_solver="exact", loss=loss, f_scale=f_scale,
+                             x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
+                             max_nfev=max_nfev)
         predicted = r + J @ sol.x
         x[cols] += sol.x
         if np.abs(problem.evaluate(x, rows, jacobian=False)[0] - predicted).max() <= tol:
             break
     return x
+
+
+def _least_squares(fun, n: int, **options):
+    """scipy's ``least_squares`` of ``fun`` from ``n`` zeros.
+
+    Raises:
+        IdentificationError: the solver failed, or produced non-finite values (diverged).
+    """
+    try:
+        sol = least_squares(fun, np.zeros(n), **options)
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise IdentificationError(f"least-squares solver failed: {e}") from e
+    if not np.all(np.isfinite(sol.x)) or not np.all(np.isfinite(sol.fun)):
+        raise IdentificationError("the solver produced non-finite values (diverged)")
+    return sol
 
 
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
