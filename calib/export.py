@@ -53,7 +53,7 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
     lay = result_layout(robot, result)
     x = result.values
     joints = {j.get("name"): j for j in root.findall("joint")}
-    names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, lay.n_markers + 1)]
+    names = _marker_links(lay.n_markers)
     taken = [n for n in names if any(link.get("name") == n for link in root.findall("link"))]
     if taken:
         raise URDFError(
@@ -76,6 +76,11 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
         _set_origin(j, pin.SE3(R, x[lay.marker_slice(k)]))
     ET.indent(root)
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _marker_links(n_markers: int) -> list[str]:
+    """The links of ``calibrated.urdf`` that carry the measured points, marker 1 first."""
+    return [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, n_markers + 1)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,22 +121,32 @@ class Calibration:
             DataError: a session with its own tool, and the robot's tool is not one of the
                 ``measured_point`` links (the session's points are known only there).
         """
-        model, data = self.robot.model, self.robot.model.createData()
-        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
-        fid = self.robot.tool_frame_id
         T, offsets, _ = self._session_frame(session)
         if offsets is not None:  # the session's own point of the marker the robot's tool is
-            links = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, len(offsets) + 1)]
+            links = _marker_links(len(offsets))
             if self.robot.tool not in links:
                 raise DataError(f"session {session!r} has its own tool: its points are those of the "
-                               f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
+                                f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
             offsets = [offsets[links.index(self.robot.tool)]]
-        out = np.empty((Q.shape[0], 3))
+        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None)[0][:, 0]
+
+    def _predict(self, joint_names, q: np.ndarray, fids: list[int], T: pin.SE3, offsets: list | None,
+                 R_off: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The frames ``fids`` of the calibrated robot at joint values q, seen from the instrument
+        ``T``: their points (N x len(fids) x 3; with ``offsets``, each frame's point there) and the
+        first one's rotation (times ``R_off`` if given)."""
+        model, data = self.robot.model, self.robot.model.createData()
+        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        p = np.empty((Q.shape[0], len(fids), 3))
+        R = np.empty((Q.shape[0], 3, 3))
         for i, qi in enumerate(Q):
             pin.forwardKinematics(model, data, qi)
-            M = pin.updateFramePlacement(model, data, fid)
-            out[i] = T.act(M.translation if offsets is None else M.act(offsets[0]))
-        return out
+            for k, fid in enumerate(fids):
+                M = T * pin.updateFramePlacement(model, data, fid)
+                p[i, k] = M.translation if offsets is None else M.act(offsets[k])
+                if k == 0:
+                    R[i] = M.rotation if R_off is None else M.rotation @ R_off
+        return p, R
 
     def _session_frame(self, session: str | int | None) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
         """The session's instrument <- base transform and, when each session had its own tool (its
@@ -167,20 +182,8 @@ class Calibration:
         Raises:
             KeyError: no such session.
         """
-        model, data = self.robot.model, self.robot.model.createData()
-        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
-        names = [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, self.result.n_markers + 1)]
-        fids = [model.getFrameId(n, pin.FrameType.BODY) for n in names]
-        T, offsets, R_off = self._session_frame(session)
-        p = np.empty((Q.shape[0], len(fids), 3))
-        R = np.empty((Q.shape[0], 3, 3))
-        for i, qi in enumerate(Q):
-            pin.forwardKinematics(model, data, qi)
-            for k, fid in enumerate(fids):
-                M = T * pin.updateFramePlacement(model, data, fid)
-                p[i, k] = M.translation if offsets is None else M.act(offsets[k])
-                if k == 0:
-                    R[i] = M.rotation if R_off is None else M.rotation @ R_off
+        fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
+        p, R = self._predict(joint_names, q, fids, *self._session_frame(session))
         return p, (R if self.result.measurement == "pose" else None)
 
 
@@ -197,9 +200,9 @@ def load_calibration(directory: str | Path) -> Calibration:
     text = read_urdf_text(directory / "calibrated.urdf")
     check_urdf_text(text, str(directory / "calibrated.urdf"))
     robot = robot_from_xml(text, tool=MEASURED_LINK, path=directory / "calibrated.urdf")
-    for k in range(2, result.n_markers + 1):
-        if f"{MEASURED_LINK}_{k}" not in robot.links:
-            raise InputFileError(directory / "calibrated.urdf", f"has no link {MEASURED_LINK}_{k}, but result.json "
+    for link in _marker_links(result.n_markers)[1:]:
+        if link not in robot.links:
+            raise InputFileError(directory / "calibrated.urdf", f"has no link {link}, but result.json "
                                  f"says {result.n_markers} markers; not the pair calib wrote")
     expected = list(result_layout(robot, result).names)
     names = [p.name for p in result.parameters]
