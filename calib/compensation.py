@@ -228,9 +228,9 @@ class PointIK:
         return self._couple(q)
 
     def _couple(self, q: np.ndarray) -> np.ndarray:
-        """Set every mimic joint of configuration q from its primary (in place)."""
+        """Set every mimic joint of configuration(s) q (nq, or M x nq) from its primary (in place)."""
         for iq, _, k, mult, off in self._mimic:
-            q[iq] = mult * (q[self._cols[k][1]] if k is not None else 0.0) + off
+            q[..., iq] = mult * (q[..., self._cols[k][1]] if k is not None else 0.0) + off
         return q
 
     def _mimic_jacobian(self, J: np.ndarray) -> np.ndarray:
@@ -282,9 +282,10 @@ class PointIK:
 
     # -- solve ----------------------------------------------------------------------------------
     def _project(self, q: np.ndarray) -> np.ndarray:
+        """Configuration(s) q (nq, or M x nq) clipped to the limits and coupled (in place)."""
         b = self._bounded
         idx = self._qidx[b]
-        q[idx] = np.clip(q[idx], self.lower[b], self.upper[b])
+        q[..., idx] = np.clip(q[..., idx], self.lower[b], self.upper[b])
         return self._couple(q)
 
     def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
@@ -408,7 +409,7 @@ class PointIK:
             Q[:, self._qidx] = seeds[:, self._cq]
             for c, iq, _ in self._other:
                 Q[:, iq] = seeds[:, c]
-            Q = self._project_many(Q)
+            Q = self._project(Q)
         else:
             Q = np.empty((N, nq))
             for i in range(N):
@@ -507,16 +508,7 @@ class PointIK:
             for i in range(len(Q)):
                 v[self._vcols] = dq[i]
                 Q[i] = pin.integrate(self.model, Q[i], v)
-        return self._project_many(Q)
-
-    def _project_many(self, Q: np.ndarray) -> np.ndarray:
-        """:meth:`_project` of every row of Q (in place)."""
-        b = self._bounded
-        idx = self._qidx[b]
-        Q[:, idx] = np.clip(Q[:, idx], self.lower[b], self.upper[b])
-        for iq, _, k, mult, off in self._mimic:
-            Q[:, iq] = mult * (Q[:, self._cols[k][1]] if k is not None else 0.0) + off
-        return Q
+        return self._project(Q)
 
     def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
                             max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0,
