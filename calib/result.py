@@ -137,6 +137,9 @@ class CalibrationResult:
     sessions: list[dict] | None = None
     #: every session had its own tool parameters (``tool@<session>.*``)
     tool_per_session: bool = False
+    #: what may make the result wrong without calib being sure (one line each, also printed on
+    #: stderr as ``warning: ...``): the campaign's checks and the solver's
+    warnings: list[str] = field(default_factory=list)
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -274,6 +277,8 @@ class CalibrationResult:
             check_reading_options(self.data_options)
         except DataError as e:
             raise ValueError(f"data_options: {e}") from None
+        if not isinstance(self.warnings, list) or not all(isinstance(w, str) for w in self.warnings):
+            raise ValueError("warnings must be a list of strings")
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):

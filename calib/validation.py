@@ -359,7 +359,7 @@ def identify_checked(
     from .progress import stage
 
     with stage(f"checking {len(meas)} poses"):
-        warnings = [f"warning: {w}" for w in check_campaign(robot, meas, components=components, strict=strict)]
+        warnings = check_campaign(robot, meas, components=components, strict=strict)
     with stage("registration and identifiability"):
         problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
                                 **options)
@@ -371,9 +371,10 @@ def identify_checked(
         check_result(robot, result)
     except IdentificationError as e:
         if warnings:  # what may explain the failure, on the same line
-            raise IdentificationError(f"{e} ({'; '.join(warnings)})") from e
+            raise IdentificationError(f"{e} ({'; '.join(f'warning: {w}' for w in warnings)})") from e
         raise
+    result.warnings = warnings + result.warnings  # kept in result.json
     if warn is not None:
-        for line in warnings + notes:
+        for line in [f"warning: {w}" for w in result.warnings] + notes:
             warn(line)
     return result

@@ -193,6 +193,9 @@ def test_joint_limits_warn(tmp_path, capsys, scara_robot, truth):
     assert "warning: joint 'joint1'" in err and "outside its limits [-1.5708, 1.5708] rad" in err
     assert "--strict" in err and "Traceback" not in err
     assert (out / "result.json").is_file() and data.read_bytes() == before
+    # the warning is kept with the result, as printed (without its "warning: " prefix)
+    kept = json.loads((out / "result.json").read_text())["warnings"]
+    assert len(kept) == 1 and f"warning: {kept[0]}" in err and "outside its limits" in kept[0]
 
 
 def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
