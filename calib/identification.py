@@ -281,8 +281,18 @@ def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, f
         residuals=after_pos,
         sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
+        warnings=_fit_warnings(fit),
         **fixed,
     )
+
+
+def _fit_warnings(fit) -> list[str]:
+    """A final fit still improving when its evaluation budget was spent is kept, at its best point,
+    with a warning: never a refusal of legitimate data."""
+    if fit.status != 0:
+        return []
+    return [f"the final fit was still improving when its budget of {fit.nfev} evaluations was spent ({fit.message}): "
+            "the result is its best point; pass a larger max_nfev to solve() to continue"]
 
 
 def _sessions(problem: IdentificationProblem, x: np.ndarray, before: np.ndarray, after: np.ndarray,

@@ -154,7 +154,7 @@ def cross_validate(
     owner, marker, is_rot = problem.row_layout(rows)
     weights = problem.row_weights(rows)
     if "base-tool" not in starts:
-        starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows, strict=False)
+        starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows)
     tests = [np.isin(owner, test) for test in parts]
     out = []
     x_path = None
@@ -182,11 +182,10 @@ def cross_validate(
                 if model == "base-tool":
                     x = starts["base-tool"]
                 elif model == "full":
-                    x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path,
-                                         strict=False)
+                    x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path)
                     x = x_path
                 else:
-                    x = problem.fit(cols, prior, rows, start=starts["base-tool"], strict=False)
+                    x = problem.fit(cols, prior, rows, start=starts["base-tool"])
                 # the base-tool candidate's columns need no regressor
                 r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
                 lin = _linearisation(J[:, cols], r, tests)

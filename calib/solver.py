@@ -24,8 +24,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from . import gauss_newton
 from .exceptions import IdentificationError
 
 #: Relative decrease of the cost (and relative step) below which the solver stops.
@@ -33,6 +33,11 @@ TOL = 1e-10
 #: Trust-region scale of the solver's unknowns: 1 cm, and 1 cm at the reach for rotations.
 STEP_SCALE = 1e-2
 LOSSES = ("linear", "soft_l1", "huber")
+#: A direction whose standard deviation exceeds this fraction of the reach [m] (rotations times the
+#: reach) is not one a calibration can use: no step moves along it (:mod:`calib.gauss_newton`).
+MAX_STD_FRACTION = 0.05
+#: Evaluation budget of a least-squares fit (each a residual and its Jacobian).
+MAX_NFEV = 200
 
 
 @dataclass(frozen=True)
@@ -65,7 +70,6 @@ def fit(
     f_scale: float = 1.0,
     tol: float = TOL,
     max_nfev: int | None = None,
-    strict: bool = True,
 ) -> Fit:
     """Least-squares fit of the parameters ``cols`` of ``problem`` on the poses ``rows``.
 
@@ -84,11 +88,12 @@ def fit(
         loss: ``"linear"``, ``"soft_l1"`` or ``"huber"`` (scipy), applied to the data rows.
         f_scale: scipy's soft margin of the robust loss [m].
         tol: relative cost decrease and relative step below which the solver stops.
-        max_nfev: evaluation budget (default 100 (p + 1)).
-        strict: reaching ``max_nfev`` is an error (else the fit is returned where it stopped).
+        max_nfev: evaluation budget (default :data:`MAX_NFEV` for least squares, 100 (p + 1) for
+            the robust losses). A fit still improving when it is spent returns its best point with
+            ``status`` 0 (the caller warns), never an error.
 
     Raises:
-        IdentificationError: the solver failed, diverged or (``strict``) did not converge.
+        IdentificationError: the solver failed or diverged (non-finite values).
     """
     rows = problem.all_rows if rows is None else np.asarray(rows)
     cols = np.asarray(cols, int)
@@ -121,25 +126,36 @@ def fit(
         return np.vstack([J, P])
 
     n_data = int(problem.row_valid[rows].sum())
-    loss_fn = loss if loss == "linear" or not sq else _data_only_loss(loss, n_data)
     if len(cols) == 0:
         r = problem.evaluate(x_start, rows, jacobian=False)[0]
         return Fit(x_start, cols, float(r @ r), 1, 1, "nothing to fit", True)
+    if loss == "linear":
+        # calib's rank-revealing Gauss-Newton: no step along a direction this campaign cannot determine
+        try:
+            sol = gauss_newton.solve(lambda y: (fun(y), jac(y)), len(cols), problem.col_scale[cols],
+                                     n_prior=len(joint) if sq else 0,
+                                     usable_std=MAX_STD_FRACTION * problem.robot.reach, tol=tol,
+                                     max_nfev=max_nfev or MAX_NFEV)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            raise IdentificationError(f"least-squares solver failed: {e}") from e
+        if not np.all(np.isfinite(sol.y)) or not np.isfinite(sol.cost):
+            raise IdentificationError("the solver produced non-finite values (diverged)")
+        x = x_of(sol.y)
+        r = problem.evaluate(x, rows, jacobian=False)[0]
+        return Fit(x, cols, float(r @ r), sol.nfev, sol.status, sol.message, sol.success)
+    loss_fn = _data_only_loss(loss, n_data) if sq else loss
     sol = _least_squares(
         fun,
         len(cols),
         jac=jac,
-        # MINPACK's Levenberg-Marquardt (QR, no SVD per step) for least squares; TRF for the
-        # robust losses it does not have
-        **({"method": "lm"} if loss == "linear" else
-           {"method": "trf", "tr_solver": "exact", "loss": loss_fn, "f_scale": f_scale}),
+        method="trf", tr_solver="exact", loss=loss_fn, f_scale=f_scale,
         x_scale=STEP_SCALE * problem.col_scale[cols],
         ftol=tol,
         xtol=tol,
         gtol=tol,
         max_nfev=max_nfev or 100 * (len(cols) + 1),
     )
-    if sol.status < 0 or (strict and sol.status == 0):
+    if sol.status < 0:
         raise IdentificationError(f"the solver did not converge: {sol.message}")
     x = x_of(sol.x)
     r = problem.evaluate(x, rows, jacobian=False)[0]
@@ -180,6 +196,8 @@ def _least_squares(fun, n: int, **options):
     Raises:
         IdentificationError: the solver failed, or produced non-finite values (diverged).
     """
+    from scipy.optimize import least_squares  # 0.2 s to import: only the robust fits need it
+
     try:
         sol = least_squares(fun, np.zeros(n), **options)
     except (ValueError, np.linalg.LinAlgError) as e:

@@ -482,35 +482,42 @@ def test_inconsistent_data_not_exported(tmp_path, capsys, truth):
     _identifyrefused(capsys, tmp_path, lambda p: _save(p, q, pos), "still misses the data", "mm RMS")
 
 
-class _FakeSolution:
-    def __init__(self, n, x=0.0, fun=0.0, status=1):
-        self.x, self.status, self.message, self.success, self.nfev = np.full(n, x), status, "fake", status > 0, 1
-        self._fun = fun
-
-    def fun_for(self, m):
-        return np.full(m, self._fun)
-
-
 @pytest.mark.parametrize(
     "case, needle",
-    [("nan", "non-finite"), ("status0", "did not converge"), ("raises", "solver failed"),
+    [("nan", "non-finite"), ("raises", "solver failed"),
      ("joint_far", ("beyond sane bounds", "still misses the data"))],
 )
 def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatch, truth):
-    import calib.solver as ident
+    import calib.gauss_newton as gn
 
-    def fake(fun, x0, **kw):
+    def fake(fun_jac, n, scale, **kw):
         if case == "raises":
-            raise ValueError("Residuals are not finite in the initial point.")
-        s = _FakeSolution(len(x0), x=np.nan if case == "nan" else (0.5 if case == "joint_far" else 0.0),
-                          status=0 if case == "status0" else 1)
-        s.fun = s.fun_for(3)
-        return s
+            raise np.linalg.LinAlgError("SVD did not converge")
+        y = np.full(n, np.nan if case == "nan" else (0.5 if case == "joint_far" else 0.0))
+        return gn.Solution(y, 0.0 if case != "nan" else np.nan, 1, 1, "fake", n)
 
-    monkeypatch.setattr(ident, "least_squares", fake)
+    monkeypatch.setattr(gn, "solve", fake)
     meas = truth[0]
     err = _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position))
     assert any(n in err for n in ((needle,) if isinstance(needle, str) else needle)), err
+
+
+def test_budget_spent_is_a_warning_not_a_refusal(tmp_path, capsys, monkeypatch, truth):
+    """A fit still improving when its evaluation budget is spent keeps its best point, exports, and
+    says so in one warning line, kept in result.json (issue 17: never "the maximum number of
+    function evaluations is exceeded" for legitimate data)."""
+    import calib.solver
+
+    monkeypatch.setattr(calib.solver, "MAX_NFEV", 2)
+    meas = truth[0]
+    data, out = tmp_path / "data.npz", tmp_path / "out"
+    _save(data, meas.q, meas.position)
+    assert main(["identify", "--urdf", str(SCARA), "--data", str(data), "--out", str(out), "--model", "full"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: the final fit was still improving") == 1 and "Traceback" not in err
+    result = json.loads((out / "result.json").read_text())
+    assert any(w.startswith("the final fit was still improving") for w in result["warnings"])
+    assert result["solver_status"] == 0 and not result["solver_success"]
 
 
 # -- argument validation -------------------------------------------------------------------------------

@@ -124,7 +124,7 @@ def test_linearised_robust_fit_flags_what_the_nonlinear_one_flags(ur5, n, size, 
     rows = problem.all_rows
     cols, x_full, _, _ = complete_fit(problem, rows)
     sigma = analysis.robust_sigma(problem, x_full, rows)
-    x_nl = problem.fit(cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma, strict=False)
+    x_nl = problem.fit(cols, 0.0, rows, start=x_full, loss="soft_l1", f_scale=2 * sigma)
     x_li = fit_linearised(problem, x_full, cols, rows, "soft_l1", 2 * sigma, tol=0.01 * sigma)
 
     def flagged(x):
