@@ -83,16 +83,25 @@ def significant(cost_small: float, cost_big: float, n_extra: int, m: int, p_big:
     return bool(F > fdtri(n_extra, dof, SIGNIFICANCE))
 
 
-def prune_undetermined(problem, J: np.ndarray, fitted: np.ndarray, r: np.ndarray) -> np.ndarray:
+def prune_undetermined(problem, J: np.ndarray, fitted: np.ndarray, r: np.ndarray,
+                       linearised: bool = False) -> np.ndarray:
     """Drop from ``fitted`` parameters whose standard deviation exceeds ``MAX_STD_FRACTION`` of
     the robot's reach (in scaled units, rotations times the reach): a direction the data
     separate only by noise is not determined, whatever the rank test said. Of the offending
-    parameters the last in the natural order goes first, then the test is redone."""
+    parameters the last in the natural order goes first, then the test is redone.
+
+    The noise is the RMS of ``r`` (at a minimum of the ``fitted`` parameters), or with
+    ``linearised`` what the problem linearised at ``J`` cannot fit (the residual of its least
+    squares over ``fitted``): where a fit starts, ``r`` is mostly misfit, not noise."""
     rank = {int(i): k for k, i in enumerate(problem.order)}
     fitted = np.asarray(fitted, int)
     m = J.shape[0]
     # the std need only the columns' Gram matrix: R of the scaled columns serves every subset
     R = triangular(J[:, fitted] * problem.col_scale[fitted])
+    if linearised and m > len(fitted):
+        rho = abs(float(np.linalg.qr(np.column_stack([J[:, fitted] * problem.col_scale[fitted], r]),
+                                     mode="r")[-1, -1]))
+        r = np.array([rho])  # only |r| is used below
     at = {int(c): k for k, c in enumerate(fitted)}
     while len(fitted):
         A = R[:, [at[int(c)] for c in fitted]]

@@ -13,10 +13,15 @@ Which parameters the complete model frees, in this order:
 
 1. the gauge-fixed complete set :attr:`calib.problem.IdentificationProblem.identifiable` (exact
    dependencies at every geometry removed, the instrument frame keeping what it absorbs);
-2. of those, the parameters that are dependent at the nominal geometry (URDF axes exactly
-   parallel) or whose std is beyond 5 % of the reach are freed only when that lowers the cost
-   significantly (F-test, :func:`calib.analysis.significant`): a real robot's non-parallel axes
-   do (UR5: 33 um of systematic error otherwise), noise does not; else they stay at nominal.
+2. of those, what this campaign determines where the fit stands: after the registration and the
+   base-tool fit, and again where the complete fit lands, a parameter whose std (at the noise
+   the linearised problem cannot fit) would exceed 5 % of the reach is held (:func:`_determined`);
+   the fits' own steps never move along such a direction either (:mod:`calib.gauss_newton`);
+3. of those, the parameters that are dependent at the nominal geometry (URDF axes exactly
+   parallel) or whose std at the solution is beyond 5 % of the reach are freed only when that
+   lowers the cost significantly (F-test, :func:`calib.analysis.significant`): a real robot's
+   non-parallel axes do (UR5: 33 um of systematic error otherwise), noise does not; else they
+   stay at nominal.
 
 Whatever is not freed stays at its nominal value, its effect carried by what absorbs it: the fit is
 the one the convention names, deterministic, not the solver's path.
@@ -38,6 +43,8 @@ from .result import CalibrationResult, ParameterEstimate
 from .robot import Robot
 from .solver import LOSSES, fit_linearised
 
+#: Rounds of "fit, then free what became determined where the fit landed" of the complete fit.
+MAX_ROUNDS = 3
 #: Poses with a residual row beyond this many robust sigmas are reported as outliers.
 OUTLIER_THRESHOLD = 4.0
 
@@ -46,7 +53,8 @@ __all__ = ["MODELS", "LOSSES", "IdentificationProblem", "build_problem", "identi
 
 def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
                  max_nfev: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """The unregularised complete model on ``rows`` and the parameters it frees (module docstring).
+    """The unregularised complete model on ``rows`` and the parameters it frees (module docstring,
+    steps 2 and 3).
 
     Returns:
         ``(cols, x, x_base_tool, freed)``: the freed parameters, the fit, the base-tool fit it started
@@ -55,8 +63,16 @@ def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
     """
     rows = problem.all_rows if rows is None else np.asarray(rows)
     x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, rows, max_nfev=max_nfev)
-    cols = problem.identifiable.copy()
+    # what is solved for, decided where the fit stands (the registration and the base-tool fit),
+    # then again where it lands, until nothing more becomes determined
+    cols = _determined(problem, x_bt, rows)
     x = problem.fit(cols, 0.0, rows, start=x_bt, max_nfev=max_nfev)
+    for _ in range(MAX_ROUNDS):
+        more = _determined(problem, x, rows)
+        if set(more.tolist()) <= set(cols.tolist()):
+            break
+        cols = np.array([c for c in problem.identifiable if c in set(cols.tolist()) | set(more.tolist())], int)
+        x = problem.fit(cols, 0.0, rows, start=x, max_nfev=max_nfev)
     cost, m = problem.last_fit.cost, int(problem.row_valid[rows].sum())
     # candidates to hold at nominal: determined only through deviations from the nominal
     # alignments, or separated only by noise (std beyond 5 % of the reach)
@@ -71,6 +87,15 @@ def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,
             return small, x_small, x_bt, False
         return cols, x, x_bt, True
     return cols, x, x_bt, False
+
+
+def _determined(problem: IdentificationProblem, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The gauge-fixed parameters (:attr:`IdentificationProblem.identifiable`) this campaign
+    determines at the geometry ``x``: a direction whose std, at the noise the problem linearised
+    there cannot fit, would exceed what a calibration can use is held
+    (:func:`calib.analysis.prune_undetermined`), as the gauge holds the rest, at its URDF value."""
+    r, J = problem.evaluate(x, rows)
+    return analysis.prune_undetermined(problem, J, problem.identifiable, r, linearised=True)
 
 
 def _check_groups_left(problem: IdentificationProblem, rows: np.ndarray, n_dropped: int) -> None:

@@ -128,3 +128,38 @@ def test_budget_spent_returns_the_best_point(decay):
     assert sol.status == 0 and not sol.success and sol.nfev == 3
     r = decay(sol.y)[0]
     assert sol.cost == float(r @ r) and sol.cost < 0.5 * start
+
+
+def test_what_the_campaign_cannot_determine_is_held_before_the_complete_fit(fits, ur5):
+    """wrist_1 moves by +-0.1 mrad only: two of the directions it leaves are determined at
+    the perturbed geometry of the gauge but far beyond a usable std here. They are held where the fit
+    starts (after the base-tool fit, calib.identification._determined), not walked (MINPACK spent 114
+    evaluations on them at 0dea437), and the fit of the rest reaches the minimum scipy finds for it."""
+    from calib.identification import _determined, complete_fit
+
+    meas = calib.simulate(ur5, 200, errors="random", seed=11, noise=20e-6)
+    q = meas.q.copy()
+    q[:, 3] = 0.3 + 1e-4 * np.random.default_rng(0).uniform(-1, 1, len(q))
+    true = calib.KinematicEvaluator(ur5)
+    true.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    pos = true.positions(ur5.configurations(meas.joint_names, q))
+    pos += 20e-6 * np.random.default_rng(1).standard_normal(pos.shape)
+    problem = calib.build_problem(ur5, calib.Measurements(q=q, joint_names=meas.joint_names, position=pos))
+    x_bt = problem.fit(problem.model_columns("base-tool"))
+    held = sorted(set(problem.identifiable.tolist()) - set(_determined(problem, x_bt, problem.all_rows).tolist()))
+    assert len(held) == 2, problem.names(held)
+    fits.clear()
+    cols, x, _, _ = complete_fit(problem)
+    assert set(held).isdisjoint(cols.tolist()) and max(fits) <= 6, fits
+    assert np.all(x[held] == problem.x0[held])
+
+    def x_of(y):
+        z = x_bt.copy()
+        z[cols] += y
+        return z
+
+    ref = least_squares(lambda y: problem.evaluate(x_of(y), problem.all_rows)[0], np.zeros(len(cols)),
+                        jac=lambda y: problem.evaluate(x_of(y), problem.all_rows)[1][:, cols], method="lm",
+                        x_scale=1e-2 * problem.col_scale[cols], ftol=1e-14, xtol=1e-14, gtol=1e-14)
+    r = problem.evaluate(x, problem.all_rows, jacobian=False)[0]
+    assert float(r @ r) == pytest.approx(2 * ref.cost, rel=1e-9)
