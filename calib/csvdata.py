@@ -70,17 +70,29 @@ def euler_matrix(order: str, angles: np.ndarray) -> np.ndarray:
     Rx(ax) Ry(ay) Rz(az), each rotation about the axis the previous ones moved), lower case
     extrinsic (``"xyz"``: R = Rz(az) Ry(ay) Rx(ax), about fixed axes; calib's own ``phix, phiy,
     phiz`` convention). The angles are taken by axis, whatever the order: column 0 is about x.
-    Computed by ``scipy.spatial.transform.Rotation.from_euler``.
+    Computed as the product of the three elementary rotations (tests/test_dialects.py checks it
+    against scipy's ``Rotation.from_euler``, whose import alone costs 0.3 s of every run).
 
     Raises:
         DataError: not one of the 12 Tait-Bryan orders (proper Euler orders such as ``ZYZ``
             repeat an axis: their angles cannot be named by axis).
     """
     check_euler(order)
-    from scipy.spatial.transform import Rotation
+    angles = np.asarray(angles, float)
+    factors = [_elementary(ord(a) - ord("x"), angles[:, ord(a) - ord("x")]) for a in order.lower()]
+    if order.islower():  # extrinsic: about the fixed axes, the first rotation applied last
+        factors.reverse()
+    return factors[0] @ factors[1] @ factors[2]
 
-    seq = [ord(a) - ord("x") for a in order.lower()]
-    return Rotation.from_euler(order, np.asarray(angles, float)[:, seq]).as_matrix()
+
+def _elementary(axis: int, a: np.ndarray) -> np.ndarray:
+    """Rotations (N x 3 x 3) by the angles ``a`` (N,) [rad] about coordinate axis ``axis`` (0: x)."""
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    R = np.zeros((len(a), 3, 3))
+    c, s = np.cos(a), np.sin(a)
+    R[:, axis, axis] = 1.0
+    R[:, i, i], R[:, i, j], R[:, j, i], R[:, j, j] = c, -s, s, c
+    return R
 
 
 def check_euler(order: str) -> str:

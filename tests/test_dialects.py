@@ -78,6 +78,17 @@ def test_euler_orders_against_elementary_products(order):
         np.testing.assert_allclose(R, expected, atol=1e-14)
 
 
+@pytest.mark.parametrize("order", ORDERS)
+def test_euler_orders_against_scipy(order):
+    """The same matrices as scipy's Rotation.from_euler (an independent implementation)."""
+    from scipy.spatial.transform import Rotation
+
+    angles = np.random.default_rng(ORDERS.index(order)).uniform(-np.pi, np.pi, (50, 3))  # about x, y, z
+    seq = ["xyz".index(a) for a in order.lower()]
+    np.testing.assert_allclose(euler_matrix(order, angles), Rotation.from_euler(order, angles[:, seq]).as_matrix(),
+                               rtol=0, atol=1e-14)
+
+
 def test_euler_columns_in_a_file(tmp_path, ur5):
     rng = np.random.default_rng(3)
     deg = rng.uniform(-170, 170, (5, 3))
