@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import fdtri  # F quantile; scipy.stats costs 0.4-1 s to import
 
 from .exceptions import IdentificationError
 from .identifiability import analyse_columns, triangular
@@ -77,6 +76,8 @@ def significant(cost_small: float, cost_big: float, n_extra: int, m: int, p_big:
     to round-off needs nothing more."""
     if n_extra <= 0 or np.sqrt(cost_small / max(m, 1)) < ROUND_OFF:
         return False
+    from scipy.special import fdtri  # the F quantile (scipy.stats costs 0.4-1 s to import, this 0.2 s: only here)
+
     dof = max(m - p_big, 1)
     noise = max(cost_big / dof, (ROUND_OFF**2))
     F = (cost_small - cost_big) / n_extra / noise

@@ -163,31 +163,71 @@ def fit(
 
 
 def fit_linearised(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, loss: str, f_scale: float,
-                   tol: float, max_nfev: int = 50, max_linearisations: int = 5) -> np.ndarray:
-    """The fit of ``cols`` with a robust ``loss`` (scipy's TRF, exact trust region) on the problem
-    linearised at ``x``, ``r(x) + J(x) d``: one Jacobian (usually the cached one of the fit that
-    ended at ``x``) instead of one per iteration. Where the exact residual at its solution differs
-    from the linear model's by more than ``tol`` [m] in a row (the fit moved far: many gross
-    outliers pulled the starting fit), it is linearised again there, at most
-    ``max_linearisations`` times in all.
+                   tol: float, max_iter: int = 100, max_linearisations: int = 5) -> np.ndarray:
+    """The fit of ``cols`` with a robust ``loss`` on the problem linearised at ``x``, ``r(x) + J(x)
+    d`` (:func:`robust_linear`): one Jacobian (usually the cached one of the fit that ended at
+    ``x``) instead of one per iteration. Where the exact residual at its solution differs from the
+    linear model's by more than ``tol`` [m] in a row (the fit moved far: many gross outliers pulled
+    the starting fit), it is linearised again there, at most ``max_linearisations`` times in all.
 
     Raises:
-        IdentificationError: the solver failed or produced non-finite values.
+        IdentificationError: the fit produced non-finite values.
     """
     rows, cols = np.asarray(rows), np.asarray(cols, int)
     x = np.array(x, dtype=float, copy=True)
     for _ in range(max_linearisations):
         r, J = problem.evaluate(x, rows)
         J = J[:, cols]
-        sol = _least_squares(lambda d, r=r, J=J: r + J @ d, len(cols), jac=lambda d, J=J: J, method="trf",
-                             tr_solver="exact", loss=loss, f_scale=f_scale,
-                             x_scale=STEP_SCALE * problem.col_scale[cols], ftol=TOL, xtol=TOL, gtol=TOL,
-                             max_nfev=max_nfev)
-        predicted = r + J @ sol.x
-        x[cols] += sol.x
+        d = robust_linear(r, J, loss, f_scale, problem.col_scale[cols], tol=TOL, max_iter=max_iter)
+        predicted = r + J @ d
+        x[cols] += d
         if np.abs(problem.evaluate(x, rows, jacobian=False)[0] - predicted).max() <= tol:
             break
     return x
+
+
+def robust_linear(r: np.ndarray, J: np.ndarray, loss: str, f_scale: float, scale: np.ndarray,
+                  tol: float = 1e-12, max_iter: int = 100) -> np.ndarray:
+    """``argmin_d sum f^2 rho(((r + J d) / f)^2)`` for scipy's ``soft_l1`` (rho(z) = 2 (sqrt(1 + z) -
+    1)) or ``huber`` loss, f = ``f_scale`` [m], by iteratively reweighted least squares: each
+    iteration solves the least squares weighted by rho'(z) at the last residual (minimum norm in the
+    columns scaled by ``scale``, directions below 1e-12 of the largest singular value left out).
+    Both rho are concave in z, so every iteration lowers the cost (a majorise-minimise step) and, the
+    cost being convex in d, it converges to its minimum: the one scipy's TRF finds (tests/
+    test_selection.py), without importing scipy.optimize (0.2 s) in every run. Stops when the cost
+    falls by less than ``tol`` relative to it, or after ``max_iter`` iterations.
+
+    Raises:
+        IdentificationError: non-finite values.
+    """
+    Js = J * scale
+    d = np.zeros(J.shape[1])
+    e = r
+    cost = _robust_cost(e, loss, f_scale)
+    for _ in range(max_iter):
+        z = (e / f_scale) ** 2
+        w = 1.0 / np.sqrt(1.0 + z) if loss == "soft_l1" else 1.0 / np.sqrt(np.maximum(z, 1.0))
+        sw = np.sqrt(w)
+        ds, *_ = np.linalg.lstsq(Js * sw[:, None], -(sw * r), rcond=gauss_newton.RCOND)
+        d_new = ds * scale
+        e_new = r + J @ d_new
+        cost_new = _robust_cost(e_new, loss, f_scale)
+        if not np.isfinite(cost_new):
+            raise IdentificationError("the robust fit produced non-finite values (diverged)")
+        if cost_new > cost:  # round-off at the minimum
+            break
+        converged = cost - cost_new <= tol * cost
+        d, e, cost = d_new, e_new, cost_new
+        if converged:
+            break
+    return d
+
+
+def _robust_cost(e: np.ndarray, loss: str, f_scale: float) -> float:
+    """``sum f^2 rho((e / f)^2)`` of scipy's ``soft_l1`` or ``huber`` loss."""
+    z = (e / f_scale) ** 2
+    rho = 2.0 * (np.sqrt(1.0 + z) - 1.0) if loss == "soft_l1" else np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
+    return float(f_scale**2 * np.sum(rho))
 
 
 def _least_squares(fun, n: int, **options):
