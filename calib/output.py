@@ -10,8 +10,9 @@ What calib wrote is recognised, so that ``--force`` replaces only that:
 
 - a folder holds :data:`MANIFEST` (``calib-manifest.json``: the files calib wrote into it); a
   folder without it, or holding anything the manifest does not list, is never replaced;
-- an ``.npz`` holds the array :data:`NPZ_MARK` (``calib_written_by``), a CSV starts with the
-  line :data:`CSV_MARK` (``# written by calib ...``);
+- an ``.npz`` holds the array :data:`NPZ_MARK` (``calib_written_by``), a CSV or YAML file starts
+  with the line :data:`CSV_MARK` (``# written by calib ...``), a URDF with :data:`XML_MARK` (the XML
+  declaration, then the comment ``<!-- written by calib ... -->``);
 - an empty folder or an empty file (nothing to lose) may be replaced too.
 """
 
@@ -30,8 +31,10 @@ from .exceptions import CalibError, OutputError, OutputExistsError
 MANIFEST = "calib-manifest.json"
 #: Array calib writes into every ``.npz`` output (a string: ``calib <version>``).
 NPZ_MARK = "calib_written_by"
-#: First line of every CSV output calib writes.
+#: First line of every CSV output calib writes (and of the YAML files of ``calib export``).
 CSV_MARK = "# written by calib"
+#: Start of every XML output calib writes as a single file (``calib export --format urdf``).
+XML_MARK = '<?xml version="1.0"?>\n<!-- written by calib'
 
 
 class Terminated(BaseException):
@@ -70,7 +73,7 @@ def not_written_by_calib(out: Path) -> str | None:
 
     A folder may be replaced when empty or when every entry in it is listed by its manifest; a
     file when empty, or an ``.npz`` holding :data:`NPZ_MARK`, or a text file starting with
-    :data:`CSV_MARK`.
+    :data:`CSV_MARK` or :data:`XML_MARK`.
     """
     if out.is_dir():
         if next(out.iterdir(), None) is None:
@@ -99,8 +102,8 @@ def not_written_by_calib(out: Path) -> str | None:
         if out.stat().st_size == 0:
             return None
         with open(out, "rb") as f:
-            head = f.read(len(CSV_MARK))
-        if head == CSV_MARK.encode():
+            head = f.read(len(XML_MARK))
+        if head.startswith(CSV_MARK.encode()) or head == XML_MARK.encode():
             return None
         import zipfile
 
