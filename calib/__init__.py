@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 from .exceptions import (
     CalibError,
     DataError,
+    ExportError,
     IdentificationError,
     InputFileError,
     JointLimitError,
@@ -106,6 +107,7 @@ __all__ = [
     "CompensationResult",
     "Constraints",
     "DataError",
+    "ExportError",
     "IdentificationError",
     "IdentificationProblem",
     "InputFileError",

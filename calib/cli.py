@@ -396,6 +396,33 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _add_export(sub) -> None:
+    """``calib export``: a calibration in the files ROS users load (see docs/ros.md)."""
+    p = sub.add_parser("export", help="write a calibration where ROS loads it: a UR kinematics file, the URDF, "
+                                      "the joint origins")
+    p.add_argument("--calibration", required=True, help="folder written by 'calib identify'")
+    p.add_argument("--format", required=True, choices=["ur-kinematics", "urdf", "joint-origins"],
+                   help="ur-kinematics: ur_description's kinematics parameters file (kinematics_params:=FILE) of a "
+                        "calibration made on a URDF expanded from its ur.urdf.xacro; urdf: the calibrated URDF; "
+                        "joint-origins: YAML of every calibrated joint's corrected origin (xyz, rpy)")
+    p.add_argument("--out", required=True, help="output file (.yaml, or .urdf for --format urdf)")
+    p.add_argument("--hash", help="ur-kinematics: the robot's own calibration hash (calib_<digits>: the 'hash' of the "
+                                  "file ur_calibration extracted from it), which UR's driver checks; default: the "
+                                  "calibrated URDF's kinematics/hash parameter, else one matching no robot")
+    p.add_argument("--force", action="store_true", help="replace an existing output file calib wrote")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args) -> int:
+    from .rosexport import export_calibration
+
+    done = export_calibration(args.calibration, args.format, args.out, force=args.force, robot_hash=args.hash)
+    for note in done.notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"wrote {args.out}: {done.what}")
+    return 0
+
+
 def _cmd_robots(args) -> int:
     from .robot import known_robots
 
@@ -527,6 +554,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=_cmd_plan)
+
+    _add_export(sub)
 
     p = sub.add_parser("robots", help="list the robots known by name")
     p.set_defaults(func=_cmd_robots)

@@ -100,3 +100,9 @@ class OutputError(CalibError):
         self.path = str(path)
         self.reason = reason
         super().__init__(f"{self.path}: {reason}")
+
+
+class ExportError(CalibError):
+    """A calibration cannot be exported in the format asked for (``calib export``): a robot the
+    format cannot describe (a kinematics file of ur_description for a robot that is not its UR arm),
+    or an option that does not apply."""

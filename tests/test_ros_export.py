@@ -1,0 +1,193 @@
+"""``calib export``: the calibrated URDF and the joint origins as files, the refusals (docs/bad-input.md),
+outputs written as calib writes every output, the YAML floats, and the instrument frame for tf
+(docs/ros.md). The UR kinematics file through xacro: tests/test_ur_xacro.py."""
+
+from __future__ import annotations
+
+import json
+import struct
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import held_out_joints, identified_positions, refused, snapshot
+from hypothesis import given
+from hypothesis import strategies as st
+
+import calib
+from calib.cli import main
+from calib.output import XML_MARK
+from calib.yamltext import yaml_float, yaml_key
+
+TOL = 1e-12  # [m], [rad]: the files hold the identified values at full precision
+
+
+@pytest.fixture(scope="module")
+def ur5_cal(ur5, tmp_path_factory):
+    """A calibration of example-robot-data's UR5 (not ur_description's frames), instrument 2 m away."""
+    meas = calib.simulate(ur5, 30, errors="random", noise=1e-5, seed=4)
+    result = calib.identify(ur5, meas, model="full")
+    return calib.save_calibration(tmp_path_factory.mktemp("ur5") / "cal", ur5, result), ur5, result
+
+
+@pytest.fixture(scope="module")
+def scara_cal(scara, tmp_path_factory):
+    meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
+    return calib.save_calibration(tmp_path_factory.mktemp("scara") / "cal", scara, calib.identify(scara, meas))
+
+
+def run_export(folder, fmt, out, *extra) -> int:
+    return main(["export", "--calibration", str(folder), "--format", fmt, "--out", str(out), *extra])
+
+
+def test_urdf_format_is_the_identified_robot(ur5_cal, tmp_path, capsys):
+    """The written URDF, marked as calib's, predicts the measured point as the identified model does
+    (independent of the URDF writer: the evaluator set to result.json's parameters)."""
+    folder, robot, result = ur5_cal
+    out = tmp_path / "ur5_calibrated.urdf"
+    assert run_export(folder, "urdf", out) == 0
+    assert "wrote" in capsys.readouterr().out
+    text = out.read_text()
+    assert text.startswith(XML_MARK)
+    exported = calib.load_robot(out, tool=calib.export.MEASURED_LINK)
+    cal = calib.export.Calibration(exported, result.instrument_T_base_se3(), result)
+    qv = held_out_joints(robot, 20, 21)
+    d = np.abs(cal.positions(robot.chain_names, qv) - identified_positions(robot, result, qv)).max()
+    assert d <= 1e-9, d
+
+
+def _origin(joint: ET.Element) -> pin.SE3:
+    o = joint.find("origin")
+    xyz = [float(v) for v in o.get("xyz").split()]
+    rpy = [float(v) for v in o.get("rpy").split()]
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+
+
+def test_joint_origins_are_the_nominal_origins_times_the_errors(ur5_cal, tmp_path, capsys):
+    """Each joint's exported origin is its nominal URDF origin times exp6 of its identified twist."""
+    yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) reads the exported YAML")
+    folder, robot, result = ur5_cal
+    out = tmp_path / "origins.yaml"
+    assert run_export(folder, "joint-origins", out) == 0
+    assert "measured point" in capsys.readouterr().err
+    origins = yaml.safe_load(out.read_text())
+    assert list(origins) == robot.chain_names
+    nominal = {j.get("name"): j for j in ET.fromstring(robot.urdf_xml).findall("joint")}
+    for name, entry in origins.items():
+        x = np.array([result.parameter(f"{name}.{c}").value for c in ("tx", "ty", "tz", "rx", "ry", "rz")])
+        want = _origin(nominal[name]) * pin.exp6(x)
+        got = pin.SE3(pin.rpy.rpyToMatrix(*entry["rpy"]), np.array(entry["xyz"]))
+        assert np.abs(pin.log6(want.inverse() * got).vector).max() <= TOL, name
+        assert (entry["parent"], entry["child"]) == (nominal[name].find("parent").get("link"),
+                                                     nominal[name].find("child").get("link"))
+
+
+@pytest.mark.parametrize("fmt,name", [("urdf", "r.urdf"), ("joint-origins", "o.yaml")])
+def test_outputs_are_protected(fmt, name, ur5_cal, tmp_path, capsys):
+    """Replaced only with --force and only when calib wrote it; never a user's file, never inside
+    the calibration folder; no temporaries left; the calibration untouched."""
+    folder = ur5_cal[0]
+    inputs = snapshot(folder)
+    out = tmp_path / name
+    out.write_bytes(b"precious")
+    for force in ([], ["--force"]):
+        refused(capsys, ["export", "--calibration", str(folder), "--format", fmt, "--out", str(out), *force],
+                "not written by calib")
+    assert out.read_bytes() == b"precious"
+    out.unlink()
+    assert run_export(folder, fmt, out) == 0
+    capsys.readouterr()
+    first = out.read_bytes()
+    refused(capsys, ["export", "--calibration", str(folder), "--format", fmt, "--out", str(out)], "already exists")
+    assert run_export(folder, fmt, out, "--force") == 0
+    capsys.readouterr()
+    assert out.read_bytes() == first
+    refused(capsys, ["export", "--calibration", str(folder), "--format", fmt, "--out", str(folder / name)],
+            "inside the input folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+    assert snapshot(folder) == inputs
+
+
+@pytest.mark.parametrize("case", ["scara", "erd-ur5", "hash-for-urdf", "bad-hash", "suffix-yaml", "suffix-urdf",
+                                  "no-folder"])
+def test_refusals(case, ur5_cal, scara_cal, tmp_path, capsys):
+    folder = ur5_cal[0]
+    fmt, out, extra = "ur-kinematics", tmp_path / "k.yaml", []
+    needles = {
+        "scara": ("no joint named like shoulder_pan_joint", "ur.urdf.xacro"),
+        "erd-ur5": ("'shoulder_pan_joint' is a revolute joint from 'base_link' to 'shoulder_link'",
+                    "'base_link_inertia'", "example-robot-data"),
+        "hash-for-urdf": ("--hash applies to --format ur-kinematics",),
+        "bad-hash": ("--hash '12345'", "calib_ followed by digits"),
+        "suffix-yaml": ("--format ur-kinematics writes a .yaml or .yml file",),
+        "suffix-urdf": ("--format urdf writes a .urdf or .xml file",),
+        "no-folder": ("no such calibration folder",),
+    }[case]
+    if case == "scara":
+        folder = scara_cal
+    elif case == "hash-for-urdf":
+        fmt, out, extra = "urdf", tmp_path / "r.urdf", ["--hash", "calib_1"]
+    elif case == "bad-hash":
+        extra = ["--hash", "12345"]
+    elif case == "suffix-yaml":
+        out = tmp_path / "k.urdf"
+    elif case == "suffix-urdf":
+        fmt = "urdf"
+    elif case == "no-folder":
+        folder = tmp_path / "nope"
+    before, inputs = snapshot(tmp_path), snapshot(ur5_cal[0])
+    refused(capsys, ["export", "--calibration", str(folder), "--format", fmt, "--out", str(out), *extra], *needles)
+    assert snapshot(tmp_path) == before and snapshot(ur5_cal[0]) == inputs
+
+
+def test_joint_terms_are_said(ur5_cal, tmp_path, capsys, monkeypatch):
+    """A calibration with non-geometric joint terms (issue 18, not there yet): the export says what the
+    file gives up, in one line."""
+    load = calib.export.load_calibration
+
+    def with_terms(directory):
+        cal = load(directory)
+        cal.result.joint_terms = [{"joint": "elbow_joint", "kind": "compliance"}]
+        return cal
+
+    monkeypatch.setattr(calib.export, "load_calibration", with_terms)
+    assert run_export(ur5_cal[0], "urdf", tmp_path / "r.urdf") == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "non-geometric" in line]
+    assert len(notes) == 1 and "1 non-geometric joint term" in notes[0], notes
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_yaml_floats_read_back_bit_for_bit(v):
+    yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) is the YAML 1.1 reader xacro uses")
+    got = yaml.safe_load(f"v: {yaml_float(v)}")["v"]
+    assert isinstance(got, float) and struct.pack("<d", got) == struct.pack("<d", v)
+
+
+@pytest.mark.parametrize("key", ["shoulder_pan_joint", "yes", "a b", "j:1", "Null", "1j", "ünï"])
+def test_yaml_keys_read_back(key):
+    yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) reads the exported YAML")
+    assert list(yaml.safe_load(f"{yaml_key(key)}: 1")) == [key]
+
+
+def test_instrument_frame_for_tf(ur5_cal):
+    """docs/ros.md's static transform: base_T_instrument = inverse(instrument_T_base), as x y z and the
+    quaternion qx qy qz qw (pin.Quaternion.coeffs()), maps the instrument-frame points calib predicts to
+    the calibrated URDF's measured point in the base frame. scipy's scalar-last quaternion is the check."""
+    from scipy.spatial.transform import Rotation
+
+    folder, robot, _ = ur5_cal
+    T = np.array(json.loads((folder / "result.json").read_text())["instrument_T_base"])
+    M = pin.SE3(T[:3, :3], T[:3, 3]).inverse()
+    x, y, z = M.translation
+    qx, qy, qz, qw = pin.Quaternion(M.rotation).coeffs()
+    R = Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
+    cal = calib.load_calibration(folder)
+    qv = held_out_joints(robot, 10, 22)
+    p_instrument = cal.positions(robot.chain_names, qv)
+    model, data = cal.robot.model, cal.robot.model.createData()
+    for qi, p in zip(cal.robot.configurations(robot.chain_names, qv), p_instrument, strict=True):
+        pin.forwardKinematics(model, data, qi)
+        p_base = pin.updateFramePlacement(model, data, cal.robot.tool_frame_id).translation
+        assert np.abs(R @ p + [x, y, z] - p_base).max() <= 1e-9
+    assert np.linalg.norm(T[:3, 3]) > 0.5  # not vacuous: the instrument is away from the base
