@@ -147,9 +147,8 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
     if Path(out).suffix.lower() not in FORMATS[fmt]:
         raise ExportError(f"{out}: --format {fmt} writes a {' or '.join(FORMATS[fmt])} file; give such a name")
     directory = Path(directory)
-    cal = load_calibration(directory)  # first: its nominal URDF is an input too
-    check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)
-    notes = []
+    cal = load_calibration(directory)
+    notes = []  # the file's text first: a robot the format cannot describe is said before the output's state
     if fmt == "ur-kinematics":
         text, what, notes = _ur_kinematics(cal, directory, Path(out), robot_hash)
     elif fmt == "joint-origins":
@@ -162,5 +161,6 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
     if terms:  # issue 18's non-geometric terms: no URDF or YAML of joint origins holds them
         notes.append(f"the calibration's {len(terms)} non-geometric joint term(s) are not in a {fmt} file: it gives "
                      f"the geometric joint origins alone (the terms stay in {directory}/result.json)")
+    check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)  # nominal: an input
     write_file(out, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
     return Export(path=Path(out), what=what, notes=notes)
