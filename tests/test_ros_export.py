@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import struct
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -170,24 +171,35 @@ def test_yaml_keys_read_back(key):
     assert list(yaml.safe_load(f"{yaml_key(key)}: 1")) == [key]
 
 
-def test_instrument_frame_for_tf(ur5_cal):
-    """docs/ros.md's static transform: base_T_instrument = inverse(instrument_T_base), as x y z and the
-    quaternion qx qy qz qw (pin.Quaternion.coeffs()), maps the instrument-frame points calib predicts to
-    the calibrated URDF's measured point in the base frame. scipy's scalar-last quaternion is the check."""
+def docs_block(needle: str) -> str:
+    """The Python block of docs/ros.md that contains ``needle``."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "ros.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    (block,) = [b for b in blocks if needle in b]
+    return block
+
+
+def test_instrument_frame_for_tf(ur5_cal, capsys):
+    """docs/ros.md's lines print a static transform (world -> instrument) whose x y z and quaternion
+    qx qy qz qw map the instrument-frame points calib predicts to the calibrated URDF's measured point
+    in the base frame; scipy's scalar-last quaternion reads the rotation independently of Pinocchio."""
     from scipy.spatial.transform import Rotation
 
     folder, robot, _ = ur5_cal
-    T = np.array(json.loads((folder / "result.json").read_text())["instrument_T_base"])
-    M = pin.SE3(T[:3, :3], T[:3, 3]).inverse()
-    x, y, z = M.translation
-    qx, qy, qz, qw = pin.Quaternion(M.rotation).coeffs()
-    R = Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
+    exec(docs_block("static_transform_publisher").replace("cal/result.json", str(folder / "result.json")), {})
+    words = capsys.readouterr().out.split()
+    assert words[:4] == ["ros2", "run", "tf2_ros", "static_transform_publisher"]
+    args = dict(zip(words[4::2], words[5::2], strict=True))
+    assert (args["--frame-id"], args["--child-frame-id"]) == ("world", "instrument")
+    t = np.array([float(args[f"--{k}"]) for k in "xyz"])
+    R = Rotation.from_quat([float(args[f"--{k}"]) for k in ("qx", "qy", "qz", "qw")]).as_matrix()
     cal = calib.load_calibration(folder)
     qv = held_out_joints(robot, 10, 22)
-    p_instrument = cal.positions(robot.chain_names, qv)
     model, data = cal.robot.model, cal.robot.model.createData()
-    for qi, p in zip(cal.robot.configurations(robot.chain_names, qv), p_instrument, strict=True):
+    for qi, p in zip(cal.robot.configurations(robot.chain_names, qv), cal.positions(robot.chain_names, qv),
+                     strict=True):
         pin.forwardKinematics(model, data, qi)
         p_base = pin.updateFramePlacement(model, data, cal.robot.tool_frame_id).translation
-        assert np.abs(R @ p + [x, y, z] - p_base).max() <= 1e-9
+        assert np.abs(R @ p + t - p_base).max() <= 1e-9
+    T = np.array(json.loads((folder / "result.json").read_text())["instrument_T_base"])
     assert np.linalg.norm(T[:3, 3]) > 0.5  # not vacuous: the instrument is away from the base

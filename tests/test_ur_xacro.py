@@ -26,19 +26,24 @@ TOL = 1e-9  # [m] and [rad]: the goal of issue 21
 
 
 @pytest.fixture(scope="module")
-def expand(tmp_path_factory):
-    """``expand(ur_type, kinematics=None, tf_prefix="")``: the URDF text ``xacro ur.urdf.xacro`` gives,
-    from a copy of the description whose ``$(find ur_description)`` is its own path (no ROS here)."""
+def description(tmp_path_factory) -> Path:
+    """A copy of the description whose ``$(find ur_description)`` is its own path (no ROS here)."""
     root = tmp_path_factory.mktemp("xacro") / "ur_description"
     shutil.copytree(DESCRIPTION, root)
     for f in root.rglob("*.xacro"):
         f.write_text(f.read_text().replace("$(find ur_description)", str(root)))
+    return root
+
+
+@pytest.fixture(scope="module")
+def expand(description):
+    """``expand(ur_type, kinematics=None, tf_prefix="")``: the URDF text ``xacro ur.urdf.xacro`` gives."""
 
     def run(ur_type: str, kinematics: Path | None = None, tf_prefix: str = "") -> str:
         args = {"ur_type": ur_type, "name": "ur", "tf_prefix": tf_prefix}
         if kinematics is not None:
             args["kinematics_params"] = str(kinematics)
-        return xacro.process(str(root / "urdf" / "ur.urdf.xacro"), mappings=args)
+        return xacro.process(str(description / "urdf" / "ur.urdf.xacro"), mappings=args)
 
     return run
 
@@ -185,3 +190,102 @@ def test_a_changed_macro_joint_is_refused(calibrated, tmp_path, capsys):
     refused(capsys, ["export", "--calibration", str(copy), "--format", "ur-kinematics", "--out",
                      str(tmp_path / "k.yaml")], "fixed joint 'flange-tool0'", "tool0 elsewhere")
     assert snapshot(tmp_path) == before
+
+
+def docs_block(language: str, needle: str) -> str:
+    """The ``language`` block of docs/ros.md that contains ``needle``."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "ros.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split(f"```{language}\n")[1:]]
+    (block,) = [b for b in blocks if needle in b]
+    return block
+
+
+def test_the_check_of_the_docs_runs(description, calibrated, tmp_path, capsys):
+    """docs/ros.md's five lines (xacro expansion, tool0 against the calibrated URDF) print < 1e-9 m."""
+    folder, _ = calibrated("ur10e")
+    out = tmp_path / "my_robot_calibration.yaml"
+    export(folder, out)
+    capsys.readouterr()
+    code = docs_block("python", "xacro.process")
+    assert code.count("\n") <= 6  # about five lines
+    code = (code.replace('"ur.urdf.xacro"', repr(str(description / "urdf" / "ur.urdf.xacro")))
+            .replace("my_robot_calibration.yaml", str(out))
+            .replace("cal/calibrated.urdf", str(folder / "calibrated.urdf")))
+    exec(code, {})
+    printed = capsys.readouterr().out.split()
+    assert printed[-1] == "m" and float(printed[0]) <= TOL, printed
+
+
+def test_joint_origins_in_a_xacro_of_ones_own(expand, calibrated, tmp_path, capsys):
+    """docs/ros.md's xacro macro, given the joint-origins file, in place of every joint's <origin> of
+    the nominal URDF (made a xacro of one's own): xacro expands it to the calibrated robot."""
+    folder, nominal = calibrated("ur10")
+    out = tmp_path / "origins.yaml"
+    assert main(["export", "--calibration", str(folder), "--format", "joint-origins", "--out", str(out)]) == 0
+    capsys.readouterr()
+    text = expand("ur10")
+    for name in nominal.chain_names:  # the joint's own <origin .../> (its first after the name)
+        i = text.index(f'<joint name="{name}"')
+        j, k = text.index("<origin", i), text.index("/>", text.index("<origin", i)) + 2
+        text = text[:j] + f'<xacro:calibrated_origin joint="{name}"/>' + text[k:]
+    macro = docs_block("xml", "calibrated_origin").replace("origins.yaml", str(out))
+    i = text.index(">", text.index("<robot")) + 1
+    text = text[:i].replace("<robot", '<robot xmlns:xacro="http://www.ros.org/wiki/xacro"') + macro + text[i:]
+    (tmp_path / "mine.urdf.xacro").write_text(text)
+    mine = calib.load_robot(xacro.process(str(tmp_path / "mine.urdf.xacro")), tool="tool0")
+    target = calib.load_robot(folder / "calibrated.urdf", tool="tool0")
+    qv = sample_joints(nominal, 20, np.random.default_rng(8))
+    dt, dr = worst_gap(tool0(mine, nominal.chain_names, qv, "tool0"), tool0(target, nominal.chain_names, qv, "tool0"))
+    assert dt <= TOL and dr <= TOL, (dt, dr)
+
+
+def test_the_benchmark_runs(capsys):
+    """benchmarks/ros_export.py --small (STYLE.md 12): its rows hold the goal; no timing asserted."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "ros_export.py"
+    spec = importlib.util.spec_from_file_location("bench_ros_export", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--small"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines() if line.startswith(("ur10 ", "ur5e "))]
+    assert len(rows) == 2
+    for r in rows:
+        assert float(r[4]) <= TOL and float(r[5]) <= TOL  # the file loses nothing
+        assert float(r[6]) > 1.0  # the nominal description is millimetres away
+        assert float(r[7]) < 100.0  # the real robot through the file: tens of um with 20 um noise
+
+
+@pytest.mark.parametrize("case", ["rail", "axis", "type", "renamed", "unchanged"])
+def test_what_the_file_cannot_say_is_refused(case, expand):
+    """ur_origins on edited expansions: a calibrated joint that is not one of the six (a rail under the
+    arm), a joint not about z, a joint of another type, a joint missing; the expansion itself passes
+    and gives back the kinematics file it was expanded with."""
+    from calib.exceptions import ExportError
+    from calib.urkinematics import SEGMENTS, ur_origins
+
+    text = expand("ur5e")
+    six = [s[1] for s in SEGMENTS]
+    chain, needle = six, None
+    if case == "rail":
+        chain, needle = ["base_joint", *six], "joint 'base_joint' is calibrated but is not one of the UR arm's six"
+    elif case == "axis":
+        i = text.index('<joint name="elbow_joint"')
+        text = text[:i] + text[i:].replace('<axis xyz="0 0 1"/>', '<axis xyz="0 1 0"/>', 1)
+        needle = "joint 'elbow_joint' turns about '0 1 0', not about z"
+    elif case == "type":
+        text = text.replace('name="wrist_1_joint" type="revolute"', 'name="wrist_1_joint" type="prismatic"')
+        needle = "joint 'wrist_1_joint' is a prismatic joint from 'forearm_link' to 'wrist_1_link'"
+    elif case == "renamed":
+        text = text.replace('name="wrist_2_joint"', 'name="wrist_2"')
+        needle = "the calibrated URDF has no joint 'wrist_2_joint'"
+    if needle is None:
+        prefix, origins = ur_origins(text, chain)
+        default = yaml.safe_load((DESCRIPTION / "config" / "ur5e" / "default_kinematics.yaml").read_text())
+        want = {k: ([v["x"], v["y"], v["z"]], [v["roll"], v["pitch"], v["yaw"]])
+                for k, v in default["kinematics"].items() if k != "hash"}
+        assert prefix == "" and origins == want
+        return
+    with pytest.raises(ExportError) as e:
+        ur_origins(text, chain)
+    assert needle in str(e.value) and "\n" not in str(e.value), str(e.value)
