@@ -48,7 +48,8 @@ def _header(fmt: str, directory: Path) -> list[str]:
     from . import __version__
     from .output import CSV_MARK
 
-    return [f"{CSV_MARK[2:]} {__version__} (calib export --format {fmt}) from the calibration {directory.name}/"]
+    name = "".join(c if c.isprintable() else "?" for c in directory.name)  # a comment stays one line
+    return [f"{CSV_MARK[2:]} {__version__} (calib export --format {fmt}) from the calibration {name}/"]
 
 
 def _tool_note(cal, directory: Path, fmt: str) -> str:
