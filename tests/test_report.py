@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import io
+import re
 import sys
 
 import numpy as np
@@ -33,7 +34,10 @@ def test_report_writes_pngs_and_html(calibrated, tmp_path, capsys):
     out = tmp_path / "report"
     assert main(["report", "--calibration", str(d / "cal"), "--data", str(d / "meas.npz"), "--out", str(out)]) == 0
     stdout, stderr = capsys.readouterr()
-    assert "report.html" in stdout and stderr == ""  # no progress bar when stderr is not a TTY
+    # no progress bar when stderr is not a TTY: at most the timed stage lines of a slow machine
+    assert "report.html" in stdout
+    timed = re.compile(r"calib: .*: (running for \d+|done in [\d.]+) s$")
+    assert [ln for ln in stderr.splitlines() if not timed.match(ln)] == []
     for name in PLOTS:
         png = (out / f"{name}.png").read_bytes()
         assert png.startswith(PNG_MAGIC) and len(png) > 5000
