@@ -40,7 +40,7 @@ _LAZY = {
     "CompensationResult": "compensation",
     "compensate": "compensation",
     "KinematicEvaluator": "errormodel",
-    "ParameterLayout": "errormodel",
+    "ParameterLayout": "layout",
     "Calibration": "export",
     "calibrated_urdf": "export",
     "load_calibration": "export",

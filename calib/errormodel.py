@@ -1,4 +1,4 @@
-"""The error model: parameters, their names and units, and the kinematics that depend on them.
+"""The error model's kinematics: the measured point (or frame) of the real robot and its Jacobian.
 
 The measured point of the real robot, in the instrument frame, is (DESIGN.md)
 
@@ -7,14 +7,9 @@ The measured point of the real robot, in the instrument frame, is (DESIGN.md)
 with one rigid error E_j = exp6(x_j) right-multiplied on the placement M_j of every moving joint of
 the chain (``model.jointPlacements[j] <- M_j * exp6(x_j)``, Pinocchio's kinematic-regressor
 convention), the instrument <- base transform ``instrument_T_base = T0 * exp6(x_B)`` around an
-initial registration T0, and the measured point ``t`` in the tool link frame.
-
-The full parameter vector is ``x = [x_B (6), x_1 (6), ..., x_n (6), t (3)]``, followed, for pose
-data, by the measured frame's rotation vector on the tool link ``tool.rx, tool.ry, tool.rz`` (its
-orientation is ``exp3(r)`` in the tool link frame) and, for K > 1 markers, by the offsets of markers
-2..K, ``marker2.x ... markerK.z``. Twists are Pinocchio
-``Motion`` coordinates: linear part (tx, ty, tz) [m] then angular part (rx, ry, rz) [rad], in the
-joint frame (the child frame of the URDF joint origin) for x_j and in the robot base frame for x_B.
+initial registration T0, and the measured point ``t`` in the tool link frame. The full parameter
+vector ``x`` is made of the parameter blocks of :mod:`calib.layout`; twists are in the joint frame
+(the child frame of the URDF joint origin) for x_j and in the robot base frame for x_B.
 
 The identification Jacobian comes from Pinocchio: ``computeFrameKinematicRegressor`` of the
 measured point (an OP_FRAME of the model) gives d p / d(twist on each placement); the chain rule
@@ -24,171 +19,20 @@ or by finite differences.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
 
+from .layout import NON_JOINT_GROUPS, POINT_COMPONENTS, TWIST_COMPONENTS, ParameterLayout
 from .robot import Robot
+from .so3 import cross_columns, rmul, rotation_error_jacobians, rotation_errors, skew
+
+__all__ = ["KinematicEvaluator", "ParameterLayout", "MEASURED_FRAME", "LWA", "NON_JOINT_GROUPS",
+           "POINT_COMPONENTS", "TWIST_COMPONENTS", "rotation_errors", "rotation_error_jacobians"]
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-TWIST_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
-POINT_COMPONENTS = ("x", "y", "z")
 MEASURED_FRAME = "calib_measured_point"
-#: Parameter groups that are not joints (no prior, no sanity bound on joint errors).
-NON_JOINT_GROUPS = ("base", "tool", "points")
-
-
-@dataclass(frozen=True)
-class ParameterLayout:
-    """Names, units and groups of the full parameter vector of a robot's error model.
-
-    Attributes:
-        names: ``base.tx`` ... ``base.rz``, ``<joint>.tx`` ... ``<joint>.rz`` per chain joint, then
-            ``tool.x``, ``tool.y``, ``tool.z``.
-        units: ``"m"`` or ``"rad"`` per parameter.
-        is_rotation: True for the rad parameters.
-        group: ``"base"``, the joint name, ``"tool"``, or ``"points"``, per parameter.
-        point_ids: for fixed-point data, the ids of the unknown fixed points; their coordinates in
-            the robot base frame, ``point<id>.x .. point<id>.z`` [m], come last (group ``"points"``).
-        sessions: the measurement sessions' names (docs/error-model.md, "Sessions"); the first
-            session's instrument frame is ``base.*``, every other session ``s`` has its own,
-            ``base@s.tx .. base@s.rz`` (group ``"base"``), after the markers, and with
-            ``tool_per_session`` a copy of every tool parameter, ``tool@s.x`` ... (group ``"tool"``).
-    """
-
-    names: tuple[str, ...]
-    units: tuple[str, ...]
-    is_rotation: np.ndarray
-    group: tuple[str, ...]
-    n_joints: int
-    tool_rotation: bool = False
-    n_markers: int = 1
-    point_ids: tuple[int, ...] = ()
-    sessions: tuple[str, ...] = ()
-    tool_per_session: bool = False
-
-    @classmethod
-    def for_robot(cls, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
-                  point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
-                  tool_per_session: bool = False) -> ParameterLayout:
-        """Layout for position data (default), pose data (``tool_rotation``), K markers,
-        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool), or several
-        measurement ``sessions`` (an instrument frame, and with ``tool_per_session`` a tool, per
-        session beyond the first)."""
-        names, units, group = [], [], []
-        for owner in ["base", *robot.chain_names]:
-            for c in TWIST_COMPONENTS:
-                names.append(f"{owner}.{c}")
-                units.append("rad" if c.startswith("r") else "m")
-                group.append(owner)
-        for c in POINT_COMPONENTS:
-            names.append(f"tool.{c}")
-            units.append("m")
-            group.append("tool")
-        if tool_rotation:
-            for c in ("rx", "ry", "rz"):
-                names.append(f"tool.{c}")
-                units.append("rad")
-                group.append("tool")
-        for k in range(2, n_markers + 1):
-            for c in POINT_COMPONENTS:
-                names.append(f"marker{k}.{c}")
-                units.append("m")
-                group.append("tool")
-        n_tool = len(names) - 6 * (len(robot.chain) + 1)
-        tool_names, tool_units = names[-n_tool:], units[-n_tool:]
-        for name in sessions[1:]:
-            for c in TWIST_COMPONENTS:
-                names.append(f"base@{name}.{c}")
-                units.append("rad" if c.startswith("r") else "m")
-                group.append("base")
-            if tool_per_session:
-                for t, u in zip(tool_names, tool_units, strict=True):
-                    owner, c = t.split(".")
-                    names.append(f"{owner}@{name}.{c}")
-                    units.append(u)
-                    group.append("tool")
-        for i in point_ids:
-            for c in POINT_COMPONENTS:
-                names.append(f"point{i}.{c}")
-                units.append("m")
-                group.append("points")
-        rot = np.array([u == "rad" for u in units])
-        return cls(tuple(names), tuple(units), rot, tuple(group), len(robot.chain), tool_rotation, n_markers,
-                   tuple(int(i) for i in point_ids), tuple(str(s) for s in sessions), bool(tool_per_session))
-
-    @property
-    def size(self) -> int:
-        return len(self.names)
-
-    def base_slice(self) -> slice:
-        return slice(0, 6)
-
-    def joint_slice(self, k: int) -> slice:
-        """Slice of the k-th chain joint's twist."""
-        return slice(6 + 6 * k, 12 + 6 * k)
-
-    def tool_slice(self) -> slice:
-        """The (first) measured point in the tool link frame."""
-        return slice(6 + 6 * self.n_joints, 9 + 6 * self.n_joints)
-
-    def tool_rotation_slice(self) -> slice:
-        """Rotation vector of the measured frame on the tool link (empty without pose data)."""
-        s = 9 + 6 * self.n_joints
-        return slice(s, s + 3 if self.tool_rotation else s)
-
-    def marker_slice(self, k: int) -> slice:
-        """Offset of marker k (0-based; marker 0 is ``tool.x .. tool.z``) in the tool link frame."""
-        if k == 0:
-            return self.tool_slice()
-        s = self.tool_rotation_slice().stop + 3 * (k - 1)
-        return slice(s, s + 3)
-
-    def tool_parameters(self) -> np.ndarray:
-        """Indices of every tool parameter (points, frame rotation, markers; and the other
-        sessions' with ``tool_per_session``)."""
-        own = np.arange(self.tool_slice().start, self._sessions_start())
-        extra = range(1, len(self.sessions)) if self.tool_per_session else ()
-        return np.concatenate([own, *(self.session_tool(s) for s in extra)])
-
-    def _sessions_start(self) -> int:
-        return self.tool_rotation_slice().stop + 3 * (self.n_markers - 1)
-
-    def _session_block(self) -> int:
-        return 6 + (self._sessions_start() - self.tool_slice().start if self.tool_per_session else 0)
-
-    def session_base(self, s: int) -> np.ndarray:
-        """Indices of session ``s``'s instrument twist (0-based among :attr:`sessions`; 0: ``base.*``)."""
-        if s == 0:
-            return np.arange(6)
-        start = self._sessions_start() + (s - 1) * self._session_block()
-        return np.arange(start, start + 6)
-
-    def session_tool(self, s: int) -> np.ndarray:
-        """Indices of session ``s``'s tool parameters, in the order of the first session's
-        (:meth:`tool_slice`, rotation, markers); the first session's without ``tool_per_session``."""
-        own = np.arange(self.tool_slice().start, self._sessions_start())
-        if s == 0 or not self.tool_per_session:
-            return own
-        start = self._sessions_start() + (s - 1) * self._session_block() + 6
-        return np.arange(start, start + len(own))
-
-    def instrument_parameters(self) -> np.ndarray:
-        """Indices of every session's instrument twist (``base.*`` first)."""
-        return np.concatenate([self.session_base(s) for s in range(max(len(self.sessions), 1))])
-
-    def point_slice(self) -> slice:
-        """The fixed points' coordinates (3 per id of :attr:`point_ids`; empty without them)."""
-        return slice(self.size - 3 * len(self.point_ids), self.size)
-
-    def is_joint(self, i: int) -> bool:
-        """Whether parameter ``i`` is a joint error (not instrument, tool or fixed point)."""
-        return self.group[i] not in NON_JOINT_GROUPS
-
-    def index(self, name: str) -> int:
-        return self.names.index(name)
 
 
 class KinematicEvaluator:
@@ -414,120 +258,29 @@ class KinematicEvaluator:
             H = self._forward(Q)
         p0 = H[:, :3, 3]
         R0 = H[:, :3, :3]  # the measured frame, instrument axes
-        R_link = _rmul(R0, self._R_tool.T) if lay.tool_rotation else R0
+        R_link = rmul(R0, self._R_tool.T) if lay.tool_rotation else R0
         p = np.empty((N, K, 3))
         p[:, 0] = p0
         for k in range(1, K):
-            p[:, k] = p0 + _rmul(R_link, self._marker_offsets[k][:, None])[..., 0]
+            p[:, k] = p0 + rmul(R_link, self._marker_offsets[k][:, None])[..., 0]
         R = np.ascontiguousarray(R0) if lay.tool_rotation else None
         if not jacobian:
             return p, R, None, None
 
         for k in range(1, K if joints else 1):
             # d p_k = d p_1 + w x (p_k - p_1) = d p_1 - (p_k - p_1) x w
-            Jp[:, k, :, js] = Jp[:, 0, :, js] - _cross(p[:, k] - p0, w)
+            Jp[:, k, :, js] = Jp[:, 0, :, js] - cross_columns(p[:, k] - p0, w)
         # base: p_I = T0 exp6(x_B) p_B; a right twist (v, w) moves p_I by R (v + w x p_B),
         # and R (w x p_B) = (R w) x (p_I - t) = -[p_I - t]x R w
         T = self.instrument_T_base
         RI = T.rotation
         Jp[..., :3] = RI
-        Jp[..., 3:6] = -_rmul(_skew(p - T.translation), RI)
+        Jp[..., 3:6] = -rmul(skew(p - T.translation), RI)
         for k in range(K):  # tool points, expressed in the tool link frame
             Jp[:, k, :, lay.marker_slice(k)] = R_link
         if Jr is not None:
             Jr[..., 3:6] = RI
-            Jr[..., lay.tool_rotation_slice()] = _rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
+            Jr[..., lay.tool_rotation_slice()] = rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
         if not tangent:
             self._chain_rule(rows, joints)  # the markers' and the rotation rows at once
         return p, R, Jp, Jr
-
-
-# -- SO(3) log and its Jacobian, batched --------------------------------------------------------
-# Pinocchio's log3 and Jlog3 (pinocchio/src/spatial/log.hxx, pin 3.x/4.x) evaluated on N rotations
-# at once with the same formulas, branches and thresholds; the near-pi branch (rotation errors of
-# almost half a turn) is left to Pinocchio itself, pose by pose.
-_EPS = np.finfo(float).eps
-_PREC2 = _EPS ** (1.0 / 3.0)  # TaylorSeriesExpansion<double>::precision<2>()
-_PREC3 = _EPS ** (1.0 / 4.0)  # TaylorSeriesExpansion<double>::precision<3>()
-
-
-def _log3(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``pin.log3`` of each rotation of R (N x 3 x 3): (log (N x 3), theta (N,), near_pi mask (N,))."""
-    # renormalize_rotation_matrix
-    c0 = R[:, :, 0] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 0], R[:, :, 0]))[:, None]
-    c1 = R[:, :, 1] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 1], R[:, :, 1]))[:, None]
-    c2 = np.cross(c0, c1)
-    c0 = np.cross(c1, c2)
-    tr = c0[:, 0] + c1[:, 1] + c2[:, 2]
-    cos_value = (tr - 1.0) / 2.0
-    acos_expansion = np.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
-    with np.errstate(invalid="ignore"):
-        theta = np.where(
-            tr <= 3.0 - _PREC2,
-            np.where(tr >= -1.0 + _PREC2, np.arccos(np.clip(cos_value, -1.0, 1.0)), np.pi - acos_expansion),
-            acos_expansion,
-        )
-    antisym = 0.5 * np.stack([c1[:, 2] - c2[:, 1], c2[:, 0] - c0[:, 2], c0[:, 1] - c1[:, 0]], axis=1)
-    n2 = np.einsum("ni,ni->n", antisym, antisym)
-    small = theta < _PREC2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(small, 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0, theta / np.sin(theta))
-    return t[:, None] * antisym, theta, cos_value < -1.0 + _PREC2
-
-
-def rotation_errors(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
-    """``log3(R_pred R_meas^T)`` per pose (N x 3) [rad], the rotation error in instrument axes."""
-    E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
-    w, _, near_pi = _log3(E)
-    for i in np.flatnonzero(near_pi):
-        w[i] = pin.log3(E[i])
-    return w
-
-
-def rotation_error_jacobians(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
-    """d log3(R_pred R_meas^T) / d omega for a left (instrument-axes) perturbation of R_pred:
-    ``Jlog3(E) E^T`` with E = R_pred R_meas^T (N x 3 x 3)."""
-    E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
-    w, theta, near_pi = _log3(E)
-    st, ct = np.sin(theta), np.cos(theta)
-    small = theta < _PREC3
-    with np.errstate(invalid="ignore", divide="ignore"):
-        st_1mct = st / (1.0 - ct)
-        alpha = np.where(small, 1.0 / 12.0 + theta * theta / 720.0, 1.0 / (theta * theta) - st_1mct / (2.0 * theta))
-        diag = np.where(small, 0.5 * (2.0 - theta * theta / 6.0), 0.5 * (theta * st_1mct))
-    Jlog = alpha[:, None, None] * (w[:, :, None] * w[:, None, :])
-    Jlog[:, [0, 1, 2], [0, 1, 2]] += diag[:, None]
-    h = 0.5 * w
-    Jlog[:, 0, 1] -= h[:, 2]
-    Jlog[:, 0, 2] += h[:, 1]
-    Jlog[:, 1, 0] += h[:, 2]
-    Jlog[:, 1, 2] -= h[:, 0]
-    Jlog[:, 2, 0] -= h[:, 1]
-    Jlog[:, 2, 1] += h[:, 0]
-    for i in np.flatnonzero(near_pi):
-        Jlog[i] = pin.Jlog3(E[i])
-    return np.matmul(Jlog, np.swapaxes(E, -1, -2))
-
-
-def _rmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` for a stack of matrices A (..., m, n) and one matrix B (n, k), as one 2-D product."""
-    return (A.reshape(-1, A.shape[-1]) @ B).reshape(A.shape[:-1] + (B.shape[-1],))
-
-
-def _cross(d: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``d x X[:, :, c]`` for every column c: d (N, 3), X (N, 3, C) -> (N, 3, C)."""
-    out = np.empty_like(X)
-    d0, d1, d2 = d[:, 0, None], d[:, 1, None], d[:, 2, None]
-    out[:, 0] = d1 * X[:, 2] - d2 * X[:, 1]
-    out[:, 1] = d2 * X[:, 0] - d0 * X[:, 2]
-    out[:, 2] = d0 * X[:, 1] - d1 * X[:, 0]
-    return out
-
-
-def _skew(p: np.ndarray) -> np.ndarray:
-    """Batch of skew matrices [p]x for p of shape (N, 3)."""
-    S = np.zeros(p.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -p[..., 2], p[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = p[..., 2], -p[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -p[..., 1], p[..., 0]
-    return S
