@@ -1,6 +1,6 @@
 """Analysis of a solution: what the data determine, how well, and whether it is physically sane.
 
-Contract: functions of a built :class:`calib.problem.IdentificationProblem`, a full parameter
+Contract: functions of a built :class:`calib.IdentificationProblem`, a full parameter
 vector ``x`` at a minimum and the free parameters of the fit. Nothing here fits; everything is
 computed from the Jacobian at ``x`` and the residual there.
 
@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .exceptions import IdentificationError
+from .gauge import NOMINAL_TOL
 from .identifiability import analyse_columns, triangular
-from .problem import NOMINAL_TOL
+from .residuals import POSITION, ROTATION
 from .result import WeakDirection
 
 #: At a given geometry only exact dependencies (round-off level) count.
@@ -175,11 +176,9 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
 def _prediction_std(problem, A, V_S, rows, sigma) -> float:
     """RMS over the poses of sigma sqrt(trace(J_i (A^T A)^-1 J_i^T)) for the first marker's
     measured axes [m]: the predicted position uncertainty of the model at the measured poses."""
-    k = int(problem.mask.sum())
     valid = problem.row_valid[rows]
-    first = np.zeros(valid.shape, bool)
-    first[:, :k] = True
-    first = np.concatenate([first[valid], np.zeros(A.shape[0] - int(valid.sum()), bool)])  # distance rows
+    first = np.broadcast_to((problem.row_marker == 0) & (problem.row_kind == POSITION), valid.shape)
+    first = np.concatenate([first[valid], np.zeros(A.shape[0] - int(valid.sum()), bool)])  # global rows
     owner = np.repeat(np.arange(len(rows))[:, None], valid.shape[1], axis=1)[valid]
     # rows of J_i (A^T A)^-1/2, J_i in metres: the weighted rows divided by their weights
     B = (A[first] / problem.row_weights(rows)[first][:, None]) @ V_S
@@ -295,12 +294,11 @@ def outliers(problem, x: np.ndarray, rows: np.ndarray, sigma: float, threshold: 
     full = np.zeros(valid.shape)
     full[valid] = r[: int(valid.sum())]  # fixed-point data: the known-distance rows are no pose's
     scale = np.full(valid.shape[1], float(sigma))
-    if problem.has_rotation:
+    if len(set(problem.row_kind.tolist())) > 1:
         # position and rotation rows are on the same scale only if the rotation weight is right: each
         # kind is judged against its own robust sigma
-        rot = np.zeros(valid.shape[1], bool)
-        rot[-3:] = True
-        for kind in (rot, ~rot):
+        for name in (ROTATION, POSITION):
+            kind = problem.row_kind == name
             vals = np.abs(full[:, kind][valid[:, kind]])
             if vals.size:
                 scale[kind] = max(1.4826 * np.median(vals), 1e-15)

@@ -11,7 +11,7 @@ were estimated get them re-estimated from the complete fit (:meth:`Identificatio
 
 Which parameters the complete model frees, in this order:
 
-1. the gauge-fixed complete set :attr:`calib.problem.IdentificationProblem.identifiable` (exact
+1. the gauge-fixed complete set :attr:`IdentificationProblem.identifiable` (exact
    dependencies at every geometry removed, the instrument frame keeping what it absorbs);
 2. of those, what this campaign determines where the fit stands: after the registration and the
    base-tool fit, and again where the complete fit lands, a parameter whose std (at the noise
@@ -38,7 +38,7 @@ from . import analysis
 from .exceptions import DataError, IdentificationError
 from .identifiability import triangular
 from .measurements import Measurements
-from .problem import MODELS, IdentificationProblem
+from .problem import MODELS, AssembledProblem
 from .result import CalibrationResult, ParameterEstimate
 from .robot import Robot
 from .solver import LOSSES, fit_linearised
@@ -372,6 +372,15 @@ def _fixed_points(problem: IdentificationProblem, x: np.ndarray, std: dict[int, 
 
 def _rms(d: np.ndarray) -> float:
     return float(np.sqrt(np.mean(d**2)))
+
+
+class IdentificationProblem(AssembledProblem):
+    """The assembled identification problem (:class:`calib.problem.AssembledProblem`, whose
+    arguments it takes) and its solve."""
+
+    def solve(self, max_nfev: int | None = None, **options) -> CalibrationResult:
+        """Solve and report: :func:`solve` (options as there)."""
+        return solve(self, max_nfev=max_nfev, **options)
 
 
 def build_problem(robot: Robot, measurements: Measurements, **options) -> IdentificationProblem:

@@ -129,7 +129,7 @@ def cross_validate(
     (module docstring: one fit per candidate on all ``rows``, linearised fold fits).
 
     Args:
-        problem: a built :class:`calib.problem.IdentificationProblem`.
+        problem: a built :class:`calib.IdentificationProblem`.
         candidates: ``(model, prior)`` pairs.
         folds, seed: the partition (:func:`fold_indices`).
         rows: the poses (default all).
@@ -263,7 +263,7 @@ def select_model(
     """Choose the candidate with the smallest cross-validated held-out position RMS.
 
     Args:
-        problem: a built :class:`calib.problem.IdentificationProblem`.
+        problem: a built :class:`calib.IdentificationProblem`.
         folds: K (reduced to the number of distinct poses if larger); at least 2. Duplicated poses
             stay in one fold (:meth:`calib.measurements.Measurements.duplicate_groups`).
         seed: seed of the fold partition.

@@ -1,9 +1,9 @@
 """The solver: nonlinear least squares of one candidate model, with scipy's ``least_squares``.
 
-Contract: given a built :class:`calib.problem.IdentificationProblem`, the free parameters (indices
+Contract: given a built :class:`calib.IdentificationProblem`, the free parameters (indices
 into the full vector ``x``), the poses, a prior strength and a loss, :func:`fit` returns the full
 parameter vector at the minimum and scipy's result. It never decides *which* parameters are free
-(that is the problem's gauge, :attr:`~calib.problem.IdentificationProblem.identifiable`, and the
+(that is the problem's gauge, :attr:`~calib.IdentificationProblem.identifiable`, and the
 model choice); it only minimises
 
     sum rho(r_i(x)^2) + prior * |D (x_J - x0_J)|^2
@@ -80,7 +80,7 @@ def fit(
     ``sqrt(prior) D (x_J - x0_J)``, never robustified, so the analytic Jacobian stays.
 
     Args:
-        problem: a built :class:`calib.problem.IdentificationProblem`.
+        problem: a built :class:`calib.IdentificationProblem`.
         cols: free parameters (indices into the full vector); the others stay at ``start``.
         prior: lambda >= 0.
         rows: poses (default all).

@@ -294,7 +294,7 @@ def test_chunked_r_counts_the_distance_rows_once_and_is_not_stale(panda, campaig
     """The block-wise R behind every rank test has the Gram matrix of the whole tangent Jacobian:
     the known-distance (or scale-gauge) rows once, however many chunks the poses take, and the
     scale-gauge row included although the gauge's own rank tests ran before it was set."""
-    import calib.problem as problem_module
+    import calib.gauge as problem_module
 
     _, train, pts, _, _ = campaign
     meas = with_distances(train, pts, [(0, 3)]) if known_distance else train
