@@ -29,17 +29,13 @@ the one the convention names, deterministic, not the solver's path.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import pinocchio as pin
 
-from . import analysis
+from . import analysis, outcome
 from .exceptions import DataError, IdentificationError
-from .identifiability import triangular
 from .measurements import Measurements
 from .problem import MODELS, AssembledProblem
-from .result import CalibrationResult, ParameterEstimate
+from .result import CalibrationResult
 from .robot import Robot
 from .solver import LOSSES, fit_linearised
 
@@ -157,8 +153,8 @@ def solve(
             many robust sigmas of a robust fit of the complete model.
 
     Raises:
-        IdentificationError: the solver did not converge, produced non-finite values, or joint
-            errors significantly beyond physically sane bounds.
+        IdentificationError: the solver produced non-finite values, or joint errors significantly
+            beyond physically sane bounds.
         DataError: unknown model or loss, negative prior, too few poses left.
     """
     o = problem.options
@@ -166,12 +162,7 @@ def solve(
     prior = o["prior"] if prior is None else prior
     loss = o["loss"] if loss is None else loss
     drop_outliers = o["drop_outliers"] if drop_outliers is None else drop_outliers
-    if loss not in LOSSES:
-        raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-    if model != "auto" and model not in MODELS:
-        problem.model_columns(model)  # raises DataError
-    if prior is not None and (not np.isfinite(prior) or not prior >= 0):
-        raise DataError(f"prior must be a finite number >= 0, got {prior}")
+    _check_options(problem, model, prior, loss)
     rows = problem.all_rows
     n_eval0 = problem.n_evaluations
 
@@ -179,199 +170,68 @@ def solve(
     full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     if problem.reestimate_rotation_weight(x_full, full_cols, rows):  # pose data: noises from a better fit
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
-    sigma = analysis.robust_sigma(problem, x_full, rows)
-    try:  # the outliers' robust fit, linearised at the complete fit (calib.solver.fit_linearised)
-        x_rob = fit_linearised(problem, x_full, full_cols, rows, "soft_l1", 2 * sigma, tol=max(0.01 * sigma, 1e-9))
-    except IdentificationError:
-        x_rob = x_full
-    outliers = analysis.outliers(problem, x_rob, rows, analysis.robust_sigma(problem, x_rob, rows),
-                                 outlier_threshold)
+    outliers = _outliers(problem, x_full, full_cols, rows, outlier_threshold)
     dropped: list[int] = []
     if drop_outliers and outliers:
-        rows = np.array([i for i in rows if i not in set(outliers)], int)
-        if int(problem.row_valid[rows].sum()) <= len(full_cols):
-            raise DataError(f"dropping {len(outliers)} outlier poses leaves too few measured values")
-        _check_groups_left(problem, rows, len(outliers))
+        rows = _drop(problem, rows, outliers, full_cols)
         dropped = list(outliers)
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
 
     # 2. the model and the prior
-    selection = None
+    selection, start = None, None
     if model == "auto":
         from .selection import select_model
 
         sel = select_model(problem, folds=o["folds"], priors=None if prior is None else [prior], rows=rows,
                            full_columns=full_cols, starts={"base-tool": x_bt, "full": x_full})
-        model, prior, selection = sel.model, sel.prior, sel.to_dict()
+        model, prior, selection, start = sel.model, sel.prior, sel.to_dict(), sel.x
     prior = 0.0 if prior is None else float(prior)
 
     # 3. the final fit, warm-started (from the cross-validation's fit of the chosen candidate)
-    cols, start = (full_cols, x_full) if model == "full" else (problem.model_columns(model), x_bt)
-    if selection is not None and sel.x is not None:
-        start = sel.x
+    cols = full_cols if model == "full" else problem.model_columns(model)
+    if start is None:
+        start = x_full if model == "full" else x_bt
     x = problem.fit(cols, prior, rows, start=start, max_nfev=max_nfev)
     if loss != "linear":
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
-    return _result(problem, x, cols, full_cols, freed, prior, rows, model, loss, problem.last_fit, outliers,
-                   dropped, selection, problem.n_evaluations - n_eval0)
+    return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, problem.last_fit,
+                                                  outliers, dropped, selection, problem.n_evaluations - n_eval0))
 
 
-def _result(problem, x, cols, full_cols, freed_weak, prior, rows, model, loss, fit, outliers, dropped, selection,
-            nfev):
-    """4. the analysis at the solution (:mod:`calib.analysis`) and the result."""
-    lay = problem.layout
-    r, J = problem.evaluate(x, rows)
-    unc = analysis.uncertainty(problem, J, r, cols, prior, rows)
-    analysis.check_sane(problem, x, unc.std)
-    free = set(cols.tolist())
-    held = np.array([i for i in range(lay.size) if i not in free], int)
-    # column relations only: R of the Jacobian (p x p) serves, and the N-row matrix can go
-    R = triangular(J if len(rows) == len(problem.all_rows) else problem.full_jacobian(x))
-    del J
-    problem.forget()
-    absorbed = analysis.absorbed_by(problem, R, cols, held)
-    before_pos, before_rot = problem.errors(problem.x0)
-    after_pos, after_rot = problem.errors(x)
-    natural = analysis.natural_identifiability(problem, x, cols, nominal=not freed_weak, solution_r=R)
-    # identifiable: fitted here, or (held by a reduced model) determined in the complete model
-    ident = free | (set(full_cols.tolist()) - free)
-    params = [
-        ParameterEstimate(
-            name=name,
-            value=float(x[i]),
-            unit=lay.units[i],
-            std=unc.std.get(i),
-            identifiable=i in ident,
-            absorbed_by={} if i in ident else absorbed.get(i, {}),
-            initial=float(problem.x0[i]),
-            free=i in free,
-        )
-        for i, name in enumerate(lay.names)
-        if lay.group[i] != "points"  # fixed points: result.fixed_points
-    ]
-    fixed = _fixed_points(problem, x, unc.std) if problem.fixed_point else {}
-    if problem.fixed_point:
-        natural["undetermined"] = fixed.pop("undetermined")
-        # what the base-placement gauge holds is undetermined, not "weakly determined"
-        held = set(problem.names(problem.unresolved)) | {n for n in lay.names if n.startswith(
-            problem.robot.chain_names[0] + ".")}
-        natural["weakly_determined"] = [n for n in natural.get("weakly_determined", []) if n not in held]
-    T = problem.base0 * pin.exp6(x[lay.base_slice()])
-    w = problem.rotation_weight if problem.has_rotation else None
-    meas = problem.measurements
-    return CalibrationResult(
-        robot=problem.robot.name,
-        urdf_path=str(Path(problem.robot.urdf_path).resolve()) if problem.robot.urdf_path else None,
-        tool=problem.robot.tool,
-        joint_names=list(meas.joint_names),
-        joint_ranges={
-            str(n): [float(c.min()), float(c.max())]
-            for n, c in zip(meas.joint_names, np.asarray(meas.q).T, strict=True)
-        },
-        components=problem.components,
-        instrument_T_base=T.homogeneous,
-        parameters=params,
-        # over the poses fitted (dropped outliers left out); ``residuals`` keeps every pose
-        rms_before=_rms(before_pos[rows]),
-        max_before=float(before_pos[rows].max()),
-        rms_after=_rms(after_pos[rows]),
-        max_after=float(after_pos[rows].max()),
-        n_poses=len(meas),
-        n_identifiable=len(cols),
-        condition_number=unc.condition_number,
-        noise_estimate=unc.noise,
-        chi2_per_dof=unc.chi2_per_dof,
-        solver_status=fit.status,
-        solver_message=fit.message,
-        solver_success=fit.success,
-        nfev=nfev,
-        weak_directions=unc.weak,
-        fix_base=problem.fix_base,
-        measurement=problem.measurements.kind,
-        instrument_identified=not problem.fix_base,
-        n_markers=problem.n_markers,
-        model=model,
-        prior=float(prior),
-        loss=loss,
-        rotation_rms_before=None if before_rot is None else _rms(before_rot[rows]),
-        rotation_rms_after=None if after_rot is None else _rms(after_rot[rows]),
-        angular_noise_estimate=None if w is None else unc.noise / w,
-        correlations=unc.correlations,
-        prediction_std_rms=unc.prediction_std_rms,
-        outliers=outliers,
-        dropped=dropped,
-        model_selection=selection,
-        identifiability=natural,
-        residuals=after_pos,
-        sessions=_sessions(problem, x, before_pos, after_pos, rows),
-        tool_per_session=problem.tool_per_session,
-        warnings=_fit_warnings(fit),
-        **fixed,
-    )
+def _check_options(problem: IdentificationProblem, model: str, prior: float | None, loss: str) -> None:
+    """Raises: DataError: unknown model or loss, a prior not a finite number >= 0."""
+    if loss not in LOSSES:
+        raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    if model != "auto" and model not in MODELS:
+        problem.model_columns(model)  # raises DataError
+    if prior is not None and (not np.isfinite(prior) or not prior >= 0):
+        raise DataError(f"prior must be a finite number >= 0, got {prior}")
 
 
-def _fit_warnings(fit) -> list[str]:
-    """A final fit still improving when its evaluation budget was spent is kept, at its best point,
-    with a warning: never a refusal of legitimate data."""
-    if fit.status != 0:
-        return []
-    return [f"the final fit was still improving when its budget of {fit.nfev} evaluations was spent ({fit.message}): "
-            "the result is its best point; pass a larger max_nfev to solve() to continue"]
+def _outliers(problem: IdentificationProblem, x_full: np.ndarray, cols: np.ndarray, rows: np.ndarray,
+              threshold: float) -> list[int]:
+    """The poses a robust fit of the complete model (soft_l1, linearised at the complete fit
+    ``x_full``: :func:`calib.solver.fit_linearised`) leaves beyond ``threshold`` robust sigmas."""
+    sigma = analysis.robust_sigma(problem, x_full, rows)
+    try:
+        x_rob = fit_linearised(problem, x_full, cols, rows, "soft_l1", 2 * sigma, tol=max(0.01 * sigma, 1e-9))
+    except IdentificationError:
+        x_rob = x_full
+    return analysis.outliers(problem, x_rob, rows, analysis.robust_sigma(problem, x_rob, rows), threshold)
 
 
-def _sessions(problem: IdentificationProblem, x: np.ndarray, before: np.ndarray, after: np.ndarray,
-              rows: np.ndarray) -> list | None:
-    """Per session (data with ``session``): its instrument frame, poses and residuals before and
-    after (over the poses fitted: dropped outliers left out)."""
-    lay = problem.layout
-    if problem.measurements.session is None:
-        return None
-    out = []
-    for s, name in enumerate(lay.sessions):
-        at = np.zeros(len(problem.all_rows), bool)
-        at[rows] = problem.session_index[rows] == s
-        entry = {"name": name, "instrument_T_base": [[float(v) for v in row] for row in
-                                                     problem.session_instrument_T_base(x, s).homogeneous],
-                 "n_poses": int(at.sum()), "rms_before": _rms(before[at]), "rms_after": _rms(after[at])}
-        if problem.tool_per_session:
-            entry["tool_offset"] = [float(v) for v in x[lay.session_tool(s)[:3]]]
-        out.append(entry)
-    return out
+def _drop(problem: IdentificationProblem, rows: np.ndarray, outliers: list[int], cols: np.ndarray) -> np.ndarray:
+    """``rows`` without the outliers.
 
-
-def _fixed_points(problem: IdentificationProblem, x: np.ndarray, std: dict[int, float]) -> dict:
-    """Fixed-point data: the fixed points with their std, the known distances before (nominal
-    model, points at its mean) and after, and what such data cannot determine."""
-    lay = problem.layout
-    s0 = lay.point_slice().start
-    points = [{"id": int(pid), "xyz": [float(v) for v in x[s0 + 3 * k : s0 + 3 * k + 3]],
-               "std": [float(std.get(s0 + 3 * k + a, 0.0)) for a in range(3)]}
-              for k, pid in enumerate(lay.point_ids)]
-    dist = problem.measurements.distances
-    rows = []
-    for a, b, d in ([] if dist is None else dist):
-        ka, kb = lay.point_ids.index(int(a)), lay.point_ids.index(int(b))
-
-        def between(v, ka=ka, kb=kb):
-            return float(np.linalg.norm(v[s0 + 3 * ka : s0 + 3 * ka + 3] - v[s0 + 3 * kb : s0 + 3 * kb + 3]))
-
-        rows.append({"a": int(a), "b": int(b), "known": float(d), "before": between(problem.x0),
-                     "after": between(x)})
-    first = problem.robot.chain_names[0]
-    held = [n for n in problem.names(problem.unresolved) if not n.startswith(first + ".")]
-    undetermined = [f"base placement: the rigid motion of the robot and the fixed points together (6; {first}'s "
-                    f"error frame{' and ' + ', '.join(held) if held else ''} held at the URDF, instrument_T_base "
-                    "is the identity, not identified)"]
-    if problem.scale_gauge is not None:
-        a, b, d0 = problem.scale_gauge
-        undetermined.append(f"scale: undetermined without a known distance (held by the distance between points "
-                            f"{a} and {b} at its value under the URDF, {d0:.6g} m)")
-    return {"fixed_points": points, "fixed_point_distances": rows, "undetermined": undetermined}
-
-
-def _rms(d: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(d**2)))
+    Raises:
+        DataError: too few measured values left, or a session or fixed point left without poses.
+    """
+    rows = np.array([i for i in rows if i not in set(outliers)], int)
+    if int(problem.row_valid[rows].sum()) <= len(cols):
+        raise DataError(f"dropping {len(outliers)} outlier poses leaves too few measured values")
+    _check_groups_left(problem, rows, len(outliers))
+    return rows
 
 
 class IdentificationProblem(AssembledProblem):
