@@ -140,17 +140,7 @@ def cross_validate(
     full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
     rows = problem.all_rows if rows is None else np.asarray(rows)
     starts = dict(starts or {})
-    groups = problem.measurements.duplicate_groups()[rows]
-    if problem.fixed_point:
-        # every fixed point keeps poses in every training fold: its held-out poses are scored against
-        # the point as the other poses of its id place it
-        parts = fold_indices(len(rows), folds, seed, groups, strata=problem.measurements.point_id[rows])
-    elif len(problem.layout.sessions) > 1:
-        # every session keeps poses in every training fold: a held-out pose is predicted in its
-        # session's instrument frame as the session's training poses fit it
-        parts = fold_indices(len(rows), folds, seed, groups, strata=problem.session_index[rows])
-    else:
-        parts = fold_indices(len(rows), folds, seed, groups)  # positions into rows
+    parts = _partition(problem, rows, folds, seed)
     owner, marker, is_rot = problem.row_layout(rows)
     weights = problem.row_weights(rows)
     if "base-tool" not in starts:
@@ -193,28 +183,50 @@ def cross_validate(
         except CalibError:
             out.append(_failed(model, prior, folds, len(rows)))
             continue
-        G, _, _, J, folds_ = lin
-        D2 = prior * prior_scale(problem, cols) ** 2
-        g = J.T @ r + D2 * (x - problem.x0)[cols]
-        sq_pos = np.empty(len(rows))
-        sq_rot = np.empty(len(rows)) if problem.has_rotation else None
-        for test, te, (G_te, J_te) in zip(parts, tests, folds_, strict=True):
-            # the fold's training Gram matrix and gradient: the whole ones less the test rows'
-            J_te = J[te] if J_te is None else J_te
-            r_te = r[te]
-            d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
-            pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test,
-                                                    weights[te])
-            sq_pos[test] = pos**2
-            if sq_rot is not None:
-                sq_rot[test] = rot**2
-        cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
-                         None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0)
-        cand._sq = sq_pos  # per held-out pose, for the paired rule
-        cand._x = x
+        cand = _score(problem, model, prior, cols, x, r, lin, parts, tests, (owner, marker, is_rot, weights))
         out.append(cand)
     order = {c: k for k, c in enumerate(candidates)}
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+def _partition(problem, rows: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
+    """The folds (positions into ``rows``): duplicated poses in one fold; every fixed point and every
+    session keeps poses in every training fold (a held-out pose is scored against the point, or in
+    the instrument frame, as the other poses of its id or session place it)."""
+    groups = problem.measurements.duplicate_groups()[rows]
+    if problem.fixed_point:
+        return fold_indices(len(rows), folds, seed, groups, strata=problem.measurements.point_id[rows])
+    if len(problem.layout.sessions) > 1:
+        return fold_indices(len(rows), folds, seed, groups, strata=problem.session_index[rows])
+    return fold_indices(len(rows), folds, seed, groups)
+
+
+def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r: np.ndarray, lin: tuple,
+           parts: list[np.ndarray], tests: list[np.ndarray], rows_info: tuple) -> Candidate:
+    """A candidate's held-out errors: per fold the Gauss-Newton step from its full-data solution
+    ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda D^2 (x -
+    x0))``, and the held-out residual ``r_te + J_te d`` (module docstring)."""
+    owner, marker, is_rot, weights = rows_info
+    G, _, _, J, folds_ = lin
+    D2 = prior * prior_scale(problem, cols) ** 2
+    g = J.T @ r + D2 * (x - problem.x0)[cols]
+    n = sum(len(t) for t in parts)  # the folds partition the poses
+    sq_pos = np.empty(n)
+    sq_rot = np.empty(n) if problem.has_rotation else None
+    for test, te, (G_te, J_te) in zip(parts, tests, folds_, strict=True):
+        # the fold's training Gram matrix and gradient: the whole ones less the test rows'
+        J_te = J[te] if J_te is None else J_te
+        r_te = r[te]
+        d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
+        pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test, weights[te])
+        sq_pos[test] = pos**2
+        if sq_rot is not None:
+            sq_rot[test] = rot**2
+    cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
+                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0)
+    cand._sq = sq_pos  # per held-out pose, for the paired rule
+    cand._x = x
+    return cand
 
 
 def _linearisation(J: np.ndarray, r: np.ndarray, tests: list[np.ndarray], keep: bool = False) -> tuple:

@@ -97,69 +97,68 @@ def fit(
     """
     rows = problem.all_rows if rows is None else np.asarray(rows)
     cols = np.asarray(cols, int)
-    x_start = (problem.x0 if start is None else start).copy()
-    scale = prior_scale(problem, cols)
-    joint = np.flatnonzero(scale)
-    D = scale[joint]
-    sq = np.sqrt(prior) if prior > 0 else 0.0
-    dx0 = (x_start - problem.x0)[cols[joint]]
-
-    def x_of(y):
-        x = x_start.copy()
-        x[cols] += y
-        return x
-
-    # a fit of no joint parameter (the instrument and tool frames) needs no kinematic regressor
-    joints = any(problem.layout.is_joint(int(c)) for c in cols)
-
-    def fun(y):
-        # residual and Jacobian in one pass of the kinematics: scipy asks for jac at the same point
-        r = problem.evaluate(x_of(y), rows, joints=joints)[0]
-        return np.concatenate([r, sq * D * (dx0 + y[joint])]) if sq else r
-
-    def jac(y):
-        J = problem.evaluate(x_of(y), rows, joints=joints)[1][:, cols]
-        if not sq:
-            return J
-        P = np.zeros((len(joint), len(cols)))
-        P[np.arange(len(joint)), joint] = sq * D
-        return np.vstack([J, P])
-
-    n_data = int(problem.row_valid[rows].sum())
+    obj = _Objective(problem, cols, prior, rows, (problem.x0 if start is None else start).copy())
     if len(cols) == 0:
-        r = problem.evaluate(x_start, rows, jacobian=False)[0]
-        return Fit(x_start, cols, float(r @ r), 1, 1, "nothing to fit", True)
+        r = problem.evaluate(obj.x_start, rows, jacobian=False)[0]
+        return Fit(obj.x_start, cols, float(r @ r), 1, 1, "nothing to fit", True)
     if loss == "linear":
         # calib's rank-revealing Gauss-Newton: no step along a direction this campaign cannot determine
         try:
-            sol = gauss_newton.solve(lambda y: (fun(y), jac(y)), len(cols), problem.col_scale[cols],
-                                     n_prior=len(joint) if sq else 0,
-                                     usable_std=MAX_STD_FRACTION * problem.robot.reach, tol=tol,
-                                     max_nfev=max_nfev or MAX_NFEV)
+            sol = gauss_newton.solve(lambda y: (obj.fun(y), obj.jac(y)), len(cols), problem.col_scale[cols],
+                                     n_prior=obj.n_prior, usable_std=MAX_STD_FRACTION * problem.robot.reach,
+                                     tol=tol, max_nfev=max_nfev or MAX_NFEV)
         except (ValueError, np.linalg.LinAlgError) as e:
             raise IdentificationError(f"least-squares solver failed: {e}") from e
         if not np.all(np.isfinite(sol.y)) or not np.isfinite(sol.cost):
             raise IdentificationError("the solver produced non-finite values (diverged)")
-        x = x_of(sol.y)
-        r = problem.evaluate(x, rows, jacobian=False)[0]
-        return Fit(x, cols, float(r @ r), sol.nfev, sol.status, sol.message, sol.success)
-    loss_fn = _data_only_loss(loss, n_data) if sq else loss
-    sol = _least_squares(
-        fun,
-        len(cols),
-        jac=jac,
-        method="trf", tr_solver="exact", loss=loss_fn, f_scale=f_scale,
-        x_scale=STEP_SCALE * problem.col_scale[cols],
-        ftol=tol,
-        xtol=tol,
-        gtol=tol,
-        max_nfev=max_nfev or 100 * (len(cols) + 1),
-    )
+        return obj.result(sol.y, sol.nfev, sol.status, sol.message, sol.success)
+    n_data = int(problem.row_valid[rows].sum())
+    sol = _least_squares(obj.fun, len(cols), jac=obj.jac, method="trf", tr_solver="exact",
+                         loss=_data_only_loss(loss, n_data) if obj.n_prior else loss, f_scale=f_scale,
+                         x_scale=STEP_SCALE * problem.col_scale[cols], ftol=tol, xtol=tol, gtol=tol,
+                         max_nfev=max_nfev or 100 * (len(cols) + 1))
     if sol.status < 0:
         raise IdentificationError(f"the solver did not converge: {sol.message}")
-    x = x_of(sol.x)
-    r = problem.evaluate(x, rows, jacobian=False)[0]
-    return Fit(x, cols, float(r @ r), int(sol.nfev), int(sol.status), str(sol.message), bool(sol.success))
+    return obj.result(sol.x, int(sol.nfev), int(sol.status), str(sol.message), bool(sol.success))
+
+
+class _Objective:
+    """The residual of :func:`fit` in its unknowns ``y`` (the free parameters' deviations from
+    ``x_start``): the data rows, then the prior rows ``sqrt(prior) D (x_J - x0_J)``."""
+
+    def __init__(self, problem, cols: np.ndarray, prior: float, rows: np.ndarray, x_start: np.ndarray) -> None:
+        self.problem, self.cols, self.rows, self.x_start = problem, cols, rows, x_start
+        scale = prior_scale(problem, cols)
+        self.joint = np.flatnonzero(scale)
+        self.D = scale[self.joint]
+        self.sq = np.sqrt(prior) if prior > 0 else 0.0
+        self.n_prior = len(self.joint) if self.sq else 0
+        self.dx0 = (x_start - problem.x0)[cols[self.joint]]
+        # a fit of no joint parameter (the instrument and tool frames) needs no kinematic regressor
+        self.joints = any(problem.layout.is_joint(int(c)) for c in cols)
+
+    def x_of(self, y: np.ndarray) -> np.ndarray:
+        x = self.x_start.copy()
+        x[self.cols] += y
+        return x
+
+    def fun(self, y: np.ndarray) -> np.ndarray:
+        # residual and Jacobian in one pass of the kinematics: a solver asks for both at the same point
+        r = self.problem.evaluate(self.x_of(y), self.rows, joints=self.joints)[0]
+        return np.concatenate([r, self.sq * self.D * (self.dx0 + y[self.joint])]) if self.sq else r
+
+    def jac(self, y: np.ndarray) -> np.ndarray:
+        J = self.problem.evaluate(self.x_of(y), self.rows, joints=self.joints)[1][:, self.cols]
+        if not self.sq:
+            return J
+        P = np.zeros((len(self.joint), len(self.cols)))
+        P[np.arange(len(self.joint)), self.joint] = self.sq * self.D
+        return np.vstack([J, P])
+
+    def result(self, y: np.ndarray, nfev: int, status: int, message: str, success: bool) -> Fit:
+        x = self.x_of(y)
+        r = self.problem.evaluate(x, self.rows, jacobian=False)[0]
+        return Fit(x, self.cols, float(r @ r), nfev, status, message, success)
 
 
 def fit_linearised(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, loss: str, f_scale: float,
