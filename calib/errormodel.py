@@ -52,10 +52,12 @@ class KinematicEvaluator:
 
     def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
                  point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
-                 tool_per_session: bool = False) -> None:
+                 tool_per_session: bool = False, terms=None) -> None:
         self.robot = robot
         self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers, point_ids, sessions,
-                                                tool_per_session)
+                                                tool_per_session, () if terms is None else terms.spec)
+        #: the joint-space terms (:class:`calib.jointterms.JointTerms`), or None
+        self.terms = terms
         self.model = robot.model.copy()
         tool = self.model.frames[robot.tool_frame_id]
         self._tool_placement = pin.SE3(tool.placement)
@@ -218,14 +220,17 @@ class KinematicEvaluator:
             flat[:, s] = flat[:, s] @ pin.Jexp6(self._x[s])
 
     def measure(
-        self, Q: np.ndarray, tangent: bool = False, jacobian: bool = True, joints: bool = True
+        self, Q: np.ndarray, tangent: bool = False, jacobian: bool = True, joints: bool = True,
+        phi: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """Every marker and (for pose data) the measured frame's rotation, with their Jacobians.
 
         ``tangent`` as for :meth:`positions_and_jacobian` (base and joint columns without Jexp6);
         ``jacobian=False``: forward kinematics only, ``Jp`` and ``Jr`` are None; ``joints=False``:
         the joint columns are left zero (forward kinematics only: a fit of the instrument and tool
-        frames needs no regressor).
+        frames needs no regressor). With joint-space terms (:mod:`calib.jointterms`), ``Q`` are the
+        configurations the terms turned and ``phi`` (N x T) their features at these poses: a term's
+        column is its joint's own-axis twist column times phi.
 
         Markers 2..K sit on the same link as the first: p_k = p_1 + R_link (t_k - t_1), and a
         twist that turns the link at w moves them by d p_k = d p_1 + w x (p_k - p_1), so one
@@ -281,6 +286,18 @@ class KinematicEvaluator:
         if Jr is not None:
             Jr[..., 3:6] = RI
             Jr[..., lay.tool_rotation_slice()] = rmul(R0, pin.Jexp3(self._x[lay.tool_rotation_slice()]))
+        if joints and self.terms is not None and len(self.terms.joint):
+            self._term_columns(rows, phi)
         if not tangent:
             self._chain_rule(rows, joints)  # the markers' and the rotation rows at once
         return p, R, Jp, Jr
+
+    def _term_columns(self, rows: np.ndarray, phi: np.ndarray) -> None:
+        """The joint-space terms' columns of ``rows`` (N x W x P), from its joint columns in tangent
+        coordinates: d/d q_k = the joint's rotation twist columns times its axis; d/d theta_t =
+        d/d q_k(t) phi_t."""
+        t = self.terms
+        N, W, nj = rows.shape[0], rows.shape[1], self.layout.n_joints
+        rot = rows[:, :, 6 : 6 + 6 * nj].reshape(N, W, nj, 6)[..., 3:]
+        dq = np.einsum("nwjc,jc->nwj", rot, t.axis)
+        rows[:, :, self.layout.terms_indices()] = dq[:, :, t.joint] * phi[:, None, :]

@@ -77,7 +77,8 @@ def _fixed_point_gauge(problem) -> None:
     then the tool and the joints; what depends on them (joint 1's error frame, joint 2's components
     along joint 1's axis, ...) is held at its URDF value. The fixed points are then solved with
     what is kept, and a second rank test with their columns first holds whatever else they absorb."""
-    pts = np.arange(problem.layout.point_slice().start, problem.layout.size)
+    sl = problem.layout.point_slice()
+    pts = np.arange(sl.start, sl.stop)
     rest = np.array([i for i in problem.solved if i not in set(pts.tolist())], int)
     cols = np.concatenate([np.arange(6), rest])
     an = rank_test(problem, problem.x0, seed=problem.seed, tol=problem.rank_tol, gauge=True, columns=cols)
@@ -125,7 +126,7 @@ def model_columns(problem, model: str) -> np.ndarray:
     lay, robot = problem.layout, problem.robot
     fixed_point = bool(lay.of_kind(POINTS))
     # fixed points first: they, not joint 1, carry the rigid motion of robot and points
-    base = list(range(lay.point_slice().start, lay.size)) + (
+    base = list(range(lay.point_slice().start, lay.point_slice().stop)) + (
         [] if problem.fix_base else lay.instrument_parameters().tolist())
     tool = lay.tool_parameters().tolist()
     if model == "full":

@@ -37,6 +37,16 @@ class CampaignKinematics:
         self.tool_per_session = tool_per_session
         self.session_base0: list[pin.SE3] = [pin.SE3.Identity()]
 
+    def configurations(self, x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The configurations of the poses ``rows`` as the real robot had them (turned by the
+        joint-space terms of ``x``, :mod:`calib.jointterms`) and the terms' features there (None
+        without terms)."""
+        terms = self.evaluator.terms
+        if terms is None or not len(terms.joint):
+            return self.Q[rows], None
+        dq = terms.deflections(x[self.layout.terms_indices()], rows)
+        return terms.shift(self.Q[rows], dq), terms.phi[rows]
+
     def instrument_T_base(self, x: np.ndarray, s: int) -> pin.SE3:
         """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""
         return self.session_base0[s] * pin.exp6(x[self.layout.session_base(s)])
@@ -48,7 +58,8 @@ class CampaignKinematics:
         lay = self.layout
         if len(lay.sessions) < 2:
             self.evaluator.set_parameters(x, self.session_base0[0])
-            return self.evaluator.measure(self.Q[rows], tangent=tangent, jacobian=jacobian, joints=joints)
+            Q, phi = self.configurations(x, rows)
+            return self.evaluator.measure(Q, tangent=tangent, jacobian=jacobian, joints=joints, phi=phi)
         rows = np.asarray(rows)
         sess = self.session_index[rows]
         N, K, P = len(rows), lay.n_markers, lay.size
@@ -63,8 +74,8 @@ class CampaignKinematics:
             xs = np.array(x, dtype=float, copy=True)
             xs[own_base], xs[own_tool] = x[base], x[tool]
             self.evaluator.set_parameters(xs, self.session_base0[s])
-            ps, Rs, Jps, Jrs = self.evaluator.measure(self.Q[rows[at]], tangent=tangent, jacobian=jacobian,
-                                                      joints=joints)
+            Q, phi = self.configurations(x, rows[at])
+            ps, Rs, Jps, Jrs = self.evaluator.measure(Q, tangent=tangent, jacobian=jacobian, joints=joints, phi=phi)
             p[at] = ps
             if R is not None:
                 R[at] = Rs

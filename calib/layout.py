@@ -13,7 +13,9 @@ the blocks, in this order (docs/error-model.md, "Parameters"):
 - per session ``s`` beyond the first: its instrument twist ``base@s.*`` and, with
   ``tool_per_session``, a copy of every tool parameter ``tool@s.x ..`` (``marker2@s.x ..``);
 - ``points``: fixed-point data, the unknown fixed points ``point<id>.x .. point<id>.z`` [m] in the
-  robot base frame.
+  robot base frame;
+- ``terms``: joint-space error terms (:mod:`calib.jointterms`), ``<joint>.compliance`` [rad/(N m)],
+  ``<joint>.sin1 .. <joint>.cos2`` [rad], when the problem considers them.
 
 Twists are Pinocchio ``Motion`` coordinates: linear part (tx, ty, tz) [m], then angular (rx, ry, rz)
 [rad].
@@ -30,7 +32,7 @@ POINT_COMPONENTS = ("x", "y", "z")
 #: Parameter groups that are not joints (no prior, no sanity bound on joint errors).
 NON_JOINT_GROUPS = ("base", "tool", "points")
 #: The kinds of parameter block.
-INSTRUMENT, JOINTS, TOOL, POINTS = "instrument", "joints", "tool", "points"
+INSTRUMENT, JOINTS, TOOL, POINTS, JOINT_TERMS = "instrument", "joints", "tool", "points", "terms"
 
 
 @dataclass(frozen=True)
@@ -38,10 +40,10 @@ class ParameterBlock:
     """One kind of unknown and its place in the full parameter vector.
 
     Attributes:
-        kind: :data:`INSTRUMENT`, :data:`JOINTS`, :data:`TOOL` or :data:`POINTS`.
+        kind: :data:`INSTRUMENT`, :data:`JOINTS`, :data:`TOOL`, :data:`POINTS` or :data:`JOINT_TERMS`.
         start: index of its first parameter in ``x``.
-        names, units, groups: per parameter (units ``"m"`` or ``"rad"``; the group is ``"base"``,
-            the joint's name, ``"tool"`` or ``"points"``).
+        names, units, groups: per parameter (units ``"m"``, ``"rad"``, or a joint term's; the group is
+            ``"base"``, the joint's name (its error frame and its terms), ``"tool"`` or ``"points"``).
         session: the measurement session it belongs to (0 for the first, and for the robot's own
             blocks).
     """
@@ -114,11 +116,11 @@ class ParameterLayout:
     @classmethod
     def for_robot(cls, robot, tool_rotation: bool = False, n_markers: int = 1,
                   point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
-                  tool_per_session: bool = False) -> ParameterLayout:
+                  tool_per_session: bool = False, terms: tuple[tuple[str, str, str], ...] = ()) -> ParameterLayout:
         """Layout for position data (default), pose data (``tool_rotation``), K markers,
-        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool), or several
+        fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool), several
         measurement ``sessions`` (an instrument frame, and with ``tool_per_session`` a tool, per
-        session beyond the first)."""
+        session beyond the first), and joint-space ``terms`` (``(joint, term, unit)`` each, last)."""
         specs = [(INSTRUMENT, *_twist("base", "base"), 0)]
         joints = [_twist(name, name) for name in robot.chain_names]
         specs.append((JOINTS, *(tuple(v for j in joints for v in j[i]) for i in range(3)), 0))
@@ -130,6 +132,9 @@ class ParameterLayout:
         if point_ids:
             specs.append((POINTS, tuple(f"point{i}.{c}" for i in point_ids for c in POINT_COMPONENTS),
                           ("m",) * 3 * len(point_ids), ("points",) * 3 * len(point_ids), 0))
+        if terms:
+            specs.append((JOINT_TERMS, tuple(f"{j}.{t}" for j, t, _ in terms), tuple(u for _, _, u in terms),
+                          tuple(j for j, _, _ in terms), 0))
         blocks, start = [], 0
         for kind, names, units, groups, session in specs:
             blocks.append(ParameterBlock(kind, start, names, units, groups, session))
@@ -192,10 +197,22 @@ class ParameterLayout:
 
     def point_slice(self) -> slice:
         """The fixed points' coordinates (3 per id of :attr:`point_ids`; empty without them)."""
-        return slice(self.size - 3 * len(self.point_ids), self.size)
+        stop = self.size - len(self.terms_indices())
+        return slice(stop - 3 * len(self.point_ids), stop)
+
+    def terms_indices(self) -> np.ndarray:
+        """Indices of the joint-space terms (empty without them)."""
+        blocks = self.of_kind(JOINT_TERMS)
+        return blocks[0].indices if blocks else np.zeros(0, int)
+
+    @property
+    def prior_mask(self) -> np.ndarray:
+        """Per parameter, whether the prior on joint errors applies (its block's :attr:`ParameterBlock.prior`)."""
+        return np.concatenate([np.full(b.size, b.prior) for b in self.blocks])
 
     def is_joint(self, i: int) -> bool:
-        """Whether parameter ``i`` is a joint error (not instrument, tool or fixed point)."""
+        """Whether parameter ``i`` belongs to a joint (its error frame or its terms: not instrument,
+        tool or fixed point); a fit of such parameters needs Pinocchio's regressor."""
         return self.group[i] not in NON_JOINT_GROUPS
 
     def index(self, name: str) -> int:

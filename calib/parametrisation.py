@@ -41,7 +41,7 @@ def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool 
     For an axis not aligned with a joint-frame axis, the coordinates most aligned with it are the
     ones removed. That leaves 4 per revolute, 2 per prismatic, 6 for the instrument, 3 for the tool
     (6 with pose data, 3 more per extra marker); 6 more per session beyond the first (and its tool's
-    with ``tool_per_session``).
+    with ``tool_per_session``); and every joint-space term.
     """
     keep: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     for k, j in enumerate(robot.chain):
@@ -52,7 +52,8 @@ def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool 
         drop = {a, 3 + a} if j.kind != "prismatic" else {0, 1, 2, 3 + a}
         keep += [s + i for i in range(6) if i not in drop]
     keep += layout.tool_parameters().tolist()
-    keep += list(range(layout.point_slice().start, layout.size))
+    keep += list(range(layout.point_slice().start, layout.point_slice().stop))
+    keep += layout.terms_indices().tolist()  # a term's alias is the data's to find (the gauge's rank test)
     return np.array(keep, int)
 
 
@@ -60,11 +61,11 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
     """Reporting order: what users want determined comes first, aliases after what absorbs them.
 
     Instrument frame (6), joint offsets (rotation about each revolute joint's own axis), the tool
-    point, joint translations ("link lengths"), then the remaining joint rotations. With
-    ``fix_base`` the instrument frame is known and left out.
+    point, joint translations ("link lengths"), then the remaining joint rotations, then the
+    joint-space terms. With ``fix_base`` the instrument frame is known and left out.
     """
     order: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
-    order += list(range(layout.point_slice().start, layout.size))  # fixed points: where the instrument was
+    order += list(range(layout.point_slice().start, layout.point_slice().stop))  # fixed points: the instrument
     offsets, translations, rotations = [], [], []
     for k, j in enumerate(robot.chain):
         s = layout.joint_slice(k).start
@@ -76,12 +77,12 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
         else:
             rotations += rot
     tool = layout.tool_parameters().tolist()
-    return np.array(order + offsets + tool + translations + rotations, int)
+    return np.array(order + offsets + tool + translations + rotations + layout.terms_indices().tolist(), int)
 
 
 def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -> np.ndarray:
-    """Order of the gauge's rank test (calib.problem): the instrument frame, the tool, then the
-    joints from the last to the first (translations, then rotations).
+    """Order of the gauge's rank test (calib.gauge): the instrument frame, the tool, then the
+    joints from the last to the first (translations, then rotations), then the joint-space terms.
 
     A column dependent on the ones before it is held at nominal, so every exact dependency is
     resolved in favour of what comes first: a motion indistinguishable from moving the instrument
@@ -94,8 +95,11 @@ def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -
     order: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     # fixed points (fixed-point data) first, like the instrument frame: the rigid motion of the robot
     # and its points together is theirs, so joint 1 keeps its URDF placement
-    order += list(range(layout.point_slice().start, layout.size))
+    order += list(range(layout.point_slice().start, layout.point_slice().stop))
     order += layout.tool_parameters().tolist()
     for k in reversed(range(len(robot.chain))):
         order += list(range(layout.joint_slice(k).start, layout.joint_slice(k).stop))
+    # joint-space terms last: a term the geometry (or the data) cannot tell apart is held, the
+    # geometric parameter it aliases keeps the value
+    order += layout.terms_indices().tolist()
     return np.array(order, int)

@@ -1,0 +1,177 @@
+"""Joint-space error terms: what a geometric model cannot hold (issue "Beyond geometry").
+
+The link angle of a revolute (or continuous) joint i of the chain is its measured value plus
+
+    dq_i = sum_k theta_ik phi_ik(q, payload)
+
+with the features
+
+- ``compliance``: phi = tau_i, the gravity torque on joint i [N m] of the URDF's inertias plus the
+  payload carried by the tool link, from Pinocchio (``computeGeneralizedGravity``) at the measured
+  configuration; theta in rad/(N m) (a joint and its gearbox deflecting under load);
+- ``sin1, cos1, sin2, cos2`` (the ``harmonics``): phi = sin(k q_i), cos(k q_i), k = 1, 2; theta in rad
+  (gear and encoder eccentricity).
+
+The thetas are one parameter block (:data:`calib.layout.JOINT_TERMS`) after all the others; their
+Jacobian is analytic: the joint's column of the frame Jacobian (its own-axis twist column of
+Pinocchio's kinematic regressor) times phi (:meth:`calib.errormodel.KinematicEvaluator.measure`).
+Prismatic joints and ``<mimic>`` followers get no terms (a follower keeps the commanded coupling).
+
+A payload is given per pose as (mass [kg], centre of mass x, y, z [m] in the tool link's frame);
+gravity is the URDF base frame's -z (9.81 m/s^2) unless stated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import DataError
+
+COMPLIANCE, HARMONICS = "compliance", "harmonics"
+#: The kinds of term and the terms of each.
+KINDS = {COMPLIANCE: ("compliance",), HARMONICS: ("sin1", "cos1", "sin2", "cos2")}
+UNITS = {"compliance": "rad/(N m)", "sin1": "rad", "cos1": "rad", "sin2": "rad", "cos2": "rad"}
+#: Standard gravity in the URDF base frame [m/s^2].
+GRAVITY = (0.0, 0.0, -9.81)
+
+
+def parse_kinds(terms) -> tuple[str, ...]:
+    """The kinds of term from ``"compliance,harmonics"``, a sequence of names, or ``"none"``.
+
+    Raises:
+        DataError: an unknown kind.
+    """
+    if terms is None:
+        return ()
+    names = [t.strip() for t in (terms.split(",") if isinstance(terms, str) else terms) if t.strip()]
+    if names == ["none"]:
+        return ()
+    bad = [t for t in names if t not in KINDS]
+    if bad:
+        raise DataError(f"terms must be 'none' or among {', '.join(KINDS)} (comma-separated), got {bad[0]!r}")
+    return tuple(k for k in KINDS if k in names)
+
+
+def check_payload(payload, n: int) -> np.ndarray:
+    """The payload as N x 4 (mass [kg], x, y, z [m]) from None (no payload), a mass, a 4-vector or an
+    N x 4 array.
+
+    Raises:
+        DataError: wrong shape, not finite, or a negative mass.
+    """
+    if payload is None:
+        return np.zeros((n, 4))
+    a = np.atleast_1d(np.asarray(payload, dtype=float))
+    if a.shape == (1,):
+        a = np.array([a[0], 0.0, 0.0, 0.0])
+    if a.shape == (4,):
+        a = np.tile(a, (n, 1))
+    if a.shape != (n, 4) or not np.all(np.isfinite(a)):
+        raise DataError(f"payload must be a mass [kg], (mass, x, y, z) or N x 4 finite numbers (N = {n}), "
+                        f"got shape {np.shape(payload)}")
+    if np.any(a[:, 0] < 0):
+        raise DataError("payload mass must be >= 0 kg")
+    return a
+
+
+def gravity_torques(robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
+    """Gravity torque on every chain joint (N x n_chain) [N m, or N for a prismatic joint] at the
+    Pinocchio configurations ``Q``, of the URDF's inertias plus ``payload`` (N x 4) on the tool link:
+    ``computeGeneralizedGravity`` on the model with a point mass at the payload's centre of mass
+    (one model per distinct payload)."""
+    model = robot.model.copy()
+    model.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
+    frame = model.frames[robot.tool_frame_id]
+    v = [model.idx_vs[j.joint_id] for j in robot.chain]
+    out = np.empty((len(Q), len(v)))
+    distinct, which = np.unique(payload, axis=0, return_inverse=True)
+    for k, (m, *c) in enumerate(distinct):
+        mp = model.copy()
+        if m > 0:
+            mp.appendBodyToJoint(frame.parentJoint, pin.Inertia(m, np.asarray(c), np.zeros((3, 3))), frame.placement)
+        data = mp.createData()
+        for i in np.flatnonzero(np.ravel(which) == k):
+            out[i] = pin.computeGeneralizedGravity(mp, data, Q[i])[v]
+    return out
+
+
+@dataclass
+class JointTerms:
+    """The joint-space terms of a campaign: which, on which joints, and their features per pose.
+
+    Attributes:
+        kinds: the kinds present (:data:`KINDS`).
+        joint: per term, its chain joint (index in ``robot.chain``).
+        term: per term, its name (``compliance``, ``sin1`` ...).
+        phi: N x T features (module docstring).
+        axis: per chain joint, the unit axis in the joint frame.
+        q_index: per chain joint, its Pinocchio configuration index and size (1, or 2 for a continuous
+            joint stored as cos, sin).
+    """
+
+    kinds: tuple[str, ...]
+    joint: np.ndarray
+    term: tuple[str, ...]
+    phi: np.ndarray
+    axis: np.ndarray
+    q_index: list[tuple[int, int]]
+    joint_names: tuple[str, ...]
+
+    @classmethod
+    def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
+                     gravity=GRAVITY) -> JointTerms:
+        """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic follower."""
+        model = robot.model
+        q_index = [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain]
+        angles = np.column_stack([Q[:, i] if n == 1 else np.arctan2(Q[:, i + 1], Q[:, i]) for i, n in q_index])
+        torques = gravity_torques(robot, Q, payload, gravity) if COMPLIANCE in kinds else None
+        joint, term, phi = [], [], []
+        for k, j in enumerate(robot.chain):
+            if j.kind == "prismatic" or j.name in robot.mimics:
+                continue
+            for kind in kinds:
+                for t in KINDS[kind]:
+                    joint.append(k)
+                    term.append(t)
+                    phi.append(torques[:, k] if t == "compliance" else
+                               (np.sin if t.startswith("sin") else np.cos)(int(t[-1]) * angles[:, k]))
+        return cls(tuple(kinds), np.array(joint, int), tuple(term),
+                   np.column_stack(phi) if phi else np.zeros((len(Q), 0)),
+                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names))
+
+    @property
+    def spec(self) -> tuple[tuple[str, str, str], ...]:
+        """Per term ``(joint name, term, unit)``: the parameter block's names and units."""
+        return tuple((self.joint_names[k], t, UNITS[t]) for k, t in zip(self.joint, self.term, strict=True))
+
+    def of_kinds(self, kinds) -> np.ndarray:
+        """Indices (among the terms) of the terms of ``kinds``."""
+        names = {t for k in kinds for t in KINDS[k]}
+        return np.array([i for i, t in enumerate(self.term) if t in names], int)
+
+    def scale(self, reach: float) -> np.ndarray:
+        """Per term, the size of theta whose RMS deflection over the campaign moves the reach by
+        1 m: ``1 / (reach * RMS phi)`` (what the solver and the rank tests compare it by)."""
+        rms = np.sqrt(np.mean(self.phi**2, axis=0)) if len(self.phi) else np.ones(0)
+        return 1.0 / (reach * np.maximum(rms, 1e-12))
+
+    def deflections(self, theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """dq (len(rows) x n_chain) [rad] of the thetas at the poses ``rows``."""
+        dq = np.zeros((len(rows), len(self.q_index)))
+        np.add.at(dq.T, self.joint, (self.phi[rows] * theta).T)
+        return dq
+
+    def shift(self, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Pinocchio configurations ``Q`` (n x nq) with every chain joint turned by ``dq`` (n x n_chain)."""
+        Q = np.array(Q, dtype=float, copy=True)
+        for k in np.unique(self.joint):
+            i, n = self.q_index[k]
+            if n == 1:
+                Q[:, i] += dq[:, k]
+            else:  # continuous: (cos, sin) of the angle, turned
+                c, s, cd, sd = Q[:, i].copy(), Q[:, i + 1].copy(), np.cos(dq[:, k]), np.sin(dq[:, k])
+                Q[:, i], Q[:, i + 1] = c * cd - s * sd, s * cd + c * sd
+        return Q
