@@ -29,32 +29,64 @@ import numpy as np
 RIDGE = 1e-8
 #: Smallest exchange gain (log det) that counts as an improvement.
 EXCHANGE_TOL = 1e-9
-#: Candidates per matrix product (bounds the temporary memory).
-CHUNK = 8192
-
-
-def _logdet_i_plus(G: np.ndarray) -> np.ndarray:
-    """log det(I + G) for a batch of symmetric positive semi-definite k x k matrices (closed-form
-    determinants for k <= 3: 20 times faster than a batched LU for 20 000 candidates)."""
-    k = G.shape[-1]
-    M = np.eye(k) + G
+def logdet_i_plus(G: np.ndarray) -> np.ndarray:
+    """log det(I + G_c) for a batch of symmetric positive semi-definite k x k matrices, stored
+    k x k x C (closed-form determinants for k <= 3: 20 times faster than a batched LU)."""
+    k = G.shape[0]
+    M = G + np.eye(k)[:, :, None]
     if k == 1:
-        d = M[:, 0, 0]
+        d = M[0, 0]
     elif k == 2:
-        d = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+        d = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
     elif k == 3:
-        d = (M[:, 0, 0] * (M[:, 1, 1] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 1])
-             - M[:, 0, 1] * (M[:, 1, 0] * M[:, 2, 2] - M[:, 1, 2] * M[:, 2, 0])
-             + M[:, 0, 2] * (M[:, 1, 0] * M[:, 2, 1] - M[:, 1, 1] * M[:, 2, 0]))
+        d = (M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]) - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0])
+             + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]))
     else:
-        sign, ld = np.linalg.slogdet(M)
+        sign, ld = np.linalg.slogdet(M.transpose(2, 0, 1))
         return np.where(sign > 0, ld, -np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(d > 0, np.log(np.where(d > 0, d, 1.0)), -np.inf)
 
 
+def sandwich(V: np.ndarray, X: np.ndarray, W: np.ndarray, symmetric: bool = False) -> np.ndarray:
+    """V_c^T X W_c for every candidate c, stored k x l x C, from V (m x k x C), X (m x n), W
+    (n x l x C): one matrix product, then k l sums of products of contiguous C-vectors (three times
+    faster than batched matmul on 20 000 small blocks). ``symmetric``: the result is (V = W, X
+    symmetric), only its upper triangle is computed."""
+    m, k, C = V.shape
+    XV = (X.T @ V.reshape(m, -1)).reshape(X.shape[1], k, C)
+    out = np.empty((k, W.shape[1], C))
+    for i in range(k):
+        for j in range(i if symmetric else 0, W.shape[1]):
+            out[i, j] = np.einsum("nc,nc->c", XV[:, i], W[:, j])
+            if symmetric:
+                out[j, i] = out[i, j]
+    return out
+
+
+def inv_small(M: np.ndarray) -> np.ndarray:
+    """Inverses of a batch of k x k matrices stored k x k x C; closed form (adjugate) for k <= 3,
+    five times faster than a batched LU on 20 000 of them."""
+    k = M.shape[0]
+    if k == 1:
+        return 1.0 / M
+    if k == 2:
+        a, b, c, d = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
+        return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+    if k > 3:
+        return np.linalg.inv(M.transpose(2, 0, 1)).transpose(1, 2, 0)
+    (a, b, c), (d, e, f), (g, h, i) = M
+    out = np.array([[e * i - f * h, c * h - b * i, b * f - c * e],
+                    [f * g - d * i, a * i - c * g, c * d - a * f],
+                    [d * h - e * g, b * g - a * h, a * e - b * d]])
+    return out / (a * out[0, 0] + b * out[1, 0] + c * out[2, 0])
+
+
 class DesignState:
     """Information matrix of a design over a fixed candidate set, with every candidate's ``G_c``.
+
+    Per-candidate k x k matrices (``G``) are stored k x k x C, so that their updates run on
+    contiguous C-vectors.
 
     Args:
         A: candidate blocks, C x k x r.
@@ -65,6 +97,8 @@ class DesignState:
         self.A = np.asarray(A, dtype=float)
         C, k, r = self.A.shape
         self.k, self.r = k, r
+        #: the candidates' blocks as r x k x C (the layout of the batched products)
+        self.At = np.ascontiguousarray(self.A.transpose(2, 1, 0))
         self.eps = RIDGE * max(float(np.einsum("ckr,ckr->", self.A, self.A)) / (C * r), 1e-300)
         self.M0 = np.zeros((r, r)) if M0 is None else np.asarray(M0, dtype=float)
         self.chosen: list[int] = []
@@ -72,17 +106,13 @@ class DesignState:
 
     def refresh(self) -> None:
         """Recompute M^-1 and every G_c from the chosen set (clears accumulated round-off)."""
-        A = self.A
         M = self.M0 + self.eps * np.eye(self.r)
         if self.chosen:
-            a = A[self.chosen].reshape(-1, self.r)
+            a = self.A[self.chosen].reshape(-1, self.r)
             M = M + a.T @ a
         self.Minv = np.linalg.inv(M)
         self.Minv = 0.5 * (self.Minv + self.Minv.T)
-        self.G = np.empty((len(A), self.k, self.k))
-        for s in range(0, len(A), CHUNK):
-            B = A[s : s + CHUNK]
-            self.G[s : s + CHUNK] = np.einsum("ckp,pq,clq->ckl", B, self.Minv, B, optimize=True)
+        self.G = sandwich(self.At, self.Minv, self.At, symmetric=True)
 
     def logdet(self) -> float:
         """log det(M_0 + eps I + sum of the chosen blocks)."""
@@ -90,13 +120,13 @@ class DesignState:
         return -ld if sign > 0 else -np.inf
 
     def _cross(self, u: np.ndarray) -> np.ndarray:
-        """A_c @ u for every candidate (C x k x k), u an r x k matrix."""
-        return np.matmul(self.A, u)
+        """(A_c u)^T for every candidate, stored m x k x C, u an r x m matrix (one matrix product)."""
+        return (u.T @ self.At.reshape(self.r, -1)).reshape(u.shape[1], self.k, -1)
 
     def _rank_k(self, u: np.ndarray, S_inv: np.ndarray, sign: float) -> None:
         """M^-1 <- M^-1 + sign u S^-1 u^T and the matching update of every G_c."""
         V = self._cross(u)
-        self.G += sign * np.einsum("cik,kl,cjl->cij", V, S_inv, V, optimize=True)
+        self.G += sign * sandwich(V, S_inv, V, symmetric=True)
         self.Minv += sign * u @ S_inv @ u.T
 
     @property
@@ -135,8 +165,7 @@ class DesignState:
         if sign <= 0:  # i alone carries a direction: removing it makes M singular
             return np.full(len(self.A), -np.inf)
         V = self._cross(u)
-        G_minus = self.G + np.einsum("cik,kl,cjl->cij", V, np.linalg.inv(D), V, optimize=True)
-        gain = ld_D + _logdet_i_plus(G_minus)
+        gain = ld_D + logdet_i_plus(self.G + sandwich(V, np.linalg.inv(D), V, symmetric=True))
         gain[self.chosen] = -np.inf
         return gain
 
@@ -172,7 +201,7 @@ def select(
         st.chosen = [int(i) for i in start]
         st.refresh()
     while len(st.chosen) < n:
-        gain = _logdet_i_plus(st.G)
+        gain = logdet_i_plus(st.G)
         gain[st.chosen] = -np.inf
         st.add(int(np.argmax(gain)))
     st.refresh()

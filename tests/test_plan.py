@@ -65,7 +65,7 @@ def test_rank_k_updates_match_the_direct_determinant(k):
     M = st.eps * np.eye(A.shape[2]) + sum(A[j].T @ A[j] for j in st.chosen)
     assert st.logdet() == pytest.approx(np.linalg.slogdet(M)[1], abs=1e-10)
     G = np.einsum("ckp,pq,clq->ckl", A, np.linalg.inv(M), A)
-    np.testing.assert_allclose(st.G, G, atol=1e-10)
+    np.testing.assert_allclose(st.G.transpose(2, 0, 1), G, atol=1e-10)  # stored k x k x C
     gains = st.exchange_gains(42)
     for j in (0, 9, 59):
         M2 = M - A[42].T @ A[42] + A[j].T @ A[j]
