@@ -177,7 +177,10 @@ def test_limits_and_constraints_are_honoured(ur5):
     c = Constraints(home=home, joint_range=0.3, box=box, instrument=instrument, min_distance=1.6)
     plan = calib.plan_poses(ur5, 20, SIGMA, candidates=1000, constraints=c, workspace=300, tool_offset=TOOL)
     lo, hi = ur5.joint_limits(ur5.chain_names)
-    for q in (plan.q, plan.accuracy.workspace_q):
+    # the targets default to the whole workspace; the prediction where poses may be measured is beside
+    region = plan.predictions["planned"]["region"]
+    assert len(plan.accuracy.workspace_q) == 300 and plan.accuracy.rms > region.rms
+    for q in (plan.q, region.workspace_q):
         assert np.all(q >= np.maximum(lo, home - 0.3)) and np.all(q <= np.minimum(hi, home + 0.3))
         p = tool_points(ur5, q, TOOL)
         assert np.all((p >= box[0]) & (p <= box[1]))

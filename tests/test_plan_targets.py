@@ -1,11 +1,47 @@
-"""Plans for where the robot works (issue 20): the workspace (I-optimal) criterion."""
+"""Plans for where the robot works (issue 20): the workspace (I-optimal) criterion against a direct
+evaluation, the workspace design against the D-optimal one in a region (achieved on simulated
+campaigns), targets as tool positions, Jacobians at an identified geometry, what cannot be planned,
+and ``simulate --joints`` into ``identify``."""
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from calib import ioptimal
+import calib
+from calib import doptimal, ioptimal
+from calib.design import Geometry
+from calib.errormodel import KinematicEvaluator
+from calib.export import identified_evaluator
+from calib.plan import Constraints, DesignModel, sample_configurations, tool_points
+from calib.simulate import random_errors, random_instrument
+from calib.targets import read_targets
+
+SIGMA = 20e-6  # [m], a laser tracker
+TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker on the tool, known to the planner
+UR5_HOME = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+SCARA_HOME = np.array([0.5, 1.0, -0.1])
+SCARA_REGION = Constraints(home=SCARA_HOME, joint_range=np.array([0.3, 0.3, 0.05]))
+
+
+def _campaign(robot, q, seed, noise=SIGMA):
+    """A simulated real robot (1 mm / 1 mrad errors, marker at TOOL, instrument 2 m away) measured at q."""
+    rng = np.random.default_rng(1000 + seed)
+    x = random_errors(robot, rng)
+    x[calib.ParameterLayout.for_robot(robot).tool_slice()] = TOOL
+    truth = KinematicEvaluator(robot)
+    truth.set_parameters(x, random_instrument(rng))
+    p = truth.positions(robot.configurations(robot.chain_names, q))
+    p = p + noise * rng.standard_normal(p.shape)
+    meas = calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p)
+    return truth, meas
+
+
+def _held_out_rms(robot, truth, result, q):
+    Q = robot.configurations(robot.chain_names, q)
+    e = identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
 # -- the criterion -------------------------------------------------------------------------------
@@ -34,5 +70,132 @@ def test_workspace_state_updates_match_the_direct_computation(k):
         a = A[st.chosen[0]]
         expected = np.trace(Z @ P) - np.trace(Z @ np.linalg.inv(M - a.T @ a + A[j].T @ A[j]))
         assert (np.isneginf(swap[j]) if j in st.chosen else swap[j] == pytest.approx(expected, rel=1e-7, abs=1e-12))
+
+
+def test_workspace_criterion_equals_the_prediction_of_the_chosen_poses(ur5):
+    """The criterion the selection minimises is the predicted mean squared error over the targets:
+    phi sigma^2 equals sigma^2 trace(J_T (J_D^T J_D)^+ J_T^T) / |T| computed directly from the raw
+    identification Jacobian (every column of the complete parametrisation, pseudo-inverse), and the
+    plan's printed prediction; and it is below the D-optimal and every random design's there."""
+    cq = sample_configurations(ur5, 800, seed=3)
+    tq = sample_configurations(ur5, 200, Constraints(home=UR5_HOME, joint_range=0.3), seed=4)
+    model = DesignModel(ur5, np.vstack([sample_configurations(ur5, 300, seed=5), tq]), tool_offset=TOOL)
+    A = model.blocks(cq)
+    Bt = model.blocks(tq).reshape(-1, model.r)
+    chosen, phi = ioptimal.select(A, 15, Bt.T @ Bt / len(tq))
+    ev = KinematicEvaluator(ur5)
+    x = np.zeros(ev.layout.size)
+    x[ev.layout.tool_slice()] = TOOL
+    ev.set_parameters(x, pin.SE3.Identity())
+
+    def raw(q):
+        _, J = ev.positions_and_jacobian(ur5.configurations(ur5.chain_names, q))
+        return J.reshape(-1, J.shape[-1])[:, model.columns] * model.scale
+
+    JD, JT = raw(cq[chosen]), raw(tq)
+    direct = np.trace(JT @ np.linalg.pinv(JD.T @ JD, rcond=1e-10, hermitian=True) @ JT.T) / len(tq)
+    assert phi == pytest.approx(direct, rel=1e-6)
+    plan = calib.plan_poses(ur5, 15, SIGMA, candidates=cq, workspace=300, targets=tq, tool_offset=TOOL, seed=5)
+    assert plan.settings["criterion"] == "workspace"
+    assert sorted(map(tuple, plan.q)) == sorted(map(tuple, cq[chosen]))
+    assert plan.accuracy.rms == pytest.approx(SIGMA * np.sqrt(direct), rel=1e-6)
+
+    def phi_of(rows):
+        J = A[rows].reshape(-1, model.r)
+        return np.trace(np.linalg.solve(J.T @ J, Bt.T @ Bt)) / len(tq)
+
+    assert phi < phi_of(doptimal.select(A, 15)[0])
+    rng = np.random.default_rng(0)
+    assert phi < min(phi_of(rng.choice(len(cq), 15, replace=False)) for _ in range(30))
+    assert plan.accuracy.rms < plan.predictions["D-optimal"]["targets"].rms < plan.random.rms
+
+
+def test_in_a_region_the_workspace_design_beats_the_d_optimal_one_achieved(ur5):
+    """UR5, accuracy wanted within 0.3 rad of a working pose, poses free anywhere: campaigns at the
+    workspace design, identified by calib.identify (complete model) on 6 simulated robots, miss less
+    in the region (held-out configurations, noise-free truth) than those at the D-optimal design,
+    by a margin; each as predicted within 20 %."""
+    region = Constraints(home=UR5_HOME, joint_range=0.3)
+    tq = sample_configurations(ur5, 400, region, seed=21)
+    check = sample_configurations(ur5, 150, region, seed=22)
+    cq = sample_configurations(ur5, 1500, seed=23)
+    plan = calib.plan_poses(ur5, 25, SIGMA, candidates=cq, workspace=300, targets=tq, tool_offset=TOOL, seed=2)
+    d_plan = calib.plan_poses(ur5, 25, SIGMA, candidates=cq, workspace=300, criterion="d", tool_offset=TOOL, seed=2)
+    achieved = {}
+    for name, q in (("workspace", plan.q), ("d", d_plan.q)):
+        errors = [_held_out_rms(ur5, t, calib.identify(ur5, m, model="full"), check)
+                  for t, m in (_campaign(ur5, q, seed) for seed in range(6))]
+        achieved[name] = float(np.sqrt(np.mean(np.square(errors))))
+        predicted = calib.predict_accuracy(ur5, q, SIGMA, workspace=check, tool_offset=TOOL).rms
+        assert abs(achieved[name] / predicted - 1) < 0.2, (name, achieved[name], predicted)
+    assert achieved["workspace"] < 0.75 * achieved["d"], achieved
+
+
+# -- targets ------------------------------------------------------------------------------------
+def test_targets_as_tool_positions_reach_the_same_design_as_the_configurations(scara):
+    """SCARA targets in a region (one elbow branch): their tool positions, turned into configurations
+    by IK from the home, give back the configurations and the same planned poses."""
+    tq = sample_configurations(scara, 150, SCARA_REGION, seed=31)
+    positions = tool_points(scara, tq, TOOL)
+    c = Constraints(home=SCARA_HOME)
+    args = {"candidates": 600, "workspace": 200, "constraints": c, "tool_offset": TOOL, "seed": 3}
+    by_q = calib.plan_poses(scara, 12, SIGMA, targets=tq, **args)
+    by_p = calib.plan_poses(scara, 12, SIGMA, target_positions=positions, **args)
+    np.testing.assert_allclose(by_p.target_q, tq, atol=1e-8)
+    np.testing.assert_array_equal(by_p.q, by_q.q)
+    assert by_p.accuracy.rms == pytest.approx(by_q.accuracy.rms, rel=1e-7)
+    assert "tool positions" in by_p.regions["targets"] and "configurations" in by_q.regions["targets"]
+
+
+def test_target_files_npz_and_csv(tmp_path, scara):
+    names = scara.chain_names
+    q = sample_configurations(scara, 5, SCARA_REGION, seed=1)
+    np.savez(tmp_path / "t.npz", q=q, joint_names=np.array(names), position=np.zeros((5, 3)))
+    tf = read_targets(tmp_path / "t.npz", scara)
+    np.testing.assert_array_equal(tf.q, q)
+    assert tf.position is None and tf.measured  # configurations win; the positions are measurements
+    rows = "\n".join(";".join(f"{v:.17g}".replace(".", ",") for v in r) + ";note" for r in q)
+    (tmp_path / "t.csv").write_text(f"# a comment\n{';'.join(names)};label\n{rows}\n")
+    tf = read_targets(tmp_path / "t.csv", scara)
+    np.testing.assert_allclose(tf.q, q, rtol=1e-15)
+    assert tf.joint_names == tuple(names) and tf.ignored == ("label",)
+    (tmp_path / "p.csv").write_text("x,y,z\n0.5,0.2,0.1\n0.4,-0.2,0.1\n")
+    tf = read_targets(tmp_path / "p.csv", scara)
+    assert tf.q is None and tf.position.shape == (2, 3)
+
+
+# -- at the right geometry ----------------------------------------------------------------------
+def test_prediction_at_an_identified_geometry_is_the_pseudo_inverse_there(ur5):
+    """Geometry.from_result puts the Jacobians at the identified geometry: the prediction equals the
+    pseudo-inverse computed with the identified model's own Jacobian (calib.export.identified_evaluator)
+    over the identification's solved columns."""
+    q = sample_configurations(ur5, 30, seed=41)
+    wq = sample_configurations(ur5, 200, seed=42)
+    truth, meas = _campaign(ur5, q, 3)
+    result = calib.identify(ur5, meas, model="full")
+    geometry = Geometry.from_result(ur5, result, "test")
+    acc = calib.predict_accuracy(ur5, q, SIGMA, workspace=wq, geometry=geometry)
+    problem = calib.build_problem(ur5, meas)
+    cols, scale = problem.solved, problem.col_scale[problem.solved]
+    ev = identified_evaluator(ur5, result)
+    _, J = ev.positions_and_jacobian(problem.Q)
+    _, Jw = ev.positions_and_jacobian(ur5.configurations(ur5.chain_names, wq))
+    Ap = np.linalg.pinv(J.reshape(-1, J.shape[-1])[:, cols] * scale, rcond=1e-9)
+    B = Jw.reshape(-1, Jw.shape[-1])[:, cols] * scale
+    assert acc.rms == pytest.approx(SIGMA * np.sqrt(np.trace(B @ Ap @ Ap.T @ B.T) / len(wq)), rel=1e-3)
+    nominal = calib.predict_accuracy(ur5, q, SIGMA, workspace=wq, tool_offset=result.tool_offset())
+    assert acc.rms != pytest.approx(nominal.rms, rel=1e-6)  # the geometry is used
+
+
+def test_a_joint_held_in_the_candidates_and_the_targets_is_planned(scara):
+    """Poses measured with the quill held (a planar campaign): refused for the whole workspace, whose
+    configurations move the quill, planned for targets at the same quill height (their prediction is
+    finite, the whole workspace's infinite)."""
+    c = Constraints(home=SCARA_HOME, joint_range=np.array([1.5, 2.0, 0.0]))
+    with pytest.raises(calib.DataError, match="'joint3' never move"):
+        calib.plan_poses(scara, 12, SIGMA, candidates=300, workspace=100, constraints=c)
+    tq = sample_configurations(scara, 100, c, seed=2)
+    plan = calib.plan_poses(scara, 12, SIGMA, candidates=300, workspace=100, constraints=c, targets=tq)
+    assert np.isfinite(plan.accuracy.rms) and np.isinf(plan.predictions["planned"]["workspace"].rms)
 
 
