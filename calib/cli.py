@@ -194,16 +194,30 @@ def _robot_file(args):
 
 
 def _cmd_simulate(args) -> int:
+    from .exceptions import DataError
     from .measurements import save_measurements
     from .simulate import simulate
-    from .validation import check_output_path
+    from .validation import check_input_file, check_output_path
 
-    check_output_path(args.out, [_robot_file(args)], force=args.force)
+    check_output_path(args.out, [_robot_file(args), args.joints], force=args.force)
+    if args.joints and (args.poses is not None or args.grid is not None):
+        raise DataError("--joints gives the configurations: leave out --poses and --grid")
     robot = _load_robot(args)
-    meas = simulate(robot, args.poses, errors=args.errors, noise=args.noise, seed=args.seed, grid=args.grid)
+    joints = None
+    if args.joints:
+        from .targets import chain_values, check_limits, read_targets
+
+        tf = read_targets(check_input_file(args.joints), robot)
+        if tf.q is None:
+            raise DataError(f"{args.joints}: --joints needs joint values (q and joint_names, or joint columns), "
+                            "not positions")
+        joints = check_limits(robot, chain_values(robot, tf.joint_names, tf.q), "pose")
+    meas = simulate(robot, 50 if args.poses is None else args.poses, errors=args.errors, noise=args.noise,
+                    seed=args.seed, grid=args.grid, joints=joints)
     save_measurements(args.out, meas, force=args.force)
-    print(f"wrote {args.out}: {len(meas)} poses of {robot.name} (tool {robot.tool}), "
-          f"errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
+    print(f"wrote {args.out}: {len(meas)} poses of {robot.name} (tool {robot.tool})"
+          + (f" at the configurations of {args.joints}" if args.joints else "")
+          + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
     return 0
 
 
@@ -354,24 +368,76 @@ def _float_list(s: str) -> np.ndarray:
     return v
 
 
-def _cmd_plan(args) -> int:
-    from .compensation import load_joint_targets
+def _plan_geometry(args, robot):
+    """Where ``calib plan`` takes its Jacobians (``--calibration``, else the identified geometry of
+    a ``--measured`` campaign with measured positions, else None: the nominal one), and the chain
+    joint values already measured (None without ``--measured``)."""
+    from .design import Geometry
     from .exceptions import DataError
-    from .plan import Constraints, chain_values, plan_poses
-    from .validation import check_input_file, check_output_path
+    from .targets import chain_values, read_targets
+    from .validation import check_input_file
 
-    check_output_path(args.out, [args.urdf, args.measured], force=args.force)
+    geometry = None
+    if args.calibration:
+        from .export import load_calibration
+
+        cal = load_calibration(args.calibration)
+        geometry = Geometry.from_calibration(robot, cal, f"the geometry of the calibration {args.calibration}")
+    if not args.measured:
+        return geometry, None
+    tf = read_targets(check_input_file(args.measured), robot)
+    if tf.q is None:
+        raise DataError(f"{args.measured}: --measured needs the poses' joint values (q and joint_names, or joint "
+                        "columns), not positions alone")
+    measured = chain_values(robot, tf.joint_names, tf.q)
+    if geometry is None and tf.measured:
+        from .measurements import load_measurements
+        from .validation import identify_checked
+
+        meas = load_measurements(args.measured, robot=robot)
+        result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), model="full",
+                                  components=args.components, fix_base=args.fix_base, tool_offset=args.tool_offset)
+        geometry = Geometry.from_result(robot, result, f"the identified geometry of {args.measured} (calib identify "
+                                        f"--model full: {len(meas)} poses, RMS after {_length(result.rms_after)})")
+    elif geometry is None:
+        g = Geometry.nominal(robot, args.tool_offset)
+        geometry = Geometry(g.parameters, g.instrument_T_base,
+                            f"the nominal geometry ({args.measured} holds no measured positions)")
+    return geometry, measured
+
+
+def _plan_targets(args, robot):
+    """``--targets``: (chain configurations, None) or (None, tool positions [m]), or (None, None)."""
+    if not args.targets:
+        return None, None
+    from .targets import chain_values, read_targets
+    from .validation import check_input_file
+
+    tf = read_targets(check_input_file(args.targets), robot)
+    if tf.ignored:
+        print(f"note: ignored columns {', '.join(tf.ignored)} of {args.targets} (neither joints nor x, y, z)",
+              file=sys.stderr)
+    if tf.q is not None:
+        return chain_values(robot, tf.joint_names, tf.q), None
+    return None, tf.position
+
+
+def _cmd_plan(args) -> int:
+    from .exceptions import DataError
+    from .plan import Constraints, plan_poses
+    from .validation import check_output_path
+
+    inputs = [_robot_file(args), args.measured, args.targets, args.calibration]
+    check_output_path(args.out, inputs, force=args.force)
     if args.map:
-        check_output_path(args.map, [args.urdf, args.measured, args.out], force=args.force)
+        check_output_path(args.map, [*inputs, args.out], force=args.force)
     if args.box is not None and args.box.shape != (6,):
         raise DataError(f"--box needs 6 values xmin,ymin,zmin,xmax,ymax,zmax [m], got {args.box.size}")
     if args.min_distance and args.instrument is None:
         raise DataError("--min-distance needs --instrument x,y,z (the instrument in the robot base frame [m])")
     robot = _load_robot(args)
-    measured = None
-    if args.measured:
-        q, names, _ = load_joint_targets(check_input_file(args.measured), require_q=True)
-        measured = chain_values(robot, names, q)
+    geometry, measured = _plan_geometry(args, robot)
+    targets, positions = _plan_targets(args, robot)
     constraints = Constraints(
         home=args.home,
         joint_range=None if args.joint_range is None else (
@@ -382,14 +448,16 @@ def _cmd_plan(args) -> int:
     )
     plan = plan_poses(robot, args.poses, args.noise, candidates=args.candidates, constraints=constraints,
                       components=args.components, fix_base=args.fix_base, tool_offset=args.tool_offset,
-                      measured=measured, workspace=args.workspace, seed=args.seed)
+                      measured=measured, workspace=args.workspace, targets=targets, target_positions=positions,
+                      criterion=args.criterion, geometry=geometry,
+                      target_source=f"from {args.targets}" if args.targets else "", seed=args.seed)
     print(plan.report(robot))
     if args.map:
         from .output import write_file
         from .report import plot_accuracy_map
 
-        png = plot_accuracy_map(plan.accuracy, f"{robot.name}: predicted error, {len(plan.q)} planned poses",
-                                poses=plan.pose_points, label="planned poses")
+        png = plot_accuracy_map(plan.accuracy, f"{robot.name}: predicted error over the targets, {len(plan.q)} "
+                                "planned poses", poses=plan.pose_points, label="planned poses")
         write_file(args.map, lambda tmp: tmp.write_bytes(png), force=args.force)
     plan.save(args.out, force=args.force)
     print(f"wrote {args.out}" + (f" and {args.map}" if args.map else ""))
@@ -461,8 +529,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.add_argument("--errors", choices=["seed", "random"], default="random",
                    help="seed: the paper's Table 2 (SCARA); random: 1 mm / 1 mrad per component")
-    p.add_argument("--poses", type=_pose_count, default=50, help="number of random poses (default 50)")
+    p.add_argument("--poses", type=_pose_count, help="number of random poses (default 50)")
     p.add_argument("--grid", type=_grid, help="full-range grid, counts per chain joint, e.g. 6x6x1")
+    p.add_argument("--joints", help="measure exactly these configurations: a plan (.npz with q, joint_names) or a "
+                   "CSV of joint columns")
     p.add_argument("--noise", type=_noise, default=0.0, help="instrument noise per axis [m] (default 0)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, help="output .npz file")
@@ -501,7 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("plan", help="choose the poses to measure (D-optimal) and predict the accuracy")
+    p = sub.add_parser("plan", help="choose the poses to measure (for the accuracy over targets, or D-optimal) "
+                       "and predict the accuracy")
     _add_robot_args(p)
     p.add_argument("--poses", type=_pose_count, required=True, help="poses to plan (to add, with --measured)")
     p.add_argument("--noise", type=_noise, required=True,
@@ -520,10 +591,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", type=_vector3, help="instrument position in the robot base frame, x,y,z [m]")
     p.add_argument("--min-distance", type=_nonneg_float, help="smallest distance from the instrument [m]")
     p.add_argument("--measured",
-                   help="poses already measured (.npz with q, joint_names): add the --poses that help most")
+                   help="poses already measured (.npz with q, joint_names, or CSV joint columns): add the --poses "
+                   "that help most; with measured positions, the Jacobians are taken at their identified geometry")
+    p.add_argument("--targets", help="where the accuracy is wanted: configurations (.npz with q, joint_names, or "
+                   "CSV joint columns) or tool positions in the robot base frame (.npz position, or CSV x, y, z "
+                   "[m]); default: random configurations within the joint limits")
+    p.add_argument("--criterion", choices=["workspace", "d"],
+                   help="workspace: least predicted error over the targets (default with --targets); d: D-optimal "
+                   "(default without)")
+    p.add_argument("--calibration", help="folder written by 'calib identify': take the Jacobians at its geometry")
     p.add_argument("--workspace", type=_pose_count, default=2000,
-                   help="workspace configurations of the prediction (default 2000)")
-    p.add_argument("--map", help="write a PNG of the predicted error over the workspace (needs the plot extra)")
+                   help="random configurations of the whole workspace (and of the default targets) (default 2000)")
+    p.add_argument("--map", help="write a PNG of the predicted error over the targets (needs the plot extra)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=_cmd_plan)

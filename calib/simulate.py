@@ -90,6 +90,21 @@ def sample_joints(
     return _follow_mimics(robot, rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo))))
 
 
+def _checked_joints(robot: Robot, joints) -> np.ndarray:
+    """Given chain joint values as a finite N x n_chain float array (N >= 1), ``<mimic>`` columns
+    following their primaries.
+
+    Raises:
+        DataError: another shape, or NaN / inf.
+    """
+    joints = np.atleast_2d(np.asarray(joints, dtype=float))
+    if joints.ndim != 2 or joints.shape[1] != len(robot.chain) or len(joints) == 0:
+        raise DataError(f"joints must be N x {len(robot.chain)} chain joint values (N >= 1), got shape {joints.shape}")
+    if not np.all(np.isfinite(joints)):
+        raise DataError("joints contain NaN or inf")
+    return _follow_mimics(robot, joints)
+
+
 def _follow_mimics(robot: Robot, qv: np.ndarray) -> np.ndarray:
     """Chain joint values whose ``<mimic>`` columns follow their primaries (URDF coupling)."""
     if not robot.mimics:
@@ -115,6 +130,7 @@ def simulate(
     joint_span: float | None = None,
     transmission: float = 0.0,
     rotation_error: float = 1e-3,
+    joints: np.ndarray | None = None,
 ) -> Measurements:
     """A campaign measured on a simulated real robot with known errors.
 
@@ -136,12 +152,14 @@ def simulate(
             simulated robot is at ``q + transmission * sin(2 q)`` when the data say ``q``.
         rotation_error: std [rad] of each rotation component of the ``"random"`` joint errors
             (translations: 1 mm).
+        joints: chain joint values to measure (N x n_chain) [rad or m] instead (a plan's ``q``);
+            the simulated robot (errors, instrument) is the one ``seed`` gives with random poses.
 
     Returns:
         Measurements with ``position`` and the truth in ``extras``: ``true_parameters`` (full
         vector), ``true_parameter_names``, ``true_instrument_T_base`` (4 x 4), ``noise``, ``seed``.
     """
-    if n_poses < 1 and grid is None:
+    if joints is None and n_poses < 1 and grid is None:
         raise DataError(f"the number of poses must be positive, got {n_poses}")
     if noise < 0:
         raise DataError(f"noise must be >= 0, got {noise}")
@@ -160,7 +178,7 @@ def simulate(
         T = instrument_T_base or pin.SE3.Identity()
     if transmission < 0:
         raise DataError(f"transmission must be >= 0, got {transmission}")
-    qv = sample_joints(robot, n_poses, rng, grid, span=joint_span)
+    qv = sample_joints(robot, n_poses, rng, grid, span=joint_span) if joints is None else _checked_joints(robot, joints)
     ev = KinematicEvaluator(robot)
     ev.set_parameters(x, T)
     p = ev.positions(robot.configurations(robot.chain_names, qv + transmission * np.sin(2 * qv)))

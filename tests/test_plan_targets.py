@@ -8,12 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import refused, snapshot
 
 import calib
 from calib import doptimal, ioptimal
+from calib.cli import main
 from calib.design import Geometry
 from calib.errormodel import KinematicEvaluator
 from calib.export import identified_evaluator
+from calib.measurements import read_npz
 from calib.plan import Constraints, DesignModel, sample_configurations, tool_points
 from calib.simulate import random_errors, random_instrument
 from calib.targets import read_targets
@@ -187,6 +190,45 @@ def test_prediction_at_an_identified_geometry_is_the_pseudo_inverse_there(ur5):
     assert acc.rms != pytest.approx(nominal.rms, rel=1e-6)  # the geometry is used
 
 
+def test_cli_plan_at_the_geometry_of_a_campaign_or_a_calibration(tmp_path, capsys, ur5):
+    q = sample_configurations(ur5, 30, seed=51)
+    _, meas = _campaign(ur5, q, 4)
+    calib.save_measurements(tmp_path / "m.npz", meas)
+    assert main(["identify", "--robot", "ur5", "--data", str(tmp_path / "m.npz"), "--model", "full",
+                 "--out", str(tmp_path / "cal")]) == 0
+    base = ["plan", "--robot", "ur5", "--poses", "10", "--candidates", "400", "--workspace", "150", "--noise", "2e-5"]
+    capsys.readouterr()
+    assert main([*base, "--measured", str(tmp_path / "m.npz"), "--out", str(tmp_path / "a.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "Jacobians at the identified geometry of" in out and "30 + 10 planned" in out
+    assert main([*base, "--calibration", str(tmp_path / "cal"), "--out", str(tmp_path / "b.npz")]) == 0
+    assert f"Jacobians at the geometry of the calibration {tmp_path / 'cal'}" in capsys.readouterr().out
+    assert str(read_npz(tmp_path / "b.npz")["geometry"]).startswith("the geometry of the calibration")
+    before = snapshot(tmp_path)
+    refused(capsys, [*base, "--calibration", str(tmp_path / "cal"), "--out", str(tmp_path / "cal" / "x.npz")],
+            "inside the input folder")
+    refused(capsys, ["plan", "--robot", "ur10", *base[3:], "--calibration", str(tmp_path / "cal"),
+                     "--out", str(tmp_path / "c.npz")], "not a calibration of this robot")
+    assert snapshot(tmp_path) == before
+
+
+# -- what cannot be planned ---------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("extra", "needles"),
+    [
+        (["--joint-range", "0"], ["every candidate is the same configuration", "--joint-range"]),
+        (["--joint-range", "1e-6"], ["vary too little", "widen --joint-range"]),
+        (["--joint-range", "0,0.5,0.5,0.5,0.5,0.5"], ["'shoulder_pan_joint' never move"]),
+        (["--box", "5,5,5,6,6,6"], ["relax the constraints"]),
+    ],
+)
+def test_cli_plan_refuses_what_cannot_be_planned(tmp_path, capsys, extra, needles):
+    out = tmp_path / "plan.npz"
+    refused(capsys, ["plan", "--robot", "ur5", "--poses", "25", "--candidates", "300", "--workspace", "100",
+                     "--noise", "2e-5", "--out", str(out), *extra], *needles)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_joint_held_in_the_candidates_and_the_targets_is_planned(scara):
     """Poses measured with the quill held (a planar campaign): refused for the whole workspace, whose
     configurations move the quill, planned for targets at the same quill height (their prediction is
@@ -199,3 +241,69 @@ def test_a_joint_held_in_the_candidates_and_the_targets_is_planned(scara):
     assert np.isfinite(plan.accuracy.rms) and np.isinf(plan.predictions["planned"]["workspace"].rms)
 
 
+def test_cli_plan_refuses_bad_targets(tmp_path, capsys, ur5):
+    base = ["plan", "--robot", "ur5", "--poses", "25", "--candidates", "300", "--workspace", "100", "--noise",
+            "2e-5", "--out", str(tmp_path / "p.npz")]
+    q = np.zeros((3, 6))
+    q[1, 2] = 4.0  # elbow_joint limits +-pi
+    np.savez(tmp_path / "lim.npz", q=q, joint_names=np.array(ur5.chain_names))
+    np.savez(tmp_path / "far.npz", position=np.array([[0.3, 0.1, 0.4], [5.0, 0.0, 0.0]]))
+    np.savez(tmp_path / "none.npz", x=np.zeros(3))
+    (tmp_path / "bad.csv").write_text("x,y,z\n0.3,0.1,abc\n")
+    (tmp_path / "cols.csv").write_text("a,b\n1,2\n")
+    inputs = snapshot(tmp_path)
+    for name, needles in (("lim.npz", ["'elbow_joint' = 4", "target 2 (index 1)"]),
+                          ("far.npz", ["1 of 2 target positions cannot be reached", "target 2"]),
+                          ("none.npz", ["needs q and joint_names", "has: x"]),
+                          ("bad.csv", ["line 2, column 3 ('z')", "'abc' is not a number"]),
+                          ("cols.csv", ["no joint columns", "no x, y, z"]),
+                          ("missing.npz", ["no such file"])):
+        refused(capsys, [*base, "--targets", str(tmp_path / name)], *needles)
+    assert snapshot(tmp_path) == inputs  # inputs unchanged, nothing written
+
+
+# -- simulate --joints -> identify ----------------------------------------------------------------
+def test_cli_plan_simulate_joints_identify_round_trip(tmp_path, capsys, scara):
+    """calib plan, then calib simulate --joints plan.npz measures exactly the planned configurations
+    (the simulated robot is the one the seed gives), calib identify calibrates from them, and the
+    calibration misses the noise-free truth at the targets by about the prediction."""
+    tq = sample_configurations(scara, 200, SCARA_REGION, seed=61)
+    np.savez(tmp_path / "region.npz", q=tq, joint_names=np.array(scara.chain_names))
+    assert main(["plan", "--robot", "scara", "--poses", "14", "--candidates", "800", "--workspace", "200", "--noise",
+                 "20e-6", "--targets", str(tmp_path / "region.npz"), "--out", str(tmp_path / "plan.npz")]) == 0
+    assert "workspace criterion" in capsys.readouterr().out
+    plan = read_npz(tmp_path / "plan.npz")
+    np.testing.assert_array_equal(plan["target_q"], tq)
+    sim = ["simulate", "--robot", "scara", "--noise", "20e-6", "--seed", "5", "--joints", str(tmp_path / "plan.npz")]
+    assert main([*sim, "--out", str(tmp_path / "meas.npz")]) == 0
+    assert "at the configurations of" in capsys.readouterr().out
+    meas = calib.load_measurements(tmp_path / "meas.npz")
+    np.testing.assert_array_equal(meas.q, plan["q"])
+    random = calib.simulate(scara, 14, noise=20e-6, seed=5)  # same seed: the same simulated robot
+    np.testing.assert_array_equal(meas.extras["true_parameters"], random.extras["true_parameters"])
+    assert main(["identify", "--robot", "scara", "--data", str(tmp_path / "meas.npz"), "--model", "full",
+                 "--out", str(tmp_path / "cal")]) == 0
+    result = calib.CalibrationResult.load(tmp_path / "cal" / "result.json")
+    truth = KinematicEvaluator(scara)
+    truth.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    # the simulated marker is not the planner's (a random point within 5 cm): the prediction is approximate
+    err = _held_out_rms(scara, truth, result, tq)
+    assert err < 2 * float(plan["predicted_rms"]), (err, float(plan["predicted_rms"]))
+    # a CSV of joint values measures the same configurations
+    lines = ",".join(scara.chain_names) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in plan["q"])
+    (tmp_path / "joints.csv").write_text(lines + "\n")
+    assert main([*sim[:-1], str(tmp_path / "joints.csv"), "--out", str(tmp_path / "m2.npz")]) == 0
+    np.testing.assert_array_equal(calib.load_measurements(tmp_path / "m2.npz").position, meas.position)
+
+
+def test_cli_simulate_joints_bad_input(tmp_path, capsys, scara):
+    np.savez(tmp_path / "p.npz", position=np.zeros((2, 3)))
+    q = np.array([[0.0, 0.0, -0.1], [0.0, 3.0, -0.1]])
+    np.savez(tmp_path / "lim.npz", q=q, joint_names=np.array(scara.chain_names))
+    base = ["simulate", "--robot", "scara", "--out", str(tmp_path / "m.npz")]
+    inputs = snapshot(tmp_path)
+    refused(capsys, [*base, "--joints", str(tmp_path / "lim.npz"), "--poses", "5"], "leave out --poses")
+    refused(capsys, [*base, "--joints", str(tmp_path / "p.npz")], "needs joint values")
+    refused(capsys, [*base, "--joints", str(tmp_path / "lim.npz")], "'joint2' = 3", "pose 2")
+    refused(capsys, [*base[:-1], str(tmp_path / "lim.npz"), "--joints", str(tmp_path / "lim.npz")], "holds the input")
+    assert snapshot(tmp_path) == inputs
