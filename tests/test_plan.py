@@ -271,4 +271,11 @@ def test_benchmark_runs_small():
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "plan.py"), "--small"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "planned" in r.stdout and "random" in r.stdout
+    rows = [line.split("|") for line in r.stdout.splitlines() if line.startswith("scara ")]
+    assert len(rows) == 6  # everywhere and region, x random, D-optimal, workspace
+    for row in rows:
+        design, predicted, _, achieved, _, ratio, spread, fail = row[1].split()
+        assert design in ("random", "D-optimal", "workspace") and float(predicted) > 0 and float(achieved) > 0
+        assert int(fail) == 0 and int(row[2]) > 0  # every campaign identified; poses needed found
+        assert 0 < float(spread) < 0.5
+    assert "plan time" in r.stdout and "workspace / D-optimal" in r.stdout
