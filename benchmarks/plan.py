@@ -18,7 +18,7 @@ smallest number of poses whose predicted RMS over the target set reaches the tar
 for each design (random: median of several draws), and the time to plan 20 000 candidates against
 2 000 targets.
 
-    python benchmarks/plan.py                 # SCARA, UR5, Panda; 20000 candidates, 20 seeds
+    python benchmarks/plan.py                 # SCARA, UR5, Panda; 20000 candidates, 60 seeds
     python benchmarks/plan.py --robot ur5 --target 12e-6
     python benchmarks/plan.py --small         # quick run (used by the tests)
 """
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     p.add_argument("--robot", choices=list(CASES), action="append", help="robot to run (repeatable; default all)")
     p.add_argument("--target", type=float, default=15e-6, help="target predicted RMS error [m] (default 15e-6)")
     p.add_argument("--candidates", type=int, default=20000, help="candidate configurations (default 20000)")
-    p.add_argument("--seeds", type=int, default=20, help="simulated campaigns per design (default 20)")
+    p.add_argument("--seeds", type=int, default=60, help="simulated campaigns per design (default 60)")
     p.add_argument("--small", action="store_true", help="quick run: SCARA only, 1000 candidates, 3 seeds")
     args = p.parse_args(argv)
     if args.small:

@@ -281,11 +281,19 @@ def plan_poses(
     if d_chosen is not None:
         predictions["D-optimal"] = d.predict(d_chosen)
     predictions["random"] = d.predict(d.median_random(n_poses, seed + 2))
-    label = "" if not given else (f"{len(tq)} configurations" if target_positions is None else
-                                  f"{len(tq)} tool positions (robot base frame), configurations by IK")
     return _plan(robot, d.model, cq, chosen, old, constraints, predictions, regions,
-                 f"{label} {target_source}".strip(), criterion,
+                 _label(len(tq), given, target_positions is not None, target_source), criterion,
                  {"noise": noise, "components": components, "fix_base": fix_base, "seed": seed})
+
+
+def _label(n: int, given: bool, positions: bool, source: str) -> str:
+    """What the given targets are, for the summary ("" for the default ones)."""
+    src = f" {source}" if source else ""
+    if not given:
+        return ""
+    if positions:
+        return f"{n} positions of the measured point{src} (robot base frame), configurations by IK from the home"
+    return f"{n} configurations{src}"
 
 
 def _criterion(criterion: str | None, given: bool, both: bool) -> str:

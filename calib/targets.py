@@ -237,9 +237,11 @@ def configurations_from_positions(robot: Robot, geometry: Geometry, positions: n
     if not ok.all():
         bad = np.flatnonzero(~ok)
         i = int(bad[0])
+        from .summary import length
+
         raise DataError(f"{len(bad)} of {len(positions)} target positions cannot be reached within the joint limits "
-                        f"(first: target {i + 1} at {np.round(positions[i], 4).tolist()} m, "
-                        f"{1e3 * err[i]:.3g} mm away at best); remove them, or give configurations")
+                        f"(first: target {i + 1} at {np.round(positions[i], 4).tolist()} m, {length(err[i], 3)} away "
+                        "at best); remove them, or give configurations")
     given = {n: q[:, c] for c, n in enumerate(names)}
     given.update(robot.mimic_values(given, len(q)))
     return np.column_stack([given[n] for n in robot.chain_names]), err

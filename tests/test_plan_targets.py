@@ -147,7 +147,8 @@ def test_targets_as_tool_positions_reach_the_same_design_as_the_configurations(s
     np.testing.assert_allclose(by_p.target_q, tq, atol=1e-8)
     np.testing.assert_array_equal(by_p.q, by_q.q)
     assert by_p.accuracy.rms == pytest.approx(by_q.accuracy.rms, rel=1e-7)
-    assert "tool positions" in by_p.regions["targets"] and "configurations" in by_q.regions["targets"]
+    assert "positions of the measured point" in by_p.regions["targets"]
+    assert by_q.regions["targets"] == "150 configurations"
 
 
 def test_target_files_npz_and_csv(tmp_path, scara):
