@@ -394,15 +394,24 @@ def _plan_geometry(args, robot):
         from .measurements import load_measurements
         from .validation import identify_checked
 
-        meas = load_measurements(args.measured, robot=robot)
-        result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), model="full",
-                                  components=args.components, fix_base=args.fix_base, tool_offset=args.tool_offset)
-        geometry = Geometry.from_result(robot, result, f"the identified geometry of {args.measured} (calib identify "
-                                        f"--model full: {len(meas)} poses, RMS after {_length(result.rms_after)})")
-    elif geometry is None:
+        try:
+            meas = load_measurements(args.measured, robot=robot)
+            result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), model="full",
+                                      components=args.components, fix_base=args.fix_base,
+                                      tool_offset=args.tool_offset)
+        except CalibError as e:  # too few poses to identify, say: still a valid start for the plan
+            print(f"warning: {args.measured} could not be identified ({' '.join(str(e).splitlines())}); planning "
+                  "at the nominal geometry", file=sys.stderr)
+            why = "could not be identified"
+        else:
+            return Geometry.from_result(robot, result, f"the identified geometry of {args.measured} (calib identify "
+                                        f"--model full: {len(meas)} poses, RMS after "
+                                        f"{_length(result.rms_after)})"), measured
+    else:
+        why = "holds no measured positions"
+    if geometry is None:
         g = Geometry.nominal(robot, args.tool_offset)
-        geometry = Geometry(g.parameters, g.instrument_T_base,
-                            f"the nominal geometry ({args.measured} holds no measured positions)")
+        geometry = Geometry(g.parameters, g.instrument_T_base, f"the nominal geometry ({args.measured} {why})")
     return geometry, measured
 
 

@@ -202,6 +202,11 @@ def test_cli_plan_at_the_geometry_of_a_campaign_or_a_calibration(tmp_path, capsy
     assert main([*base, "--measured", str(tmp_path / "m.npz"), "--out", str(tmp_path / "a.npz")]) == 0
     out = capsys.readouterr().out
     assert "Jacobians at the identified geometry of" in out and "30 + 10 planned" in out
+    calib.save_measurements(tmp_path / "m5.npz", meas.subset(np.arange(5)))  # too few poses to identify
+    assert main([*base, "--measured", str(tmp_path / "m5.npz"), "--out", str(tmp_path / "a5.npz")]) == 0
+    out, err = capsys.readouterr()
+    assert "Jacobians at the nominal geometry (" in out and "could not be identified" in out
+    assert err.startswith("warning: ") and "planning at the nominal geometry" in err and "Traceback" not in err
     assert main([*base, "--calibration", str(tmp_path / "cal"), "--out", str(tmp_path / "b.npz")]) == 0
     assert f"Jacobians at the geometry of the calibration {tmp_path / 'cal'}" in capsys.readouterr().out
     assert str(read_npz(tmp_path / "b.npz")["geometry"]).startswith("the geometry of the calibration")
