@@ -65,7 +65,7 @@ def test_rank_k_updates_match_the_direct_determinant(k):
     M = st.eps * np.eye(A.shape[2]) + sum(A[j].T @ A[j] for j in st.chosen)
     assert st.logdet() == pytest.approx(np.linalg.slogdet(M)[1], abs=1e-10)
     G = np.einsum("ckp,pq,clq->ckl", A, np.linalg.inv(M), A)
-    np.testing.assert_allclose(st.G, G, atol=1e-10)
+    np.testing.assert_allclose(st.G.transpose(2, 0, 1), G, atol=1e-10)  # stored k x k x C
     gains = st.exchange_gains(42)
     for j in (0, 9, 59):
         M2 = M - A[42].T @ A[42] + A[j].T @ A[j]
@@ -177,7 +177,10 @@ def test_limits_and_constraints_are_honoured(ur5):
     c = Constraints(home=home, joint_range=0.3, box=box, instrument=instrument, min_distance=1.6)
     plan = calib.plan_poses(ur5, 20, SIGMA, candidates=1000, constraints=c, workspace=300, tool_offset=TOOL)
     lo, hi = ur5.joint_limits(ur5.chain_names)
-    for q in (plan.q, plan.accuracy.workspace_q):
+    # the targets default to the whole workspace; the prediction where poses may be measured is beside
+    region = plan.predictions["planned"]["region"]
+    assert len(plan.accuracy.workspace_q) == 300 and plan.accuracy.rms > region.rms
+    for q in (plan.q, region.workspace_q):
         assert np.all(q >= np.maximum(lo, home - 0.3)) and np.all(q <= np.minimum(hi, home + 0.3))
         p = tool_points(ur5, q, TOOL)
         assert np.all((p >= box[0]) & (p <= box[1]))
@@ -268,4 +271,11 @@ def test_benchmark_runs_small():
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "plan.py"), "--small"], capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "planned" in r.stdout and "random" in r.stdout
+    rows = [line.split("|") for line in r.stdout.splitlines() if line.startswith("scara ")]
+    assert len(rows) == 6  # everywhere and region, x random, D-optimal, workspace
+    for row in rows:
+        design, predicted, _, achieved, _, ratio, spread, fail = row[1].split()
+        assert design in ("random", "D-optimal", "workspace") and float(predicted) > 0 and float(achieved) > 0
+        assert int(fail) == 0 and int(row[2]) > 0  # every campaign identified; poses needed found
+        assert 0 < float(spread) < 0.5
+    assert "plan time" in r.stdout and "workspace / D-optimal" in r.stdout
