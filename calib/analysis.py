@@ -141,7 +141,7 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
     lay = problem.layout
     s_id = problem.col_scale[fitted]
     A = J[:, fitted] * s_id
-    joint = np.array([lay.is_joint(i) for i in fitted], bool)
+    joint = lay.prior_mask[fitted]
     m, n = A.shape
     if prior > 0:
         # posterior covariance: in scaled units the prior rows are sqrt(prior) * identity

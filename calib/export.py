@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .errormodel import KinematicEvaluator, ParameterLayout
-from .exceptions import DataError, InputFileError, URDFError
+from .exceptions import CalibError, DataError, InputFileError, URDFError
+from .jointterms import GRAVITY, deflections_at, shift_joints
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
@@ -111,10 +113,34 @@ class Calibration:
         path = urdf or self.nominal_path
         return None if path is None else load_robot(path, tool=self.result.tool)
 
-    def positions(self, joint_names, q: np.ndarray, session: str | int | None = None) -> np.ndarray:
+    @cached_property
+    def torque_model(self) -> Robot:
+        """The robot whose inertias give the joint-space terms' gravity torques: the nominal one (as
+        the identification had it), else the calibrated URDF with the calibrated tool link."""
+        try:
+            nominal = self.nominal()
+        except CalibError:
+            nominal = None
+        return nominal if nominal is not None else robot_from_xml(self.robot.urdf_xml, tool=self.result.tool)
+
+    def deflections(self, joint_names, q: np.ndarray, payload=None) -> np.ndarray:
+        """The joint-space terms' deflections (N x n_chain) [rad] at joint values q with ``payload``
+        (a mass [kg], (mass, x, y, z) in the tool link's frame, or N x 4; default none): what the
+        real robot's joints add to the commanded values (:func:`calib.jointterms.deflections_at`);
+        zero for a purely geometric calibration."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if not self.result.joint_terms:
+            return np.zeros((len(q), len(self.robot.chain)))
+        g = self.result.gravity or GRAVITY
+        return deflections_at(self.torque_model, self.result.joint_terms, joint_names, q, payload, g)
+
+    def positions(self, joint_names, q: np.ndarray, session: str | int | None = None,
+                  payload=None) -> np.ndarray:
         """Predicted measured point in the instrument frame (N x 3) [m] at joint values q; with
         ``session`` (a name of ``result.sessions``), in that session's instrument frame and, when
         each session had its own tool, at its tool point (default: the first session's, the URDF's).
+        With joint-space terms (``result.joint_terms``) the joints are turned by their deflections
+        at ``payload`` (:meth:`deflections`; left out, the payload is zero).
 
         Raises:
             KeyError: no such session.
@@ -128,15 +154,18 @@ class Calibration:
                 raise DataError(f"session {session!r} has its own tool: its points are those of the "
                                 f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
             offsets = [offsets[links.index(self.robot.tool)]]
-        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None)[0][:, 0]
+        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None, payload)[0][:, 0]
 
     def _predict(self, joint_names, q: np.ndarray, fids: list[int], T: pin.SE3, offsets: list | None,
-                 R_off: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """The frames ``fids`` of the calibrated robot at joint values q, seen from the instrument
-        ``T``: their points (N x len(fids) x 3; with ``offsets``, each frame's point there) and the
-        first one's rotation (times ``R_off`` if given)."""
+                 R_off: np.ndarray | None, payload=None, terms: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The frames ``fids`` of the calibrated robot at joint values q (turned by the joint-space
+        terms at ``payload`` unless not ``terms``), seen from the instrument ``T``: their points (N x
+        len(fids) x 3; with ``offsets``, each frame's point there) and the first one's rotation
+        (times ``R_off`` if given)."""
         model, data = self.robot.model, self.robot.model.createData()
         Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        if terms and self.result.joint_terms:
+            Q = shift_joints(self.robot, Q, self.deflections(joint_names, q, payload))
         p = np.empty((Q.shape[0], len(fids), 3))
         R = np.empty((Q.shape[0], 3, 3))
         for i, qi in enumerate(Q):
@@ -173,17 +202,17 @@ class Calibration:
         R_off = R0.T @ pin.exp3(values(f"tool@{name}", ("rx", "ry", "rz"))) if pose else None
         return T, offsets, R_off
 
-    def measure(self, joint_names, q: np.ndarray, session: str | int | None = None
+    def measure(self, joint_names, q: np.ndarray, session: str | int | None = None, payload=None
                 ) -> tuple[np.ndarray, np.ndarray | None]:
         """Every predicted marker (N x K x 3) [m] and, for pose data, the predicted rotation of the
         measured frame (N x 3 x 3), in the instrument frame (with ``session``, that session's, with
-        its own tool if it had one), at joint values q.
+        its own tool if it had one), at joint values q carrying ``payload`` (as :meth:`positions`).
 
         Raises:
             KeyError: no such session.
         """
         fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
-        p, R = self._predict(joint_names, q, fids, *self._session_frame(session))
+        p, R = self._predict(joint_names, q, fids, *self._session_frame(session), payload)
         return p, (R if self.result.measurement == "pose" else None)
 
 
@@ -246,7 +275,10 @@ def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n:
     expected = ev.positions(robot.configurations(robot.chain_names, qv))
     reloaded = robot_from_xml(urdf_text, tool=MEASURED_LINK)
     cal = Calibration(reloaded, result.instrument_T_base_se3(), result)
-    return float(np.abs(cal.positions(robot.chain_names, qv) - expected).max())
+    # the URDF holds the geometry: compared without the joint-space terms, which it cannot hold
+    got = cal._predict(robot.chain_names, qv, [reloaded.tool_frame_id], cal.instrument_T_base, None, None,
+                       terms=False)[0][:, 0]
+    return float(np.abs(got - expected).max())
 
 
 def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, force: bool = False) -> Path:

@@ -56,7 +56,9 @@ def fix_gauge(problem) -> None:
     with_instrument = fix_base and not fixed_point
     complete = set(structural_parameters(lay, robot, with_instrument).tolist()) - (
         set(range(6)) if fixed_point else set())
-    problem.solved = np.array([i for i in gauge_order(lay, robot, with_instrument) if i in complete], int)
+    terms = set(lay.terms_indices().tolist())
+    problem.solved = np.array([i for i in gauge_order(lay, robot, with_instrument) if i in complete and i not in terms],
+                              int)
     problem.aliases = np.array([i for i in problem.order if i not in complete], int)
     if not fixed_point:
         problem.analysis = rank_test(problem, problem.x0, seed=problem.seed, tol=problem.rank_tol, gauge=True)
@@ -67,6 +69,22 @@ def fix_gauge(problem) -> None:
     problem.scale_gauge = None
     if fixed_point and not len(problem.distances):
         _hold_scale(problem)
+    problem.identifiable_terms = _terms_gauge(problem)
+
+
+def _terms_gauge(problem) -> np.ndarray:
+    """The joint-space terms the data can determine beside the gauge-fixed geometry: an
+    order-preserving rank test of the identifiable parameters then the terms, at the gauge's
+    perturbed geometry. A term that the geometry or the other terms make (exactly) redundant is
+    held at 0: a compliance whose torque never varies (a vertical first axis), a harmonic of a
+    joint that never moves, a last joint's terms with the measured point on its axis."""
+    terms = problem.layout.terms_indices()
+    if not len(terms):
+        return np.zeros(0, int)
+    cols = np.concatenate([problem.identifiable, terms])
+    an = rank_test(problem, problem.x0, seed=problem.seed, tol=problem.rank_tol, columns=cols)
+    kept = cols[an.kept]
+    return kept[np.isin(kept, terms)]
 
 
 def _fixed_point_gauge(problem) -> None:

@@ -177,18 +177,21 @@ def solve(
         dropped = list(outliers)
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
 
-    # 2. the model and the prior
+    # 2. the model, the prior and the joint-space terms
     selection, start = None, None
+    terms = () if o["terms"] == "auto" or problem.terms is None else o["terms"]
     if model == "auto":
         from .selection import select_model
 
         sel = select_model(problem, folds=o["folds"], priors=None if prior is None else [prior], rows=rows,
-                           full_columns=full_cols, starts={"base-tool": x_bt, "full": x_full})
-        model, prior, selection, start = sel.model, sel.prior, sel.to_dict(), sel.x
+                           full_columns=full_cols, starts={"base-tool": x_bt, "full": x_full},
+                           terms=o["terms"] if problem.terms is not None else ())
+        model, prior, terms, selection, start = sel.model, sel.prior, sel.terms, sel.to_dict(), sel.x
     prior = 0.0 if prior is None else float(prior)
 
     # 3. the final fit, warm-started (from the cross-validation's fit of the chosen candidate)
-    cols = full_cols if model == "full" else problem.model_columns(model)
+    cols = np.concatenate([full_cols if model == "full" else problem.model_columns(model),
+                           problem.term_columns(terms)])
     if start is None:
         start = x_full if model == "full" else x_bt
     x = problem.fit(cols, prior, rows, start=start, max_nfev=max_nfev)

@@ -36,6 +36,8 @@ KINDS = {COMPLIANCE: ("compliance",), HARMONICS: ("sin1", "cos1", "sin2", "cos2"
 UNITS = {"compliance": "rad/(N m)", "sin1": "rad", "cos1": "rad", "sin2": "rad", "cos2": "rad"}
 #: Standard gravity in the URDF base frame [m/s^2].
 GRAVITY = (0.0, 0.0, -9.81)
+#: A gravity torque below this fraction of the campaign's largest is round-off (a vertical axis).
+ROUND_OFF = 1e-9
 
 
 def parse_kinds(terms) -> tuple[str, ...]:
@@ -128,6 +130,8 @@ class JointTerms:
         q_index = [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain]
         angles = np.column_stack([Q[:, i] if n == 1 else np.arctan2(Q[:, i + 1], Q[:, i]) for i, n in q_index])
         torques = gravity_torques(robot, Q, payload, gravity) if COMPLIANCE in kinds else None
+        if torques is not None:  # a torque that is zero but for round-off (a vertical axis) is zero
+            torques[np.abs(torques) <= ROUND_OFF * max(np.abs(torques).max(initial=0.0), 1e-300)] = 0.0
         joint, term, phi = [], [], []
         for k, j in enumerate(robot.chain):
             if j.kind == "prismatic" or j.name in robot.mimics:
@@ -175,3 +179,33 @@ class JointTerms:
                 c, s, cd, sd = Q[:, i].copy(), Q[:, i + 1].copy(), np.cos(dq[:, k]), np.sin(dq[:, k])
                 Q[:, i], Q[:, i + 1] = c * cd - s * sd, s * cd + c * sd
         return Q
+
+
+def deflections_at(robot, joint_terms: list[dict], joint_names, q: np.ndarray, payload=None,
+                   gravity=GRAVITY) -> np.ndarray:
+    """The identified terms' deflections dq (N x n_chain of ``robot``) [rad] at joint values ``q``
+    (N x len(joint_names)) carrying ``payload`` (default none), the gravity torques from
+    ``robot``'s inertias: what a calibration's predictions add to the commanded joint values.
+
+    Args:
+        robot: the nominal robot (its tool the link the payload is on).
+        joint_terms: ``result.joint_terms`` (``{"joint", "term", "value"}`` each).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    Q = robot.configurations(joint_names, q)
+    kinds = tuple(k for k, names in KINDS.items() if any(t["term"] in names for t in joint_terms))
+    terms = JointTerms.for_campaign(robot, Q, kinds, check_payload(payload, len(q)), gravity)
+    value = {(t["joint"], t["term"]): float(t["value"]) for t in joint_terms}
+    theta = np.array([value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term, strict=True)])
+    return terms.deflections(theta, np.arange(len(q)))
+
+
+def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Pinocchio configurations ``Q`` of ``robot`` with its chain joints turned by ``dq`` (N x n_chain)
+    [rad]: a revolute joint's value plus dq, a continuous joint's (cos, sin) turned by it."""
+    model = robot.model
+    terms = JointTerms((), np.flatnonzero(np.any(dq != 0, axis=0)), (), np.zeros((len(Q), 0)),
+                       np.array([j.axis for j in robot.chain], float),
+                       [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain],
+                       tuple(robot.chain_names))
+    return terms.shift(Q, dq)

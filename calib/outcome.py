@@ -107,14 +107,31 @@ def result(problem, s: Solved) -> CalibrationResult:
         sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         warnings=_fit_warnings(s.fit),
+        **_joint_terms(problem, s, unc.std),
         **fixed,
     )
 
 
-def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> list[ParameterEstimate]:
-    """Every parameter but the fixed points' (``result.fixed_points``): value, std, and what absorbs
-    those the data do not determine."""
+def _joint_terms(problem, s: Solved, std: dict[int, float]) -> dict:
+    """The joint-space terms the final fit freed (``joint_terms``), and with them the campaign's
+    payloads and the gravity vector (:mod:`calib.jointterms`)."""
     lay = problem.layout
+    terms = [i for i in lay.terms_indices() if i in set(s.cols.tolist())]
+    if not terms:
+        return {}
+    out = [{"joint": lay.group[i], "term": lay.names[i].split(".")[-1], "value": float(s.x[i]),
+            "std": None if i not in std else float(std[i]), "unit": lay.units[i]} for i in terms]
+    payloads, counts = np.unique(problem.payload, axis=0, return_counts=True)
+    return {"joint_terms": out, "gravity": [float(g) for g in problem.gravity],
+            "payloads": [{"mass": float(p[0]), "com": [float(v) for v in p[1:]], "poses": int(n)}
+                         for p, n in zip(payloads, counts, strict=True)]}
+
+
+def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> list[ParameterEstimate]:
+    """Every parameter but the fixed points' (``result.fixed_points``) and the joint-space terms'
+    (``result.joint_terms``): value, std, and what absorbs those the data do not determine."""
+    lay = problem.layout
+    terms = set(lay.terms_indices().tolist())
     free = set(s.cols.tolist())
     held = np.array([i for i in range(lay.size) if i not in free], int)
     absorbed = analysis.absorbed_by(problem, R, s.cols, held)
@@ -125,7 +142,7 @@ def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> lis
                           absorbed_by={} if i in ident else absorbed.get(i, {}), initial=float(problem.x0[i]),
                           free=i in free)
         for i, name in enumerate(lay.names)
-        if lay.group[i] != "points"
+        if lay.group[i] != "points" and i not in terms
     ]
 
 

@@ -61,8 +61,9 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
     """Reporting order: what users want determined comes first, aliases after what absorbs them.
 
     Instrument frame (6), joint offsets (rotation about each revolute joint's own axis), the tool
-    point, joint translations ("link lengths"), then the remaining joint rotations, then the
-    joint-space terms. With ``fix_base`` the instrument frame is known and left out.
+    point, joint translations ("link lengths"), then the remaining joint rotations. With
+    ``fix_base`` the instrument frame is known and left out. (Joint-space terms are reported apart,
+    ``result.joint_terms``.)
     """
     order: list[int] = [] if fix_base else layout.instrument_parameters().tolist()
     order += list(range(layout.point_slice().start, layout.point_slice().stop))  # fixed points: the instrument
@@ -77,7 +78,7 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
         else:
             rotations += rot
     tool = layout.tool_parameters().tolist()
-    return np.array(order + offsets + tool + translations + rotations + layout.terms_indices().tolist(), int)
+    return np.array(order + offsets + tool + translations + rotations, int)
 
 
 def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -> np.ndarray:

@@ -39,11 +39,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from . import gauge, weights
+from . import gauge, jointterms, weights
 from . import rows as rows_
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
+from .jointterms import JointTerms, check_payload, parse_kinds
 from .kinematics import CampaignKinematics
 from .measurements import Measurements
 from .parametrisation import parse_components
@@ -96,6 +97,15 @@ class AssembledProblem:
             d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
         tool_per_session: with several sessions (``measurements.session``), every session has its
             own tool parameters too (a different probe mount), not only its own instrument frame.
+        terms: joint-space error terms (:mod:`calib.jointterms`): ``"compliance"``,
+            ``"harmonics"``, both (``"compliance,harmonics"``) or ``"none"``, fitted with any model;
+            default (None): with ``model="auto"`` both are candidates the cross-validation keeps only
+            when they predict held-out poses better, else none.
+        payload: the payload on the tool link for the compliance: a mass [kg], (mass, x, y, z) with
+            the centre of mass [m] in the tool link's frame, or N x 4 (one per pose); default the
+            campaign's own (``measurements.payload``), else none.
+        gravity: the gravity vector in the robot base frame [m/s^2] (default (0, 0, -9.81): a robot
+            standing on the floor; a wall or ceiling mount says otherwise).
 
     Raises:
         DataError: too few measured values for the identifiable parameters, degenerate data,
@@ -108,13 +118,14 @@ class AssembledProblem:
                  tool_offset: np.ndarray | None = None, rank_tol: float = 1e-9, seed: int = 0,
                  angular_sigma: float | None = None, position_sigma: float | None = None, model: str = "full",
                  prior: float | None = None, loss: str = "linear", drop_outliers: bool = False, folds: int = 5,
-                 distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False) -> None:
+                 distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False, terms=None,
+                 payload=None, gravity=None) -> None:
         self._cache: tuple | None = None  # the last evaluation with a Jacobian
         self._cache_r: tuple | None = None  # the last residual alone
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
         self.n_evaluations = 0
         self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
-                        "folds": folds}
+                        "folds": folds, "terms": "auto" if terms is None else parse_kinds(terms)}
         self.robot, self.measurements, self.components = robot, measurements, components
         self.mask = parse_components(components)
         self.seed, self.rank_tol = seed, rank_tol
@@ -126,11 +137,17 @@ class AssembledProblem:
         self.fix_base = fix_base
         sessions = _sessions(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
+        kinds = (tuple(jointterms.KINDS) if model == "auto" else ()) if terms is None else parse_kinds(terms)
         self._assemble(robot, measurements, sessions, distance_weight, position_sigma)
+        if kinds:
+            self._add_terms(kinds, payload, gravity, forced=terms is not None)
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
                                      self.R_meas, tool_offset, instrument_T_base, fix_base, self.point_columns)
-        # rotations [rad] against translations [m]: rotation columns divided by the reach
+        # rotations [rad] against translations [m]: rotation columns divided by the reach; a joint
+        # term by the reach and its feature's RMS
         self.col_scale = np.where(self.layout.is_rotation, 1.0 / robot.reach, 1.0)
+        if self.terms is not None:
+            self.col_scale[self.layout.terms_indices()] = self.terms.scale(robot.reach)
         gauge.fix_gauge(self)
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
@@ -143,6 +160,33 @@ class AssembledProblem:
         if self.has_rotation:
             weights.estimate_rotation_weight(self, angular_sigma, position_sigma)
 
+    def _add_terms(self, kinds: tuple[str, ...], payload, gravity, forced: bool) -> None:
+        """The joint-space terms' parameter block (:mod:`calib.jointterms`): a new evaluator whose
+        layout ends with it, the same residual blocks.
+
+        Raises:
+            DataError: a compliance asked for on a URDF without inertias (no gravity torque).
+        """
+        meas = self.measurements
+        given = getattr(meas, "payload", None)  # the campaign's own payloads
+        self.payload = check_payload(given if payload is None else payload, len(meas))
+        self.gravity = np.array(jointterms.GRAVITY if gravity is None else gravity, dtype=float)
+        terms = JointTerms.for_campaign(self.robot, self.Q, kinds, self.payload, self.gravity)
+        if jointterms.COMPLIANCE in kinds and not np.any(np.abs(terms.phi[:, terms.of_kinds([jointterms.COMPLIANCE])])
+                                                        > 1e-9):
+            if forced:
+                raise DataError("compliance needs gravity torques, and the URDF's links have no mass (no <inertial>)")
+            kinds = tuple(k for k in kinds if k != jointterms.COMPLIANCE)
+            terms = JointTerms.for_campaign(self.robot, self.Q, kinds, self.payload, self.gravity)
+        if not len(terms.joint):
+            return
+        self.terms = terms
+        lay = self.evaluator.layout
+        self.evaluator = KinematicEvaluator(self.robot, self.has_rotation, self.n_markers, lay.point_ids, lay.sessions,
+                                            self.tool_per_session, terms)
+        self.layout = self.evaluator.layout
+        self.kinematics = CampaignKinematics(self.evaluator, self.Q, self.session_index, self.tool_per_session)
+
     def _assemble(self, robot, meas: Measurements, sessions, distance_weight, position_sigma) -> None:
         """The parameter blocks (through the evaluator's layout), the residual blocks and the whitening."""
         self.has_rotation = meas.pose is not None
@@ -152,6 +196,9 @@ class AssembledProblem:
         self.session_index = meas.session_index
         self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers, point_ids, sessions,
                                             self.tool_per_session)
+        #: the joint-space terms (:class:`calib.jointterms.JointTerms`) the layout ends with, or None
+        self.terms = None
+        self.payload, self.gravity = None, None
         self.layout = lay = self.evaluator.layout
         self.Q = robot.configurations(meas.joint_names, meas.q)
         self.all_rows = np.arange(len(self.Q))
@@ -220,6 +267,14 @@ class AssembledProblem:
     def model_columns(self, model: str) -> np.ndarray:
         """:func:`calib.gauge.model_columns`."""
         return gauge.model_columns(self, model)
+
+    def term_columns(self, kinds) -> np.ndarray:
+        """The joint-space terms of ``kinds`` the data determine (:attr:`identifiable_terms`), as
+        indices into x."""
+        if self.terms is None:
+            return np.zeros(0, int)
+        mine = self.layout.terms_indices()[self.terms.of_kinds(kinds)]
+        return np.array([i for i in self.identifiable_terms if i in set(mine.tolist())], int)
 
     def rank_test(self, x: np.ndarray, **options):
         """:func:`calib.gauge.rank_test`."""

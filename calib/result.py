@@ -140,6 +140,13 @@ class CalibrationResult:
     #: what may make the result wrong without calib being sure (one line each, also printed on
     #: stderr as ``warning: ...``): the campaign's checks and the solver's
     warnings: list[str] = field(default_factory=list)
+    #: joint-space error terms of the model (calib.jointterms): ``[{"joint", "term", "value", "std",
+    #: "unit"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]); empty: purely geometric
+    joint_terms: list[dict] = field(default_factory=list)
+    #: with joint terms: the campaign's payloads ``[{"mass" [kg], "com" [m, tool link frame], "poses"}]``
+    #: and the gravity vector [m/s^2] in the robot base frame the compliance's torques were computed with
+    payloads: list[dict] = field(default_factory=list)
+    gravity: list[float] | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -279,6 +286,7 @@ class CalibrationResult:
             raise ValueError(f"data_options: {e}") from None
         if not isinstance(self.warnings, list) or not all(isinstance(w, str) for w in self.warnings):
             raise ValueError("warnings must be a list of strings")
+        _check_joint_terms(self.joint_terms, self.payloads, self.gravity)
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
@@ -312,3 +320,26 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _check_joint_terms(terms, payloads, gravity) -> None:
+    """Types of ``joint_terms``, ``payloads`` and ``gravity`` (a hand-edited result.json).
+
+    Raises:
+        ValueError: naming the field.
+    """
+    from .jointterms import UNITS
+
+    if not isinstance(terms, list) or not all(isinstance(t, dict) for t in terms):
+        raise ValueError("joint_terms must be a list of {joint, term, value, std, unit} objects")
+    for t in terms:
+        if not isinstance(t.get("joint"), str) or t.get("term") not in UNITS or t.get("unit") != UNITS[t["term"]]:
+            raise ValueError(f"joint_terms: {t!r} needs a joint name, a term among {', '.join(UNITS)} and its unit")
+        v = t.get("value")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise ValueError(f"joint_terms: {t['joint']}.{t['term']} value must be a finite number, got {v!r}")
+    if not isinstance(payloads, list) or not all(isinstance(p, dict) and len(p.get("com", [])) == 3 for p in payloads):
+        raise ValueError("payloads must be a list of {mass, com, poses} objects")
+    if gravity is not None and (not isinstance(gravity, list) or len(gravity) != 3
+                                or not all(isinstance(g, (int, float)) and np.isfinite(g) for g in gravity)):
+        raise ValueError("gravity must be 3 finite numbers [m/s^2] or null")

@@ -44,6 +44,8 @@ class Candidate:
     cv_rotation_rms: float | None = None
     failed_folds: int = 0
     cv_position_se: float | None = None  # std error of the mean paired difference to the best [m^2]
+    #: the joint-space terms (calib.jointterms) the candidate adds to its model
+    terms: tuple[str, ...] = ()
 
 
 @dataclass
@@ -57,35 +59,40 @@ class Selection:
     candidates: list[Candidate] = field(default_factory=list)
     #: the chosen candidate's parameters on all the poses (full vector; what the final fit starts from)
     x: np.ndarray | None = field(default=None, repr=False, compare=False)
+    #: the chosen candidate's joint-space terms
+    terms: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {
             "model": self.model,
             "prior": self.prior,
+            "terms": list(self.terms),
             "folds": self.folds,
             "seed": self.seed,
             # a candidate that failed on a fold scores inf: stored as null (JSON has no inf)
             "candidates": [
-                {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in vars(c).items()}
+                {k: (None if isinstance(v, float) and not np.isfinite(v) else list(v) if isinstance(v, tuple) else v)
+                 for k, v in vars(c).items()}
                 for c in self.candidates
             ],
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> Selection:
-        cands = [Candidate(**{**c, "cv_position_rms": np.inf if c["cv_position_rms"] is None else c["cv_position_rms"]})
+        cands = [Candidate(**{**c, "cv_position_rms": np.inf if c["cv_position_rms"] is None else c["cv_position_rms"],
+                              "terms": tuple(c.get("terms", ()))})
                  for c in d["candidates"]]
-        return cls(d["model"], d["prior"], d["folds"], d["seed"], cands)
+        return cls(d["model"], d["prior"], d["folds"], d["seed"], cands, terms=tuple(d.get("terms", ())))
 
     def table(self) -> str:
         """Human-readable table of the candidates (what ``calib identify`` prints)."""
         lines = [f"model selection ({self.folds}-fold cross-validation, held-out RMS):"]
         for c in self.candidates:
             rot = "" if c.cv_rotation_rms is None else f"  {c.cv_rotation_rms * 1e3:8.3f} mrad"
-            mark = " <- chosen" if (c.model, c.prior) == (self.model, self.prior) else ""
+            mark = " <- chosen" if (c.model, c.prior, c.terms) == (self.model, self.prior, self.terms) else ""
             fail = f"  ({c.failed_folds} folds failed)" if c.failed_folds else ""
-            name = c.model if c.model != "full" else f"full, prior {c.prior:g}"
-            lines.append(f"  {name:24s} {c.cv_position_rms * 1e3:10.4f} mm{rot}{fail}{mark}")
+            name = (c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
+            lines.append(f"  {name:36s} {c.cv_position_rms * 1e3:10.4f} mm{rot}{fail}{mark}")
         return "\n".join(lines)
 
 
@@ -124,6 +131,8 @@ def cross_validate(
     rows: np.ndarray | None = None,
     full_columns: np.ndarray | None = None,
     starts: dict[str, np.ndarray] | None = None,
+    extra_columns: np.ndarray | None = None,
+    fold_data: _Folds | None = None,
 ) -> list[Candidate]:
     """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data
     (module docstring: one fit per candidate on all ``rows``, linearised fold fits).
@@ -136,16 +145,16 @@ def cross_validate(
         full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``).
         starts: full-data solutions to start from, by model (``"base-tool"``, ``"full"``; default
             fitted here). A candidate whose full-data fit fails scores inf.
+        extra_columns: parameters free in every candidate (joint-space terms the user asked for).
+        fold_data: the partition and the rows' layout (default made here from ``folds``, ``seed``).
     """
     full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
     rows = problem.all_rows if rows is None else np.asarray(rows)
     starts = dict(starts or {})
-    parts = _partition(problem, rows, folds, seed)
-    owner, marker, is_rot = problem.row_layout(rows)
-    weights = problem.row_weights(rows)
+    extra = np.zeros(0, int) if extra_columns is None else np.asarray(extra_columns, int)
+    fd = _Folds(problem, rows, folds, seed) if fold_data is None else fold_data
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows)
-    tests = [np.isin(owner, test) for test in parts]
     out = []
     x_path = None
     # the unregularised complete fit's linearisation, for the prior path (first: its Jacobian is
@@ -154,39 +163,56 @@ def cross_validate(
     if "full" in starts and any(m == "full" for m, _ in candidates):
         try:
             r0, J0 = problem.evaluate(starts["full"], rows)
-            shared = _linearisation(J0[:, full_columns], r0, tests, keep=True)
+            shared = _linearisation(J0[:, np.concatenate([full_columns, extra])], r0, fd.tests, keep=True)
             del J0
         except CalibError:
             shared = None
     for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
                                  label="cross-validation"):
-        cols = full_columns if model == "full" else problem.model_columns(model)
+        cols = np.concatenate([full_columns if model == "full" else problem.model_columns(model), extra])
         try:
             if model == "full" and shared is not None:
                 # the prior path, linearised at the complete fit: one Jacobian and one set of fold
                 # Grams for every prior; a prior's solution is the Gauss-Newton step with it
-                x = starts["full"] if prior == 0 else _prior_step(problem, starts["full"], cols, prior, shared[:2])
-                r = shared[2] if prior == 0 else problem.evaluate(x, rows, jacobian=False)[0]
+                x = starts["full"] if prior == 0 and not len(extra) else _prior_step(problem, starts["full"], cols,
+                                                                                      prior, shared[:2])
+                r = shared[2] if prior == 0 and not len(extra) else problem.evaluate(x, rows, jacobian=False)[0]
                 lin = shared
             else:
-                if model == "base-tool":
+                if model == "base-tool" and not len(extra):
                     x = starts["base-tool"]
                 elif model == "full":
                     x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path)
                     x = x_path
                 else:
                     x = problem.fit(cols, prior, rows, start=starts["base-tool"])
-                # the base-tool candidate's columns need no regressor
-                r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
-                lin = _linearisation(J[:, cols], r, tests)
-                del J
+                r, lin = _linearise_at(problem, x, cols, rows, fd)
         except CalibError:
             out.append(_failed(model, prior, folds, len(rows)))
             continue
-        cand = _score(problem, model, prior, cols, x, r, lin, parts, tests, (owner, marker, is_rot, weights))
-        out.append(cand)
+        out.append(_score(problem, model, prior, cols, x, r, lin, fd))
     order = {c: k for k, c in enumerate(candidates)}
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+class _Folds:
+    """The cross-validation's partition of ``rows`` and what scoring a fold needs of the rows: which
+    pose, marker and kind each stacked row is, its weight, and per fold its test rows."""
+
+    def __init__(self, problem, rows: np.ndarray, folds: int, seed: int) -> None:
+        self.parts = _partition(problem, rows, folds, seed)
+        self.owner, self.marker, self.is_rot = problem.row_layout(rows)
+        self.weights = problem.row_weights(rows)
+        self.tests = [np.isin(self.owner, test) for test in self.parts]
+
+
+def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd: _Folds) -> tuple:
+    """The residual at ``x`` and the linearisation of the free columns ``cols`` there (the base-tool
+    candidate's columns need no regressor)."""
+    r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
+    lin = _linearisation(J[:, cols], r, fd.tests)
+    del J
+    return r, lin
 
 
 def _partition(problem, rows: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
@@ -202,28 +228,28 @@ def _partition(problem, rows: np.ndarray, folds: int, seed: int) -> list[np.ndar
 
 
 def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r: np.ndarray, lin: tuple,
-           parts: list[np.ndarray], tests: list[np.ndarray], rows_info: tuple) -> Candidate:
+           fd: _Folds, terms: tuple[str, ...] = ()) -> Candidate:
     """A candidate's held-out errors: per fold the Gauss-Newton step from its full-data solution
     ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda D^2 (x -
     x0))``, and the held-out residual ``r_te + J_te d`` (module docstring)."""
-    owner, marker, is_rot, weights = rows_info
     G, _, _, J, folds_ = lin
     D2 = prior * prior_scale(problem, cols) ** 2
     g = J.T @ r + D2 * (x - problem.x0)[cols]
-    n = sum(len(t) for t in parts)  # the folds partition the poses
+    n = sum(len(t) for t in fd.parts)  # the folds partition the poses
     sq_pos = np.empty(n)
     sq_rot = np.empty(n) if problem.has_rotation else None
-    for test, te, (G_te, J_te) in zip(parts, tests, folds_, strict=True):
+    for test, te, (G_te, J_te) in zip(fd.parts, fd.tests, folds_, strict=True):
         # the fold's training Gram matrix and gradient: the whole ones less the test rows'
         J_te = J[te] if J_te is None else J_te
         r_te = r[te]
         d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
-        pos, rot = problem.errors_from_residual(r_te + J_te @ d, owner[te], marker[te], is_rot[te], test, weights[te])
+        pos, rot = problem.errors_from_residual(r_te + J_te @ d, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
+                                                fd.weights[te])
         sq_pos[test] = pos**2
         if sq_rot is not None:
             sq_rot[test] = rot**2
     cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
-                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0)
+                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0, terms=tuple(terms))
     cand._sq = sq_pos  # per held-out pose, for the paired rule
     cand._x = x
     return cand
@@ -259,7 +285,7 @@ def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:
 
 
 def _simplicity(c: Candidate) -> tuple:
-    return ({"base-tool": 0, "offsets": 1}.get(c.model, 2), -c.prior if c.model == "full" else 0.0)
+    return (len(c.terms), {"base-tool": 0, "offsets": 1}.get(c.model, 2), -c.prior if c.model == "full" else 0.0)
 
 
 def select_model(
@@ -271,8 +297,16 @@ def select_model(
     rows: np.ndarray | None = None,
     full_columns: np.ndarray | None = None,
     starts: dict[str, np.ndarray] | None = None,
+    terms: tuple[str, ...] | str = (),
 ) -> Selection:
-    """Choose the candidate with the smallest cross-validated held-out position RMS.
+    """Choose the candidate with the smallest cross-validated held-out position RMS: the simplest
+    within one standard error of the best (paired over the held-out poses).
+
+    The geometric candidates come first. With ``terms="auto"`` (the problem holds joint-space terms,
+    :mod:`calib.jointterms`), the chosen geometric model is then scored again with each set of
+    terms (compliance, harmonics, both) on the same folds; a term is kept only when it predicts the
+    held-out poses better by more than one standard error. A tuple of kinds is added to every
+    candidate instead (the user asked for those terms).
 
     Args:
         problem: a built :class:`calib.IdentificationProblem`.
@@ -285,6 +319,7 @@ def select_model(
         full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``;
             :func:`calib.identification.solve` passes those of its complete fit).
         starts: full-data solutions by model (:func:`cross_validate`).
+        terms: ``"auto"``, or the kinds of term every candidate has (default none).
 
     Raises:
         DataError: fewer than 2 folds, or every candidate failed.
@@ -297,20 +332,61 @@ def select_model(
     cands = [(m, 0.0) for m in models if m != "full"]
     if "full" in models:
         cands += [("full", float(p)) for p in priors]
-    scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts)
+    forced = () if terms == "auto" else tuple(terms)
+    fd = _Folds(problem, rows_, folds, seed)
+    scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts,
+                            extra_columns=problem.term_columns(forced), fold_data=fd)
+    for c in scored:
+        c.terms = forced
+    chosen = _one_standard_error(scored)
+    if terms == "auto" and problem.terms is not None:
+        scored += _score_terms(problem, chosen, full_columns, rows_, fd)
+        chosen = _one_standard_error(scored)
+    x = chosen._x
+    for c in scored:
+        del c._sq, c._x
+    return Selection(chosen.model, chosen.prior, folds, seed, scored, x, terms=chosen.terms)
+
+
+def _one_standard_error(scored: list[Candidate]) -> Candidate:
+    """The simplest candidate (:func:`_simplicity`) whose held-out squared errors exceed the best's
+    by at most one standard error of their paired difference.
+
+    Raises:
+        DataError: every candidate failed.
+    """
     best = min(scored, key=lambda c: c.cv_position_rms)
     if not np.isfinite(best.cv_position_rms):
         raise DataError("every candidate model failed in cross-validation; check the data")
-    chosen = best
     for c in sorted(scored, key=_simplicity):
         if not np.isfinite(c.cv_position_rms):
             continue
         diff = c._sq - best._sq
         c.cv_position_se = float(np.std(diff) / np.sqrt(len(diff)))
         if np.mean(diff) <= c.cv_position_se:
-            chosen = c
-            break
-    x = chosen._x
-    for c in scored:
-        del c._sq, c._x
-    return Selection(chosen.model, chosen.prior, folds, seed, scored, x)
+            return c
+    return best
+
+
+def _score_terms(problem, chosen: Candidate, full_columns, rows: np.ndarray, fd: _Folds) -> list[Candidate]:
+    """The chosen geometric candidate with each set of joint-space terms the problem holds, each fitted
+    on all ``rows`` from the chosen candidate's solution and scored on the same folds."""
+    geometric = (problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)) \
+        if chosen.model == "full" else problem.model_columns(chosen.model)
+    kinds = problem.terms.kinds
+    sets = [(k,) for k in kinds] + ([tuple(kinds)] if len(kinds) > 1 else [])
+    out = []
+    for terms in sets:
+        extra = problem.term_columns(terms)
+        if not len(extra):
+            continue
+        cols = np.concatenate([geometric, extra])
+        try:
+            x = problem.fit(cols, chosen.prior, rows, start=chosen._x)
+            r, lin = _linearise_at(problem, x, cols, rows, fd)
+        except CalibError:
+            out.append(_failed(chosen.model, chosen.prior, len(fd.parts), len(rows)))
+            out[-1].terms = terms
+            continue
+        out.append(_score(problem, chosen.model, chosen.prior, cols, x, r, lin, fd, terms))
+    return out

@@ -249,10 +249,11 @@ def _least_squares(fun, n: int, **options):
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
     """D of the prior per free parameter ``cols``: 1 for joint translations, the reach [m] for joint
     rotations (a rotation counts as the displacement it causes at the reach), 0 for the instrument
-    frame and the tool, which the prior leaves free."""
+    frame, the tool, the fixed points and the joint-space terms, which the prior leaves free (the
+    error frames' block is the one with :attr:`calib.layout.ParameterBlock.prior`)."""
     lay = problem.layout
     cols = np.asarray(cols, int)
-    joint = np.array([lay.is_joint(c) for c in cols], bool)
+    joint = lay.prior_mask[cols]
     return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0), 0.0)
 
 
