@@ -672,7 +672,7 @@ class CompensationResult:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays, **npz_mark())
+                np.savez(f, **arrays, **npz_mark(arrays))
 
         return write_file(path, write, force=force)
 

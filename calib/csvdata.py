@@ -370,7 +370,7 @@ def csv_text(meas: Measurements) -> str:
     (``extras["position_std"]``, ``extras["orientation_std"]``: they weigh the fit), one line per
     pose (an empty cell for a marker not seen). The other ``extras`` (a simulation's truth) are
     not written."""
-    from .output import CSV_MARK, _version
+    from .output import csv_mark_line
 
     clash = [n for n in meas.joint_names if _POINT.match(n) or any(n in c for c in _ORIENTATION.values())]
     if clash:
@@ -389,7 +389,6 @@ def csv_text(meas: Measurements) -> str:
     if meas.session is not None:
         cols.append(SESSION)
     out = io.StringIO()
-    out.write(f"{CSV_MARK} ({_version()})\n")
     w = csv.writer(out, lineterminator="\n")
     w.writerow(cols)
     markers = meas.markers
@@ -404,7 +403,7 @@ def csv_text(meas: Measurements) -> str:
         if meas.session is not None:
             row.append(str(meas.session[i]))
         w.writerow(row)
-    return out.getvalue()
+    return csv_mark_line(out.getvalue()) + out.getvalue()
 
 
 def _numbers(path, rows, lines, header, parsed, dialect) -> np.ndarray:

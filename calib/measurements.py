@@ -481,6 +481,6 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays, **npz_mark())
+            np.savez(f, **arrays, **npz_mark(arrays))
 
     write_file(path, write, force=force)

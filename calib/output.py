@@ -11,16 +11,21 @@ What calib wrote is recognised, so that ``--force`` replaces only that:
 - a folder holds :data:`MANIFEST` (``calib-manifest.json``: the files calib wrote into it); a
   folder without it, or holding anything the manifest does not list, is never replaced;
 - an ``.npz`` holds the array :data:`NPZ_MARK` (``calib_written_by``), a CSV starts with the
-  line :data:`CSV_MARK` (``# written by calib ...``);
+  line :data:`CSV_MARK` (``# written by calib ...``); either mark ends with ``sha256:<digest>`` of
+  the file's other content (:func:`npz_digest`, :func:`text_digest`), so a copy of a calib file
+  that the user changed (new arrays, edited rows) no longer carries a mark that holds: it is the
+  user's, never replaced;
 - an empty folder or an empty file (nothing to lose) may be replaced too.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -44,11 +49,74 @@ def _version() -> str:
     return f"calib {__version__}"
 
 
-def npz_mark() -> dict[str, object]:
-    """The array to add to an ``.npz`` output so that calib recognises it as its own."""
+def npz_digest(arrays: dict) -> str:
+    """SHA-256 (hex) of the arrays of an ``.npz`` other than :data:`NPZ_MARK`: every key in sorted
+    order with its dtype, shape and C-order bytes, as ``numpy.load`` gives them back."""
     import numpy as np
 
-    return {NPZ_MARK: np.array(_version())}
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        if k == NPZ_MARK:
+            continue
+        a = np.ascontiguousarray(np.asanyarray(arrays[k]))
+        h.update(f"{k}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def text_digest(text: str) -> str:
+    """SHA-256 (hex) of the lines of a CSV output after its mark line (UTF-8)."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def npz_mark(arrays: dict | None = None) -> dict[str, object]:
+    """The array to add to an ``.npz`` output of ``arrays`` so that calib recognises it as its own:
+    ``calib <version> sha256:<npz_digest(arrays)>``; it holds only while the other arrays are
+    exactly these."""
+    import numpy as np
+
+    return {NPZ_MARK: np.array(f"{_version()} sha256:{npz_digest(arrays or {})}")}
+
+
+def csv_mark_line(body: str) -> str:
+    """The first line of a CSV output whose other lines are ``body``: :data:`CSV_MARK`, the version
+    and ``sha256:<text_digest(body)>`` (with its newline)."""
+    return f"{CSV_MARK} ({_version()}) sha256:{text_digest(body)}\n"
+
+
+def _digest_holds(mark: str, digest: str) -> bool:
+    m = mark.rsplit(" sha256:", 1)
+    return len(m) == 2 and m[1].strip() == digest
+
+
+def _csv_mark_holds(out: Path) -> bool:
+    """``out`` starts with :data:`CSV_MARK` and the digest it states is that of the rest."""
+    with open(out, "rb") as f:
+        head = f.read(len(CSV_MARK))
+        if head != CSV_MARK.encode():
+            return False
+        first = head + f.readline(4096)
+        body = f.read()
+    try:
+        return _digest_holds(first.decode("utf-8"), text_digest(body.decode("utf-8")))
+    except UnicodeDecodeError:
+        return False
+
+
+def _npz_mark_holds(out: Path) -> bool:
+    """``out`` is an npz holding :data:`NPZ_MARK` whose digest is that of its other arrays."""
+    import numpy as np
+
+    from .inputs import MAX_NPZ_BYTES
+
+    with zipfile.ZipFile(out) as z:
+        if f"{NPZ_MARK}.npy" not in z.namelist() or sum(i.file_size for i in z.infolist()) > MAX_NPZ_BYTES:
+            return False
+    with np.load(out, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}
+    mark = arrays.get(NPZ_MARK)
+    return mark is not None and mark.dtype.kind == "U" and mark.ndim == 0 and _digest_holds(
+        str(mark), npz_digest(arrays))
 
 
 def _manifest_files(folder: Path) -> set[str] | None:
@@ -70,7 +138,8 @@ def not_written_by_calib(out: Path) -> str | None:
 
     A folder may be replaced when empty or when every entry in it is listed by its manifest; a
     file when empty, or an ``.npz`` holding :data:`NPZ_MARK`, or a text file starting with
-    :data:`CSV_MARK`.
+    :data:`CSV_MARK`, each mark's digest matching the rest of the file (a copy the user changed is
+    the user's).
     """
     if out.is_dir():
         if next(out.iterdir(), None) is None:
@@ -95,20 +164,21 @@ def not_written_by_calib(out: Path) -> str | None:
         return None
     if not out.is_file():
         return "is not a regular file or folder; refusing to replace it"
+    changed = "its calib mark does not match its content (changed since calib wrote it, or written by an " \
+              "older calib)"
     try:
         if out.stat().st_size == 0:
             return None
         with open(out, "rb") as f:
             head = f.read(len(CSV_MARK))
         if head == CSV_MARK.encode():
-            return None
-        import zipfile
-
+            return None if _csv_mark_holds(out) else f"{changed}; refusing to replace it, whatever --force"
         if zipfile.is_zipfile(out):
             with zipfile.ZipFile(out) as z:
-                if f"{NPZ_MARK}.npy" in z.namelist():
-                    return None
-    except (OSError, ValueError):
+                marked = f"{NPZ_MARK}.npy" in z.namelist()
+            if marked:
+                return None if _npz_mark_holds(out) else f"{changed}; refusing to replace it, whatever --force"
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         pass
     return "was not written by calib; refusing to replace it, whatever --force"
 

@@ -482,7 +482,7 @@ class Plan:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays, **npz_mark())  # marked: a later --force may replace it
+                np.savez(f, **arrays, **npz_mark(arrays))  # marked: a later --force may replace it
 
         write_file(path, write, force=force)
 
