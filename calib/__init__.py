@@ -21,6 +21,7 @@ import types
 __version__ = "0.1.0"
 
 from .exceptions import (
+    ArgumentError,
     CalibError,
     DataError,
     IdentificationError,
@@ -31,6 +32,7 @@ from .exceptions import (
     UnknownFrameError,
     UnknownJointError,
     UnknownRobotError,
+    UnknownSessionError,
     URDFError,
 )
 
@@ -101,6 +103,7 @@ sys.modules[__name__].__class__ = _Package
 __all__ = [
     "Accuracy",
     "Calibration",
+    "ArgumentError",
     "CalibError",
     "CalibrationResult",
     "CompensationResult",
@@ -121,6 +124,7 @@ __all__ = [
     "UnknownFrameError",
     "UnknownJointError",
     "UnknownRobotError",
+    "UnknownSessionError",
     "URDFError",
     "build_problem",
     "calibrated_urdf",

@@ -548,7 +548,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except CalibError as e:
-        print(f"error: {' '.join(str(e).splitlines())}", file=sys.stderr)
+        from .exceptions import OutputExistsError
+
+        text = e.for_command_line() if isinstance(e, OutputExistsError) else str(e)
+        print(f"error: {' '.join(text.splitlines())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)

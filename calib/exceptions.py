@@ -65,12 +65,35 @@ class IdentificationError(CalibError):
     """The identification failed (divergence, non-finite values, insane solution)."""
 
 
-class OutputExistsError(CalibError):
-    """The output path exists and ``force`` was not given."""
+class ArgumentError(CalibError, TypeError, ValueError):
+    """A Python API argument of the wrong type or shape (``calib.identify(robot, "m.npz")``, a
+    ``tool_offset`` of two values); the message says what to pass. Also a ``TypeError`` and a
+    ``ValueError``, what such a mistake raised before."""
 
-    def __init__(self, path: object) -> None:
+
+class UnknownSessionError(CalibError, KeyError):
+    """A session name that the calibration does not have (also a ``KeyError``)."""
+
+    def __init__(self, name: object, known: Iterable[str]) -> None:
+        self.name = name
+        self.known = list(known)
+        super().__init__(f"no session {name!r} in this calibration; pass one of: "
+                         f"{', '.join(map(repr, self.known)) or 'none (it has one instrument frame: session=None)'}")
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+class OutputExistsError(CalibError):
+    """The output path exists and ``force`` was not given (the message says ``force=True``; the
+    command line's says ``--force``, :meth:`for_command_line`)."""
+
+    def __init__(self, path: object, hint: str = "pass force=True to replace it") -> None:
         self.path = str(path)
-        super().__init__(f"{self.path} already exists; use --force to replace it")
+        super().__init__(f"{self.path} already exists; {hint}")
+
+    def for_command_line(self) -> str:
+        return f"{self.path} already exists; use --force to replace it"
 
 
 class JointLimitError(DataError):

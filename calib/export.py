@@ -117,7 +117,7 @@ class Calibration:
         each session had its own tool, at its tool point (default: the first session's, the URDF's).
 
         Raises:
-            KeyError: no such session.
+            UnknownSessionError: no such session (a ``KeyError`` too).
             DataError: a session with its own tool, and the robot's tool is not one of the
                 ``measured_point`` links (the session's points are known only there).
         """
@@ -180,7 +180,7 @@ class Calibration:
         its own tool if it had one), at joint values q.
 
         Raises:
-            KeyError: no such session.
+            UnknownSessionError: no such session (a ``KeyError`` too).
         """
         fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
         p, R = self._predict(joint_names, q, fids, *self._session_frame(session))

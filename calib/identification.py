@@ -30,7 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import analysis
-from .exceptions import DataError, IdentificationError
+from .exceptions import ArgumentError, DataError, IdentificationError
 from .identifiability import triangular
 from .measurements import Measurements
 from .problem import MODELS, IdentificationProblem
@@ -340,7 +340,19 @@ def _rms(d: np.ndarray) -> float:
 
 
 def build_problem(robot: Robot, measurements: Measurements, **options) -> IdentificationProblem:
-    """Build (but do not solve) the identification problem; see :class:`IdentificationProblem`."""
+    """Build (but do not solve) the identification problem; see :class:`IdentificationProblem`.
+
+    Raises:
+        ArgumentError: ``robot`` is not a :class:`calib.Robot` or ``measurements`` not a
+            :class:`calib.Measurements` (a file name: read it with ``calib.load_measurements``).
+    """
+    if not isinstance(robot, Robot):
+        raise ArgumentError(f"robot must be a calib.Robot (calib.load_robot(urdf) or calib.load_robot(robot='ur5')), "
+                            f"got {type(robot).__name__} {robot!r:.60}")
+    if not isinstance(measurements, Measurements):
+        raise ArgumentError(f"measurements must be a calib.Measurements (read a file with "
+                            f"calib.load_measurements(path, robot=robot)), got {type(measurements).__name__} "
+                            f"{measurements!r:.60}")
     return IdentificationProblem(robot, measurements, **options)
 
 

@@ -6,6 +6,8 @@ never end or grow without bound); so is a file larger than the limit of its kind
 - data (``.npz``, ``.csv``, targets): :data:`MAX_DATA_BYTES` on disk, and for an ``.npz`` also
   :data:`MAX_NPZ_BYTES` once uncompressed (a zip bomb is refused unread);
 - text calib parses as a whole (URDF, ``result.json``): :data:`MAX_TEXT_BYTES`.
+
+:func:`vector3` checks a point the Python API is given (a tool offset).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import os
 import stat
 from pathlib import Path
 
-from .exceptions import InputFileError
+from .exceptions import ArgumentError, InputFileError
 
 #: Largest data file read [bytes] (1 GiB).
 MAX_DATA_BYTES = 2**30
@@ -84,3 +86,21 @@ def read_text(path: str | Path, limit: int | None = None) -> str:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise InputFileError(path, f"cannot read: not UTF-8 text ({e})") from e
+
+
+def vector3(value, name: str):
+    """``value`` as a float array of 3 finite numbers [m] (a point such as ``tool_offset``).
+
+    Raises:
+        ArgumentError: not 3 finite numbers; the message says what to pass.
+    """
+    import numpy as np
+
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (3,) or not np.all(np.isfinite(v)):
+        got = f"shape {v.shape}" if v is not None and v.shape != (3,) else repr(value)
+        raise ArgumentError(f"{name} must be 3 finite numbers x, y, z [m] (e.g. [0, 0, 0.1]), got {got}")
+    return v

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import DataError, InputFileError
+from .exceptions import ArgumentError, DataError, InputFileError
 from .output import npz_mark, write_file
 
 #: Keys a measurement file may contain besides the required ones.
@@ -52,6 +52,26 @@ def spreadsheet_column(c: int) -> str:
         c, r = divmod(c - 1, 26)
         name = chr(65 + r) + name
     return name
+
+
+#: Smallest float width accepted [bytes]: float16 keeps about 3 significant digits (steps of
+#: 1e-3 rad near 1 rad: half a millimetre at the tool of a 0.5 m arm), float32 about 7 (0.1 um).
+MIN_FLOAT_BYTES = 4
+#: Two ``distances`` rows of the same pair may differ by this much [m] (round-off of the files).
+DISTANCE_TOL = 1e-9
+
+
+def check_precision(key: str, a) -> None:
+    """Refuse a float array narrower than :data:`MIN_FLOAT_BYTES` (float16): converting it to
+    float64 cannot bring back the digits it lost.
+
+    Raises:
+        DataError: naming the array and what to do.
+    """
+    dt = getattr(a, "dtype", None)
+    if dt is not None and dt.kind == "f" and dt.itemsize < MIN_FLOAT_BYTES:
+        raise DataError(f"{key} is {dt.name} (about 3 significant digits: 1e-3 rad steps near 1 rad, half a millimetre "
+                        "at the tool of a 0.5 m arm); save it from the original values as float64 (or float32)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,6 +134,8 @@ class Measurements:
         return f"joint {name!r}"
 
     def __post_init__(self) -> None:
+        for key in ("q", "position", "pose", "distances"):
+            check_precision(key, getattr(self, key))
         q = np.array(self.q, dtype=float)
         if q.ndim != 2:
             raise DataError(f"q must be a 2-D array (N x n joints), got shape {q.shape}")
@@ -244,6 +266,7 @@ class Measurements:
                 if a == b or not d > 0:
                     raise DataError(f"distances row {k + 1}: needs two different ids and a distance > 0, got "
                                     f"{a:g}, {b:g}, {d:g}")
+            _check_distance_pairs(dist)
             dist.setflags(write=False)
         ids.setflags(write=False)
         object.__setattr__(self, "point_id", ids)
@@ -283,10 +306,10 @@ class Measurements:
         (bit for bit, NaN equal to NaN) share one id, the others have their own. Ids are 0, 1, ...
         in order of first appearance. Cross-validation must keep a group in one fold, or a
         duplicated pose in the test fold is predicted by its copy in the training fold."""
-        parts = [self.q.reshape(len(self), -1)]
+        parts = [self.q.reshape(len(self), self.q.shape[1])]
         for a in (self.position, self.pose, None if self.point_id is None else self.point_id[:, None]):
             if a is not None:
-                parts.append(np.nan_to_num(a.reshape(len(self), -1), nan=np.inf))
+                parts.append(np.nan_to_num(a.reshape(len(self), int(np.prod(a.shape[1:]))), nan=np.inf))
         rows = np.ascontiguousarray(np.concatenate(parts, axis=1) + 0.0)  # -0.0 == 0.0
         _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
         inverse = np.asarray(inverse).reshape(-1)
@@ -340,6 +363,19 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _check_distance_pairs(dist: np.ndarray) -> None:
+    """Refuse two ``distances`` rows of the same pair (either order) with different distances."""
+    first: dict[tuple[int, int], int] = {}
+    for k, (a, b, d) in enumerate(dist):
+        pair = (int(min(a, b)), int(max(a, b)))
+        if pair in first and abs(dist[first[pair], 2] - d) > DISTANCE_TOL:
+            j = first[pair]
+            raise DataError(f"distances rows {j + 1} and {k + 1} give points {pair[0]} and {pair[1]} different "
+                            f"distances ({dist[j, 2]:.6g} m and {d:.6g} m); give each pair once (the mean of "
+                            "repeated measurements)")
+        first.setdefault(pair, k)
 
 
 def _not_npz(head: bytes) -> str:
@@ -431,6 +467,8 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     for key in ("q", "position", "pose", "point_id", "distances"):
         if key in arrays and arrays[key].dtype.kind not in "fiu":
             raise DataError(f"{path}: {key} must be numeric, got dtype {arrays[key].dtype}")
+    if arrays["q"].ndim == 2 and arrays["q"].shape[0] == 0:
+        raise DataError(f"{path}: holds no poses (q is 0 x {arrays['q'].shape[1]}); a campaign needs measured poses")
     kept = ("noise", "seed", *PER_POSE_EXTRAS)
     extras = {k: v for k, v in arrays.items() if k.startswith(_TRUTH_PREFIX) or k in kept}
     try:
@@ -457,7 +495,14 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
     Raises:
         OutputExistsError: ``path`` exists and ``force`` is False.
         OutputError: ``path`` exists and calib did not write it (never replaced).
+        ArgumentError: ``meas`` is not a :class:`Measurements` (the path comes first).
     """
+    if not isinstance(meas, Measurements) or not isinstance(path, (str, Path)):
+        swapped = isinstance(path, Measurements)
+        raise ArgumentError("save_measurements(path, meas): " + (
+            "the path comes first, then the campaign" if swapped else
+            f"pass a file name (.npz or .csv) and a calib.Measurements, got {type(path).__name__}, "
+            f"{type(meas).__name__}"))
     if Path(path).suffix.lower() == ".csv":
         if meas.point_id is not None:
             raise DataError(f"{path}: fixed-point data (point_id, distances) are written as .npz")

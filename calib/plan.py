@@ -48,6 +48,7 @@ from . import doptimal
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .identifiability import analyse_columns
+from .inputs import vector3
 from .output import npz_mark, write_file
 from .parametrisation import parse_components, priority_order, structural_parameters
 from .problem import PERTURBATION  # the identification's: plan and identify see the same aliases
@@ -204,7 +205,7 @@ class DesignModel:
         lay = self.evaluator.layout
         self.x0 = np.zeros(lay.size)
         if tool_offset is not None:
-            self.x0[lay.tool_slice()] = np.asarray(tool_offset, dtype=float)
+            self.x0[lay.tool_slice()] = vector3(tool_offset, "tool_offset")
         complete = set(structural_parameters(lay, robot, fix_base).tolist())
         solved = np.array([i for i in priority_order(lay, robot, fix_base) if i in complete], int)
         scale = np.where(lay.is_rotation, 1.0 / robot.reach, 1.0)
@@ -265,7 +266,7 @@ def tool_points(robot: Robot, qv: np.ndarray, tool_offset: np.ndarray | None = N
     ev = KinematicEvaluator(robot)
     x = np.zeros(ev.layout.size)
     if tool_offset is not None:
-        x[ev.layout.tool_slice()] = tool_offset
+        x[ev.layout.tool_slice()] = vector3(tool_offset, "tool_offset")
     ev.set_parameters(x, pin.SE3.Identity())
     return ev.base_positions(robot.configurations(robot.chain_names, np.atleast_2d(qv)))
 

@@ -37,6 +37,7 @@ import pinocchio as pin
 from .errormodel import KinematicEvaluator, rotation_error_jacobians, rotation_errors
 from .exceptions import DataError
 from .identifiability import ColumnAnalysis, analyse_columns, gauge_columns
+from .inputs import vector3
 from .measurements import Measurements
 from .parametrisation import gauge_order, parse_components, priority_order, structural_parameters
 from .registration import kabsch
@@ -200,8 +201,9 @@ class IdentificationProblem:
 
         self.x0 = np.zeros(lay.size)
         if tool_offset is not None:
+            tool_offset = vector3(tool_offset, "tool_offset")
             for m in range(self.n_markers):
-                self.x0[lay.marker_slice(m)] = np.asarray(tool_offset, dtype=float)
+                self.x0[lay.marker_slice(m)] = tool_offset
         self.evaluator.set_parameters(self.x0, pin.SE3.Identity())
         if instrument_T_base is not None:
             T = instrument_T_base

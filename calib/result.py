@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputFileError
+from .exceptions import InputFileError, UnknownSessionError
 
 SCHEMA = "calib.result/1"
 
@@ -166,17 +166,21 @@ class CalibrationResult:
         """The instrument <- base transform (of ``session``, by name, with sessions; default the first).
 
         Raises:
-            KeyError: no such session.
+            UnknownSessionError: no such session (a ``KeyError`` too).
         """
         T = self.instrument_T_base if session is None else np.asarray(self.session(session)["instrument_T_base"])
         return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
 
     def session(self, name: str | int) -> dict:
-        """The entry of :attr:`sessions` named ``name`` (compared as text)."""
+        """The entry of :attr:`sessions` named ``name`` (compared as text).
+
+        Raises:
+            UnknownSessionError: no such session (a ``KeyError`` too); the message lists them.
+        """
         for s in self.sessions or []:
             if s["name"] == str(name):
                 return s
-        raise KeyError(f"no session {name!r}; sessions: {', '.join(s['name'] for s in self.sessions or []) or 'none'}")
+        raise UnknownSessionError(name, [s["name"] for s in self.sessions or []])
 
     # -- serialisation --------------------------------------------------------------------------
     def to_dict(self) -> dict:

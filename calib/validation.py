@@ -138,6 +138,8 @@ def check_campaign(
     Raises:
         UnknownJointError, JointLimitError, DataError.
     """
+    if len(meas) == 0:
+        raise DataError("the campaign holds no poses; a campaign needs measured poses")
     mask = parse_components(components)
     names = robot.check_joint_names(meas.joint_names)
     chain = robot.chain_names
