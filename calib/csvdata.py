@@ -46,9 +46,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .campaign import Measurements, spreadsheet_column
 from .csvdialect import sniff
 from .exceptions import DataError, InputFileError
-from .measurements import Measurements, spreadsheet_column
 
 _POINT = re.compile(r"^([xyz])(\d*)$")
 _ORIENTATION = {
