@@ -40,136 +40,31 @@ from __future__ import annotations
 
 import csv
 import io
-import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .campaign import Measurements, spreadsheet_column
+from .csvcolumns import (
+    ORIENTATION,
+    ORIENTATION_STD,
+    POINT,
+    POSITION_STD,
+    READING_OPTIONS,
+    SESSION,
+    check_euler,
+    check_reading_options,
+    euler_matrix,
+    orientation_columns,
+)
+from .csvcolumns import keys as column_keys
 from .csvdialect import sniff
 from .exceptions import DataError, InputFileError
 
-_POINT = re.compile(r"^([xyz])(\d*)$")
-_ORIENTATION = {
-    "quaternion": ("qx", "qy", "qz", "qw"),
-    "rotvec": ("rx", "ry", "rz"),
-    "rpy": ("phix", "phiy", "phiz"),
-}
-_POSITION_STD = ("x_std", "y_std", "z_std")
-#: The optional column of measurement session labels (one instrument placement each): read as
-#: text, integers when every label is one; never a joint.
-SESSION = "session"
-_ORIENTATION_STD = tuple(tuple(f"{c}_std" for c in _ORIENTATION[k]) for k in ("rotvec", "rpy"))
-
-
-def euler_matrix(order: str, angles: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N x 3 x 3) from Euler angles (N x 3 [rad]) given about x, y, z.
-
-    ``order`` is a Tait-Bryan sequence of the three axes: upper case intrinsic (``"XYZ"``: R =
-    Rx(ax) Ry(ay) Rz(az), each rotation about the axis the previous ones moved), lower case
-    extrinsic (``"xyz"``: R = Rz(az) Ry(ay) Rx(ax), about fixed axes; calib's own ``phix, phiy,
-    phiz`` convention). The angles are taken by axis, whatever the order: column 0 is about x.
-    Computed by ``scipy.spatial.transform.Rotation.from_euler``.
-
-    Raises:
-        DataError: not one of the 12 Tait-Bryan orders (proper Euler orders such as ``ZYZ``
-            repeat an axis: their angles cannot be named by axis).
-    """
-    check_euler(order)
-    from scipy.spatial.transform import Rotation
-
-    seq = [ord(a) - ord("x") for a in order.lower()]
-    return Rotation.from_euler(order, np.asarray(angles, float)[:, seq]).as_matrix()
-
-
-def check_euler(order: str) -> str:
-    """``order`` if it is a Tait-Bryan order (``XYZ`` ... intrinsic, ``xyz`` ... extrinsic).
-
-    Raises:
-        DataError: anything else.
-    """
-    if not (isinstance(order, str) and len(order) == 3 and (order.isupper() or order.islower())
-            and sorted(order.lower()) == ["x", "y", "z"]):
-        raise DataError(f"euler must be a Tait-Bryan order of x, y, z: upper case intrinsic (XYZ, ZYX, ...) or "
-                        f"lower case extrinsic (xyz, zyx, ...), got {order!r} (proper Euler orders such as ZYZ "
-                        "are not supported)")
-    return order
-
-
-#: The keywords of :func:`load_csv` that say how a file is read (``result.json``'s ``data_options``).
-READING_OPTIONS = ("units", "angles", "joint_angles", "delimiter", "decimal", "columns", "euler")
-
-
-def check_reading_options(opts: dict) -> dict:
-    """``opts`` if it holds only :data:`READING_OPTIONS` with valid values (``None`` for the
-    sniffed or default ones); what ``result.json``'s ``data_options`` may hold.
-
-    Raises:
-        DataError: naming the first bad entry.
-    """
-    from .csvdialect import DELIMITERS
-
-    if not isinstance(opts, dict) or set(opts) - set(READING_OPTIONS):
-        raise DataError(f"expected an object with keys among {', '.join(READING_OPTIONS)}, got {opts!r}")
-    allowed = {"units": ("m", "mm"), "angles": ("rad", "deg"), "joint_angles": (None, "rad", "deg"),
-               "delimiter": (None, *DELIMITERS), "decimal": (None, ".", ",")}
-    for k, values in allowed.items():
-        if opts.get(k, values[0]) not in values:
-            raise DataError(f"{k} must be one of {', '.join(map(repr, values))}, got {opts[k]!r}")
-    if opts.get("euler") is not None:
-        check_euler(opts["euler"])
-    c = opts.get("columns")
-    if c is not None and not (isinstance(c, dict) and all(isinstance(a, str) and isinstance(b, str)
-                                                          for a, b in c.items())):
-        raise DataError(f"columns must map key names to header names (strings), got {c!r}")
-    return opts
-
-
-def _orientation_columns(header: list[str]) -> tuple[str, list[str]] | None:
-    found = []
-    for kind, cols in _ORIENTATION.items():
-        for suffix in ("", "1"):
-            names = [c + suffix for c in cols]
-            if all(n in header for n in names):
-                found.append((kind, names))
-    if len(found) > 1:
-        raise DataError(f"several orientation column sets: {', '.join(','.join(f[1]) for f in found)}")
-    return found[0] if found else None
-
-
-def _keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]:
-    """calib's key of every header column, the mapping applied.
-
-    Raises:
-        DataError: a key calib does not know, a mapped name not in the header, two keys on one
-            column, a key both mapped and present as a header name.
-    """
-    keys = list(header)
-    if not columns:
-        return keys
-    known = {k + s for cols in _ORIENTATION.values() for k in cols for s in ("", "1")}
-    known |= {*_POSITION_STD, *(c for cols in _ORIENTATION_STD for c in cols), "point", SESSION}
-    joints = set(robot.joint_names) if robot is not None else set()
-    unknown = [k for k in columns if not (_POINT.match(k) or k in known or k in joints)]
-    if unknown:
-        valid = "x, y, z (x1, y1, z1, ...), qx, qy, qz, qw, rx, ry, rz, phix, phiy, phiz, x_std, y_std, z_std, " \
-                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session" + (
-                    ", or a joint name" if joints else "")
-        raise DataError(f"unknown column key(s) {', '.join(map(repr, unknown))} in the column mapping; "
-                        f"valid keys: {valid}")
-    seen: dict[str, str] = {}
-    for key, name in columns.items():
-        if name not in header:
-            raise DataError(f"column {name!r} (mapped to {key!r}) is not in the header; header: {', '.join(header)}")
-        if name in seen:
-            raise DataError(f"column {name!r} is mapped to both {seen[name]!r} and {key!r}")
-        seen[name] = key
-        if key in header and columns.get(key) != key and key not in columns.values():
-            raise DataError(f"the header has a column {key!r} and the mapping maps {key!r} to {name!r}: rename one")
-        keys[header.index(name)] = key
-    return keys
-
+__all__ = ["READING_OPTIONS", "SESSION", "check_euler", "check_reading_options", "csv_text", "euler_matrix",
+           "load_csv"]
 
 def _cell(line: int, col: int, header: list[str]) -> str:
     return f"line {line}, column {col + 1} ({spreadsheet_column(col + 1)}, {header[col]!r})"
@@ -211,11 +106,58 @@ def load_csv(
         DataError: no header, no point columns, non-numeric cells (with file line and column),
             unknown units, dialect or Euler order, a bad column mapping.
     """
-    from .csvdialect import Dialect
-    from .inputs import MAX_DATA_BYTES, read_text
-
     path = Path(path)
     joint_angles = angles if joint_angles is None else joint_angles
+    _check_reading(units, angles, joint_angles, euler, delimiter, decimal)
+    rows, lines, dialect = _read_rows(path, delimiter, decimal)
+    header, keys = _header(path, rows, lines, columns, robot)
+    col = {n: i for i, n in enumerate(keys)}
+    markers: dict[str, dict[str, int]] = {}
+    for n in keys:
+        m = POINT.match(n)
+        if m:
+            markers.setdefault(m.group(2), {})[m.group(1)] = col[n]
+    fixed_point = "point" in col  # ball-in-socket data: which unknown fixed point each row is at
+    if fixed_point and markers:
+        raise DataError(f"{path}: a point column (fixed-point data) with measured positions: give one or the other")
+    if fixed_point:
+        return _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units, joint_angles)
+    marker_keys = _marker_keys(path, markers, header, columns, dialect)
+    lay = _Layout.of(path, keys, header, col, markers, marker_keys, euler, robot)
+    values = _numbers(path, rows, lines, header, lay.parsed, dialect)
+    scale = 1e-3 if units == "mm" else 1.0
+    pts = np.stack([values[:, [markers[k][a] for a in "xyz"]] for k in marker_keys], axis=1) * scale
+    data_lines = tuple(lines[1:])
+    pose = None
+    if lay.orient is not None:
+        pose = _poses(path, values, lay.orient, col, pts, data_lines, header, angles, euler)
+    extras = {}
+    for name, cols in lay.stds.items():
+        if cols:
+            s = values[:, [col[n] for n in cols]]
+            extras[name] = s * scale if name == "position_std" else (np.deg2rad(s) if angles == "deg" else s)
+    if not lay.joint_cols:
+        raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(lay.ignored)})" if lay.ignored else ""))
+    names = [keys[i] for i in lay.joint_cols]
+    q = _joint_values(values[:, lay.joint_cols], names, robot, units, joint_angles)
+    session = None
+    if lay.session_col is not None:
+        session = _session_labels([r[lay.session_col] for r in rows[1:]], data_lines, lay.session_col, header, path)
+    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
+              "ignored_columns": lay.ignored, "extras": extras}
+    try:
+        if pose is not None:
+            return Measurements(q=q, joint_names=tuple(names), pose=pose, **source)
+        return Measurements(q=q, joint_names=tuple(names), position=pts[:, 0] if len(marker_keys) == 1 else pts,
+                            **source)
+    except DataError as e:
+        raise DataError(f"{path}: {e}") from e
+
+
+def _check_reading(units, angles, joint_angles, euler, delimiter, decimal) -> None:
+    """Refuse unknown units, angle units, Euler orders and dialects before the file is read."""
+    from .csvdialect import Dialect
+
     if units not in ("m", "mm"):
         raise DataError(f"units must be 'm' or 'mm', got {units!r}")
     for what, v in (("angles", angles), ("joint_angles", joint_angles)):
@@ -225,6 +167,16 @@ def load_csv(
         check_euler(euler)
     if delimiter is not None or decimal is not None:
         Dialect(delimiter or (";" if decimal == "," else ","), decimal or ".")  # refuse bad values early
+
+
+def _read_rows(path: Path, delimiter: str | None, decimal: str | None):
+    """The file's non-blank, non-``#`` rows (cells), their file lines (1-based) and the dialect.
+
+    Raises:
+        InputFileError: unreadable, not UTF-8, or not CSV.
+    """
+    from .inputs import MAX_DATA_BYTES, read_text
+
     text = read_text(path, MAX_DATA_BYTES)
     data = [s for s in text.splitlines() if s.strip() and not s.lstrip().startswith("#")]
     dialect = sniff(data, delimiter, decimal)
@@ -237,6 +189,15 @@ def load_csv(
                 lines.append(reader.line_num)
     except csv.Error as e:
         raise InputFileError(path, f"not a readable CSV file: {e}") from e
+    return rows, lines, dialect
+
+
+def _header(path: Path, rows, lines, columns, robot) -> tuple[list[str], list[str]]:
+    """The header's names and calib's key of every column (the mapping applied).
+
+    Raises:
+        DataError: no data row, repeated names, a bad mapping.
+    """
     if len(rows) < 2:
         raise DataError(f"{path}: needs a header row and at least one data row")
     header = [c.strip() for c in rows[0]]
@@ -244,22 +205,17 @@ def load_csv(
         dup = sorted({h for h in header if header.count(h) > 1})
         raise DataError(f"{path}: repeated column names in the header (line {lines[0]}): {', '.join(dup)}")
     try:
-        keys = _keys(header, columns, robot)
+        return header, column_keys(header, columns, robot)
     except DataError as e:
         raise DataError(f"{path}: {e}") from None
-    data_lines = tuple(lines[1:])
-    col = {n: i for i, n in enumerate(keys)}
 
-    markers: dict[str, dict[str, int]] = {}
-    for n in keys:
-        m = _POINT.match(n)
-        if m:
-            markers.setdefault(m.group(2), {})[m.group(1)] = col[n]
-    fixed_point = "point" in col  # ball-in-socket data: which unknown fixed point each row is at
-    if fixed_point and markers:
-        raise DataError(f"{path}: a point column (fixed-point data) with measured positions: give one or the other")
-    if fixed_point:
-        return _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units, joint_angles)
+
+def _marker_keys(path: Path, markers: dict, header: list[str], columns, dialect) -> list[str]:
+    """The markers' suffixes in order (``""`` for ``x, y, z``; ``"1"``, ``"2"``, ...).
+
+    Raises:
+        DataError: no point columns, both naming schemes, a marker without its three axes.
+    """
     if not markers:
         hint = "" if columns or len(header) > 1 else f" (read with {dialect.describe()}: give --delimiter?)"
         raise DataError(f"{path}: no point columns (x, y, z or x1, y1, z1, ...); header: {', '.join(header)}{hint}"
@@ -270,84 +226,83 @@ def load_csv(
         if set(axes) != {"x", "y", "z"}:
             raise DataError(f"{path}: marker {suffix or 1} needs x{suffix}, y{suffix}, z{suffix}; "
                             f"header: {', '.join(header)}")
-    marker_keys = sorted(markers, key=lambda s: int(s) if s else 1)
-    orient = _orientation_columns(keys)
-    if euler is not None and (orient is None or orient[0] == "quaternion"):
-        raise DataError(f"{path}: euler {euler!r} needs the angle columns rx, ry, rz (or phix, phiy, phiz)"
-                        + ("; these are a quaternion" if orient else ""))
-    used = {i for k in marker_keys for i in markers[k].values()}
-    if orient is not None:
-        used |= {col[n] for n in orient[1]}
-    stds = {"position_std": [n for n in _POSITION_STD if n in col]}
-    stds["orientation_std"] = next(([n for n in c if n in col] for c in _ORIENTATION_STD if c[0] in col), [])
-    for name, cols in stds.items():
-        if cols and len(cols) != 3:
-            raise DataError(f"{path}: {name} needs three columns, found {', '.join(cols)}")
-        used |= {col[n] for n in cols}
-    session_col = col.get(SESSION)
-    if session_col is not None:
-        used.add(session_col)
-    joint_names = set(robot.joint_names) if robot is not None else None
-    rest = [i for i in range(len(header)) if i not in used]
-    joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
-    ignored = tuple(header[i] for i in rest if i not in joint_cols)
-    parsed = sorted((used - {session_col}) | set(joint_cols))
+    return sorted(markers, key=lambda s: int(s) if s else 1)
 
-    values = _numbers(path, rows, lines, header, parsed, dialect)
 
-    scale = 1e-3 if units == "mm" else 1.0
-    pts = np.stack([values[:, [markers[k][a] for a in "xyz"]] for k in marker_keys], axis=1) * scale
-    pose = None
-    if orient is not None:
-        kind, names = orient
-        o = values[:, [col[n] for n in names]]
-        if not np.all(np.isfinite(o)):
-            i, c = np.argwhere(~np.isfinite(o))[0]
-            raise DataError(f"{path}: {_cell(data_lines[i], col[names[c]], header)}: orientation cell is empty "
-                            "or not finite")
-        if len(marker_keys) > 1:
-            raise DataError(f"{path}: orientation columns with several markers are not supported")
-        if not np.all(np.isfinite(pts[:, 0])):
-            i = int(np.argwhere(~np.isfinite(pts[:, 0]))[0][0])
-            raise DataError(f"{path}: line {data_lines[i]}: the position of a pose is empty or not finite")
-        if kind != "quaternion" and angles == "deg":
-            o = np.deg2rad(o)
-        pose = np.tile(np.eye(4), (len(values), 1, 1))
-        if euler is not None:
-            pose[:, :3, :3] = euler_matrix(euler, o)
-        for i, v in enumerate(o if euler is None else ()):
-            if kind == "quaternion":
-                qn = np.linalg.norm(v)
-                if not 0.9 < qn < 1.1:
-                    raise DataError(f"{path}: line {data_lines[i]}: quaternion norm {qn:.3g} is not 1")
-                R = pin.Quaternion(v[3], v[0], v[1], v[2]).normalized().toRotationMatrix()
-            elif kind == "rotvec":
-                R = pin.exp3(v)
-            else:
-                R = pin.rpy.rpyToMatrix(v[0], v[1], v[2])
-            pose[i, :3, :3] = R
-        pose[:, :3, 3] = pts[:, 0]
-    extras = {}
-    for name, cols in stds.items():
-        if cols:
-            s = values[:, [col[n] for n in cols]]
-            extras[name] = s * scale if name == "position_std" else (np.deg2rad(s) if angles == "deg" else s)
-    if not joint_cols:
-        raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(ignored)})" if ignored else ""))
-    names = [keys[i] for i in joint_cols]
-    q = _joint_values(values[:, joint_cols], names, robot, units, joint_angles)
-    session = None
-    if session_col is not None:
-        session = _session_labels([r[session_col] for r in rows[1:]], data_lines, session_col, header, path)
-    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
-              "ignored_columns": ignored, "extras": extras}
-    try:
-        if pose is not None:
-            return Measurements(q=q, joint_names=tuple(names), pose=pose, **source)
-        return Measurements(q=q, joint_names=tuple(names), position=pts[:, 0] if len(marker_keys) == 1 else pts,
-                            **source)
-    except DataError as e:
-        raise DataError(f"{path}: {e}") from e
+@dataclass(frozen=True)
+class _Layout:
+    """What each column of a measured-data CSV holds (column indices, 0-based)."""
+
+    orient: tuple[str, list[str]] | None  #: orientation kind and its column keys
+    stds: dict[str, list[str]]  #: ``position_std`` / ``orientation_std`` -> their column keys
+    session_col: int | None
+    joint_cols: list[int]
+    ignored: tuple[str, ...]  #: header names of the columns left out
+    parsed: list[int]  #: the columns read as numbers
+
+    @classmethod
+    def of(cls, path, keys, header, col, markers, marker_keys, euler, robot) -> _Layout:
+        """Raises: DataError: ``euler`` without angle columns, an incomplete set of std columns."""
+        orient = orientation_columns(keys)
+        if euler is not None and (orient is None or orient[0] == "quaternion"):
+            raise DataError(f"{path}: euler {euler!r} needs the angle columns rx, ry, rz (or phix, phiy, phiz)"
+                            + ("; these are a quaternion" if orient else ""))
+        used = {i for k in marker_keys for i in markers[k].values()}
+        if orient is not None:
+            used |= {col[n] for n in orient[1]}
+        stds = {"position_std": [n for n in POSITION_STD if n in col]}
+        stds["orientation_std"] = next(([n for n in c if n in col] for c in ORIENTATION_STD if c[0] in col), [])
+        for name, cols in stds.items():
+            if cols and len(cols) != 3:
+                raise DataError(f"{path}: {name} needs three columns, found {', '.join(cols)}")
+            used |= {col[n] for n in cols}
+        session_col = col.get(SESSION)
+        if session_col is not None:
+            used.add(session_col)
+        joint_names = set(robot.joint_names) if robot is not None else None
+        rest = [i for i in range(len(header)) if i not in used]
+        joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
+        ignored = tuple(header[i] for i in rest if i not in joint_cols)
+        parsed = sorted((used - {session_col}) | set(joint_cols))
+        return cls(orient, stds, session_col, joint_cols, ignored, parsed)
+
+
+def _poses(path, values, orient, col, pts, data_lines, header, angles, euler) -> np.ndarray:
+    """N x 4 x 4 measured frames from the orientation columns and the (single) marker's position.
+
+    Raises:
+        DataError: an empty orientation or position cell, several markers, a quaternion whose
+            norm is not 1.
+    """
+    kind, names = orient
+    o = values[:, [col[n] for n in names]]
+    if not np.all(np.isfinite(o)):
+        i, c = np.argwhere(~np.isfinite(o))[0]
+        raise DataError(f"{path}: {_cell(data_lines[i], col[names[c]], header)}: orientation cell is empty "
+                        "or not finite")
+    if pts.shape[1] > 1:
+        raise DataError(f"{path}: orientation columns with several markers are not supported")
+    if not np.all(np.isfinite(pts[:, 0])):
+        i = int(np.argwhere(~np.isfinite(pts[:, 0]))[0][0])
+        raise DataError(f"{path}: line {data_lines[i]}: the position of a pose is empty or not finite")
+    if kind != "quaternion" and angles == "deg":
+        o = np.deg2rad(o)
+    pose = np.tile(np.eye(4), (len(values), 1, 1))
+    if euler is not None:
+        pose[:, :3, :3] = euler_matrix(euler, o)
+    for i, v in enumerate(o if euler is None else ()):
+        if kind == "quaternion":
+            qn = np.linalg.norm(v)
+            if not 0.9 < qn < 1.1:
+                raise DataError(f"{path}: line {data_lines[i]}: quaternion norm {qn:.3g} is not 1")
+            R = pin.Quaternion(v[3], v[0], v[1], v[2]).normalized().toRotationMatrix()
+        elif kind == "rotvec":
+            R = pin.exp3(v)
+        else:
+            R = pin.rpy.rpyToMatrix(v[0], v[1], v[2])
+        pose[i, :3, :3] = R
+    pose[:, :3, 3] = pts[:, 0]
+    return pose
 
 
 def _session_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
@@ -372,7 +327,7 @@ def csv_text(meas: Measurements) -> str:
     not written."""
     from .output import csv_mark_line
 
-    clash = [n for n in meas.joint_names if _POINT.match(n) or any(n in c for c in _ORIENTATION.values())]
+    clash = [n for n in meas.joint_names if POINT.match(n) or any(n in c for c in ORIENTATION.values())]
     if clash:
         raise DataError(f"joint name(s) {', '.join(map(repr, clash))} would be read back as point or "
                         "orientation columns; write an .npz instead")
@@ -380,9 +335,9 @@ def csv_text(meas: Measurements) -> str:
     K = meas.n_markers
     cols += ["x", "y", "z"] if K == 1 else [f"{a}{k}" for k in range(1, K + 1) for a in "xyz"]
     if meas.pose is not None and meas.position is None:
-        cols += list(_ORIENTATION["quaternion"])
-    stds = [(name, names) for name, names in (("position_std", _POSITION_STD),
-                                               ("orientation_std", _ORIENTATION_STD[0]))
+        cols += list(ORIENTATION["quaternion"])
+    stds = [(name, names) for name, names in (("position_std", POSITION_STD),
+                                               ("orientation_std", ORIENTATION_STD[0]))
             if meas.extras.get(name) is not None and (name == "position_std" or meas.pose is not None)]
     for _, names in stds:
         cols += list(names)
