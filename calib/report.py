@@ -145,6 +145,39 @@ def compute(
         DataError: the data do not match the calibrated robot or its data kind.
     """
     cal = load_calibration(calibration_dir)
+    nominal, meas = _nominal_and_data(cal, calibration_dir, data_path, urdf, units, angles, reading)
+    result = cal.result
+    if meas.kind == "fixed-point" or result.measurement == "fixed-point":
+        if meas.kind != result.measurement:
+            raise DataError(f"{data_path}: {meas.kind} data, but the calibration was made from {result.measurement} "
+                            "data")
+        return _fixed_point_data(cal, nominal, meas, data_path)
+    kind = "pose" if meas.pose is not None and meas.position is None else "position"
+    if kind != result.measurement or meas.n_markers != result.n_markers:
+        raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
+                        f"made from {result.measurement} data with {result.n_markers} marker(s)")
+    sessions = _session_labels(result, meas, data_path)
+    markers = np.asarray(meas.markers, dtype=float)
+    seen = ~np.isnan(markers).any(axis=2)
+    before, after, R_before, R_after = _predict(cal, nominal, meas, sessions, markers, seen)
+    rot_b = rot_a = None
+    if R_before is not None:
+        R_meas = meas.pose[:, :3, :3]
+        rot_b = np.linalg.norm(rotation_errors(R_before, R_meas), axis=1)
+        rot_a = np.linalg.norm(rotation_errors(R_after, R_meas), axis=1)
+    pose_index, marker = np.nonzero(seen)
+    return ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
+                      after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
+                      rotation_after=rot_a, nominal=nominal)
+
+
+def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading):
+    """The nominal robot and the campaign, read as ``identify`` read its data unless told otherwise.
+
+    Raises:
+        InputFileError: the nominal URDF cannot be found, the data file is missing or invalid.
+        DataError: the nominal URDF does not match the calibration's parameters.
+    """
     result = cal.result
     nominal = cal.nominal(urdf)
     if nominal is None:
@@ -158,32 +191,27 @@ def compute(
     options.update({k: v for k, v in (reading or {}).items() if v is not None})
     meas = load_measurements(data_path, robot=nominal, **options)
     lay = result_layout(nominal, result)
-    names = [p.name for p in result.parameters]
-    if list(lay.names) != names:
+    if list(lay.names) != [p.name for p in result.parameters]:
         raise DataError(f"the nominal URDF {urdf or cal.nominal_path} does not match the calibration's "
                         "parameters (different joints or tool); wrong --urdf?")
-    if meas.kind == "fixed-point" or result.measurement == "fixed-point":
-        if meas.kind != result.measurement:
-            raise DataError(f"{data_path}: {meas.kind} data, but the calibration was made from {result.measurement} "
-                            "data")
-        return _fixed_point_data(cal, nominal, meas, data_path)
-    kind = "pose" if meas.pose is not None and meas.position is None else "position"
-    if kind != result.measurement or meas.n_markers != result.n_markers:
-        raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
-                        f"made from {result.measurement} data with {result.n_markers} marker(s)")
-    sessions = _session_labels(result, meas, data_path)
+    return nominal, meas
+
+
+def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, markers, seen):
+    """Points (N x K x 3) before and after, and for pose data the rotations (N x 3 x 3) before and
+    after (else None). Before: exactly as the identification starts (initial tool offset, Kabsch
+    or known base); with several sessions each is registered and predicted in its own instrument
+    frame."""
+    result = cal.result
+    lay = result_layout(nominal, result)
     ev = KinematicEvaluator(nominal, lay.tool_rotation, lay.n_markers)
     mask = parse_components(result.components)
     Q = nominal.configurations(meas.joint_names, meas.q)
-    markers = np.asarray(meas.markers, dtype=float)
-    seen = ~np.isnan(markers).any(axis=2)
     n = len(meas)
     before = np.empty((n, lay.n_markers, 3))
     after = np.empty((n, lay.n_markers, 3))
     R_before = np.empty((n, 3, 3)) if lay.tool_rotation else None
     R_after = np.empty((n, 3, 3)) if lay.tool_rotation else None
-    # before: exactly as the identification starts (initial tool offset, Kabsch or known base); with
-    # several sessions each is registered and predicted in its own instrument frame
     x0_all = np.array([p.initial for p in result.parameters])
     for name, at in sessions:
         x0 = x0_all
@@ -203,15 +231,7 @@ def compute(
             after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name)
             if lay.tool_rotation:
                 R_before[rows], R_after[rows] = Rb, Ra
-    rot_b = rot_a = None
-    if lay.tool_rotation:
-        R_meas = meas.pose[:, :3, :3]
-        rot_b = np.linalg.norm(rotation_errors(R_before, R_meas), axis=1)
-        rot_a = np.linalg.norm(rotation_errors(R_after, R_meas), axis=1)
-    pose_index, marker = np.nonzero(seen)
-    return ReportData(cal, meas, str(data_path), mask, markers[seen], before[seen], after[seen],
-                      pose_index=pose_index, marker=marker + 1, rotation_before=rot_b, rotation_after=rot_a,
-                      nominal=nominal)
+    return before, after, R_before, R_after
 
 
 def _session_labels(result, meas: Measurements, data_path) -> list[tuple[str | None, np.ndarray]]:

@@ -38,6 +38,24 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     among those "determined only in combination" (the natural order's absorbed ones), never both.
     Lengths are written in the unit their magnitude reads best in (:func:`length`).
     """
+    lines = _overview(result)
+    lines += ["", f"{'parameter':32s} {'value':>10s} {'std':>10s} unit"]
+    rows = _parameter_rows(result)
+    lines += rows[:max_rows] or ["(no significant joint error)"]
+    if len(rows) > max_rows:
+        lines.append(f"... {len(rows) - max_rows} more in result.json")
+    lines += _identifiability_lines(result.identifiability, max_rows)
+    lines += _fixed_point_lines(result, max_rows)
+    if result.weak_directions:
+        lines += ["", "weakest directions (relative singular value, std):"]
+        for w in result.weak_directions[:3]:
+            comps = ", ".join(f"{k} {v:+.2f}" for k, v in w.components.items())
+            lines.append(f"  {w.relative_singular_value:.2e}  {length(w.std, 3)}  [{comps}]")
+    return "\n".join(lines)
+
+
+def _overview(result: CalibrationResult) -> list[str]:
+    """Residuals, model, orientation, sessions, outliers and correlations: the summary's head."""
     lines = [
         f"robot {result.robot}, tool {result.tool}, {result.n_poses} poses, components {result.components}",
         f"residual RMS before {length(result.rms_before)} (max {length(result.max_before)}), "
@@ -70,13 +88,13 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
         lines.append(f"strongly correlated: {c['a']} ~ {c['b']} (rho {c['rho']:+.3f})")
     if len(result.correlations) > 5:
         lines.append(f"... {len(result.correlations) - 5} more correlated pairs in result.json")
-    lines += [
-        "",
-        f"{'parameter':32s} {'value':>10s} {'std':>10s} unit",
-    ]
+    return lines
+
+
+def _parameter_rows(result: CalibrationResult) -> list[str]:
+    """One line per significant identified error (and every tool parameter), natural aliases left out."""
     rows = []
-    nat = result.identifiability
-    absorbed = {name for name, coefs in (nat or {}).get("absorbed_by", {}).items() if coefs}
+    absorbed = {name for name, coefs in (result.identifiability or {}).get("absorbed_by", {}).items() if coefs}
     for p in result.parameters:
         if not p.identifiable or not p.free or p.name.startswith("base.") or p.name in absorbed:
             continue
@@ -86,9 +104,12 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
             v, unit = _fmt(p.value, p.unit)
             s, _ = _fmt(std, p.unit)
             rows.append(f"{p.name:32s} {v} {s.strip():>10s} {unit}")
-    lines += rows[:max_rows] or ["(no significant joint error)"]
-    if len(rows) > max_rows:
-        lines.append(f"... {len(rows) - max_rows} more in result.json")
+    return rows
+
+
+def _identifiability_lines(nat: dict | None, max_rows: int) -> list[str]:
+    """What is determined only in combination, weakly or not at all (the natural-order report)."""
+    lines: list[str] = []
     if nat and nat.get("absorbed_by"):
         aliased = [(name, coefs) for name, coefs in nat["absorbed_by"].items() if coefs]
         lines += [
@@ -107,6 +128,12 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
                   + ", ".join(nat["weakly_determined"])]
     if nat and nat.get("undetermined"):
         lines += ["", "not determined by these data:"] + [f"  {u}" for u in nat["undetermined"]]
+    return lines
+
+
+def _fixed_point_lines(result: CalibrationResult, max_rows: int) -> list[str]:
+    """The identified fixed points and the known distances between them (fixed-point data)."""
+    lines: list[str] = []
     if result.fixed_points:
         lines += ["", f"{len(result.fixed_points)} fixed points (robot base frame; xyz, std):"]
         for p in result.fixed_points[:max_rows]:
@@ -115,9 +142,4 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     for d in result.fixed_point_distances[:max_rows]:
         lines.append(f"  distance {d['a']}-{d['b']}: known {length(d['known'])}, before {length(d['before'])}, "
                      f"after {length(d['after'])}")
-    if result.weak_directions:
-        lines += ["", "weakest directions (relative singular value, std):"]
-        for w in result.weak_directions[:3]:
-            comps = ", ".join(f"{k} {v:+.2f}" for k, v in w.components.items())
-            lines.append(f"  {w.relative_singular_value:.2e}  {length(w.std, 3)}  [{comps}]")
-    return "\n".join(lines)
+    return lines

@@ -125,9 +125,9 @@ def check_campaign(
 ) -> list[str]:
     """Check a campaign against the robot before anything is solved.
 
-    Refused: unknown or repeated joint names; data that move none of the chain's joints (the tool
-    is not on their chain); all poses identical, or the measured point not moving; angles that
-    look like degrees (beyond 1.5 x max(2 pi, limits)), positions or prismatic values that look
+    Refused: no poses; unknown or repeated joint names; data that move none of the chain's joints
+    (the tool is not on their chain); all poses identical, or the measured point not moving; angles
+    that look like degrees (beyond 1.5 x max(2 pi, limits)), positions or prismatic values that look
     like millimetres (spread beyond 10 x the robot's reach + 1 m); with ``strict``, any value
     outside the URDF limits.
 
@@ -142,6 +142,31 @@ def check_campaign(
         raise DataError("the campaign holds no poses; a campaign needs measured poses")
     mask = parse_components(components)
     names = robot.check_joint_names(meas.joint_names)
+    warnings = _check_chain(robot, meas, names)
+    n = len(meas)
+    if n >= 2 and np.all(np.ptp(meas.q, axis=0) == 0):
+        raise DataError(f"all {n} poses have the same joint values: nothing can be identified; measure varied poses")
+    pts = meas.points[:, mask]
+    if n >= 2 and np.all(np.ptp(pts, axis=0) == 0):
+        raise DataError(f"the measured point is the same at all {n} poses: the instrument or the tool link is wrong")
+    for col, name in enumerate(names):
+        warnings += _check_joint_values(robot, meas, col, name, strict)
+    warnings += duplicate_warnings(meas)
+    if n >= 2:
+        spread = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
+        limit = MM_FACTOR * robot.reach + MM_SLACK
+        if spread > limit:
+            raise DataError(
+                f"the measured points spread over {spread:.4g} (m), more than {MM_FACTOR:g} x the robot's reach "
+                f"({robot.reach:.3g} m): they look like millimetres; give metres (convert, or --units mm where "
+                "available)"
+            )
+    return warnings
+
+
+def _check_chain(robot: Robot, meas: Measurements, names: Sequence[str]) -> list[str]:
+    """Refuse data that move none of the tool's chain, or mimic columns that disagree with their
+    ``<mimic>``; warn about chain joints missing from the data."""
     chain = robot.chain_names
     driven = set(names) | {m for m, (p, _, _) in robot.mimics.items() if p in names}  # mimics follow
     on_chain = [n for n in chain if n in driven]
@@ -166,65 +191,54 @@ def check_campaign(
                     f"differ from that by up to {gap.max():.3g} (at {meas.where(row)}); leave the column {n!r} out "
                     "(it follows its primary) or fix the URDF's <mimic>"
                 )
-    n = len(meas)
-    if n >= 2 and np.all(np.ptp(meas.q, axis=0) == 0):
-        raise DataError(f"all {n} poses have the same joint values: nothing can be identified; measure varied poses")
-    pts = meas.points[:, mask]
-    if n >= 2 and np.all(np.ptp(pts, axis=0) == 0):
-        raise DataError(f"the measured point is the same at all {n} poses: the instrument or the tool link is wrong")
-
-    kinds = {j.name: j.kind for j in robot.chain}
-    for col, name in enumerate(names):
-        jid = robot.model.getJointId(name)
-        kind = kinds.get(name)
-        if kind is None:  # not on the chain: classify from the model
-            if robot.model.nqs[jid] != 1:
-                kind = "continuous"
-            else:
-                short = robot.model.joints[jid].shortname()
-                kind = "prismatic" if short.startswith("JointModelP") else "revolute"
-        lo, hi = robot.joint_limits([name])
-        lo, hi = float(lo[0]), float(hi[0])
-        v = meas.q[:, col]
-        vmax = float(np.abs(v).max()) if n else 0.0
-        bounded = np.isfinite(lo) and np.isfinite(hi) and lo < hi and kind != "continuous"
-        if kind in ("revolute", "continuous"):
-            scale = max(2 * np.pi, abs(lo), abs(hi)) if bounded else 2 * np.pi
-            if vmax > DEGREES_FACTOR * scale:
-                raise DataError(
-                    f"joint {name!r} reaches |q| = {vmax:.4g}, far beyond 2 pi: the angles look like degrees; "
-                    "give radians (convert, or --angles deg where available)"
-                )
-        else:
-            scale = max(robot.reach, abs(lo), abs(hi)) if bounded else robot.reach
-            if vmax > MM_FACTOR * scale + MM_SLACK:
-                raise DataError(
-                    f"prismatic joint {name!r} reaches |q| = {vmax:.4g} m: the values look like millimetres; "
-                    "give metres (convert, or --units mm where available)"
-                )
-        if not bounded:
-            continue
-        out = np.flatnonzero((v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL))
-        if len(out):
-            row = int(out[0])
-            if strict:
-                raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind), where=meas.where(row))
-            warnings.append(
-                f"joint {name!r}: {len(out)} value(s) outside its limits [{lo:.6g}, {hi:.6g}] {_unit(kind)} "
-                f"(first {v[row]:.6g} at {meas.where(row)}); wrong limits or data? --strict refuses"
-            )
-
-    warnings += duplicate_warnings(meas)
-    if n >= 2:
-        spread = float(np.linalg.norm(pts - pts.mean(axis=0), axis=1).max())
-        limit = MM_FACTOR * robot.reach + MM_SLACK
-        if spread > limit:
-            raise DataError(
-                f"the measured points spread over {spread:.4g} (m), more than {MM_FACTOR:g} x the robot's reach "
-                f"({robot.reach:.3g} m): they look like millimetres; give metres (convert, or --units mm where "
-                "available)"
-            )
     return warnings
+
+
+def _joint_kind(robot: Robot, name: str) -> str:
+    """``revolute``, ``continuous`` or ``prismatic`` (a joint off the chain: from the model)."""
+    kind = {j.name: j.kind for j in robot.chain}.get(name)
+    if kind is None:
+        jid = robot.model.getJointId(name)
+        if robot.model.nqs[jid] != 1:
+            return "continuous"
+        short = robot.model.joints[jid].shortname()
+        kind = "prismatic" if short.startswith("JointModelP") else "revolute"
+    return kind
+
+
+def _check_joint_values(robot: Robot, meas: Measurements, col: int, name: str, strict: bool) -> list[str]:
+    """Refuse a joint column that looks like degrees or millimetres (or, with ``strict``, leaves the
+    limits); warn about values outside the limits."""
+    kind = _joint_kind(robot, name)
+    lo, hi = robot.joint_limits([name])
+    lo, hi = float(lo[0]), float(hi[0])
+    v = meas.q[:, col]
+    vmax = float(np.abs(v).max()) if len(meas) else 0.0
+    bounded = np.isfinite(lo) and np.isfinite(hi) and lo < hi and kind != "continuous"
+    if kind in ("revolute", "continuous"):
+        scale = max(2 * np.pi, abs(lo), abs(hi)) if bounded else 2 * np.pi
+        if vmax > DEGREES_FACTOR * scale:
+            raise DataError(
+                f"joint {name!r} reaches |q| = {vmax:.4g}, far beyond 2 pi: the angles look like degrees; "
+                "give radians (convert, or --angles deg where available)"
+            )
+    else:
+        scale = max(robot.reach, abs(lo), abs(hi)) if bounded else robot.reach
+        if vmax > MM_FACTOR * scale + MM_SLACK:
+            raise DataError(
+                f"prismatic joint {name!r} reaches |q| = {vmax:.4g} m: the values look like millimetres; "
+                "give metres (convert, or --units mm where available)"
+            )
+    if not bounded:
+        return []
+    out = np.flatnonzero((v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL))
+    if not len(out):
+        return []
+    row = int(out[0])
+    if strict:
+        raise JointLimitError(name, v[row], lo, hi, row=row, unit=_unit(kind), where=meas.where(row))
+    return [f"joint {name!r}: {len(out)} value(s) outside its limits [{lo:.6g}, {hi:.6g}] {_unit(kind)} "
+            f"(first {v[row]:.6g} at {meas.where(row)}); wrong limits or data? --strict refuses"]
 
 
 def duplicate_warnings(meas: Measurements) -> list[str]:
