@@ -35,6 +35,10 @@ def spreadsheet_column(c: int) -> str:
 #: Smallest float width accepted [bytes]: float16 keeps about 3 significant digits (steps of
 #: 1e-3 rad near 1 rad: half a millimetre at the tool of a 0.5 m arm), float32 about 7 (0.1 um).
 MIN_FLOAT_BYTES = 4
+#: Smallest per-measurement std accepted [m or rad]: no instrument measures a point to a nanometre
+#: (laser trackers: 10-30 um); below it a std is a placeholder or a unit mistake, and its weight
+#: (sigma_ref / sigma) would swamp every other row.
+MIN_STD = 1e-9
 #: Two ``distances`` rows of the same pair may differ by this much [m] (round-off of the files).
 DISTANCE_TOL = 1e-9
 
@@ -122,8 +126,8 @@ class Measurements:
         if self.lines is not None and len(self.lines) != q.shape[0]:
             raise DataError(f"lines: {len(self.lines)} line numbers for {q.shape[0]} poses")
         for k in PER_POSE_EXTRAS:
-            if k in self.extras and np.shape(self.extras[k]) != (q.shape[0], 3):
-                raise DataError(f"{k} must be N x 3 with N = {q.shape[0]}, got {np.shape(self.extras[k])}")
+            if k in self.extras:
+                self._check_std(k, self.extras[k], q.shape[0])
         if len(names) != q.shape[1]:
             raise DataError(f"q has {q.shape[1]} columns but joint_names has {len(names)} names")
         if not np.all(np.isfinite(q)):
@@ -169,8 +173,29 @@ class Measurements:
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
 
+    def _check_std(self, key: str, a, n: int) -> None:
+        """Refuse a per-measurement std array that is not N x 3 finite numbers of at least
+        :data:`MIN_STD` (naming the pose and the column)."""
+        if np.shape(a) != (n, 3):
+            raise DataError(f"{key} must be N x 3 with N = {n}, got {np.shape(a)}")
+        a = np.asarray(a, dtype=float)
+        bad = ~np.isfinite(a) | (a < MIN_STD)
+        if not bad.any():
+            return
+        row, c = (int(v) for v in np.argwhere(bad)[0])
+        names = ("x_std", "y_std", "z_std") if key == "position_std" else ("rx_std", "ry_std", "rz_std")
+        column = f", column {self.columns[names[c]]} ({names[c]})" if self.columns and names[c] in self.columns \
+            else f", component {c + 1}"
+        unit = "m" if key == "position_std" else "rad"
+        why = (f"{a[row, c]:.3g} {unit} is below {MIN_STD:g} {unit}, finer than any instrument measures: a zero "
+               f"placeholder, or a unit mistake? give the std in {unit}") if np.isfinite(a[row, c]) else \
+            "is NaN or inf (or an empty cell)"
+        raise DataError(f"{key} at {self.where(row)}{column}: {why}")
+
     def _check_sessions(self, n: int) -> None:
-        """Check and freeze ``session``: N labels, every session with enough poses to register."""
+        """Check and freeze ``session``: N labels, every session with enough poses to register; text
+        labels compared exactly, refused when empty or when two of them differ only in surrounding
+        spaces or name the same integer (``1``, ``01``, ``+1``)."""
         if self.point_id is not None:
             raise DataError("session given with fixed-point data (point_id): fixed-point data have no instrument")
         s = np.asarray(self.session)
@@ -185,6 +210,8 @@ class Measurements:
         if s.dtype.kind == "S":
             s = s.astype(str)
         names, counts = np.unique(s, return_counts=True)
+        if s.dtype.kind == "U":
+            _check_labels([str(v) for v in names], lambda v: self.where(int(np.flatnonzero(s == v)[0])))
         for name, c in zip(names, counts, strict=True):
             if c < MIN_SESSION_POSES:
                 first = self.where(int(np.flatnonzero(s == name)[0]))
@@ -341,6 +368,24 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _check_labels(labels: list[str], where) -> None:
+    """Refuse an empty session label, and two labels that differ only in surrounding spaces or that
+    name the same integer: they look like one session but are compared as text."""
+    seen: dict[str, str] = {}
+    for v in labels:
+        if not v.strip():
+            raise DataError(f"empty session label (at {where(v)}); give every pose its session's name")
+        key = v.strip()
+        try:
+            key = str(int(key))
+        except ValueError:
+            pass
+        if key in seen:
+            raise DataError(f"session labels {seen[key]!r} (at {where(seen[key])}) and {v!r} (at {where(v)}) look "
+                            "like one session but differ as text; write each session's label one way")
+        seen[key] = v
 
 
 def _check_distance_pairs(dist: np.ndarray) -> None:

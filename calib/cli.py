@@ -79,9 +79,14 @@ def _nonneg_float(s: str) -> float:
 
 
 def _positive_float(s: str) -> float:
-    v = _nonneg_float(s)
-    if v == 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {s!r}")
+    import numpy as np
+
+    try:
+        v = float(s)
+    except ValueError:
+        v = float("nan")
+    if not np.isfinite(v) or v <= 0:  # one message for 0 and -1 alike
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {s!r}")
     return v
 
 
@@ -223,8 +228,14 @@ def _cmd_identify(args) -> int:
     reading = {"units": args.units, "angles": args.angles, **_reading(args)}
     with stage(f"reading {args.data}"):
         meas = load_measurements(check_input_file(args.data), robot=robot, **reading)
+    try:
+        result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), **_identify_options(args))
+    except CalibError as e:  # a refusal stays one line: what was ignored may explain it (a misspelt joint)
+        if not meas.ignored_columns:
+            raise
+        raise CalibError(f"{e} (note: ignored columns {', '.join(meas.ignored_columns)}: neither measurements nor "
+                         "joints of the robot)") from e
     _note_ignored(meas)
-    result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), **_identify_options(args))
     result.data_options = reading
     with stage(f"writing {args.out}"):
         save_calibration(args.out, robot, result, force=args.force)
@@ -450,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.add_argument("folder", help="a placement folder of socket files (hole_0.csv, ...: joint values, no header), "
                                   "or a folder of such folders")
-    p.add_argument("--distance", type=_nonneg_float,
+    p.add_argument("--distance", type=_positive_float,
                    help="known distance [m] between the sockets of one placement (default: none; the scale is then "
                         "held by a convention)")
     p.add_argument("--out", required=True, help="output .npz file (q, joint_names, point_id, distances)")
@@ -479,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json), for seeding and --nominal-joints")
     p.add_argument("--trajectory", action="store_true",
                    help="the targets are an ordered path: seed each from the previous solution")
-    p.add_argument("--tol", type=_nonneg_float,
+    p.add_argument("--tol", type=_positive_float,
                    help="tolerance on the distance [m] (default: the calibration's noise estimate, at least 1e-10)")
     p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
     p.add_argument("--components", help="instrument axes to reach, e.g. xy (default: those the calibration measured)")
@@ -537,11 +548,40 @@ def _terminate(signum, frame):
     raise Terminated
 
 
+def _value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """The option strings of every subcommand that take a value."""
+    found = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                found |= _value_options(sub)
+        if action.option_strings and action.nargs != 0:
+            found |= set(action.option_strings)
+    return found
+
+
+def _negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """``--opt -0.03,0.02,0.05`` as ``--opt=-0.03,0.02,0.05`` for an option that takes a value:
+    argparse takes a value starting with ``-`` for an option unless it is a single number, so
+    negative first values of a list (``--tool-offset``, ``--home``, ``--box``) were refused with
+    "expected one argument". No calib option starts with ``-`` and a digit or a point."""
+    import re
+
+    takes_value = _value_options(parser)
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] in takes_value and re.match(r"^-\.?\d", a):
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input or failed calibration, 130
     Ctrl-C, 143 SIGTERM: both leave nothing written)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_negative_values(parser, sys.argv[1:] if argv is None else list(argv)))
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)  # clean up like Ctrl-C

@@ -678,7 +678,8 @@ class CompensationResult:
 
 
 def load_joint_targets(path: str | Path, require_q: bool = False):
-    """Read a targets or nominal-trajectory ``.npz`` (``allow_pickle=False``).
+    """Read a targets or nominal-trajectory ``.npz`` (``allow_pickle=False``), or a ``.csv`` with the
+    same content as columns (:func:`calib.csvdata.load_table`: ``x, y, z`` and the joints by name).
 
     Keys: ``position`` (N x 3 [m], instrument frame; required unless ``require_q``), ``q`` (N x n
     [rad or m]) with ``joint_names`` (n strings); ``q`` is required with ``require_q``.
@@ -691,7 +692,13 @@ def load_joint_targets(path: str | Path, require_q: bool = False):
         DataError: keys missing or arrays of the wrong type or shape.
     """
     path = Path(path)
-    arrays = read_npz(path)
+    if path.suffix.lower() == ".csv":  # the same keys, from a CSV's columns
+        from .csvdata import load_table
+        from .inputs import MAX_DATA_BYTES, regular_file
+
+        arrays = load_table(regular_file(path, MAX_DATA_BYTES))
+    else:
+        arrays = read_npz(path)
     has = ", ".join(sorted(arrays)) or "nothing"
     required = ("q", "joint_names") if require_q else ("position",)
     for key in required:
@@ -713,8 +720,11 @@ def load_joint_targets(path: str | Path, require_q: bool = False):
         pos = arrays.get("position")
         if pos is not None:
             pos = np.asarray(pos, dtype=float)
-            if pos.ndim != 2 or pos.shape[1] != 3 or (q is not None and pos.shape[0] != q.shape[0]):
+            if pos.ndim != 2 or pos.shape[1] != 3:
                 raise DataError(f"position must be N x 3 (one row per row of q), got shape {pos.shape}")
+            if q is not None and pos.shape[0] != q.shape[0]:
+                raise DataError(f"q has {q.shape[0]} rows but position {pos.shape[0]}: give one row of q (the "
+                                "seed) per target")
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
     return q, names, pos

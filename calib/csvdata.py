@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,11 +124,15 @@ def load_csv(
     if fixed_point:
         return _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units, joint_angles)
     marker_keys = _marker_keys(path, markers, header, columns, dialect)
-    lay = _Layout.of(path, keys, header, col, markers, marker_keys, euler, robot)
+    lay = _Layout.of(path, keys, header, col, markers, marker_keys, euler, robot, rows)
     values = _numbers(path, rows, lines, header, lay.parsed, dialect)
+    data_lines = tuple(lines[1:])
+    required = lay.joint_cols + [col[n] for cols in lay.stds.values() for n in cols]
+    if len(marker_keys) == 1 and lay.orient is None:  # several markers: an empty cell is a marker not seen
+        required += list(markers[marker_keys[0]].values())
+    _no_empty_cells(path, rows, required, data_lines, header)
     scale = 1e-3 if units == "mm" else 1.0
     pts = np.stack([values[:, [markers[k][a] for a in "xyz"]] for k in marker_keys], axis=1) * scale
-    data_lines = tuple(lines[1:])
     pose = None
     if lay.orient is not None:
         pose = _poses(path, values, lay.orient, col, pts, data_lines, header, angles, euler)
@@ -152,6 +157,51 @@ def load_csv(
                             **source)
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
+
+
+def load_table(path: str | Path) -> dict[str, np.ndarray]:
+    """Joint values and, when present, target points from a CSV (m and rad; dialect sniffed): what
+    ``calib compensate --targets``/``--nominal-joints`` and ``calib plan --measured`` read from a
+    ``.csv`` as they read the arrays of an ``.npz``.
+
+    Columns: ``x, y, z`` (the points, instrument frame [m]); calib's other measurement columns
+    (orientation, std, ``session``) are left out; every other column is a joint, by URDF name.
+
+    Returns:
+        ``{"q": N x n, "joint_names": n names, "position": N x 3}``, each only when present.
+
+    Raises:
+        InputFileError: unreadable, not UTF-8 or not CSV.
+        DataError: no data row, repeated names, cells that are not numbers (file line and column).
+    """
+    path = Path(path)
+    rows, lines, dialect = _read_rows(path, None, None)
+    header, keys = _header(path, rows, lines, None, None)
+    measured = {"point", SESSION, *POSITION_STD, *(c for cs in ORIENTATION_STD for c in cs),
+                *(k + s for cs in ORIENTATION.values() for k in cs for s in ("", "1"))}
+    point = [keys.index(a) for a in "xyz" if a in keys]
+    joints = [i for i, k in enumerate(keys) if k not in measured and not POINT.match(k)]
+    values = _numbers(path, rows, lines, header, sorted(point + joints), dialect)
+    _no_empty_cells(path, rows, joints + point, lines[1:], header)
+    out: dict[str, np.ndarray] = {}
+    if joints:
+        out["q"] = values[:, joints]
+        out["joint_names"] = np.array([keys[i] for i in joints], dtype=str)
+    if point:
+        if len(point) != 3:
+            raise DataError(f"{path}: the target points need the columns x, y, z; header: {', '.join(header)}")
+        out["position"] = values[:, point]
+    return out
+
+
+def _no_empty_cells(path, rows, cols, lines, header) -> None:
+    """Refuse an empty cell among the columns ``cols`` of the data rows, naming its line and column
+    (it would otherwise be reported as "NaN or inf")."""
+    for c in sorted(cols):
+        for i, r in enumerate(rows[1:]):
+            if not r[c].strip():
+                raise DataError(f"{path}: {_cell(lines[i], c, header)}: empty cell (a value is needed in every row "
+                                "of this column)")
 
 
 def _check_reading(units, angles, joint_angles, euler, delimiter, decimal) -> None:
@@ -241,8 +291,13 @@ class _Layout:
     parsed: list[int]  #: the columns read as numbers
 
     @classmethod
-    def of(cls, path, keys, header, col, markers, marker_keys, euler, robot) -> _Layout:
-        """Raises: DataError: ``euler`` without angle columns, an incomplete set of std columns."""
+    def of(cls, path, keys, header, col, markers, marker_keys, euler, robot, rows) -> _Layout:
+        """The layout of a header; an unnamed column with no value in any row (a trailing
+        delimiter) is neither read nor listed as ignored.
+
+        Raises:
+            DataError: ``euler`` without angle columns, an incomplete set of std columns.
+        """
         orient = orientation_columns(keys)
         if euler is not None and (orient is None or orient[0] == "quaternion"):
             raise DataError(f"{path}: euler {euler!r} needs the angle columns rx, ry, rz (or phix, phiy, phiz)"
@@ -262,7 +317,10 @@ class _Layout:
         joint_names = set(robot.joint_names) if robot is not None else None
         rest = [i for i in range(len(header)) if i not in used]
         joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
-        ignored = tuple(header[i] for i in rest if i not in joint_cols)
+        blank = {i for i in rest if not header[i] and all(i >= len(r) or not r[i].strip() for r in rows[1:])}
+        joint_cols = [i for i in joint_cols if i not in blank]
+        ignored = tuple(header[i] or f"column {i + 1} ({spreadsheet_column(i + 1)}, unnamed)" for i in rest
+                        if i not in joint_cols and i not in blank)
         parsed = sorted((used - {session_col}) | set(joint_cols))
         return cls(orient, stds, session_col, joint_cols, ignored, parsed)
 
@@ -306,15 +364,23 @@ def _poses(path, values, orient, col, pts, data_lines, header, angles, euler) ->
 
 
 def _session_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
-    """The ``session`` column: integers when every label is one, else the labels as text."""
-    labels = [c.strip() for c in cells]
-    for i, v in enumerate(labels):
+    """The ``session`` column: integers when every label is an integer written plainly (``12``,
+    ``-3``), else the labels as text, compared exactly (``1`` and ``01`` are not one label:
+    :meth:`calib.Measurements._check_sessions` refuses such pairs). Surrounding spaces are dropped,
+    and two labels that differ only in them are refused."""
+    raw: dict[str, tuple[str, int]] = {}
+    for i, c in enumerate(cells):
+        v = c.strip()
         if not v:
             raise DataError(f"{path}: {_cell(lines[i], col, header)}: empty session label")
-    try:
+        if v in raw and raw[v][0] != c:
+            raise DataError(f"{path}: session labels {raw[v][0]!r} (line {lines[raw[v][1]]}) and {c!r} (line "
+                            f"{lines[i]}) differ only in spaces; write each session's label one way")
+        raw.setdefault(v, (c, i))
+    labels = [c.strip() for c in cells]
+    if all(re.fullmatch(r"-?(0|[1-9]\d*)", v) for v in raw):
         return np.array([int(v) for v in labels], np.int64)
-    except ValueError:
-        return np.array(labels, dtype=str)
+    return np.array(labels, dtype=str)
 
 
 def csv_text(meas: Measurements) -> str:

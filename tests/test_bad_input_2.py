@@ -109,3 +109,105 @@ def test_api_mistakes_are_typed_and_say_what_to_pass(tmp_path, scara_camp):
     with pytest.raises(UnknownSessionError, match="no session 'zz'") as e:
         cal.positions(meas.joint_names, meas.q, session="zz")
     assert isinstance(e.value, KeyError) and isinstance(e.value, calib.CalibError)
+
+
+# -- 6. session labels are text, compared exactly -----------------------------------------------------------
+
+
+def _scara_csv(meas, labels) -> str:
+    rows = [",".join([*meas.joint_names, "x", "y", "z", "session"])]
+    for i in range(len(meas)):
+        rows.append(",".join([*(repr(float(v)) for v in meas.q[i]), *(repr(float(v)) for v in meas.position[i]),
+                              labels[i]]))
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("pair", [("1", "01"), ("+1", "1"), (" a", "a")])
+def test_session_labels_that_look_alike_are_refused(pair, tmp_path, capsys, scara_camp):
+    robot, meas = scara_camp
+    labels = [pair[0]] * 10 + [pair[1]] * 10 + ["b"] * 10
+    (tmp_path / "m.csv").write_text(_scara_csv(meas, labels))
+    refused(capsys, ["identify", "--urdf", str(SCARA), "--data", str(tmp_path / "m.csv"), "--out",
+                     str(tmp_path / "o")], "session labels", "one way")
+
+
+def test_session_labels_are_read_as_text(tmp_path, scara_camp):
+    robot, meas = scara_camp
+    (tmp_path / "m.csv").write_text(_scara_csv(meas, ["7"] * 15 + ["12"] * 15))
+    m = calib.load_measurements(tmp_path / "m.csv", robot=robot)
+    assert m.session_names == ("7", "12") and m.session.dtype.kind == "i"  # integers written plainly
+    (tmp_path / "m.csv").write_text(_scara_csv(meas, ["007"] * 15 + ["12"] * 15))
+    m = calib.load_measurements(tmp_path / "m.csv", robot=robot)
+    assert m.session_names == ("007", "12") and m.session.dtype.kind == "U"  # text as written
+    with pytest.raises(calib.DataError, match="empty session label"):
+        calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position,
+                           session=np.array(["a"] * 27 + [""] * 3))
+
+
+# -- 14. a .csv named .csv is read; 15. negative first values; 17. smaller ----------------------------------
+
+
+def test_compensate_and_plan_read_csv_targets_and_joints(tmp_path, capsys, scara_camp):
+    robot, meas = scara_camp
+    cal = tmp_path / "cal"
+    calib.save_calibration(cal, robot, calib.identify(robot, meas))
+    calib.save_measurements(tmp_path / "m.csv", meas)
+    ref = tmp_path / "ref.csv"
+    ref.write_text("joint1,joint2,joint3\n" + "\n".join(",".join(repr(float(v)) for v in q) for q in meas.q[:4]))
+    assert main(["compensate", "--calibration", str(cal), "--nominal-joints", str(ref), "--out",
+                 str(tmp_path / "c.npz")]) == 0
+    assert len(np.load(tmp_path / "c.npz")["q"]) == 4
+    assert main(["compensate", "--calibration", str(cal), "--targets", str(tmp_path / "m.csv"), "--out",
+                 str(tmp_path / "t.npz")]) == 0
+    assert main(["plan", "--urdf", str(SCARA), "--poses", "5", "--noise", "1e-5", "--candidates", "300",
+                 "--workspace", "100", "--measured", str(tmp_path / "m.csv"), "--out", str(tmp_path / "p.npz")]) == 0
+    capsys.readouterr()
+    # a q / position row mismatch names both
+    np.savez(tmp_path / "bad.npz", q=meas.q[:5], joint_names=np.array(meas.joint_names), position=meas.position[:4])
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(tmp_path / "bad.npz"), "--out",
+                     str(tmp_path / "b.npz")], "q has 5 rows but position 4")
+
+
+def test_negative_first_values_are_values(tmp_path, capsys):
+    data = tmp_path / "s.npz"
+    assert main(["simulate", "--robot", "scara", "--poses", "20", "--out", str(data)]) == 0
+    assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o"), "--model", "full",
+                 "--tool-offset", "-0.03,0.02,0.05"]) == 0
+    assert main(["plan", "--robot", "scara", "--poses", "5", "--noise", "1e-5", "--candidates", "300", "--workspace",
+                 "100", "--home", "-1.0,0.5,-0.1", "--joint-range", "0.5", "--box", "-1,-1,-1,1,1,1", "--out",
+                 str(tmp_path / "p.npz")]) == 0
+
+
+@pytest.mark.parametrize("value", ["0", "-1"])
+@pytest.mark.parametrize("option", [["identify", "--sigma"], ["sockets", "--distance"], ["compensate", "--tol"]])
+def test_positive_options_say_the_same_for_zero_and_negative(option, value, capsys):
+    with pytest.raises(SystemExit):
+        main([option[0], option[1], value])
+    assert f"argument {option[1]}: expected a finite number > 0, got '{value}'" in capsys.readouterr().err
+
+
+def test_csv_cells_and_columns_are_named_as_they_are(tmp_path, capsys, scara_camp):
+    robot, meas = scara_camp
+    text = _scara_csv(meas, ["a"] * 30).replace(",session", ",session,")  # a trailing delimiter
+    text = "\n".join(line + "," if i else line for i, line in enumerate(text.splitlines())) + "\n"
+    (tmp_path / "m.csv").write_text(text)
+    assert main(["identify", "--urdf", str(SCARA), "--data", str(tmp_path / "m.csv"), "--out", str(tmp_path / "o"),
+                 "--model", "full"]) == 0
+    assert "ignored columns" not in capsys.readouterr().err
+    lines = _scara_csv(meas, ["a"] * 30).splitlines()
+    lines[3] = "," + lines[3].split(",", 1)[1]  # joint1 empty at line 4
+    (tmp_path / "e.csv").write_text("\n".join(lines) + "\n")
+    refused(capsys, ["identify", "--urdf", str(SCARA), "--data", str(tmp_path / "e.csv"), "--out",
+                     str(tmp_path / "o2")], "line 4, column 1 (A, 'joint1'): empty cell")
+    std = dict(meas.extras, position_std=np.full((30, 3), 2e-5))
+    std["position_std"][6, 1] = 1e-15
+    with pytest.raises(calib.DataError, match=r"position_std at pose 7 \(index 6\), component 2: 1e-15 m is below"):
+        calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position, extras=std)
+
+
+def test_a_misspelt_joint_is_named_on_the_error_line(tmp_path, capsys, scara_camp):
+    robot, meas = scara_camp
+    text = _scara_csv(meas, ["a"] * 30).replace("joint2", "jiont2", 1)
+    (tmp_path / "m.csv").write_text(text.replace(",session", ",sess", 1))
+    refused(capsys, ["identify", "--urdf", str(SCARA), "--data", str(tmp_path / "m.csv"), "--out",
+                     str(tmp_path / "o"), "--model", "full"], "ignored columns jiont2, sess")
