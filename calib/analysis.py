@@ -323,5 +323,6 @@ def check_sane(problem, x: np.ndarray, std: dict[int, float]) -> None:
         if t - 3 * np.linalg.norm(sj[:3]) > max_t or r - 3 * np.linalg.norm(sj[3:]) > MAX_JOINT_ROTATION:
             raise IdentificationError(
                 f"identified error of {name} ({1e3 * t:.1f} mm, {r:.3f} rad) is beyond sane bounds "
-                f"({1e3 * max_t:.0f} mm, {MAX_JOINT_ROTATION:.3f} rad): wrong URDF, joint order, units, or tool link?"
+                f"({1e3 * max_t:.0f} mm = 10 % of the reach (at most 250 mm), {MAX_JOINT_ROTATION:.3f} rad, by more "
+                "than 3 std): wrong URDF (not the measured robot's?), joint order, units, or tool link?"
             )

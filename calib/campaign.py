@@ -127,7 +127,7 @@ class Measurements:
             raise DataError(f"lines: {len(self.lines)} line numbers for {q.shape[0]} poses")
         for k in PER_POSE_EXTRAS:
             if k in self.extras:
-                self._check_std(k, self.extras[k], q.shape[0])
+                _check_std(self, k, self.extras[k], q.shape[0])
         if len(names) != q.shape[1]:
             raise DataError(f"q has {q.shape[1]} columns but joint_names has {len(names)} names")
         if not np.all(np.isfinite(q)):
@@ -172,25 +172,6 @@ class Measurements:
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
-
-    def _check_std(self, key: str, a, n: int) -> None:
-        """Refuse a per-measurement std array that is not N x 3 finite numbers of at least
-        :data:`MIN_STD` (naming the pose and the column)."""
-        if np.shape(a) != (n, 3):
-            raise DataError(f"{key} must be N x 3 with N = {n}, got {np.shape(a)}")
-        a = np.asarray(a, dtype=float)
-        bad = ~np.isfinite(a) | (a < MIN_STD)
-        if not bad.any():
-            return
-        row, c = (int(v) for v in np.argwhere(bad)[0])
-        names = ("x_std", "y_std", "z_std") if key == "position_std" else ("rx_std", "ry_std", "rz_std")
-        column = f", column {self.columns[names[c]]} ({names[c]})" if self.columns and names[c] in self.columns \
-            else f", component {c + 1}"
-        unit = "m" if key == "position_std" else "rad"
-        why = (f"{a[row, c]:.3g} {unit} is below {MIN_STD:g} {unit}, finer than any instrument measures: a zero "
-               f"placeholder, or a unit mistake? give the std in {unit}") if np.isfinite(a[row, c]) else \
-            "is NaN or inf (or an empty cell)"
-        raise DataError(f"{key} at {self.where(row)}{column}: {why}")
 
     def _check_sessions(self, n: int) -> None:
         """Check and freeze ``session``: N labels, every session with enough poses to register; text
@@ -368,6 +349,26 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _check_std(meas: Measurements, key: str, a, n: int) -> None:
+    """Refuse a per-measurement std array that is not N x 3 finite numbers of at least
+    :data:`MIN_STD` (naming the pose and the column)."""
+    if np.shape(a) != (n, 3):
+        raise DataError(f"{key} must be N x 3 with N = {n}, got {np.shape(a)}")
+    a = np.asarray(a, dtype=float)
+    bad = ~np.isfinite(a) | (a < MIN_STD)
+    if not bad.any():
+        return
+    row, c = (int(v) for v in np.argwhere(bad)[0])
+    names = ("x_std", "y_std", "z_std") if key == "position_std" else ("rx_std", "ry_std", "rz_std")
+    column = f", column {meas.columns[names[c]]} ({names[c]})" if meas.columns and names[c] in meas.columns \
+        else f", component {c + 1}"
+    unit = "m" if key == "position_std" else "rad"
+    why = (f"{a[row, c]:.3g} {unit} is below {MIN_STD:g} {unit}, finer than any instrument measures: a zero "
+           f"placeholder, or a unit mistake? give the std in {unit}") if np.isfinite(a[row, c]) else \
+        "is NaN or inf (or an empty cell)"
+    raise DataError(f"{key} at {meas.where(row)}{column}: {why}")
 
 
 def _check_labels(labels: list[str], where) -> None:

@@ -277,12 +277,17 @@ def _cmd_fleet(args) -> int:
 
 
 def _cmd_sockets(args) -> int:
+    from .diagnosis import MAX_DISTANCE_REACH
+    from .exceptions import DataError
     from .measurements import save_measurements
     from .sockets import load_sockets
     from .validation import check_output_path
 
     check_output_path(args.out, [_robot_file(args)], force=args.force)
     robot = _load_robot(args)
+    if args.distance is not None and args.distance > MAX_DISTANCE_REACH * robot.reach:
+        raise DataError(f"--distance {args.distance:g} m is more than twice the robot's reach ({robot.reach:.3g} m): "
+                        "millimetres given for metres? give the distance in metres")
     meas = load_sockets(args.folder, robot.chain_names, args.distance)
     save_measurements(args.out, meas, force=args.force)
     n_d = 0 if meas.distances is None else len(meas.distances)

@@ -43,21 +43,31 @@ def _read_socket(path: Path, n: int) -> np.ndarray:
     return np.array(rows)
 
 
+def _socket_files(folder: Path) -> list[Path]:
+    """The ``.csv`` files of ``folder`` (the suffix in any case: ``HOLE_0.CSV`` too), sorted by name."""
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() == ".csv" and p.is_file())
+
+
 def placements(folder: str | Path) -> list[tuple[str, list[Path]]]:
     """``(name, socket files)`` of every placement of ``folder``: the folder itself when it holds
-    ``.csv`` files, else each sub-folder that does, sorted by name.
+    ``.csv`` files (suffix in any case), else each sub-folder that does, sorted by name.
 
     Raises:
-        InputFileError: no such folder, or no socket file in it.
+        InputFileError: no such folder, no socket file in it, or both socket files and placement
+            folders (a stray file would make every placement be ignored).
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(folder, "no such folder of socket files")
-    own = sorted(folder.glob("*.csv"))
+    own = _socket_files(folder)
+    out = [(d.name, _socket_files(d)) for d in sorted(folder.iterdir()) if d.is_dir()]
+    out = [(name, files) for name, files in out if files]
+    if own and out:
+        raise InputFileError(folder, f"holds both socket files ({', '.join(f.name for f in own[:3])}) and placement "
+                             f"folders of them ({', '.join(name for name, _ in out[:3])}): give one placement's "
+                             "folder, or move the loose files into a placement folder of their own")
     if own:
         return [(folder.name, own)]
-    out = [(d.name, sorted(d.glob("*.csv"))) for d in sorted(folder.iterdir()) if d.is_dir()]
-    out = [(name, files) for name, files in out if files]
     if not out:
         raise InputFileError(folder, "holds no socket files (*.csv, one configuration per line), nor folders "
                              "of them (one per placement)")

@@ -331,22 +331,27 @@ def check_problem(problem) -> list[str]:
     return []
 
 
-def check_result(robot: Robot, result: CalibrationResult) -> None:
-    """Refuse a result that does not explain its data or holds non-finite values.
+def check_result(robot: Robot, result: CalibrationResult) -> list[str]:
+    """Check a result against physical sense (:func:`calib.diagnosis.result_warnings`): refuse
+    one that does not explain its data or holds non-finite values, warn about one that may be wrong.
+
+    Returns:
+        Warnings (one line each): orientation residuals beyond what any instrument gives, joint
+        errors beyond manufacturing tolerances, an RMS carried by outlier poses a robust loss discounts.
 
     Raises:
-        IdentificationError: non-finite parameters, or an RMS residual after identification above
-            :data:`MAX_RMS_FRACTION` of the robot's reach.
+        IdentificationError: non-finite parameters; an RMS residual after identification above
+            :data:`MAX_RMS_FRACTION` of the robot's reach (judged by the median pose for a robust
+            loss; with the plain loss the message says when a few outliers carry it and suggests
+            ``--drop-outliers``); orientation residuals beyond
+            :data:`calib.diagnosis.ROTATION_RMS_MAX`.
     """
+    from .diagnosis import result_warnings
+
     bad = [p.name for p in result.parameters if not np.isfinite(p.value)]
     if bad or not np.all(np.isfinite(result.instrument_T_base)):
         raise IdentificationError(f"non-finite identified values ({', '.join(bad) or 'instrument_T_base'})")
-    limit = MAX_RMS_FRACTION * robot.reach
-    if not np.isfinite(result.rms_after) or result.rms_after > limit:
-        raise IdentificationError(
-            f"the identified model still misses the data by {result.rms_after * 1e3:.4g} mm RMS (more than "
-            f"{limit * 1e3:.3g} mm, 1 % of the reach): outliers, wrong joint order, units or robot?"
-        )
+    return result_warnings(robot, result, MAX_RMS_FRACTION * robot.reach)
 
 
 def identify_checked(
@@ -371,23 +376,30 @@ def identify_checked(
     Raises:
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
+    from .diagnosis import check_frames, likely_causes
     from .identification import build_problem
     from .progress import stage
 
     with stage(f"checking {len(meas)} poses"):
         warnings = check_campaign(robot, meas, components=components, strict=strict)
-    with stage("registration and identifiability"):
-        problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
-                                **options)
-    with stage("what the campaign determines"):
-        notes = [f"note: {n}" for n in check_problem(problem)]
+        check_frames(robot, meas, fix_base=fix_base, components=components, tool_offset=tool_offset)
     try:
+        with stage("registration and identifiability"):
+            problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
+                                    **options)
+        with stage("what the campaign determines"):
+            notes = [f"note: {n}" for n in check_problem(problem)]
         with stage("identification (model selection and fit)"):
             result = problem.solve()
-        check_result(robot, result)
-    except IdentificationError as e:
-        if warnings:  # what may explain the failure, on the same line
-            raise IdentificationError(f"{e} ({'; '.join(f'warning: {w}' for w in warnings)})") from e
+        warnings += check_result(robot, result)
+    except (DataError, IdentificationError) as e:
+        if type(e) not in (DataError, IdentificationError):
+            raise
+        # what may explain the failure, on the same line
+        extra = likely_causes(robot, meas, components=components, tool_offset=tool_offset)
+        extra += [f"warning: {w}" for w in warnings]
+        if extra:
+            raise type(e)(f"{e} ({'; '.join(extra)})") from e
         raise
     result.warnings = warnings + result.warnings  # kept in result.json
     if warn is not None:

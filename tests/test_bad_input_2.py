@@ -211,3 +211,90 @@ def test_a_misspelt_joint_is_named_on_the_error_line(tmp_path, capsys, scara_cam
     (tmp_path / "m.csv").write_text(text.replace(",session", ",sess", 1))
     refused(capsys, ["identify", "--urdf", str(SCARA), "--data", str(tmp_path / "m.csv"), "--out",
                      str(tmp_path / "o"), "--model", "full"], "ignored columns jiont2, sess")
+
+
+# -- 2. orientation conventions; 3. the wrong robot; 13. robust fits judged robustly ----------------------------
+
+LASER = calib.robot.ROBOTS_DIR.parent / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
+TRACKER_COLUMNS = {"x": "measurement_x", "y": "measurement_y", "z": "measurement_z", "rx": "measurement_rx",
+                   "ry": "measurement_ry", "rz": "measurement_rz"}
+
+
+@pytest.fixture(scope="module")
+def ur10_tracker():
+    return calib.load_robot(robot="ur10", tool="tool0")
+
+
+@pytest.mark.parametrize("wrong", [{"euler": "xyz"}, {"angles": "rad"}])
+def test_orientation_read_in_the_wrong_convention_is_refused(wrong, ur10_tracker):
+    opts = {"units": "mm", "angles": "deg", "joint_angles": "rad", "euler": "XYZ", "columns": TRACKER_COLUMNS,
+            **wrong}
+    meas = calib.load_measurements(LASER, robot=ur10_tracker, **opts).subset(np.arange(0, 600, 15))
+    with pytest.raises(calib.IdentificationError, match="orientation residuals are .* mrad RMS .* Euler order"):
+        calib.validation.identify_checked(ur10_tracker, meas, model="base-tool")
+
+
+def test_identified_as_the_wrong_robot_warns(ur5):
+    meas = calib.simulate(ur5, 60, noise=20e-6, seed=1)
+    result = calib.validation.identify_checked(calib.load_robot(robot="ur10"), meas, model="full")
+    warned = [w for w in result.warnings if "beyond manufacturing tolerances" in w]
+    assert len(warned) == 1 and "elbow_joint 187" in warned[0], result.warnings
+
+
+@pytest.fixture(scope="module")
+def gross_outlier(ur5):
+    meas = calib.simulate(ur5, 40, noise=20e-6, seed=3)
+    p = meas.position.copy()
+    p[7] += [0.3, 0.2, 0.1]
+    return calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=p)
+
+
+def test_a_robust_fit_is_judged_robustly(ur5, gross_outlier):
+    result = calib.validation.identify_checked(ur5, gross_outlier, loss="soft_l1", model="full")
+    assert any("judged by the median pose" in w and "--drop-outliers" in w for w in result.warnings), result.warnings
+    with pytest.raises(calib.IdentificationError, match=r"1 outlier pose\(s\) .*7\) may pull the whole fit: "
+                                                        "--drop-outliers"):
+        calib.validation.identify_checked(ur5, gross_outlier, model="full")
+
+
+# -- 4. calib sockets keeps every placement; 16. refusals name the likely cause --------------------------------
+
+PANDA_SOCKETS = calib.robot.ROBOTS_DIR.parent / "data" / "panda-ball-socket"
+
+
+def test_sockets_never_drop_placements(tmp_path, capsys):
+    import shutil
+
+    top = tmp_path / "plate"
+    for name in ("high", "mid_left"):
+        shutil.copytree(PANDA_SOCKETS / name, top / name)
+    (top / "stray.csv").write_text("0,0,0,0,0,0,0\n0,0,0,0,0,0,0\n")
+    argv = ["sockets", "--urdf", str(PANDA_SOCKETS / "panda.urdf"), "--tool", "ball_link", str(top), "--out",
+            str(tmp_path / "s.npz")]
+    refused(capsys, argv, "holds both socket files (stray.csv) and placement folders", "high, mid_left")
+    (top / "stray.csv").unlink()
+    upper = top / "high" / "HOLE_0.CSV"
+    (top / "high" / "hole_0.csv").rename(upper)
+    assert main(argv) == 0
+    assert "4 fixed points" in capsys.readouterr().out
+    refused(capsys, [*argv[:-2], "--distance", "50", "--out", str(tmp_path / "d.npz")], "--distance 50 m",
+            "millimetres given for metres")
+
+
+def test_refusals_name_the_likely_cause(tmp_path, ur5):
+    meas = calib.simulate(ur5, 40, noise=20e-6, seed=3)
+    q = meas.q.copy()
+    q[:, 4] *= -1
+    flipped = calib.Measurements(q=q, joint_names=meas.joint_names, position=meas.position)
+    with pytest.raises(calib.CalibError, match="with joint 'wrist_2_joint' negated the nominal model fits"):
+        calib.validation.identify_checked(ur5, flipped, model="full")
+    far = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position + [2.0, 0, 0])
+    with pytest.raises(calib.DataError, match="with --fix-base .* in the instrument's frame; leave out --fix-base"):
+        calib.validation.identify_checked(ur5, far, fix_base=True)
+    from calib.diagnosis import likely_causes
+
+    tiny = calib.Measurements(q=np.deg2rad(meas.q), joint_names=meas.joint_names, position=meas.position)
+    assert any("radians read as degrees" in c for c in likely_causes(ur5, tiny))
+    assert not any("radians read as degrees" in c or "negated" in c for c in likely_causes(ur5, meas))
+    single = calib.Measurements(q=meas.q, joint_names=meas.joint_names, point_id=np.zeros(40, int))
+    assert any("single socket" in c for c in likely_causes(ur5, single))

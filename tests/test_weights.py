@@ -65,8 +65,8 @@ def test_stated_sigma_gives_the_chi_square(robots):
 def test_bad_std_refused(robots):
     robot = robots["ur5"]
     meas = calib.simulate(robot, 30, errors="random", seed=1)
-    bad = dataclasses.replace(meas, extras={**meas.extras, "position_std": np.zeros((30, 3))})
-    try:
+    try:  # refused when the campaign is made (naming the pose), or at the latest when the problem is built
+        bad = dataclasses.replace(meas, extras={**meas.extras, "position_std": np.zeros((30, 3))})
         calib.build_problem(robot, bad)
     except calib.DataError as e:
         assert "position_std" in str(e)
