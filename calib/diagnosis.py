@@ -17,11 +17,14 @@ Thresholds, from what real instruments and robots give:
   (0.3 rad, 17 deg: no rigid tool measured by any instrument leaves that) a refusal; a wrong Euler
   order, angle unit or quaternion order leaves 0.5-2 rad (the tracker export: 495-2062 mrad);
 - joint errors: manufacturing tolerances are a fraction of a millimetre and a few mrad per joint,
-  encoder zero offsets up to about 0.1 rad (the seed paper's Table 2). A joint error beyond
-  :data:`JOINT_TRANSLATION_WARN` (20 mm) or :data:`JOINT_ROTATION_WARN` (0.15 rad) by more than 3 std
-  gets a warning (the largest legitimate one measured: 8.2 mm and 21.5 mrad, Panda ball-in-socket
-  data; UR5 data identified as a UR10: 187 mm); beyond 10 % of the reach (at most 250 mm) or pi/4 it
-  is refused (:func:`calib.analysis.check_sane`).
+  encoder zero offsets up to about 0.1 rad (the seed paper's Table 2). In calibrated.urdf's
+  parametrisation a zero offset moves the next joint's origin by the offset times its distance from
+  the axis: the seed SCARA's 0.1 rad gives 48.5 mm on joint2 (3.7 % of its 1.3 m reach), the
+  largest legitimate one measured; the real Panda ball-in-socket data give 8.2 mm and 21.5 mrad.
+  A joint error beyond :data:`JOINT_TRANSLATION_WARN` (5 % of the reach, half the refusal bound)
+  or :data:`JOINT_ROTATION_WARN` (0.15 rad) by more than 3 std gets a warning (UR5 data identified
+  as a UR10: 187.5 mm, 10.0 % of the UR10's reach); beyond 10 % of the reach (at most 250 mm) or
+  pi/4 it is refused (:func:`calib.analysis.check_sane`).
 """
 
 from __future__ import annotations
@@ -40,8 +43,9 @@ from .robot import Robot
 ROTATION_RMS_WARN = 0.05
 #: ... and above which they are refused: no instrument and rigid tool leave that.
 ROTATION_RMS_MAX = 0.3
-#: Identified joint translation error [m] beyond 3 std that no manufacturing tolerance explains.
-JOINT_TRANSLATION_WARN = 0.02
+#: Identified joint translation error beyond 3 std, as a fraction of the reach, that no manufacturing
+#: tolerance or zero offset explains.
+JOINT_TRANSLATION_WARN = 0.05
 #: Identified joint rotation error [rad] beyond 3 std that no tolerance or zero offset explains.
 JOINT_ROTATION_WARN = 0.15
 #: The per-pose residual's RMS of Gaussian 3-D noise is this multiple of its median (chi, 3 dof:
@@ -115,12 +119,12 @@ def _residual_warnings(result: CalibrationResult, rms_limit: float) -> list[str]
 
 
 def _joint_warning(robot: Robot, result: CalibrationResult) -> str | None:
-    """The largest joint error beyond :data:`JOINT_TRANSLATION_WARN` / :data:`JOINT_ROTATION_WARN`
+    """The largest joint error beyond :data:`JOINT_TRANSLATION_WARN` of the reach / :data:`JOINT_ROTATION_WARN`
     by more than 3 std (norms over the joint's components), if any."""
     ps = {p.name: p for p in result.parameters}
     worst: tuple[float, str] | None = None
     for j in robot.chain_names:
-        for axes, limit, unit in ((("tx", "ty", "tz"), JOINT_TRANSLATION_WARN, "m"),
+        for axes, limit, unit in ((("tx", "ty", "tz"), JOINT_TRANSLATION_WARN * robot.reach, "m"),
                                   (("rx", "ry", "rz"), JOINT_ROTATION_WARN, "rad")):
             got = [ps[f"{j}.{a}"] for a in axes if f"{j}.{a}" in ps]
             v = float(np.linalg.norm([p.value - p.initial for p in got]))
