@@ -412,6 +412,14 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    for line in run_demo(args.out, force=args.force, seed=args.seed):
+        print(line)
+    return 0
+
+
 def _cmd_robots(args) -> int:
     from .robot import known_robots
 
@@ -543,6 +551,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("demo", help="the main job on the shipped SCARA: simulate the seed campaign, identify, "
+                                     "compensate, report, into one folder")
+    p.add_argument("--out", default="calib-demo", help="output folder (default calib-demo)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder calib wrote")
+    p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("robots", help="list the robots known by name")
     p.set_defaults(func=_cmd_robots)
