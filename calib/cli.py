@@ -344,12 +344,13 @@ def _cmd_report(args) -> int:
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
-                     units=args.units, angles=args.angles, reading=_reading(args))
+                     units=args.units, angles=args.angles, reading=_reading(args), other_urdf=args.other_urdf)
     _note_ignored(d.measurements)
-    nb, na = d.norm(d.error_before), d.norm(d.error_after)
-    points = f" ({len(nb)} points, {d.n_markers} markers)" if d.n_markers > 1 else ""
+    nb, na = d.pose_norm(d.error_before), d.pose_norm(d.error_after)  # per pose, as identify reports
+    points = (f" ({len(d.measured)} points, {d.n_markers} markers; per pose the RMS over its markers)"
+              if d.n_markers > 1 else "")
     print(f"{len(d.measurements)} poses{points}: error RMS before {_length(np.sqrt(np.mean(nb**2)))}, "
-          f"after {_length(np.sqrt(np.mean(na**2)))}")
+          f"after {_length(np.sqrt(np.mean(na**2)))} (max {_length(float(na.max()))})")
     if d.rotation_before is not None:
         print(f"orientation error RMS before {1e3 * np.sqrt(np.mean(d.rotation_before**2)):.4g} mrad, "
               f"after {1e3 * np.sqrt(np.mean(d.rotation_after**2)):.4g} mrad")
@@ -517,6 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (report.html and PNGs)")
     p.add_argument("--urdf", help="nominal URDF (default: the calibration's nominal.urdf, else urdf_path of "
                                   "result.json)")
+    p.add_argument("--other-urdf", action="store_true",
+                   help="accept a --urdf that is not the calibration's nominal one ('before' is then that robot's)")
     p.add_argument("--units", choices=["m", "mm"],
                    help="CSV positions and prismatic joints (default: as identify read its data, from result.json)")
     p.add_argument("--angles", choices=["rad", "deg"],

@@ -61,6 +61,10 @@ MAX_DISTANCE_REACH = 2.0
 #: UR5 points in an instrument frame: 0.93 m against 0.042 m).
 FIX_BASE_REACH = 0.1
 FIX_BASE_RATIO = 10.0
+#: Measured points whose spread differs from the nominal model's by more than this factor either way
+#: are in another unit (1000 for mm against m; the tool offset and the robot's errors change the
+#: spread by tens of percent at most).
+SCALE_RATIO = 20.0
 #: Revolute joints that all stay within this [rad] (2 pi degrees read as radians) were likely read
 #: as degrees while written in radians.
 TINY_ANGLE = 2 * np.pi * np.pi / 180
@@ -167,6 +171,34 @@ def check_frames(robot: Robot, meas: Measurements, *, fix_base: bool = False, co
         raise DataError(f"with --fix-base the measured points must be in the robot base frame, but they are "
                         f"{gap:.3g} m on average from the nominal model's, {registered:.3g} m RMS once an instrument "
                         "frame is registered: they are in the instrument's frame; leave out --fix-base")
+
+
+def check_scale(robot: Robot, meas: Measurements, *, components: str = "xyz", tool_offset=None) -> None:
+    """Refuse points whose spread (RMS distance from their centroid) differs from the nominal model's
+    at the same joint values by more than :data:`SCALE_RATIO` either way: the instrument measures
+    the same motion, so a factor of 1000 is a unit read wrongly (metres read as millimetres or the
+    reverse). Only for data measuring x, y and z.
+
+    Raises:
+        DataError: naming both spreads and the likely unit mistake.
+    """
+    if meas.kind == "fixed-point" or components != "xyz" or len(meas) < 3:
+        return
+    seen = np.all(np.isfinite(meas.points), axis=1)
+    if seen.sum() < 3:
+        return
+    p = meas.points[seen]
+    nom = _nominal_points(robot, meas, tool_offset)[seen]
+    spread = float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))))
+    nominal = float(np.sqrt(np.mean(np.sum((nom - nom.mean(axis=0)) ** 2, axis=1))))
+    if nominal < 0.01 * robot.reach or spread <= 0:  # the nominal point barely moves: refused elsewhere
+        return
+    ratio = spread / nominal
+    if ratio > SCALE_RATIO or ratio < 1 / SCALE_RATIO:
+        guess = "metres read as millimetres (--units mm)" if ratio < 1 else "millimetres read as metres (--units mm)"
+        raise DataError(f"the measured points spread over {spread:.4g} m (RMS about their centre) where the nominal "
+                        f"model's spread over {nominal:.4g} m at the same joint values ({ratio:.3g} times): "
+                        f"{guess}? read the data in their unit")
 
 
 def _nominal_points(robot: Robot, meas: Measurements, tool_offset=None, q: np.ndarray | None = None) -> np.ndarray:

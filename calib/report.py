@@ -245,14 +245,17 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
     """The summary table: (quantity, value) rows."""
     r = d.calibration.result
     nb, na = d.norm(d.error_before), d.norm(d.error_after)
-    red = 100.0 * (1.0 - rms(na) / rms(nb)) if rms(nb) > 0 else 0.0
+    pb, pa = d.pose_norm(d.error_before), d.pose_norm(d.error_after)  # identify's definition
+    red = 100.0 * (1.0 - rms(pa) / rms(pb)) if rms(pb) > 0 else 0.0
+    per_pose = " (per pose: RMS over its markers)" if d.n_markers > 1 else ""
     rows = [
         ("robot, tool", f"{r.robot}, {r.tool}"),
         ("nominal URDF", str(r.urdf_path)),
         ("data", f"{d.data_path}: {len(d.measurements)} poses (identified on {r.n_poses})"),
         ("measured components", r.components + (" (instrument = base, fix_base)" if r.fix_base else "")),
-        ("error RMS before / after", f"{1e3 * rms(nb):.4g} mm / {1e3 * rms(na):.4g} mm ({red:.4f} % reduction)"),
-        ("error max before / after", f"{1e3 * nb.max():.4g} mm / {1e3 * na.max():.4g} mm"),
+        (f"error RMS before / after{per_pose}",
+         f"{1e3 * rms(pb):.4g} mm / {1e3 * rms(pa):.4g} mm ({red:.4f} % reduction)"),
+        (f"error max before / after{per_pose}", f"{1e3 * pb.max():.4g} mm / {1e3 * pa.max():.4g} mm"),
     ]
     for k in np.flatnonzero(d.mask):
         b, a = d.error_before[:, k], d.error_after[:, k]
@@ -352,6 +355,7 @@ def write_report(
     units: str | None = None,
     angles: str | None = None,
     reading: dict | None = None,
+    other_urdf: bool = False,
 ) -> ReportData:
     """Compute and write the report folder atomically (PNGs, ``report.html``, ``calib-manifest.json``).
 
@@ -362,7 +366,7 @@ def write_report(
     from .output import check_replaceable
 
     check_replaceable(out, force, folder=True)
-    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading)
+    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading, other_urdf=other_urdf)
     from .validation import check_output_path
 
     inputs = [calibration_dir, data_path, urdf, d.calibration.nominal_path, d.calibration.result.urdf_path]

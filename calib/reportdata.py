@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .diagnosis import check_scale
 from .errormodel import KinematicEvaluator, rotation_errors
 from .exceptions import DataError, InputFileError
 from .export import Calibration, load_calibration, result_layout
@@ -25,9 +26,13 @@ from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
 from .robot import Robot
+from .validation import check_campaign
 
 #: Poses evaluated per progress-bar step.
 CHUNK = 256
+#: A ``--urdf`` whose chain joint origins differ from the calibration's nominal URDF by more than
+#: this [m] (rotations times the reach) is another robot's (round-off of a re-exported URDF passes).
+URDF_TOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,6 +84,20 @@ class ReportData:
         """Per-point distance over the measured axes [m]."""
         return np.linalg.norm(e[:, self.mask], axis=1)
 
+    def pose_norm(self, e: np.ndarray) -> np.ndarray:
+        """Per-pose residual [m], the definition of ``calib identify`` (``result.json``'s
+        ``rms_*``/``max_*``): the distance over the measured axes, for several markers the RMS over
+        the markers seen at that pose. The report's "error RMS" and "max" are the RMS and the
+        largest of these over the poses; the per-marker rows are over points."""
+        d2 = self.norm(e) ** 2
+        if self.pose_index is None:
+            return np.sqrt(d2)
+        n = len(self.measurements)
+        count = np.bincount(self.pose_index, minlength=n)
+        total = np.bincount(self.pose_index, weights=d2, minlength=n)
+        seen = count > 0
+        return np.sqrt(total[seen] / count[seen])
+
     @property
     def n_markers(self) -> int:
         return self.measurements.n_markers
@@ -107,6 +126,7 @@ def compute(
     units: str | None = None,
     angles: str | None = None,
     reading: dict | None = None,
+    other_urdf: bool = False,
 ) -> ReportData:
     """Load a calibration and a campaign; evaluate the nominal and the calibrated model on it.
 
@@ -119,13 +139,18 @@ def compute(
             ``data_options``).
         reading: other :data:`calib.csvdata.READING_OPTIONS` that replace those of ``data_options``
             (``None`` values are left out).
+        other_urdf: accept a ``urdf`` that is not the calibration's nominal one (its joint origins
+            differ): "before" is then that robot's.
 
     Raises:
         InputFileError: a file is missing or invalid, or the nominal URDF cannot be found.
-        DataError: the data do not match the calibrated robot or its data kind.
+        DataError: the data do not match the calibrated robot or its data kind, look like degrees
+            or millimetres (:func:`calib.validation.check_campaign`), spread over another scale than
+            the nominal model's (:func:`calib.diagnosis.check_scale`: a unit read wrongly), or
+            ``urdf`` is not the calibration's nominal URDF (without ``other_urdf``).
     """
     cal = load_calibration(calibration_dir)
-    nominal, meas = _nominal_and_data(cal, calibration_dir, data_path, urdf, units, angles, reading)
+    nominal, meas = _nominal_and_data(cal, calibration_dir, data_path, urdf, units, angles, reading, other_urdf)
     result = cal.result
     if meas.kind == "fixed-point" or result.measurement == "fixed-point":
         if meas.kind != result.measurement:
@@ -151,7 +176,7 @@ def compute(
                       rotation_after=rot_a, nominal=nominal)
 
 
-def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading):
+def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading, other_urdf=False):
     """The nominal robot and the campaign, read as ``identify`` read its data unless told otherwise.
 
     Raises:
@@ -174,7 +199,43 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
     if list(lay.names) != [p.name for p in result.parameters]:
         raise DataError(f"the nominal URDF {urdf or cal.nominal_path} does not match the calibration's "
                         "parameters (different joints or tool); wrong --urdf?")
+    if urdf is not None and not other_urdf:
+        _same_nominal(cal, nominal, urdf)
+    # the checks identify makes (degrees, millimetres), and the points' scale against the nominal model's
+    check_campaign(nominal, meas, components=result.components)
+    try:
+        check_scale(nominal, meas, components=result.components, tool_offset=result.tool_offset())
+    except DataError as e:
+        raise DataError(f"{data_path}: {e} (this calibration's data were read with "
+                        f"--units {result.data_options.get('units', 'm')})") from e
     return nominal, meas
+
+
+def _same_nominal(cal: Calibration, nominal: Robot, urdf) -> None:
+    """Refuse a ``--urdf`` whose chain differs from the calibration's own nominal URDF (its joint
+    origins by more than :data:`URDF_TOL`): the "before" would be another robot's.
+
+    Raises:
+        DataError: naming the joint and how far its origin is off.
+    """
+    own_path = cal.nominal_path
+    if own_path is None or Path(own_path).resolve() == Path(urdf).resolve():
+        return
+    own = cal.nominal()
+    worst = (0.0, "")
+    for name in own.chain_names:
+        if not nominal.model.existJointName(name):
+            raise DataError(f"{urdf}: has no joint {name!r} of the calibration's nominal URDF ({own_path})")
+        a = own.model.jointPlacements[own.model.getJointId(name)]
+        b = nominal.model.jointPlacements[nominal.model.getJointId(name)]
+        d = pin.log6(a.inverse() * b)
+        gap = max(float(np.linalg.norm(d.linear)), float(np.linalg.norm(d.angular)) * own.reach)
+        if gap > worst[0]:
+            worst = (gap, name)
+    if worst[0] > URDF_TOL:
+        raise DataError(f"{urdf}: is not the calibration's nominal URDF ({own_path}): joint {worst[1]!r}'s origin "
+                        f"differs by {1e3 * worst[0]:.4g} mm (rotations times the reach), so 'before' would be "
+                        "another robot's; give the nominal URDF, or --other-urdf to report against this one anyway")
 
 
 def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, markers, seen):

@@ -376,13 +376,14 @@ def identify_checked(
     Raises:
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
-    from .diagnosis import check_frames, likely_causes
+    from .diagnosis import check_frames, check_scale, likely_causes
     from .identification import build_problem
     from .progress import stage
 
     with stage(f"checking {len(meas)} poses"):
         warnings = check_campaign(robot, meas, components=components, strict=strict)
         check_frames(robot, meas, fix_base=fix_base, components=components, tool_offset=tool_offset)
+        check_scale(robot, meas, components=components, tool_offset=tool_offset)
     try:
         with stage("registration and identifiability"):
             problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,

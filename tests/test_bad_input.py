@@ -784,9 +784,9 @@ def test_report_reads_the_data_as_identify_did(tmp_path, capsys, scara_robot, tr
     rms_after = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_after == pytest.approx(result.rms_after, rel=1e-6, abs=1e-12) and rms_after < 1e-9
     assert "after" in out and "e+0" not in out
-    # an explicit --units overrides (and is then visibly wrong, not silently)
-    r = calib.report.compute(cal, data, units="m")
-    assert np.sqrt(np.mean(r.norm(r.error_after) ** 2)) > 1.0
+    # an explicit --units overrides (and is then refused by identify's unit checks, not silently wrong)
+    with pytest.raises(calib.DataError, match="millimetres"):
+        calib.report.compute(cal, data, units="m")
 
 
 def _pose_campaign(robot, n, seed, n_markers=1, pose=False):

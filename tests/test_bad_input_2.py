@@ -298,3 +298,51 @@ def test_refusals_name_the_likely_cause(tmp_path, ur5):
     assert not any("radians read as degrees" in c or "negated" in c for c in likely_causes(ur5, meas))
     single = calib.Measurements(q=meas.q, joint_names=meas.joint_names, point_id=np.zeros(40, int))
     assert any("single socket" in c for c in likely_causes(ur5, single))
+
+
+# -- 12. one definition of the multi-marker RMS --------------------------------------------------------------
+
+
+def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5):
+    from test_bad_input import _pose_campaign
+
+    meas = _pose_campaign(ur5, 40, seed=3, n_markers=2)
+    pos = meas.position + np.random.default_rng(4).normal(0, 30e-6, meas.position.shape)
+    meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=pos)
+    result = calib.identify(ur5, meas, model="full")
+    data, cal = tmp_path / "m.npz", tmp_path / "cal"
+    calib.save_measurements(data, meas)
+    calib.save_calibration(cal, ur5, result)
+    assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "rep")]) == 0
+    out = capsys.readouterr().out
+    r = calib.report.compute(cal, data)
+    after = r.pose_norm(r.error_after)
+    assert float(np.sqrt(np.mean(after**2))) == pytest.approx(result.rms_after, rel=1e-9)
+    assert float(after.max()) == pytest.approx(result.max_after, rel=1e-9)
+    from calib.summary import length
+
+    assert f"after {length(result.rms_after)} (max {length(result.max_after)})" in out
+
+
+# -- 5. report: the calibration's nominal URDF and the data's units ------------------------------------------
+
+
+def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5):
+    meas = calib.simulate(ur5, 30, noise=20e-6, seed=2)
+    mm = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position * 1e3)
+    calib.save_measurements(tmp_path / "mm.csv", mm)
+    calib.save_measurements(tmp_path / "m.csv", meas)
+    cal = tmp_path / "cal"
+    assert main(["identify", "--robot", "ur5", "--data", str(tmp_path / "mm.csv"), "--units", "mm", "--model", "full",
+                 "--out", str(cal)]) == 0
+    capsys.readouterr()
+    ur10 = calib.robot.known_robots()["ur10"]
+    base = ["report", "--calibration", str(cal), "--data", str(tmp_path / "mm.csv")]
+    refused(capsys, [*base, "--urdf", str(ur10), "--out", str(tmp_path / "r1")],
+            "is not the calibration's nominal URDF", "--other-urdf")
+    assert main([*base, "--urdf", str(ur10), "--other-urdf", "--out", str(tmp_path / "r2")]) == 0
+    assert main([*base, "--urdf", str(cal / "nominal.urdf"), "--out", str(tmp_path / "r3")]) == 0
+    capsys.readouterr()
+    refused(capsys, ["report", "--calibration", str(cal), "--data", str(tmp_path / "m.csv"), "--out",
+                     str(tmp_path / "r4")], "metres read as millimetres", "--units mm")
+    assert not (tmp_path / "r1").exists() and not (tmp_path / "r4").exists()
