@@ -300,7 +300,7 @@ def _cmd_compensate(args) -> int:
     from pathlib import Path
 
     from .compensation import compensate, load_joint_targets, nominal_targets
-    from .exceptions import InputFileError, OutputError
+    from .exceptions import DataError, InputFileError, OutputError
     from .export import load_calibration
     from .validation import check_output_path
 
@@ -320,10 +320,15 @@ def _cmd_compensate(args) -> int:
     else:
         q, names, targets = load_joint_targets(args.targets, require_q=False)
         trajectory = args.trajectory
+        sessions = [str(x["name"]) for x in cal.result.sessions or []]
+        if len(sessions) > 1 and args.session is None:
+            raise DataError(f"the calibration is from {len(sessions)} sessions ({', '.join(sessions)}), each with its "
+                            "own instrument frame: say which one the targets are in, --session NAME")
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
-                     tol=args.tol, max_iter=args.max_iter, components=args.components)
+                     tol=args.tol, max_iter=args.max_iter, components=args.components,
+                     session=None if args.nominal_joints else args.session)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
@@ -508,6 +513,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tolerance on the distance [m] (default: the calibration's noise estimate, at least 1e-10)")
     p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
     p.add_argument("--components", help="instrument axes to reach, e.g. xy (default: those the calibration measured)")
+    p.add_argument("--session", help="a calibration from several sessions: the session whose instrument frame the "
+                                     "targets are in (required then, with --targets)")
     p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_compensate)

@@ -758,6 +758,7 @@ def compensate(
     max_iter: int = MAX_ITERATIONS,
     components: str | None = None,
     hold: list[str] | tuple[str, ...] | None = None,
+    session: str | int | None = None,
 ) -> CompensationResult:
     """Corrected joint commands that put the calibrated model's measured point on the targets.
 
@@ -779,13 +780,19 @@ def compensate(
         hold: joints kept near their seed value, moved only where the others cannot reach the
             target. Default: the chain joints that the calibration campaign never moved
             (``result.joint_ranges``): their motion is not calibrated.
+        session: for a calibration from several sessions, the session whose instrument frame the
+            targets are in (default: the first session's, the frame of ``result.instrument_T_base``).
 
     Returns:
         A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
 
     Raises:
-        DataError: targets or seeds malformed, or joint names not matching the robot.
+        DataError: targets or seeds malformed, joint names not matching the robot, or a session
+            with its own tool (each session's point differs: not supported).
+        UnknownSessionError: ``session`` is not one of the calibration's.
     """
+    if session is not None:
+        targets = session_to_first(calibration, targets, session)
     source = "given"
     if tol is None:
         tol = default_tolerance(calibration)
@@ -865,6 +872,26 @@ def compensate(
         q=q, joint_names=names, target=targets, converged=converged, residual=residual,
         iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(accept), tolerance_source=source,
     )
+
+
+def session_to_first(calibration: Calibration, targets: np.ndarray, session: str | int) -> np.ndarray:
+    """Targets (N x 3) [m] in ``session``'s instrument frame, expressed in the first session's (the
+    frame the calibrated model predicts in): ``T_first_base * T_session_base^-1 * p``.
+
+    Raises:
+        UnknownSessionError: no such session.
+        DataError: the session has its own tool (its measured point is not the URDF's).
+    """
+    r = calibration.result
+    entry = r.session(session)
+    if r.tool_per_session and entry is not r.sessions[0]:
+        raise DataError(f"session {session!s} has its own tool offset: compensating its targets is not supported; "
+                        f"give targets in session {r.sessions[0]['name']}'s frame (the URDF's tool)")
+    T = r.instrument_T_base_se3() * r.instrument_T_base_se3(session).inverse()
+    p = np.atleast_2d(np.asarray(targets, dtype=float))
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise DataError(f"targets must be N x 3 positions [m], got shape {p.shape}")
+    return p @ T.rotation.T + T.translation
 
 
 def _solve_batches(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, tol: float, max_iter: int,

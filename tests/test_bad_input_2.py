@@ -346,3 +346,24 @@ def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5):
     refused(capsys, ["report", "--calibration", str(cal), "--data", str(tmp_path / "m.csv"), "--out",
                      str(tmp_path / "r4")], "metres read as millimetres", "--units mm")
     assert not (tmp_path / "r1").exists() and not (tmp_path / "r4").exists()
+
+
+# -- 8. compensate in the targets' session ---------------------------------------------------------------
+
+
+def test_compensate_uses_the_targets_session(tmp_path, capsys, ur5):
+    from test_sessions import _campaign
+
+    meas, _, _, _ = _campaign(ur5, 40, seed=6, sessions=["a", "b"])
+    cal = tmp_path / "cal"
+    calib.save_calibration(cal, ur5, calib.identify(ur5, meas, model="full"))
+    at = np.flatnonzero(meas.session == "b")[:4]
+    targets = tmp_path / "t.npz"  # measured in session b's instrument frame, seeded at the nominal joints
+    np.savez(targets, position=meas.position[at], q=meas.q[at], joint_names=np.array(meas.joint_names))
+    argv = ["compensate", "--calibration", str(cal), "--targets", str(targets), "--out", str(tmp_path / "c.npz")]
+    refused(capsys, argv, "from 2 sessions (a, b)", "--session NAME")
+    refused(capsys, [*argv, "--session", "zz"], "no session 'zz'")
+    assert main([*argv, "--session", "b"]) == 0
+    res = np.load(tmp_path / "c.npz")
+    # the measured joints put the calibrated point on the targets: compensation finds them again
+    assert res["converged"].all() and np.abs(res["q"] - meas.q[at]).max() < 1e-3
