@@ -199,10 +199,15 @@ def _robot_file(args):
 
 
 def _cmd_simulate(args) -> int:
+
     from .measurements import save_measurements
     from .simulate import simulate
     from .validation import check_output_path
 
+    if str(args.out).endswith(("/", os.sep)):  # it wrote a file named like the folder
+        from .exceptions import OutputError
+
+        raise OutputError(args.out, "names a folder; simulate writes one file: give a file name (.npz, or .csv)")
     check_output_path(args.out, [_robot_file(args)], force=args.force)
     robot = _load_robot(args)
     meas = simulate(robot, args.poses, errors=args.errors, noise=args.noise, seed=args.seed, grid=args.grid)
@@ -377,11 +382,15 @@ def _float_list(s: str) -> np.ndarray:
 
 
 def _cmd_plan(args) -> int:
+    from pathlib import Path
+
     from .compensation import load_joint_targets
-    from .exceptions import DataError
+    from .exceptions import DataError, OutputError
     from .plan import Constraints, chain_values, plan_poses
     from .validation import check_input_file, check_output_path
 
+    if Path(args.out).suffix.lower() == ".csv":  # it wrote an npz under the .csv name
+        raise OutputError(args.out, "plan writes an .npz (q, joint_names, the prediction); give a .npz name")
     check_output_path(args.out, [args.urdf, args.measured], force=args.force)
     if args.map:
         check_output_path(args.map, [args.urdf, args.measured, args.out], force=args.force)

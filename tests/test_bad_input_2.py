@@ -367,3 +367,15 @@ def test_compensate_uses_the_targets_session(tmp_path, capsys, ur5):
     res = np.load(tmp_path / "c.npz")
     # the measured joints put the calibrated point on the targets: compensation finds them again
     assert res["converged"].all() and np.abs(res["q"] - meas.q[at]).max() < 1e-3
+
+
+# -- Docs: outputs named for another kind ----------------------------------------------------------------
+
+
+def test_outputs_are_what_their_names_say(tmp_path, capsys):
+    refused(capsys, ["simulate", "--robot", "scara", "--poses", "5", "--out", f"{tmp_path / 'newdir'}/"],
+            "names a folder; simulate writes one file")
+    assert not (tmp_path / "newdir").exists()
+    refused(capsys, ["plan", "--robot", "scara", "--poses", "5", "--noise", "1e-5", "--out", str(tmp_path / "p.csv")],
+            "plan writes an .npz")
+    assert list(tmp_path.iterdir()) == []
