@@ -219,6 +219,10 @@ def likely_causes(robot: Robot, meas: Measurements, *, components: str = "xyz", 
     if meas.kind == "fixed-point" and len(np.unique(meas.point_id)) == 1:
         causes.append("fixed-point data of a single socket: the point and the tool offset can slide along the chain; "
                       "put the ball in at least 2 sockets and give their distance (calib sockets --distance)")
+    if meas.kind == "fixed-point":
+        reused = _reused_point_id(robot, meas, tool_offset)
+        if reused:
+            causes.append(reused)
     kinds = {j.name: j.kind for j in robot.chain}
     rev = [c for c, n in enumerate(meas.joint_names) if kinds.get(n) in ("revolute", "continuous")]
     if rev and len(meas) > 1 and float(np.abs(meas.q[:, rev]).max()) < TINY_ANGLE:
@@ -233,6 +237,23 @@ def likely_causes(robot: Robot, meas: Measurements, *, components: str = "xyz", 
         if flip:
             causes.append(flip)
     return causes
+
+
+def _reused_point_id(robot: Robot, meas: Measurements, tool_offset) -> str | None:
+    """A fixed point whose configurations put the nominal point far farther apart than the others'
+    (beyond 10 % of the reach and 5 times the median id's spread): one id given to two sockets."""
+    ids = np.asarray(meas.point_id)
+    uniq = np.unique(ids)
+    if len(uniq) < 2:
+        return None
+    p = _nominal_points(robot, meas, tool_offset)
+    spread = np.array([float(np.max(np.linalg.norm(p[ids == i] - p[ids == i].mean(axis=0), axis=1))) for i in uniq])
+    k = int(np.argmax(spread))
+    if spread[k] > 0.1 * robot.reach and spread[k] > 5 * float(np.median(spread)):
+        return (f"the nominal model puts point id {int(uniq[k])}'s configurations up to {spread[k]:.3g} m from their "
+                f"centre (the median id: {np.median(spread):.3g} m): one id given to two sockets (ids reused across "
+                "placements?)")
+    return None
 
 
 def _joints_after_tool(robot: Robot, meas: Measurements) -> list[str]:

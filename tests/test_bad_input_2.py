@@ -298,6 +298,16 @@ def test_refusals_name_the_likely_cause(tmp_path, ur5):
     assert not any("radians read as degrees" in c or "negated" in c for c in likely_causes(ur5, meas))
     single = calib.Measurements(q=meas.q, joint_names=meas.joint_names, point_id=np.zeros(40, int))
     assert any("single socket" in c for c in likely_causes(ur5, single))
+    from calib.sockets import load_sockets
+
+    panda = calib.load_robot(PANDA_SOCKETS / "panda.urdf", tool="ball_link")
+    socks = load_sockets(PANDA_SOCKETS, panda.chain_names)
+    assert not likely_causes(panda, socks)
+    ids = socks.point_id.copy()
+    ids[ids == 2] = 0  # placement 2's first socket given placement 1's id
+    reused = calib.Measurements(q=socks.q, joint_names=socks.joint_names, point_id=ids)
+    assert any("point id 0's configurations" in c and "reused across placements" in c
+               for c in likely_causes(panda, reused))
 
 
 # -- 12. one definition of the multi-marker RMS --------------------------------------------------------------
