@@ -281,17 +281,26 @@ def test_sockets_never_drop_placements(tmp_path, capsys):
             "millimetres given for metres")
 
 
-def test_refusals_name_the_likely_cause(tmp_path, ur5):
+def test_refusals_name_the_likely_cause(tmp_path, ur5, monkeypatch):
     meas = calib.simulate(ur5, 40, noise=20e-6, seed=3)
     q = meas.q.copy()
     q[:, 4] *= -1
     flipped = calib.Measurements(q=q, joint_names=meas.joint_names, position=meas.position)
-    with pytest.raises(calib.CalibError, match="with joint 'wrist_2_joint' negated the nominal model fits"):
-        calib.validation.identify_checked(ur5, flipped, model="full")
     far = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position + [2.0, 0, 0])
     with pytest.raises(calib.DataError, match="with --fix-base .* in the instrument's frame; leave out --fix-base"):
         calib.validation.identify_checked(ur5, far, fix_base=True)
     from calib.diagnosis import likely_causes
+
+    # on the error line of a refusal (here the solver's "did not converge"), as identify_checked puts it
+    assert any("with joint 'wrist_2_joint' negated the nominal model fits" in c for c in likely_causes(ur5, flipped))
+    from calib.exceptions import IdentificationError
+
+    def refuse(*a, **k):
+        raise IdentificationError("the solver did not converge")
+
+    monkeypatch.setattr(calib.IdentificationProblem, "solve", refuse)
+    with pytest.raises(IdentificationError, match=r"did not converge \(with joint 'wrist_2_joint' negated"):
+        calib.validation.identify_checked(ur5, flipped, model="full")
 
     tiny = calib.Measurements(q=np.deg2rad(meas.q), joint_names=meas.joint_names, position=meas.position)
     assert any("radians read as degrees" in c for c in likely_causes(ur5, tiny))
@@ -313,9 +322,10 @@ def test_refusals_name_the_likely_cause(tmp_path, ur5):
 # -- 12. one definition of the multi-marker RMS --------------------------------------------------------------
 
 
-def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5):
+def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5, monkeypatch):
     from test_bad_input import _pose_campaign
 
+    _no_plots(monkeypatch)
     meas = _pose_campaign(ur5, 40, seed=3, n_markers=2)
     pos = meas.position + np.random.default_rng(4).normal(0, 30e-6, meas.position.shape)
     meas = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=pos)
@@ -337,7 +347,14 @@ def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5):
 # -- 5. report: the calibration's nominal URDF and the data's units ------------------------------------------
 
 
-def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5):
+def _no_plots(monkeypatch):
+    """The report's PNGs are not what these tests check: draw none (each costs about 0.3 s)."""
+    for name in calib.report.PLOTS:
+        monkeypatch.setitem(calib.report._PLOTTERS, name, lambda d: b"")
+
+
+def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5, monkeypatch):
+    _no_plots(monkeypatch)
     meas = calib.simulate(ur5, 30, noise=20e-6, seed=2)
     mm = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position * 1e3)
     calib.save_measurements(tmp_path / "mm.csv", mm)
