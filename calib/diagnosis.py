@@ -139,9 +139,12 @@ def _joint_warning(robot: Robot, result: CalibrationResult) -> str | None:
                 worst = (excess, f"{j} {size}, std {1e3 * s:.2g} {'mm' if unit == 'm' else 'mrad'}")
     if worst is None:
         return None
+    pose = ("; with pose data, check the orientation's convention too: Euler order, angle unit, quaternion order "
+            "(a quaternion written w first under qx, qy, qz, qw is absorbed by the last joint)"
+            if result.measurement == "pose" else "")
     return (f"the largest identified joint error ({worst[1]}) is far beyond manufacturing tolerances (a fraction of "
             "a millimetre and a few mrad per joint): is the URDF the measured robot's (UR5 data identified as a "
-            "UR10?), and are the joint order, units and tool link right?")
+            f"UR10?), and are the joint order, units and tool link right?{pose}")
 
 
 def check_frames(robot: Robot, meas: Measurements, *, fix_base: bool = False, components: str = "xyz",

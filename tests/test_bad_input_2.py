@@ -234,6 +234,21 @@ def test_orientation_read_in_the_wrong_convention_is_refused(wrong, ur10_tracker
         calib.validation.identify_checked(ur10_tracker, meas, model="base-tool")
 
 
+def test_a_quaternion_written_w_first_warns(tmp_path, ur10_tracker):
+    import pinocchio as pin
+
+    opts = {"units": "mm", "angles": "deg", "joint_angles": "rad", "euler": "XYZ", "columns": TRACKER_COLUMNS}
+    meas = calib.load_measurements(LASER, robot=ur10_tracker, **opts).subset(np.arange(0, 600, 15))
+    rows = [",".join([*meas.joint_names, "x", "y", "z", "qx", "qy", "qz", "qw"])]
+    for q, T in zip(meas.q, meas.pose, strict=True):
+        qu = pin.Quaternion(T[:3, :3].copy())
+        rows.append(",".join(repr(float(v)) for v in [*q, *T[:3, 3], qu.w, qu.x, qu.y, qu.z]))  # w first
+    (tmp_path / "w.csv").write_text("\n".join(rows) + "\n")
+    result = calib.validation.identify_checked(ur10_tracker, calib.load_measurements(tmp_path / "w.csv",
+                                                                                    robot=ur10_tracker))
+    assert any("wrist_3_joint" in w and "quaternion written w first" in w for w in result.warnings), result.warnings
+
+
 def test_identified_as_the_wrong_robot_warns(ur5):
     meas = calib.simulate(ur5, 60, noise=20e-6, seed=1)
     result = calib.validation.identify_checked(calib.load_robot(robot="ur10"), meas, model="full")
