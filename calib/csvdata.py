@@ -114,11 +114,7 @@ def load_csv(
     rows, lines, dialect = _read_rows(path, delimiter, decimal)
     header, keys = _header(path, rows, lines, columns, robot)
     col = {n: i for i, n in enumerate(keys)}
-    markers: dict[str, dict[str, int]] = {}
-    for n in keys:
-        m = POINT.match(n)
-        if m:
-            markers.setdefault(m.group(2), {})[m.group(1)] = col[n]
+    markers = _markers(keys, col)
     fixed_point = "point" in col  # ball-in-socket data: which unknown fixed point each row is at
     if fixed_point and markers:
         raise DataError(f"{path}: a point column (fixed-point data) with measured positions: give one or the other")
@@ -137,11 +133,7 @@ def load_csv(
     pose = None
     if lay.orient is not None:
         pose = _poses(path, values, lay.orient, col, pts, data_lines, header, angles, euler)
-    extras = {}
-    for name, cols in lay.stds.items():
-        if cols:
-            s = values[:, [col[n] for n in cols]]
-            extras[name] = s * scale if name == "position_std" else (np.deg2rad(s) if angles == "deg" else s)
+    extras = _std_extras(values, lay.stds, col, scale, angles)
     if not lay.joint_cols:
         raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(lay.ignored)})" if lay.ignored else ""))
     names = [keys[i] for i in lay.joint_cols]
@@ -158,6 +150,27 @@ def load_csv(
                             **source)
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
+
+
+def _markers(keys: list[str], col: dict[str, int]) -> dict[str, dict[str, int]]:
+    """The point columns by marker suffix and axis: ``{"": {"x": 3, ...}}`` or ``{"1": ..., "2": ...}``."""
+    markers: dict[str, dict[str, int]] = {}
+    for n in keys:
+        m = POINT.match(n)
+        if m:
+            markers.setdefault(m.group(2), {})[m.group(1)] = col[n]
+    return markers
+
+
+def _std_extras(values: np.ndarray, stds: dict[str, list[str]], col: dict[str, int], scale: float,
+                angles: str) -> dict[str, np.ndarray]:
+    """The per-measurement std columns in m (``position_std``, times ``scale``) and rad."""
+    extras = {}
+    for name, cols in stds.items():
+        if cols:
+            s = values[:, [col[n] for n in cols]]
+            extras[name] = s * scale if name == "position_std" else (np.deg2rad(s) if angles == "deg" else s)
+    return extras
 
 
 def load_table(path: str | Path) -> dict[str, np.ndarray]:

@@ -10,11 +10,12 @@ What calib wrote is recognised, so that ``--force`` replaces only that:
 
 - a folder holds :data:`MANIFEST` (``calib-manifest.json``: the files calib wrote into it); a
   folder without it, or holding anything the manifest does not list, is never replaced;
-- an ``.npz`` holds the array :data:`NPZ_MARK` (``calib_written_by``), a CSV starts with the
-  line :data:`CSV_MARK` (``# written by calib ...``); either mark ends with ``sha256:<digest>`` of
-  the file's other content (:func:`npz_digest`, :func:`text_digest`), so a copy of a calib file
-  that the user changed (new arrays, edited rows) no longer carries a mark that holds: it is the
-  user's, never replaced;
+- an ``.npz`` holds the array :data:`NPZ_MARK` (``calib_written_by``), a CSV or YAML file starts
+  with the line :data:`CSV_MARK` (``# written by calib ...``), a URDF with :data:`XML_MARK` (the XML
+  declaration, then the comment ``<!-- written by calib ... -->``); every mark holds
+  ``sha256:<digest>`` of the file's other content (:func:`npz_digest`, :func:`text_digest`,
+  :func:`sign_text`), so a copy of a calib file that the user changed (new arrays, edited rows) no
+  longer carries a mark that holds: it is the user's, never replaced;
 - an empty folder or an empty file (nothing to lose) may be replaced too.
 """
 
@@ -35,8 +36,10 @@ from .exceptions import CalibError, OutputError, OutputExistsError
 MANIFEST = "calib-manifest.json"
 #: Array calib writes into every ``.npz`` output (a string: ``calib <version>``).
 NPZ_MARK = "calib_written_by"
-#: First line of every CSV output calib writes.
+#: First line of every CSV output calib writes (and of the YAML files of ``calib export``).
 CSV_MARK = "# written by calib"
+#: Start of every XML output calib writes as a single file (``calib export --format urdf``).
+XML_MARK = '<?xml version="1.0"?>\n<!-- written by calib'
 
 
 class Terminated(BaseException):
@@ -84,23 +87,55 @@ def csv_mark_line(body: str) -> str:
     return f"{CSV_MARK} ({_version()}) sha256:{text_digest(body)}\n"
 
 
+def _mark_lines(text: str) -> int:
+    """How many first lines of ``text`` are its mark: 1 after :data:`CSV_MARK`, 2 after
+    :data:`XML_MARK` (the declaration and the comment), 0 for text calib did not mark."""
+    return 2 if text.startswith(XML_MARK) else 1 if text.startswith(CSV_MARK) else 0
+
+
+def sign_text(text: str) -> str:
+    """``text`` (starting with :data:`CSV_MARK` or :data:`XML_MARK`) with ``sha256:<digest>`` of
+    the lines after its mark put into the mark: at the end of a CSV/YAML mark line, before the
+    ``-->`` of an XML mark's comment (which must end its line).
+
+    Raises:
+        ValueError: ``text`` does not start with a mark, or its XML comment does not end its line.
+    """
+    k = _mark_lines(text)
+    lines = text.split("\n")
+    if k == 0 or len(lines) <= k:
+        raise ValueError("text without calib's mark")
+    body = "\n".join(lines[k:])
+    sig = f"sha256:{text_digest(body)}"
+    if k == 1:
+        lines[0] = f"{lines[0]} {sig}"
+    else:
+        if not lines[1].endswith("-->"):
+            raise ValueError("the XML mark's comment must end its line")
+        lines[1] = f"{lines[1][:-3].rstrip()} {sig} -->"
+    return "\n".join(lines)
+
+
 def _digest_holds(mark: str, digest: str) -> bool:
-    m = mark.rsplit(" sha256:", 1)
-    return len(m) == 2 and m[1].strip() == digest
+    """``mark`` states ``sha256:<digest>``."""
+    _, sep, rest = mark.rpartition(" sha256:")
+    return bool(sep) and rest.split()[:1] == [digest]
 
 
-def _csv_mark_holds(out: Path) -> bool:
-    """``out`` starts with :data:`CSV_MARK` and the digest it states is that of the rest."""
-    with open(out, "rb") as f:
-        head = f.read(len(CSV_MARK))
-        if head != CSV_MARK.encode():
-            return False
-        first = head + f.readline(4096)
-        body = f.read()
+def _text_mark_holds(out: Path) -> bool:
+    """``out`` starts with a calib mark whose digest is that of the rest of the file."""
     try:
-        return _digest_holds(first.decode("utf-8"), text_digest(body.decode("utf-8")))
+        text = out.read_bytes().decode("utf-8")
     except UnicodeDecodeError:
         return False
+    k = _mark_lines(text)
+    lines = text.split("\n")
+    if k == 0 or len(lines) <= k:
+        return False
+    mark = " ".join(lines[:k])
+    if mark.endswith("-->"):
+        mark = mark[:-3]
+    return _digest_holds(mark, text_digest("\n".join(lines[k:])))
 
 
 def _npz_mark_holds(out: Path) -> bool:
@@ -138,8 +173,8 @@ def not_written_by_calib(out: Path) -> str | None:
 
     A folder may be replaced when empty or when every entry in it is listed by its manifest; a
     file when empty, or an ``.npz`` holding :data:`NPZ_MARK`, or a text file starting with
-    :data:`CSV_MARK`, each mark's digest matching the rest of the file (a copy the user changed is
-    the user's).
+    :data:`CSV_MARK` or :data:`XML_MARK`, each mark's digest matching the rest of the file (a copy
+    the user changed is the user's).
     """
     if out.is_dir():
         if next(out.iterdir(), None) is None:
@@ -170,9 +205,9 @@ def not_written_by_calib(out: Path) -> str | None:
         if out.stat().st_size == 0:
             return None
         with open(out, "rb") as f:
-            head = f.read(len(CSV_MARK))
-        if head == CSV_MARK.encode():
-            return None if _csv_mark_holds(out) else f"{changed}; refusing to replace it, whatever --force"
+            head = f.read(len(XML_MARK))
+        if head.startswith(CSV_MARK.encode()) or head == XML_MARK.encode():
+            return None if _text_mark_holds(out) else f"{changed}; refusing to replace it, whatever --force"
         if zipfile.is_zipfile(out):
             with zipfile.ZipFile(out) as z:
                 marked = f"{NPZ_MARK}.npy" in z.namelist()
@@ -275,7 +310,7 @@ def write_folder(out: str | Path, write: Callable[[Path], None], force: bool = F
 def write_file(out: str | Path, write: Callable[[Path], None], force: bool = False) -> Path:
     """Create file ``out`` by writing a temporary sibling and renaming it (see :func:`write_folder`).
 
-    ``write`` should mark what it writes (:func:`npz_mark`, :data:`CSV_MARK`) so that a later
+    ``write`` should mark what it writes (:func:`npz_mark`, :func:`sign_text`) so that a later
     ``force`` may replace it: an existing file calib did not write is never replaced.
 
     Raises:

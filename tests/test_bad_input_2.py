@@ -421,3 +421,15 @@ def test_outputs_are_what_their_names_say(tmp_path, capsys):
     refused(capsys, ["plan", "--robot", "scara", "--poses", "5", "--noise", "1e-5", "--out", str(tmp_path / "p.csv")],
             "plan writes an .npz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_edited_copy_of_an_exported_urdf_is_the_users(tmp_path, capsys, scara_camp):
+    robot, meas = scara_camp
+    cal = tmp_path / "cal"
+    calib.save_calibration(cal, robot, calib.identify(robot, meas))
+    out = tmp_path / "r.urdf"
+    argv = ["export", "--calibration", str(cal), "--format", "urdf", "--out", str(out)]
+    assert main(argv) == 0 and main([*argv, "--force"]) == 0  # calib's own, unchanged: replaced
+    out.write_text(out.read_text().replace("<robot", "<!-- my tweak --><robot", 1))
+    capsys.readouterr()
+    refused(capsys, [*argv, "--force"], "does not match its content")
