@@ -21,6 +21,7 @@ import types
 __version__ = "0.1.0"
 
 from .exceptions import (
+    ArgumentError,
     CalibError,
     DataError,
     ExportError,
@@ -32,6 +33,7 @@ from .exceptions import (
     UnknownFrameError,
     UnknownJointError,
     UnknownRobotError,
+    UnknownSessionError,
     URDFError,
 )
 
@@ -102,6 +104,7 @@ sys.modules[__name__].__class__ = _Package
 __all__ = [
     "Accuracy",
     "Calibration",
+    "ArgumentError",
     "CalibError",
     "CalibrationResult",
     "CompensationResult",
@@ -123,6 +126,7 @@ __all__ = [
     "UnknownFrameError",
     "UnknownJointError",
     "UnknownRobotError",
+    "UnknownSessionError",
     "URDFError",
     "build_problem",
     "calibrated_urdf",

@@ -79,9 +79,14 @@ def _nonneg_float(s: str) -> float:
 
 
 def _positive_float(s: str) -> float:
-    v = _nonneg_float(s)
-    if v == 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {s!r}")
+    import numpy as np
+
+    try:
+        v = float(s)
+    except ValueError:
+        v = float("nan")
+    if not np.isfinite(v) or v <= 0:  # one message for 0 and -1 alike
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {s!r}")
     return v
 
 
@@ -199,6 +204,10 @@ def _cmd_simulate(args) -> int:
     from .simulate import simulate
     from .validation import check_input_file, check_output_path
 
+    if str(args.out).endswith(("/", os.sep)):  # it wrote a file named like the folder
+        from .exceptions import OutputError
+
+        raise OutputError(args.out, "names a folder; simulate writes one file: give a file name (.npz, or .csv)")
     check_output_path(args.out, [_robot_file(args), args.joints], force=args.force)
     if args.joints and (args.poses is not None or args.grid is not None):
         raise DataError("--joints gives the configurations: leave out --poses and --grid")
@@ -237,8 +246,14 @@ def _cmd_identify(args) -> int:
     reading = {"units": args.units, "angles": args.angles, **_reading(args)}
     with stage(f"reading {args.data}"):
         meas = load_measurements(check_input_file(args.data), robot=robot, **reading)
+    try:
+        result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), **_identify_options(args))
+    except CalibError as e:  # a refusal stays one line: what was ignored may explain it (a misspelt joint)
+        if not meas.ignored_columns:
+            raise
+        raise CalibError(f"{e} (note: ignored columns {', '.join(meas.ignored_columns)}: neither measurements nor "
+                         "joints of the robot)") from e
     _note_ignored(meas)
-    result = identify_checked(robot, meas, warn=lambda w: print(w, file=sys.stderr), **_identify_options(args))
     result.data_options = reading
     with stage(f"writing {args.out}"):
         save_calibration(args.out, robot, result, force=args.force)
@@ -280,12 +295,17 @@ def _cmd_fleet(args) -> int:
 
 
 def _cmd_sockets(args) -> int:
+    from .diagnosis import MAX_DISTANCE_REACH
+    from .exceptions import DataError
     from .measurements import save_measurements
     from .sockets import load_sockets
     from .validation import check_output_path
 
     check_output_path(args.out, [_robot_file(args)], force=args.force)
     robot = _load_robot(args)
+    if args.distance is not None and args.distance > MAX_DISTANCE_REACH * robot.reach:
+        raise DataError(f"--distance {args.distance:g} m is more than twice the robot's reach ({robot.reach:.3g} m): "
+                        "millimetres given for metres? give the distance in metres")
     meas = load_sockets(args.folder, robot.chain_names, args.distance)
     save_measurements(args.out, meas, force=args.force)
     n_d = 0 if meas.distances is None else len(meas.distances)
@@ -298,7 +318,7 @@ def _cmd_compensate(args) -> int:
     from pathlib import Path
 
     from .compensation import compensate, load_joint_targets, nominal_targets
-    from .exceptions import InputFileError, OutputError
+    from .exceptions import DataError, InputFileError, OutputError
     from .export import load_calibration
     from .validation import check_output_path
 
@@ -318,10 +338,15 @@ def _cmd_compensate(args) -> int:
     else:
         q, names, targets = load_joint_targets(args.targets, require_q=False)
         trajectory = args.trajectory
+        sessions = [str(x["name"]) for x in cal.result.sessions or []]
+        if len(sessions) > 1 and args.session is None:
+            raise DataError(f"the calibration is from {len(sessions)} sessions ({', '.join(sessions)}), each with its "
+                            "own instrument frame: say which one the targets are in, --session NAME")
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
-                     tol=args.tol, max_iter=args.max_iter, components=args.components)
+                     tol=args.tol, max_iter=args.max_iter, components=args.components,
+                     session=None if args.nominal_joints else args.session)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
@@ -342,12 +367,13 @@ def _cmd_report(args) -> int:
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
-                     units=args.units, angles=args.angles, reading=_reading(args))
+                     units=args.units, angles=args.angles, reading=_reading(args), other_urdf=args.other_urdf)
     _note_ignored(d.measurements)
-    nb, na = d.norm(d.error_before), d.norm(d.error_after)
-    points = f" ({len(nb)} points, {d.n_markers} markers)" if d.n_markers > 1 else ""
+    nb, na = d.pose_norm(d.error_before), d.pose_norm(d.error_after)  # per pose, as identify reports
+    points = (f" ({len(d.measured)} points, {d.n_markers} markers; per pose the RMS over its markers)"
+              if d.n_markers > 1 else "")
     print(f"{len(d.measurements)} poses{points}: error RMS before {_length(np.sqrt(np.mean(nb**2)))}, "
-          f"after {_length(np.sqrt(np.mean(na**2)))}")
+          f"after {_length(np.sqrt(np.mean(na**2)))} (max {_length(float(na.max()))})")
     if d.rotation_before is not None:
         print(f"orientation error RMS before {1e3 * np.sqrt(np.mean(d.rotation_before**2)):.4g} mrad, "
               f"after {1e3 * np.sqrt(np.mean(d.rotation_after**2)):.4g} mrad")
@@ -432,10 +458,14 @@ def _plan_targets(args, robot):
 
 
 def _cmd_plan(args) -> int:
-    from .exceptions import DataError
+    from pathlib import Path
+
+    from .exceptions import DataError, OutputError
     from .plan import Constraints, plan_poses
     from .validation import check_output_path
 
+    if Path(args.out).suffix.lower() == ".csv":  # it wrote an npz under the .csv name
+        raise OutputError(args.out, "plan writes an .npz (q, joint_names, the prediction); give a .npz name")
     inputs = [_robot_file(args), args.measured, args.targets, args.calibration]
     check_output_path(args.out, inputs, force=args.force)
     if args.map:
@@ -470,6 +500,14 @@ def _cmd_plan(args) -> int:
         write_file(args.map, lambda tmp: tmp.write_bytes(png), force=args.force)
     plan.save(args.out, force=args.force)
     print(f"wrote {args.out}" + (f" and {args.map}" if args.map else ""))
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    for line in run_demo(args.out, force=args.force, seed=args.seed):
+        print(line)
     return 0
 
 
@@ -554,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.add_argument("folder", help="a placement folder of socket files (hole_0.csv, ...: joint values, no header), "
                                   "or a folder of such folders")
-    p.add_argument("--distance", type=_nonneg_float,
+    p.add_argument("--distance", type=_positive_float,
                    help="known distance [m] between the sockets of one placement (default: none; the scale is then "
                         "held by a convention)")
     p.add_argument("--out", required=True, help="output .npz file (q, joint_names, point_id, distances)")
@@ -585,10 +623,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", help="nominal URDF (default: urdf_path of result.json), for seeding and --nominal-joints")
     p.add_argument("--trajectory", action="store_true",
                    help="the targets are an ordered path: seed each from the previous solution")
-    p.add_argument("--tol", type=_nonneg_float,
+    p.add_argument("--tol", type=_positive_float,
                    help="tolerance on the distance [m] (default: the calibration's noise estimate, at least 1e-10)")
     p.add_argument("--max-iter", type=_positive_int, default=100, help="IK iterations per target (default 100)")
     p.add_argument("--components", help="instrument axes to reach, e.g. xy (default: those the calibration measured)")
+    p.add_argument("--session", help="a calibration from several sessions: the session whose instrument frame the "
+                                     "targets are in (required then, with --targets)")
     p.add_argument("--strict", action="store_true", help="exit 1 and write nothing if a target is not reached")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     p.set_defaults(func=_cmd_compensate)
@@ -599,6 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (report.html and PNGs)")
     p.add_argument("--urdf", help="nominal URDF (default: the calibration's nominal.urdf, else urdf_path of "
                                   "result.json)")
+    p.add_argument("--other-urdf", action="store_true",
+                   help="accept a --urdf that is not the calibration's nominal one ('before' is then that robot's)")
     p.add_argument("--units", choices=["m", "mm"],
                    help="CSV positions and prismatic joints (default: as identify read its data, from result.json)")
     p.add_argument("--angles", choices=["rad", "deg"],
@@ -643,6 +685,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=_cmd_plan)
 
+    p = sub.add_parser("demo", help="the main job on the shipped SCARA: simulate the seed campaign, identify, "
+                                     "compensate, report, into one folder")
+    p.add_argument("--out", default="calib-demo", help="output folder (default calib-demo)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder calib wrote")
+    p.set_defaults(func=_cmd_demo)
     _add_export(sub)
 
     p = sub.add_parser("robots", help="list the robots known by name")
@@ -654,18 +702,50 @@ def _terminate(signum, frame):
     raise Terminated
 
 
+def _value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """The option strings of every subcommand that take a value."""
+    found = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                found |= _value_options(sub)
+        if action.option_strings and action.nargs != 0:
+            found |= set(action.option_strings)
+    return found
+
+
+def _negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """``--opt -0.03,0.02,0.05`` as ``--opt=-0.03,0.02,0.05`` for an option that takes a value:
+    argparse takes a value starting with ``-`` for an option unless it is a single number, so
+    negative first values of a list (``--tool-offset``, ``--home``, ``--box``) were refused with
+    "expected one argument". No calib option starts with ``-`` and a digit or a point."""
+    import re
+
+    takes_value = _value_options(parser)
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] in takes_value and re.match(r"^-\.?\d", a):
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input or failed calibration, 130
     Ctrl-C, 143 SIGTERM: both leave nothing written)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_negative_values(parser, sys.argv[1:] if argv is None else list(argv)))
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)  # clean up like Ctrl-C
     try:
         return args.func(args)
     except CalibError as e:
-        print(f"error: {' '.join(str(e).splitlines())}", file=sys.stderr)
+        from .exceptions import OutputExistsError
+
+        text = e.for_command_line() if isinstance(e, OutputExistsError) else str(e)
+        print(f"error: {' '.join(text.splitlines())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)

@@ -31,6 +31,7 @@ import pinocchio as pin
 from .errormodel import KinematicEvaluator, ParameterLayout
 from .exceptions import DataError
 from .identifiability import analyse_columns
+from .inputs import vector3
 from .parametrisation import parse_components, priority_order, structural_parameters
 from .problem import PERTURBATION  # the identification's: plan and identify see the same aliases
 from .result import CalibrationResult
@@ -142,7 +143,7 @@ class Geometry:
         lay = ParameterLayout.for_robot(robot)
         x = np.zeros(lay.size)
         if tool_offset is not None:
-            x[lay.tool_slice()] = np.asarray(tool_offset, dtype=float)
+            x[lay.tool_slice()] = vector3(tool_offset, "tool_offset")
         return cls(x, pin.SE3.Identity(), "the nominal geometry")
 
     @classmethod

@@ -143,7 +143,7 @@ class Calibration:
         at ``payload`` (:meth:`deflections`; left out, the payload is zero).
 
         Raises:
-            KeyError: no such session.
+            UnknownSessionError: no such session (a ``KeyError`` too).
             DataError: a session with its own tool, and the robot's tool is not one of the
                 ``measured_point`` links (the session's points are known only there).
         """
@@ -209,7 +209,7 @@ class Calibration:
         its own tool if it had one), at joint values q carrying ``payload`` (as :meth:`positions`).
 
         Raises:
-            KeyError: no such session.
+            UnknownSessionError: no such session (a ``KeyError`` too).
         """
         fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
         p, R = self._predict(joint_names, q, fids, *self._session_frame(session), payload)

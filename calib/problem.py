@@ -44,6 +44,7 @@ from . import rows as rows_
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
+from .inputs import vector3
 from .jointterms import JointTerms, check_payload, parse_kinds
 from .kinematics import CampaignKinematics
 from .measurements import Measurements
@@ -141,6 +142,8 @@ class AssembledProblem:
         self._assemble(robot, measurements, sessions, distance_weight, position_sigma)
         if kinds:
             self._add_terms(kinds, payload, gravity, forced=terms is not None)
+        if tool_offset is not None:
+            tool_offset = vector3(tool_offset, "tool_offset")
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
                                      self.R_meas, tool_offset, instrument_T_base, fix_base, self.point_columns)
         # rotations [rad] against translations [m]: rotation columns divided by the reach; a joint

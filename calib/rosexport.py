@@ -135,7 +135,7 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         OutputExistsError, OutputError: see :func:`calib.validation.check_output_path`.
     """
     from .export import load_calibration
-    from .output import write_file
+    from .output import sign_text, write_file
     from .urkinematics import check_hash
     from .validation import check_output_path
 
@@ -163,5 +163,6 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         notes.append(f"the calibration's {len(terms)} non-geometric joint term(s) are not in a {fmt} file: it gives "
                      f"the geometric joint origins alone (the terms stay in {directory}/result.json)")
     check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)  # nominal: an input
-    write_file(out, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
+    signed = sign_text(text)  # the mark holds a digest of the rest: a user's edited copy is not calib's
+    write_file(out, lambda tmp: tmp.write_text(signed, encoding="utf-8"), force=force)
     return Export(path=Path(out), what=what, notes=notes)
