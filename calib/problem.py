@@ -41,15 +41,14 @@ import pinocchio as pin
 
 from . import gauge, jointterms, weights
 from . import rows as rows_
-from .errormodel import KinematicEvaluator
+from .assembly import add_terms, assemble, check_fixed_point_options, session_names
 from .exceptions import DataError
 from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
 from .inputs import vector3
-from .jointterms import JointTerms, check_payload, parse_kinds
-from .kinematics import CampaignKinematics
+from .jointterms import parse_kinds
 from .measurements import Measurements
 from .parametrisation import parse_components
-from .residuals import POSITION, ROTATION, DistanceRows, FixedPointRows, MarkerRows, RotationRows
+from .residuals import POSITION, ROTATION
 from .robot import Robot
 from .solver import LOSSES
 from .solver import fit as _fit
@@ -133,15 +132,15 @@ class AssembledProblem:
         #: fixed-point data: the measured point's unknown fixed points are parameters
         self.fixed_point = measurements.point_id is not None
         if self.fixed_point:
-            _check_fixed_point_options(self.mask, instrument_T_base, distance_weight)
+            check_fixed_point_options(self.mask, instrument_T_base, distance_weight)
             fix_base = True
         self.fix_base = fix_base
-        sessions = _sessions(measurements, fix_base, instrument_T_base)
+        sessions = session_names(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
         kinds = (tuple(jointterms.KINDS) if model == "auto" else ()) if terms is None else parse_kinds(terms)
-        self._assemble(robot, measurements, sessions, distance_weight, position_sigma)
+        assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         if kinds:
-            self._add_terms(kinds, payload, gravity, forced=terms is not None)
+            add_terms(self, kinds, payload, gravity, forced=terms is not None)
         if tool_offset is not None:
             tool_offset = vector3(tool_offset, "tool_offset")
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
@@ -162,78 +161,6 @@ class AssembledProblem:
             raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
         if self.has_rotation:
             weights.estimate_rotation_weight(self, angular_sigma, position_sigma)
-
-    def _add_terms(self, kinds: tuple[str, ...], payload, gravity, forced: bool) -> None:
-        """The joint-space terms' parameter block (:mod:`calib.jointterms`): a new evaluator whose
-        layout ends with it, the same residual blocks.
-
-        Raises:
-            DataError: a compliance asked for on a URDF without inertias (no gravity torque).
-        """
-        meas = self.measurements
-        given = getattr(meas, "payload", None)  # the campaign's own payloads
-        self.payload = check_payload(given if payload is None else payload, len(meas))
-        self.gravity = np.array(jointterms.GRAVITY if gravity is None else gravity, dtype=float)
-        terms = JointTerms.for_campaign(self.robot, self.Q, kinds, self.payload, self.gravity)
-        if jointterms.COMPLIANCE in kinds and not np.any(np.abs(terms.phi[:, terms.of_kinds([jointterms.COMPLIANCE])])
-                                                        > 1e-9):
-            if forced:
-                raise DataError("compliance needs gravity torques, and the URDF's links have no mass (no <inertial>)")
-            kinds = tuple(k for k in kinds if k != jointterms.COMPLIANCE)
-            terms = JointTerms.for_campaign(self.robot, self.Q, kinds, self.payload, self.gravity)
-        if not len(terms.joint):
-            return
-        self.terms = terms
-        lay = self.evaluator.layout
-        self.evaluator = KinematicEvaluator(self.robot, self.has_rotation, self.n_markers, lay.point_ids, lay.sessions,
-                                            self.tool_per_session, terms)
-        self.layout = self.evaluator.layout
-        self.kinematics = CampaignKinematics(self.evaluator, self.Q, self.session_index, self.tool_per_session)
-
-    def _assemble(self, robot, meas: Measurements, sessions, distance_weight, position_sigma) -> None:
-        """The parameter blocks (through the evaluator's layout), the residual blocks and the whitening."""
-        self.has_rotation = meas.pose is not None
-        self.n_markers = meas.n_markers
-        point_ids = tuple(np.unique(meas.point_id).tolist()) if self.fixed_point else ()
-        #: per pose, the index of its session among ``layout.sessions``
-        self.session_index = meas.session_index
-        self.evaluator = KinematicEvaluator(robot, self.has_rotation, self.n_markers, point_ids, sessions,
-                                            self.tool_per_session)
-        #: the joint-space terms (:class:`calib.jointterms.JointTerms`) the layout ends with, or None
-        self.terms = None
-        self.payload, self.gravity = None, None
-        self.layout = lay = self.evaluator.layout
-        self.Q = robot.configurations(meas.joint_names, meas.q)
-        self.all_rows = np.arange(len(self.Q))
-        self.kinematics = CampaignKinematics(self.evaluator, self.Q, self.session_index, self.tool_per_session)
-        self.targets = np.asarray(meas.points)
-        self.R_meas = None if not self.has_rotation else np.asarray(meas.pose)[:, :3, :3]
-        self.point_columns = None
-        pairs = []
-        if self.fixed_point:
-            self.markers = np.zeros((len(self.Q), 1, 3))  # the targets are the fixed points of x
-            s0 = lay.point_slice().start
-            #: per pose, the first column of its fixed point's coordinates
-            self.point_columns = s0 + 3 * np.searchsorted(point_ids, meas.point_id)
-            dist = meas.distances if meas.distances is not None else np.zeros((0, 3))
-            pairs = [(s0 + 3 * point_ids.index(int(a)), s0 + 3 * point_ids.index(int(b)), float(d),
-                      float(distance_weight)) for a, b, d in dist]
-            self.pose_blocks = [FixedPointRows(self.markers, self.mask, point_columns=self.point_columns)]
-        else:
-            self.markers = np.asarray(meas.markers)  # N x K x 3, NaN rows not seen
-            self.pose_blocks = [MarkerRows(self.markers, self.mask)]
-        if self.has_rotation:
-            self.pose_blocks.append(RotationRows(self.R_meas))
-        #: the global rows: known distances between fixed points (and the scale gauge's)
-        self.distances = DistanceRows(pairs)
-        self.markers_seen = ~np.isnan(self.markers).any(axis=2)  # N x K
-        #: per pose, which of its stacked rows exist (N x rows per pose)
-        self.row_valid = np.concatenate([b.valid for b in self.pose_blocks], axis=1)
-        #: per stacked row of a pose: its kind (position, rotation) and its marker (-1 for rotation rows)
-        self.row_kind = np.concatenate([np.full(b.width, b.kind) for b in self.pose_blocks])
-        self.row_marker = np.concatenate([b.marker for b in self.pose_blocks])
-        self.whitening = weights.Whitening(meas.extras, len(meas), self.mask, self.n_markers, self.has_rotation,
-                                           position_sigma, robot.reach)
 
     # -- what other modules read ------------------------------------------------------------------
     @property
@@ -431,28 +358,3 @@ def _join(parts: list[np.ndarray], n: int) -> np.ndarray:
     if whole is not None and all(J.base is whole for J in parts) and whole.shape == (n, width, parts[0].shape[2]):
         return whole
     return np.concatenate(parts, axis=1)
-
-
-def _check_fixed_point_options(mask: np.ndarray, instrument_T_base, distance_weight: float) -> None:
-    if not mask.all():
-        raise DataError("fixed-point data constrain all three axes: components must be xyz")
-    if instrument_T_base is not None:
-        raise DataError("fixed-point data have no instrument: instrument_T_base is the identity")
-    if not (np.isfinite(distance_weight) and distance_weight > 0):
-        raise DataError(f"distance_weight must be a finite number > 0, got {distance_weight}")
-
-
-def _sessions(measurements: Measurements, fix_base: bool, instrument_T_base) -> tuple[str, ...]:
-    """The sessions' names (none without ``measurements.session``); several sessions need their
-    instrument frames identified.
-
-    Raises:
-        DataError: several sessions with a known instrument frame.
-    """
-    if measurements.session is None:
-        return ()
-    names = measurements.session_names
-    if len(names) > 1 and (fix_base or instrument_T_base is not None):
-        raise DataError("several sessions each have their own instrument frame, identified: fix_base and "
-                        "instrument_T_base apply to one session")
-    return names
