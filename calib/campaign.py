@@ -82,6 +82,9 @@ class Measurements:
         session: optional N session labels (ints or strings, stored as given): poses measured
             with the same instrument placement (and probe mount) share one; at least
             :data:`MIN_SESSION_POSES` per session. Not with fixed-point data (no instrument).
+        payload: optional N x 4, the payload on the tool link at every pose: mass [kg] and centre
+            of mass x, y, z [m] in the tool link's frame (the joints' compliance under it,
+            :mod:`calib.jointterms`).
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -98,6 +101,7 @@ class Measurements:
     point_id: np.ndarray | None = None
     distances: np.ndarray | None = None
     session: np.ndarray | None = None
+    payload: np.ndarray | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -136,6 +140,8 @@ class Measurements:
                             f"{self.joint_column(int(bad[1]))})")
         if self.session is not None:
             self._check_sessions(q.shape[0])
+        if self.payload is not None:
+            object.__setattr__(self, "payload", _checked_payload(self.payload, q.shape[0]))
         if self.point_id is not None or self.distances is not None:
             self._check_fixed_points(q.shape[0])
         elif self.position is None and self.pose is None:
@@ -340,6 +346,7 @@ class Measurements:
             point_id=None if self.point_id is None else self.point_id[rows],
             distances=self._distances_within(rows),
             session=None if self.session is None else self.session[rows],
+            payload=None if self.payload is None else self.payload[rows],
         )
 
     def _distances_within(self, rows) -> np.ndarray | None:
@@ -349,6 +356,19 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _checked_payload(payload, n: int) -> np.ndarray:
+    """The campaign's payload, N x 4 (mass [kg], centre of mass [m]).
+
+    Raises:
+        DataError: not N x 4 finite numbers with masses >= 0.
+    """
+    from .jointterms import check_payload
+
+    if np.ndim(payload) != 2:
+        raise DataError(f"payload must be N x 4 (mass [kg], x, y, z [m]), got shape {np.shape(payload)}")
+    return check_payload(payload, n)
 
 
 def _check_std(meas: Measurements, key: str, a, n: int) -> None:

@@ -23,6 +23,9 @@ POSITION_STD = ("x_std", "y_std", "z_std")
 #: The optional column of measurement session labels (one instrument placement each): read as
 #: text, integers when every label is one; never a joint.
 SESSION = "session"
+#: The optional payload columns: mass [kg] and centre of mass [m, ``--units`` applies] in the tool
+#: link's frame (:attr:`calib.Measurements.payload`).
+PAYLOAD = ("payload_mass", "payload_x", "payload_y", "payload_z")
 ORIENTATION_STD = tuple(tuple(f"{c}_std" for c in ORIENTATION[k]) for k in ("rotvec", "rpy"))
 
 
@@ -124,12 +127,12 @@ def keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]:
     if not columns:
         return keys
     known = {k + s for cols in ORIENTATION.values() for k in cols for s in ("", "1")}
-    known |= {*POSITION_STD, *(c for cols in ORIENTATION_STD for c in cols), "point", SESSION}
+    known |= {*POSITION_STD, *(c for cols in ORIENTATION_STD for c in cols), "point", SESSION, *PAYLOAD}
     joints = set(robot.joint_names) if robot is not None else set()
     unknown = [k for k in columns if not (POINT.match(k) or k in known or k in joints)]
     if unknown:
         valid = "x, y, z (x1, y1, z1, ...), qx, qy, qz, qw, rx, ry, rz, phix, phiy, phiz, x_std, y_std, z_std, " \
-                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session" + (
+                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session, " + ", ".join(PAYLOAD) + (
                     ", or a joint name" if joints else "")
         raise DataError(f"unknown column key(s) {', '.join(map(repr, unknown))} in the column mapping; "
                         f"valid keys: {valid}")

@@ -51,6 +51,7 @@ from .campaign import Measurements, spreadsheet_column
 from .csvcolumns import (
     ORIENTATION,
     ORIENTATION_STD,
+    PAYLOAD,
     POINT,
     POSITION_STD,
     READING_OPTIONS,
@@ -124,7 +125,7 @@ def load_csv(
     lay = _Layout.of(path, keys, header, col, markers, marker_keys, euler, robot, rows)
     values = _numbers(path, rows, lines, header, lay.parsed, dialect)
     data_lines = tuple(lines[1:])
-    required = lay.joint_cols + [col[n] for cols in lay.stds.values() for n in cols]
+    required = lay.joint_cols + lay.payload_cols + [col[n] for cols in lay.stds.values() for n in cols]
     if len(marker_keys) == 1 and lay.orient is None:  # several markers: an empty cell is a marker not seen
         required += list(markers[marker_keys[0]].values())
     _no_empty_cells(path, rows, required, data_lines, header)
@@ -141,8 +142,10 @@ def load_csv(
     session = None
     if lay.session_col is not None:
         session = _session_labels([r[lay.session_col] for r in rows[1:]], data_lines, lay.session_col, header, path)
+    # the payload: kg, then the centre of mass in the file's length unit
+    payload = values[:, lay.payload_cols] * np.array([1.0, scale, scale, scale]) if lay.payload_cols else None
     source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
-              "ignored_columns": lay.ignored, "extras": extras}
+              "ignored_columns": lay.ignored, "extras": extras, "payload": payload}
     try:
         if pose is not None:
             return Measurements(q=q, joint_names=tuple(names), pose=pose, **source)
@@ -300,6 +303,7 @@ class _Layout:
     orient: tuple[str, list[str]] | None  #: orientation kind and its column keys
     stds: dict[str, list[str]]  #: ``position_std`` / ``orientation_std`` -> their column keys
     session_col: int | None
+    payload_cols: list[int]  #: the payload's mass and centre of mass columns, or none
     joint_cols: list[int]
     ignored: tuple[str, ...]  #: header names of the columns left out
     parsed: list[int]  #: the columns read as numbers
@@ -328,6 +332,10 @@ class _Layout:
         session_col = col.get(SESSION)
         if session_col is not None:
             used.add(session_col)
+        payload_cols = [col[n] for n in PAYLOAD if n in col]
+        if payload_cols and len(payload_cols) != 4:
+            raise DataError(f"{path}: a payload needs the four columns {', '.join(PAYLOAD)}")
+        used |= set(payload_cols)
         joint_names = set(robot.joint_names) if robot is not None else None
         rest = [i for i in range(len(header)) if i not in used]
         joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]
@@ -336,7 +344,7 @@ class _Layout:
         ignored = tuple(header[i] or f"column {i + 1} ({spreadsheet_column(i + 1)}, unnamed)" for i in rest
                         if i not in joint_cols and i not in blank)
         parsed = sorted((used - {session_col}) | set(joint_cols))
-        return cls(orient, stds, session_col, joint_cols, ignored, parsed)
+        return cls(orient, stds, session_col, payload_cols, joint_cols, ignored, parsed)
 
 
 def _poses(path, values, orient, col, pts, data_lines, header, angles, euler) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from .campaign import Measurements
-from .csvcolumns import ORIENTATION, ORIENTATION_STD, POINT, POSITION_STD, SESSION
+from .csvcolumns import ORIENTATION, ORIENTATION_STD, PAYLOAD, POINT, POSITION_STD, SESSION
 from .exceptions import DataError
 
 
@@ -39,6 +39,8 @@ def csv_text(meas: Measurements) -> str:
         cols += list(names)
     if meas.session is not None:
         cols.append(SESSION)
+    if meas.payload is not None:
+        cols += list(PAYLOAD)
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(cols)
@@ -53,5 +55,7 @@ def csv_text(meas: Measurements) -> str:
             row += [repr(float(v)) for v in np.asarray(meas.extras[name][i], float)]
         if meas.session is not None:
             row.append(str(meas.session[i]))
+        if meas.payload is not None:
+            row += [repr(float(v)) for v in meas.payload[i]]
         w.writerow(row)
     return csv_mark_line(out.getvalue()) + out.getvalue()

@@ -45,15 +45,16 @@ def _set_origin(elem: ET.Element, M: pin.SE3) -> None:
     origin.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(M.rotation)))
 
 
-def calibrated_urdf(robot: Robot, result: CalibrationResult) -> str:
-    """URDF text of the calibrated robot (see the module docstring).
+def calibrated_urdf(robot: Robot, result: CalibrationResult, values: np.ndarray | None = None) -> str:
+    """URDF text of the calibrated robot (see the module docstring): of the geometry
+    ``result.urdf_values`` (or ``values``, a parameter vector of ``result``'s layout).
 
     Raises:
         URDFError: the URDF already has a ``measured_point`` link or a chain joint is missing.
     """
     root = ET.fromstring(robot.urdf_xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
     lay = result_layout(robot, result)
-    x = result.values
+    x = result.urdf_values if values is None else values
     joints = {j.get("name"): j for j in root.findall("joint")}
     names = _marker_links(lay.n_markers)
     taken = [n for n in names if any(link.get("name") == n for link in root.findall("link"))]
@@ -134,27 +135,46 @@ class Calibration:
         g = self.result.gravity or GRAVITY
         return deflections_at(self.torque_model, self.result.joint_terms, joint_names, q, payload, g)
 
+    @cached_property
+    def terms_robot(self) -> Robot:
+        """With joint-space terms, the robot of the identified model's own geometry (``result``'s
+        parameters; ``calibrated.urdf`` holds the purely geometric robot closest to it,
+        ``result.urdf_geometry``), its tool :attr:`robot`'s: what the predictions with the terms
+        turn by the deflections. Without terms: :attr:`robot`.
+
+        Raises:
+            DataError: the nominal URDF is not available (the folder's nominal.urdf).
+        """
+        if not self.result.joint_terms:
+            return self.robot
+        nominal = self.nominal()
+        if nominal is None:
+            raise DataError("a calibration with joint-space terms predicts from its nominal URDF (nominal.urdf in "
+                            "the calibration folder), which is missing")
+        return robot_from_xml(calibrated_urdf(nominal, self.result, self.result.values), tool=self.robot.tool)
+
     def positions(self, joint_names, q: np.ndarray, session: str | int | None = None,
-                  payload=None) -> np.ndarray:
+                  payload=None, terms: bool = True) -> np.ndarray:
         """Predicted measured point in the instrument frame (N x 3) [m] at joint values q; with
         ``session`` (a name of ``result.sessions``), in that session's instrument frame and, when
         each session had its own tool, at its tool point (default: the first session's, the URDF's).
         With joint-space terms (``result.joint_terms``) the joints are turned by their deflections
-        at ``payload`` (:meth:`deflections`; left out, the payload is zero).
+        at ``payload`` (:meth:`deflections`; left out, the payload is zero); ``terms=False`` predicts
+        with ``calibrated.urdf`` alone (in its own instrument frame), what a URDF reader gets.
 
         Raises:
             UnknownSessionError: no such session (a ``KeyError`` too).
             DataError: a session with its own tool, and the robot's tool is not one of the
                 ``measured_point`` links (the session's points are known only there).
         """
-        T, offsets, _ = self._session_frame(session)
+        T, offsets, _ = self._session_frame(session, urdf=not terms)
         if offsets is not None:  # the session's own point of the marker the robot's tool is
             links = _marker_links(len(offsets))
             if self.robot.tool not in links:
                 raise DataError(f"session {session!r} has its own tool: its points are those of the "
                                 f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
             offsets = [offsets[links.index(self.robot.tool)]]
-        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None, payload)[0][:, 0]
+        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None, payload, terms)[0][:, 0]
 
     def _predict(self, joint_names, q: np.ndarray, fids: list[int], T: pin.SE3, offsets: list | None,
                  R_off: np.ndarray | None, payload=None, terms: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -162,10 +182,11 @@ class Calibration:
         terms at ``payload`` unless not ``terms``), seen from the instrument ``T``: their points (N x
         len(fids) x 3; with ``offsets``, each frame's point there) and the first one's rotation
         (times ``R_off`` if given)."""
-        model, data = self.robot.model, self.robot.model.createData()
-        Q = self.robot.configurations(joint_names, np.atleast_2d(q))
+        robot = self.terms_robot if terms else self.robot
+        model, data = robot.model, robot.model.createData()
+        Q = robot.configurations(joint_names, np.atleast_2d(q))
         if terms and self.result.joint_terms:
-            Q = shift_joints(self.robot, Q, self.deflections(joint_names, q, payload))
+            Q = shift_joints(robot, Q, self.deflections(joint_names, q, payload))
         p = np.empty((Q.shape[0], len(fids), 3))
         R = np.empty((Q.shape[0], 3, 3))
         for i, qi in enumerate(Q):
@@ -177,21 +198,25 @@ class Calibration:
                     R[i] = M.rotation if R_off is None else M.rotation @ R_off
         return p, R
 
-    def _session_frame(self, session: str | int | None) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
+    def _session_frame(self, session: str | int | None, urdf: bool = False
+                       ) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
         """The session's instrument <- base transform and, when each session had its own tool (its
         parameters ``tool@<s>.*``, ``marker<k>@<s>.*`` in ``result.parameters``): per marker, the
         session's point in the frame of that marker's link of ``calibrated.urdf``, and the rotation
         of its measured frame relative to the URDF's (pose data). None: the URDF's own."""
         if session is None:
-            return self.instrument_T_base, None, None
+            return self.result.instrument_T_base_se3(urdf=True) if urdf else self.instrument_T_base, None, None
         entry = self.result.session(session)
-        T = self.result.instrument_T_base_se3(session)
+        T = self.result.instrument_T_base_se3(session, urdf=urdf)
         if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's tool
             return T, None, None
         r, name = self.result, entry["name"]
+        # the robot predicted from: the URDF's geometry, or (with joint-space terms) the model's own
+        x = r.urdf_values if urdf else r.values
+        at = {p.name: k for k, p in enumerate(r.parameters)}
 
         def values(owner: str, comps: tuple[str, ...]) -> np.ndarray:
-            return np.array([r.parameter(f"{owner}.{c}").value for c in comps])
+            return np.array([x[at[f"{owner}.{c}"]] for c in comps])
 
         pose = r.measurement == "pose"
         R0 = pin.exp3(values("tool", ("rx", "ry", "rz"))) if pose else np.eye(3)
@@ -202,8 +227,8 @@ class Calibration:
         R_off = R0.T @ pin.exp3(values(f"tool@{name}", ("rx", "ry", "rz"))) if pose else None
         return T, offsets, R_off
 
-    def measure(self, joint_names, q: np.ndarray, session: str | int | None = None, payload=None
-                ) -> tuple[np.ndarray, np.ndarray | None]:
+    def measure(self, joint_names, q: np.ndarray, session: str | int | None = None, payload=None,
+                terms: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Every predicted marker (N x K x 3) [m] and, for pose data, the predicted rotation of the
         measured frame (N x 3 x 3), in the instrument frame (with ``session``, that session's, with
         its own tool if it had one), at joint values q carrying ``payload`` (as :meth:`positions`).
@@ -212,7 +237,7 @@ class Calibration:
             UnknownSessionError: no such session (a ``KeyError`` too).
         """
         fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
-        p, R = self._predict(joint_names, q, fids, *self._session_frame(session), payload)
+        p, R = self._predict(joint_names, q, fids, *self._session_frame(session, urdf=not terms), payload, terms)
         return p, (R if self.result.measurement == "pose" else None)
 
 
@@ -254,12 +279,14 @@ def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
                                      sessions=sessions, tool_per_session=result.tool_per_session)
 
 
-def identified_evaluator(robot: Robot, result: CalibrationResult) -> KinematicEvaluator:
-    """The identified model of ``robot`` (before any URDF export), set to ``result``'s parameters;
+def identified_evaluator(robot: Robot, result: CalibrationResult, urdf: bool = False) -> KinematicEvaluator:
+    """The identified model of ``robot`` (before any URDF export), set to ``result``'s parameters
+    (with ``urdf``, to the geometry ``calibrated.urdf`` holds: they differ with joint-space terms,
+    which this evaluator leaves out: :meth:`Calibration.positions` includes them);
     ``result.instrument_T_base`` already holds the base twist, so that twist is zeroed."""
     lay = result_layout(robot, result)
     ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers, (), lay.sessions, lay.tool_per_session)
-    x = result.values.copy()
+    x = (result.urdf_values if urdf else result.values).copy()
     x[lay.base_slice()] = 0.0
     ev.set_parameters(x, result.instrument_T_base_se3())
     return ev
@@ -270,7 +297,7 @@ def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n:
     ``instrument_T_base``) at ``n`` seeded random configurations of the chain."""
     from .simulate import sample_joints  # local: simulate is not needed to read a calibration
 
-    ev = identified_evaluator(robot, result)
+    ev = identified_evaluator(robot, result, urdf=True)
     qv = sample_joints(robot, n, np.random.default_rng(0))
     expected = ev.positions(robot.configurations(robot.chain_names, qv))
     reloaded = robot_from_xml(urdf_text, tool=MEASURED_LINK)

@@ -33,6 +33,7 @@ import numpy as np
 
 from . import analysis, outcome
 from .exceptions import ArgumentError, DataError, IdentificationError
+from .layout import POINTS
 from .measurements import Measurements
 from .problem import MODELS, AssembledProblem
 from .result import CalibrationResult
@@ -198,8 +199,47 @@ def solve(
     if loss != "linear":
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
-    return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, problem.last_fit,
-                                                  outliers, dropped, selection, problem.n_evaluations - n_eval0))
+    fit = problem.last_fit
+    x_urdf = urdf_geometry(problem, x, cols, rows) if len(problem.term_columns(terms)) else None
+    return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, fit, outliers,
+                                                  dropped, selection, problem.n_evaluations - n_eval0, x_urdf))
+
+
+def urdf_geometry(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """What a URDF can hold of a model with joint-space terms: the joint error frames, the tool and
+    the instrument frames that make the purely geometric robot closest to it on the campaign's poses
+    (least squares of the two models' predictions), so that ``calibrated.urdf`` loaded alone is the
+    best geometric calibration (to first order the geometric fit of the data itself) and not the
+    geometric part of a model whose terms took over some of its work (on the laser-tracker data
+    that part alone missed held-out poses by 1.3 mm where a geometric fit misses by 0.42).
+
+    Returns:
+        ``x`` with the terms at 0 and the geometry refitted (its instrument twists are the URDF's
+        instrument frames: ``result.urdf_geometry``).
+    """
+    lay = problem.layout
+    terms = lay.terms_indices()
+    geo = np.array([c for c in cols if c not in set(terms.tolist()) and lay.block_of(int(c)).kind != POINTS], int)
+    target = problem.evaluate(x, rows, jacobian=False)[0].copy()  # the model with terms, as residual rows
+    x_geo = x.copy()
+    x_geo[terms] = 0.0
+    return _urdf_fit(problem, x_geo, geo, rows, target)
+
+
+def _urdf_fit(problem, x_geo: np.ndarray, geo: np.ndarray, rows: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``x_geo`` with ``geo`` moved to minimise |r(x) - target|^2 (calib.gauss_newton)."""
+    from . import gauss_newton
+
+    def fun_jac(y):
+        z = x_geo.copy()
+        z[geo] += y
+        r, J = problem.evaluate(z, rows)
+        return r - target, J[:, geo]
+
+    sol = gauss_newton.solve(fun_jac, len(geo), problem.col_scale[geo])
+    out = x_geo.copy()
+    out[geo] += sol.y
+    return out
 
 
 def _check_options(problem: IdentificationProblem, model: str, prior: float | None, loss: str) -> None:

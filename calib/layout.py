@@ -149,6 +149,10 @@ class ParameterLayout:
     def size(self) -> int:
         return len(self.names)
 
+    def block_of(self, i: int) -> ParameterBlock:
+        """The block parameter ``i`` belongs to."""
+        return next(b for b in self.blocks if b.start <= i < b.start + b.size)
+
     def of_kind(self, kind: str) -> list[ParameterBlock]:
         """The blocks of one kind, in the order of ``x``."""
         return [b for b in self.blocks if b.kind == kind]

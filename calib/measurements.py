@@ -16,6 +16,8 @@ File format (``.npz``, loaded with ``allow_pickle=False``):
   session of every pose; each session has its own instrument <- base transform (the instrument was
   re-stationed) and, on request, its own tool offset (docs/error-model.md, "Sessions"). At least
   :data:`MIN_SESSION_POSES` poses per session.
+- ``payload`` (optional): N x 4, the payload on the tool link at every pose: mass [kg] and centre of
+  mass x, y, z [m] in the tool link's frame (for the joints' compliance, :mod:`calib.jointterms`).
 
 With ``pose`` (and no ``position``), the position measured is the pose's translation.
 CSV files are read by :mod:`calib.csvdata` (``load_measurements`` dispatches on the suffix). The
@@ -148,7 +150,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     names = arrays["joint_names"]
     if names.dtype.kind not in "US" or names.ndim != 1:
         raise DataError(f"{path}: joint_names must be a 1-D array of strings")
-    for key in ("q", "position", "pose", "point_id", "distances"):
+    for key in ("q", "position", "pose", "point_id", "distances", "payload"):
         if key in arrays and arrays[key].dtype.kind not in "fiu":
             raise DataError(f"{path}: {key} must be numeric, got dtype {arrays[key].dtype}")
     if arrays["q"].ndim == 2 and arrays["q"].shape[0] == 0:
@@ -165,6 +167,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
             point_id=arrays.get("point_id"),
             distances=arrays.get("distances"),
             session=arrays.get("session"),
+            payload=arrays.get("payload"),
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -206,6 +209,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         arrays["distances"] = meas.distances
     if meas.session is not None:
         arrays["session"] = meas.session
+    if meas.payload is not None:
+        arrays["payload"] = meas.payload
     arrays.update(meas.extras)
 
     def write(tmp: Path) -> None:

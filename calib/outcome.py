@@ -35,6 +35,8 @@ class Solved:
         outliers, dropped: pose indices flagged, and left out.
         selection: the cross-validation table (``Selection.to_dict()``), or None.
         nfev: model evaluations of the whole solve.
+        x_urdf: with joint-space terms, the geometry the calibrated URDF holds
+            (:func:`calib.identification.urdf_geometry`), else None.
     """
 
     x: np.ndarray
@@ -50,6 +52,7 @@ class Solved:
     dropped: list[int]
     selection: dict | None
     nfev: int
+    x_urdf: np.ndarray | None = None
 
 
 def result(problem, s: Solved) -> CalibrationResult:
@@ -122,9 +125,13 @@ def _joint_terms(problem, s: Solved, std: dict[int, float]) -> dict:
     out = [{"joint": lay.group[i], "term": lay.names[i].split(".")[-1], "value": float(s.x[i]),
             "std": None if i not in std else float(std[i]), "unit": lay.units[i]} for i in terms]
     payloads, counts = np.unique(problem.payload, axis=0, return_counts=True)
+    geo = [i for i in range(lay.size) if lay.group[i] != "points" and i not in set(lay.terms_indices().tolist())]
+    urdf_pos = problem.errors(s.x_urdf)[0][s.rows]
     return {"joint_terms": out, "gravity": [float(g) for g in problem.gravity],
             "payloads": [{"mass": float(p[0]), "com": [float(v) for v in p[1:]], "poses": int(n)}
-                         for p, n in zip(payloads, counts, strict=True)]}
+                         for p, n in zip(payloads, counts, strict=True)],
+            "urdf_geometry": [float(s.x_urdf[i]) for i in geo], "rms_after_urdf": _rms(urdf_pos),
+            "urdf_instrument_T_base": (problem.base0 * pin.exp6(s.x_urdf[lay.base_slice()])).homogeneous.tolist()}
 
 
 def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> list[ParameterEstimate]:

@@ -147,6 +147,13 @@ class CalibrationResult:
     #: and the gravity vector [m/s^2] in the robot base frame the compliance's torques were computed with
     payloads: list[dict] = field(default_factory=list)
     gravity: list[float] | None = None
+    #: with joint terms: the geometry ``calibrated.urdf`` holds (one value per entry of ``parameters``):
+    #: the purely geometric robot closest to the model with terms on the campaign (a URDF cannot hold
+    #: the terms), and its RMS residual on the campaign [m] (``rms_after`` is the model's with terms)
+    urdf_geometry: list[float] | None = None
+    rms_after_urdf: float | None = None
+    #: with joint terms, the instrument <- base transform that goes with ``calibrated.urdf`` alone (4 x 4)
+    urdf_instrument_T_base: list | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -162,6 +169,12 @@ class CalibrationResult:
         return np.array([p.value for p in self.parameters])
 
     @property
+    def urdf_values(self) -> np.ndarray:
+        """The parameter vector ``calibrated.urdf`` holds: :attr:`values`, or with joint-space terms
+        :attr:`urdf_geometry`."""
+        return self.values if self.urdf_geometry is None else np.array(self.urdf_geometry, dtype=float)
+
+    @property
     def improvement(self) -> float:
         """Relative reduction of the RMS residual (1 = perfect)."""
         return 1.0 - self.rms_after / self.rms_before if self.rms_before > 0 else 0.0
@@ -169,14 +182,23 @@ class CalibrationResult:
     def tool_offset(self) -> np.ndarray:
         return np.array([self.parameter(f"tool.{c}").value for c in "xyz"])
 
-    def instrument_T_base_se3(self, session: str | int | None = None) -> pin.SE3:
+    def instrument_T_base_se3(self, session: str | int | None = None, urdf: bool = False) -> pin.SE3:
         """The instrument <- base transform (of ``session``, by name, with sessions; default the first).
+        With ``urdf`` and joint-space terms, the one that goes with ``calibrated.urdf`` alone (its
+        twist ``urdf_geometry`` around the same registration: the transforms differ as the geometries do).
 
         Raises:
             UnknownSessionError: no such session (a ``KeyError`` too).
         """
         T = self.instrument_T_base if session is None else np.asarray(self.session(session)["instrument_T_base"])
-        return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+        M = pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+        if not urdf or self.urdf_geometry is None:
+            return M
+        prefix = "base" if session is None or self.sessions is None or str(session) == self.sessions[0]["name"] \
+            else f"base@{session}"
+        at = [k for k, p in enumerate(self.parameters) if p.name.split(".")[0] == prefix]
+        x, u = self.values[at], np.array(self.urdf_geometry)[at]
+        return M * pin.exp6(x).inverse() * pin.exp6(u)
 
     def session(self, name: str | int) -> dict:
         """The entry of :attr:`sessions` named ``name`` (compared as text).
@@ -259,7 +281,8 @@ class CalibrationResult:
         for name in ("rms_before", "max_before", "rms_after", "max_after", "condition_number", "noise_estimate",
                      "prior"):
             number(name, getattr(self, name))
-        for name in ("rotation_rms_before", "rotation_rms_after", "angular_noise_estimate", "prediction_std_rms"):
+        for name in ("rotation_rms_before", "rotation_rms_after", "angular_noise_estimate", "prediction_std_rms",
+                     "rms_after_urdf"):
             number(name, getattr(self, name), optional=True)
         for name in ("n_poses", "n_identifiable", "n_markers", "nfev", "solver_status"):
             v = getattr(self, name)
@@ -291,6 +314,9 @@ class CalibrationResult:
         if not isinstance(self.warnings, list) or not all(isinstance(w, str) for w in self.warnings):
             raise ValueError("warnings must be a list of strings")
         _check_joint_terms(self.joint_terms, self.payloads, self.gravity)
+        if self.urdf_geometry is not None and (len(self.urdf_geometry) != len(self.parameters) or not all(
+                isinstance(v, (int, float)) and np.isfinite(v) for v in self.urdf_geometry)):
+            raise ValueError("urdf_geometry must be one finite number per parameter, or null")
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):

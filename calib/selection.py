@@ -30,6 +30,9 @@ from .exceptions import CalibError, DataError
 from .progress import progress
 from .solver import prior_scale
 
+#: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
+#: than this many standard errors (:func:`_beat_geometry`).
+TERMS_SE = 2.0
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
 
@@ -92,7 +95,7 @@ class Selection:
             mark = " <- chosen" if (c.model, c.prior, c.terms) == (self.model, self.prior, self.terms) else ""
             fail = f"  ({c.failed_folds} folds failed)" if c.failed_folds else ""
             name = (c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
-            lines.append(f"  {name:36s} {c.cv_position_rms * 1e3:10.4f} mm{rot}{fail}{mark}")
+            lines.append(f"  {name:42s} {c.cv_position_rms * 1e3:10.4f} mm{rot}{fail}{mark}")
         return "\n".join(lines)
 
 
@@ -303,9 +306,11 @@ def select_model(
     within one standard error of the best (paired over the held-out poses).
 
     The geometric candidates come first. With ``terms="auto"`` (the problem holds joint-space terms,
-    :mod:`calib.jointterms`), the chosen geometric model is then scored again with each set of
-    terms (compliance, harmonics, both) on the same folds; a term is kept only when it predicts the
-    held-out poses better by more than one standard error. A tuple of kinds is added to every
+    :mod:`calib.jointterms`), the complete model on its prior path (and the chosen geometric model,
+    if a reduced one) is then scored again with each set of terms (compliance, harmonics, both) on
+    the same folds; terms are kept only when they predict the held-out poses better than the best
+    geometric candidate by more than :data:`TERMS_SE` standard errors, and then the simplest of
+    those within one standard error of the best of them. A tuple of kinds is added to every
     candidate instead (the user asked for those terms).
 
     Args:
@@ -340,8 +345,11 @@ def select_model(
         c.terms = forced
     chosen = _one_standard_error(scored)
     if terms == "auto" and problem.terms is not None:
-        scored += _score_terms(problem, chosen, full_columns, rows_, fd)
-        chosen = _one_standard_error(scored)
+        with_terms = _score_terms(problem, chosen, priors, full_columns, rows_, fd, starts)
+        better = _beat_geometry(with_terms, min(scored, key=lambda c: c.cv_position_rms))
+        scored += with_terms
+        if better:
+            chosen = _one_standard_error(better)
     x = chosen._x
     for c in scored:
         del c._sq, c._x
@@ -368,25 +376,40 @@ def _one_standard_error(scored: list[Candidate]) -> Candidate:
     return best
 
 
-def _score_terms(problem, chosen: Candidate, full_columns, rows: np.ndarray, fd: _Folds) -> list[Candidate]:
-    """The chosen geometric candidate with each set of joint-space terms the problem holds, each fitted
-    on all ``rows`` from the chosen candidate's solution and scored on the same folds."""
-    geometric = (problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)) \
-        if chosen.model == "full" else problem.model_columns(chosen.model)
+def _beat_geometry(with_terms: list[Candidate], geometric: Candidate) -> list[Candidate]:
+    """The candidates with joint-space terms whose held-out squared errors are below the best
+    geometric candidate's by more than :data:`TERMS_SE` standard errors of the paired difference: a
+    new kind of model has to earn its place beyond the noise of choosing among many (on purely
+    geometric simulated truth, one standard error let compliance in on 1 campaign of 45)."""
+    out = []
+    for c in with_terms:
+        if not np.isfinite(c.cv_position_rms):
+            continue
+        diff = geometric._sq - c._sq
+        if np.mean(diff) > TERMS_SE * np.std(diff) / np.sqrt(len(diff)):
+            out.append(c)
+    return out
+
+
+def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndarray, fd: _Folds,
+                 starts: dict | None) -> list[Candidate]:
+    """The candidates with each set of joint-space terms the problem holds (compliance, harmonics,
+    both): the complete model on the prior path (linearised at the complete fit, whose Jacobian
+    already holds the terms' columns) and the chosen geometric model if it is a reduced one, on the
+    same folds."""
     kinds = problem.terms.kinds
     sets = [(k,) for k in kinds] + ([tuple(kinds)] if len(kinds) > 1 else [])
+    cands = [("full", float(p)) for p in priors]
+    if chosen.model != "full":
+        cands.append((chosen.model, chosen.prior))
     out = []
     for terms in sets:
         extra = problem.term_columns(terms)
         if not len(extra):
             continue
-        cols = np.concatenate([geometric, extra])
-        try:
-            x = problem.fit(cols, chosen.prior, rows, start=chosen._x)
-            r, lin = _linearise_at(problem, x, cols, rows, fd)
-        except CalibError:
-            out.append(_failed(chosen.model, chosen.prior, len(fd.parts), len(rows)))
-            out[-1].terms = terms
-            continue
-        out.append(_score(problem, chosen.model, chosen.prior, cols, x, r, lin, fd, terms))
+        scored = cross_validate(problem, cands, len(fd.parts), 0, rows, full_columns, starts, extra_columns=extra,
+                                fold_data=fd)
+        for c in scored:
+            c.terms = terms
+        out += scored
     return out

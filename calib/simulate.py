@@ -118,20 +118,12 @@ def _follow_mimics(robot: Robot, qv: np.ndarray) -> np.ndarray:
     return qv
 
 
-def simulate(
-    robot: Robot,
-    n_poses: int = 50,
-    *,
-    errors: str | np.ndarray = "random",
-    noise: float = 0.0,
-    seed: int = 0,
-    grid: tuple[int, ...] | None = None,
-    instrument_T_base: pin.SE3 | None = None,
-    joint_span: float | None = None,
-    transmission: float = 0.0,
-    rotation_error: float = 1e-3,
-    joints: np.ndarray | None = None,
-) -> Measurements:
+def simulate(robot: Robot, n_poses: int = 50, *, errors: str | np.ndarray = "random", noise: float = 0.0,
+             seed: int = 0, grid: tuple[int, ...] | None = None, instrument_T_base: pin.SE3 | None = None,
+             joint_span: float | None = None, transmission: float = 0.0, rotation_error: float = 1e-3,
+             joints: np.ndarray | None = None, compliance: dict[str, float] | None = None,
+             harmonics: float | dict[str, float] | None = None, payload=None,
+             payload_range: tuple[float, float] | None = None, gravity=None) -> Measurements:
     """A campaign measured on a simulated real robot with known errors.
 
     Realistic campaigns (what real data look like) take ``joint_span`` (narrow joint ranges),
@@ -146,56 +138,119 @@ def simulate(
         seed: random seed (configurations, errors, noise).
         grid: per-joint counts of a full-range grid instead of random configurations.
         instrument_T_base: the instrument's pose (default: identity for ``"seed"``, random else).
-        joint_span: poses within +-joint_span [rad or m] of the middle of each joint's range
-            (default: the whole range, see :func:`sample_joints`).
-        transmission: amplitude [rad or m] of an unmodelled joint-angle-dependent error: the
-            simulated robot is at ``q + transmission * sin(2 q)`` when the data say ``q``.
+        joint_span: poses within +-joint_span [rad or m] of mid-range (:func:`sample_joints`).
+        transmission: amplitude [rad or m] of an error no model holds: the simulated robot is at
+            ``q + transmission * sin(2 q)`` when the data say ``q``.
         rotation_error: std [rad] of each rotation component of the ``"random"`` joint errors
             (translations: 1 mm).
         joints: chain joint values to measure (N x n_chain) [rad or m] instead (a plan's ``q``);
             the simulated robot (errors, instrument) is the one ``seed`` gives with random poses.
+        compliance: joint-space compliance of the simulated robot (:mod:`calib.jointterms`),
+            ``{joint: value}`` [rad/(N m)]: the joint turns by value times its gravity torque.
+        harmonics: ``{"joint.sin1": value, ...}`` [rad], or an amplitude [rad]: every harmonic term
+            (sin1 .. cos2) of every revolute joint drawn from N(0, amplitude^2).
+        payload: the payload on the tool link, a mass [kg], (mass, x, y, z) [m, tool link frame]
+            or N x 4 (the campaign's ``payload``); ``payload_range`` ``(lo, hi)`` [kg]: a mass per
+            pose drawn uniformly in it instead; ``gravity`` [m/s^2] (default (0, 0, -9.81)).
 
     Returns:
         Measurements with ``position`` and the truth in ``extras``: ``true_parameters`` (full
-        vector), ``true_parameter_names``, ``true_instrument_T_base`` (4 x 4), ``noise``, ``seed``.
+        vector), ``true_parameter_names``, ``true_instrument_T_base`` (4 x 4), ``noise``, ``seed``
+        and, with joint-space terms, ``true_terms`` and ``true_term_names`` (``joint.term``).
+
+    Raises:
+        DataError: bad counts, noise, errors, payload or terms (unknown joint or term).
     """
     if joints is None and n_poses < 1 and grid is None:
         raise DataError(f"the number of poses must be positive, got {n_poses}")
-    if noise < 0:
-        raise DataError(f"noise must be >= 0, got {noise}")
+    if noise < 0 or transmission < 0:
+        raise DataError(f"noise and transmission must be >= 0, got {noise}, {transmission}")
     rng = np.random.default_rng(seed)
-    if isinstance(errors, str):
-        if errors == "seed":
-            x = seed_errors(robot)
-            T = instrument_T_base or pin.SE3.Identity()
-        elif errors == "random":
-            x = random_errors(robot, rng, rotation=rotation_error)
-            T = instrument_T_base or random_instrument(rng)
-        else:
-            raise DataError(f"errors must be 'seed' or 'random', got {errors!r}")
-    else:
-        x = np.asarray(errors, dtype=float)
-        T = instrument_T_base or pin.SE3.Identity()
-    if transmission < 0:
-        raise DataError(f"transmission must be >= 0, got {transmission}")
+    x, T = _geometric_truth(robot, errors, rng, instrument_T_base, rotation_error)
     qv = sample_joints(robot, n_poses, rng, grid, span=joint_span) if joints is None else _checked_joints(robot, joints)
+    load = _payloads(payload, payload_range, len(qv), rng)
+    Q = robot.configurations(robot.chain_names, qv + transmission * np.sin(2 * qv))
+    truth = {}
+    if compliance or harmonics:
+        Q, truth = _turned_by_terms(robot, Q, compliance or {}, harmonics, load, gravity, rng)
     ev = KinematicEvaluator(robot)
     ev.set_parameters(x, T)
-    p = ev.positions(robot.configurations(robot.chain_names, qv + transmission * np.sin(2 * qv)))
+    p = ev.positions(Q)
     p = p + noise * rng.standard_normal(p.shape)
     return Measurements(
         q=qv,
         joint_names=tuple(robot.chain_names),
         position=p,
-        extras={
-            "true_parameters": x,
-            "true_parameter_names": np.array(ev.layout.names, dtype=str),
-            "true_instrument_T_base": T.homogeneous,
-            "noise": np.array(float(noise)),
-            "transmission": np.array(float(transmission)),
-            "seed": np.array(int(seed)),
-        },
+        payload=None if payload is None and payload_range is None else load,
+        extras={"true_parameters": x, "true_parameter_names": np.array(ev.layout.names, dtype=str),
+                "true_instrument_T_base": T.homogeneous, "noise": np.array(float(noise)),
+                "transmission": np.array(float(transmission)), "seed": np.array(int(seed)), **truth},
     )
+
+
+def _geometric_truth(robot: Robot, errors, rng: np.random.Generator, instrument_T_base: pin.SE3 | None,
+                     rotation_error: float) -> tuple[np.ndarray, pin.SE3]:
+    """The simulated robot's error parameters and instrument frame (:func:`simulate`'s ``errors``).
+
+    Raises:
+        DataError: unknown ``errors``.
+    """
+    if not isinstance(errors, str):
+        return np.asarray(errors, dtype=float), instrument_T_base or pin.SE3.Identity()
+    if errors == "seed":
+        return seed_errors(robot), instrument_T_base or pin.SE3.Identity()
+    if errors == "random":
+        x = random_errors(robot, rng, rotation=rotation_error)
+        return x, instrument_T_base or random_instrument(rng)
+    raise DataError(f"errors must be 'seed' or 'random', got {errors!r}")
+
+
+def _payloads(payload, payload_range, n: int, rng: np.random.Generator) -> np.ndarray:
+    """N x 4 payloads (module :mod:`calib.jointterms`): given, or masses drawn in ``payload_range``.
+
+    Raises:
+        DataError: a bad payload or range.
+    """
+    from .jointterms import check_payload
+
+    load = check_payload(payload, n)
+    if payload_range is not None:
+        lo, hi = (float(v) for v in payload_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
+            raise DataError(f"payload range must be 0 <= lo <= hi [kg], got {lo}, {hi}")
+        load[:, 0] = rng.uniform(lo, hi, n)
+    return load
+
+
+def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, load: np.ndarray, gravity,
+                     rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """The configurations turned by the simulated joint-space terms, and the truth (``true_terms``,
+    ``true_term_names``).
+
+    Raises:
+        DataError: an unknown joint or term.
+    """
+    from .jointterms import GRAVITY, HARMONICS, KINDS, JointTerms
+
+    kinds = tuple(k for k, on in (("compliance", bool(compliance)), (HARMONICS, harmonics is not None)) if on)
+    terms = JointTerms.for_campaign(robot, Q, kinds, load, GRAVITY if gravity is None else gravity)
+    names = [f"{terms.joint_names[k]}.{t}" for k, t in zip(terms.joint, terms.term, strict=True)]
+    given = {f"{j}.compliance": v for j, v in compliance.items()}
+    if isinstance(harmonics, dict):
+        given.update(harmonics)
+    unknown = [n for n in given if n not in names]
+    if unknown:
+        raise DataError(f"no joint-space term {unknown[0]!r} on this robot (revolute, non-mimic chain joints; "
+                        f"terms {', '.join(t for k in KINDS.values() for t in k)})")
+    theta = np.array([given.get(n, 0.0) for n in names])
+    if harmonics is not None and not isinstance(harmonics, dict):
+        amp = float(harmonics)
+        if not (np.isfinite(amp) and amp >= 0):
+            raise DataError(f"harmonics amplitude must be >= 0 rad, got {harmonics}")
+        h = np.array([t != "compliance" for t in terms.term])
+        theta[h] = amp * rng.standard_normal(int(h.sum()))
+    Q = terms.shift(Q, terms.deflections(theta, np.arange(len(Q))))
+    return Q, {"true_terms": theta, "true_term_names": np.array(names, dtype=str)}
 
 
 def narrow_campaign(seed: int, n_train: int = 43, n_test: int = 40) -> tuple[Robot, Measurements, Measurements]:

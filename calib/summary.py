@@ -27,7 +27,26 @@ def _model_line(result: CalibrationResult) -> str:
     how = "chosen by cross-validation" if result.model_selection else "as requested"
     prior = f", prior {result.prior:g}" if result.prior else ""
     loss = f", loss {result.loss}" if result.loss != "linear" else ""
-    return f"model {result.model}{prior}{loss} ({how}), {result.measurement} data, {result.n_markers} marker(s)"
+    kinds = sorted({"compliance" if t["term"] == "compliance" else "harmonics" for t in result.joint_terms})
+    terms = "".join(f" + {k}" for k in kinds)
+    return f"model {result.model}{prior}{terms}{loss} ({how}), {result.measurement} data, {result.n_markers} marker(s)"
+
+
+def _terms_lines(result: CalibrationResult) -> list[str]:
+    """The joint-space terms (calib.jointterms), and what calibrated.urdf alone gives up without them."""
+    if not result.joint_terms:
+        return []
+    lines = ["", f"calibrated.urdf alone (geometric: no URDF field holds joint-space terms) misses the campaign by "
+             f"{length(result.rms_after_urdf)} RMS, the model with its terms by {length(result.rms_after)} "
+             "(calib.load_calibration(...).positions includes them; docs/error-model.md)",
+             f"{'joint-space term':32s} {'value':>10s} {'std':>10s} unit"]
+    for t in result.joint_terms:
+        std = "-" if t["std"] is None else f"{t['std']:.3g}"
+        lines.append(f"{t['joint'] + '.' + t['term']:32s} {t['value']:10.3g} {std:>10s} {t['unit']}")
+    if result.payloads:
+        masses = ", ".join(f"{p['mass']:g} kg ({p['poses']} poses)" for p in result.payloads)
+        lines.append(f"payloads of the campaign: {masses}")
+    return lines
 
 
 def summary(result: CalibrationResult, max_rows: int = 40) -> str:
@@ -44,6 +63,7 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     lines += rows[:max_rows] or ["(no significant joint error)"]
     if len(rows) > max_rows:
         lines.append(f"... {len(rows) - max_rows} more in result.json")
+    lines += _terms_lines(result)
     lines += _identifiability_lines(result.identifiability, max_rows)
     lines += _fixed_point_lines(result, max_rows)
     if result.weak_directions:
