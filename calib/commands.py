@@ -132,7 +132,7 @@ def cmd_sockets(args) -> int:
 def cmd_compensate(args) -> int:
     from pathlib import Path
 
-    from .compensation import compensate, load_joint_targets, nominal_targets
+    from .compensation import compensate, load_joint_targets, load_target_payload, nominal_targets
     from .exceptions import DataError, InputFileError, OutputError
     from .export import load_calibration
     from .validation import check_output_path
@@ -159,9 +159,13 @@ def cmd_compensate(args) -> int:
                             "own instrument frame: say which one the targets are in, --session NAME")
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
+    payload = args.payload if args.payload is not None or args.nominal_joints else load_target_payload(args.targets)
+    if payload is not None and not cal.result.joint_terms:
+        print("note: --payload / the targets' payload change nothing: the calibration has no compliance (no "
+              "joint-space terms)", file=sys.stderr)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
                      tol=args.tol, max_iter=args.max_iter, components=args.components,
-                     session=None if args.nominal_joints else args.session)
+                     session=None if args.nominal_joints else args.session, payload=payload)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)

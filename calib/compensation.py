@@ -1,44 +1,25 @@
-"""Compensation: corrected joint commands from the calibrated model, by closed-loop IK.
+"""Compensation: corrected joint commands from the calibrated model, by closed-loop IK (:mod:`calib.ik`).
 
-For a target ``p*`` of the measured point in the instrument frame, find joint values ``q`` within
-the joint limits at which the *calibrated* model puts the point there (DESIGN.md, Compensation):
+For targets ``p*`` of the measured point in the instrument frame, :func:`compensate` finds joint
+values within the joint limits at which the *calibrated* model puts the point there: the
+``measured_point`` link of ``calibrated.urdf`` with the identified ``instrument_T_base`` or, with
+joint-space terms (:mod:`calib.jointterms`), the model's own geometry turned by the deflections at
+the commanded configuration and the payload carried (:meth:`calib.ik.PointIK.for_calibration`).
 
-    e(q) = p_B(q) - base_T_instrument * p*         (robot base frame, [m]; |e| is the distance)
-    J(q) = J_frame(q)[0:3]                           (LOCAL_WORLD_ALIGNED: base axes, [m/rad], [m/m])
-    v    = -J^T (J J^T + lambda I)^-1 e              (damped least squares)
-    q   <- project_limits(pin.integrate(model, q, v))
+Seeds: the nominal solution the planner already has keeps its branch (elbow up/down, left/right
+arm); without one, the nominal model's IK, else mid-range with random restarts.
 
-``p_B`` is the measured point (the ``measured_point`` link of ``calibrated.urdf``) in the robot
-base frame and ``base_T_instrument`` the inverse of the identified ``instrument_T_base``, so the
-error is the instrument-frame error rotated into base axes (same norm). ``lambda`` [m^2] adapts
-Levenberg-Marquardt style: a step is accepted only if it reduces |e| (lambda / 10), else lambda is
-multiplied by 10 and the step retried; no decrease up to ``LAMBDA_MAX`` means a local minimum
-within the limits (target unreachable from that seed).
-
-Joint limits: bounded joints (revolute, prismatic) are clipped to their limits after every step,
-and a joint sitting on a limit whose step points outward is removed from the step (its Jacobian
-column zeroed), so the others keep working. A target that could only be reached outside the
-limits therefore ends ``converged = False`` with its remaining distance; it is never returned as
-solved. Continuous joints are unbounded; their angle is returned on the turn nearest the seed.
-
-Branches: damped least-squares steps are minimum-norm and capped at ``MAX_STEP`` per iteration, so
-the solution is the calibrated solution nearest the seed: seeding from the nominal solution keeps
-its branch (elbow up/down, left/right arm). On a trajectory each target is seeded from the
-previous solution plus the nominal joint increment, which keeps the corrected path continuous.
-
-Batches: :meth:`PointIK.solve_many` is :meth:`PointIK.solve` on N targets at once. Every target
-keeps its own lambda, iteration count, limit handling and held-joint stage; the damped least
-squares of all the targets still iterating are stacked (``np.linalg.solve`` on k x k stacks,
-``matmul``), and only Pinocchio's kinematics, and its integration when a joint is not a plain
-revolute or prismatic one (a continuous joint), run target by target. The arithmetic per target is
-the same, so the results are those of ``solve`` (``tests/test_compensation.py`` compares them).
-:func:`compensate` solves independent targets that way, :data:`BATCH` at a time; a trajectory is
-solved target by target, each seed being the previous solution.
+Independent targets are solved :data:`BATCH` at a time (:meth:`calib.ik.PointIK.solve_many`). A
+trajectory (an ordered path) with a seed per target is solved the same way, every target from its
+own seed (the planner's joints, which are continuous: so is the correction, and the robot keeps the
+planner's posture instead of drifting along the redundant directions of a point target); a jump
+between consecutive solutions larger than the seeds' (a branch change near a singularity) is
+solved again target by target from the previous solution plus the seed increment, as is a
+trajectory without seeds.
 
 Build, then solve::
 
     ik = PointIK.for_calibration(calibration, joint_names)   # inspect ik.error / ik.jacobian
-    q, converged, residual, iterations, at_limit = ik.solve_many(targets, seeds)
     result = compensate(calibration, targets, q_seed=q_nominal, joint_names=names)
 """
 
@@ -48,20 +29,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
-from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .export import Calibration
+from .ik import MAX_ITERATIONS, RESTARTS, TOLERANCE, PointIK, ik_names, nominal_evaluator
+
+__all__ = ["BATCH", "MAX_ITERATIONS", "TOLERANCE", "CompensationResult", "PointIK", "compensate", "default_tolerance",
+           "load_joint_targets", "load_target_payload", "nominal_evaluator", "nominal_targets", "session_to_first"]
 from .measurements import read_npz
 from .output import npz_mark, write_file
-from .parametrisation import parse_components
 from .progress import progress
 from .robot import Robot
 
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: Smallest default tolerance on the remaining distance [m] (noise-free calibrations).
-TOLERANCE = 1e-10
+#: Targets per :meth:`calib.ik.PointIK.solve_many` call in :func:`compensate` (one progress step each).
+BATCH = 2000
+#: A trajectory solution jumping from the previous one by this much more than the seeds do [rad or
+#: m] (any joint) is solved again from the previous solution (a branch change).
+JUMP = 0.1
 
 
 def default_tolerance(calibration: Calibration) -> float:
@@ -70,512 +54,6 @@ def default_tolerance(calibration: Calibration) -> float:
     :data:`TOLERANCE`."""
     noise = calibration.result.noise_estimate
     return float(max(noise, TOLERANCE)) if np.isfinite(noise) else TOLERANCE
-#: Default maximum number of accepted IK iterations per target.
-MAX_ITERATIONS = 100
-#: Damping [m^2]: initial, smallest and largest (beyond it the target is declared stuck).
-LAMBDA_INIT = 1e-6
-LAMBDA_MIN = 1e-14
-LAMBDA_MAX = 1e4
-#: Largest joint change of one iteration [rad or m] (keeps the solution on the seed's branch).
-MAX_STEP = 0.3
-#: Stop when an accepted step gains less than this [m] (stationary: unreachable target).
-MIN_GAIN = 1e-15
-#: Velocity weight of held joints (the campaign never moved them): used only where needed.
-HOLD_WEIGHT = 1e-3
-#: Random restarts for a target without a seed that the mid-range seed does not reach.
-RESTARTS = 8
-#: A joint closer than this to a limit [rad or m] is reported as at the limit.
-LIMIT_EPS = 1e-9
-#: Targets per :meth:`PointIK.solve_many` call in :func:`compensate` (one progress step each).
-BATCH = 2000
-#: Pinocchio joint types whose integration is q + v (nq = nv = 1).
-_VECTOR_SPACE_JOINTS = frozenset({
-    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
-    "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
-})
-
-
-class PointIK:
-    """Closed-loop IK of a point frame of a Pinocchio model, targets in the instrument frame.
-
-    Owns a private ``data`` of ``model``; ``model`` is not modified.
-
-    Args:
-        model: Pinocchio model (e.g. the calibrated robot's).
-        frame_id: the frame whose origin is placed (the measured point).
-        instrument_T_base: instrument <- robot base transform.
-        joint_names: columns of the user's joint values. Every joint moving the frame must be named;
-            named joints that do not move it are passed through unchanged.
-        components: instrument axes of the target to reach, e.g. ``"xy"`` after a planar
-            calibration (the calibrated model does not know the others); default all three.
-        hold: joints kept near their seed value (e.g. one the calibration campaign never moved,
-            whose motion axis is therefore not calibrated): weighted by ``HOLD_WEIGHT`` in the
-            damped least squares, they move only for what the other joints cannot reach.
-        mimics: URDF ``<mimic>`` couplings (:attr:`calib.Robot.mimics`): a mimic joint is not a
-            variable of the IK; it follows ``multiplier * q_primary + offset`` and its Jacobian
-            column is added, times the multiplier, to its primary's.
-
-    Raises:
-        DataError: a joint that moves the frame is not named, or a name is unknown or repeated.
-    """
-
-    def __init__(
-        self,
-        model: pin.Model,
-        frame_id: int,
-        instrument_T_base: pin.SE3,
-        joint_names: list[str] | tuple[str, ...],
-        components: str = "xyz",
-        hold: list[str] | tuple[str, ...] = (),
-        mimics: dict[str, tuple[str, float, float]] | None = None,
-    ) -> None:
-        self.model = model
-        #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
-        self.mask = parse_components(components)
-        self._R_mask = pin.SE3(instrument_T_base).rotation[self.mask]
-        self.data = model.createData()
-        self.frame_id = int(frame_id)
-        self.instrument_T_base = pin.SE3(instrument_T_base)
-        self.base_T_instrument = self.instrument_T_base.inverse()
-        names = [str(n) for n in joint_names]
-        valid = [model.names[j] for j in range(1, model.njoints)]
-        bad = [n for n in names if n not in valid]
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if bad or dup:
-            which = bad or dup
-            raise DataError(
-                f"{'unknown' if bad else 'repeated'} joint name(s) {', '.join(map(repr, which))}; "
-                f"valid joint names: {', '.join(valid)}"
-            )
-        self.joint_names = tuple(names)
-        mimics = dict(mimics or {})
-        support = list(model.supports[model.frames[self.frame_id].parentJoint])[1:]
-        coupled = [j for j in support if model.names[j] in mimics]
-        missing = [model.names[j] for j in support if model.names[j] not in names and j not in coupled]
-        if missing:
-            raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
-        moving = [j for j in support if j not in coupled]
-        for j in coupled:  # a named primary moves the tool through its mimic
-            pj = model.getJointId(mimics[model.names[j]][0])
-            if pj not in moving and model.names[pj] in names:
-                moving.append(pj)
-        # moving columns: (column in joint_names, q index, v index, nq)
-        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in moving]
-        moving_names = [model.names[j] for j in moving]
-        # mimic joints: (q index, v index, column of the primary in _cols or None, multiplier, offset)
-        self._mimic = []
-        for j in [j for j in range(1, model.njoints) if model.names[j] in mimics]:
-            primary, mult, off = mimics[model.names[j]]
-            k = moving_names.index(primary) if primary in moving_names else None
-            self._mimic.append((model.idx_qs[j], model.idx_vs[j], k, mult, off))
-        self._other = [(c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
-                       for c, n in enumerate(names) if model.getJointId(n) not in moving and n not in mimics]
-        self._named_mimics = [(c, model.idx_qs[model.getJointId(n)]) for c, n in enumerate(names) if n in mimics]
-        self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
-        lo, hi = [], []
-        for _, iq, _, nq in self._cols:
-            a, b = -np.inf, np.inf
-            if nq == 1:
-                a, b = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
-            if not (np.isfinite(a) and np.isfinite(b) and a < b):
-                a, b = -np.inf, np.inf
-            lo.append(a)
-            hi.append(b)
-        #: limits of the moving joints [rad or m], -inf/inf for unbounded ones
-        self.lower, self.upper = np.array(lo), np.array(hi)
-        self._qidx = np.array([iq for _, iq, _, _ in self._cols], int)
-        self._bounded = np.array([nq == 1 for _, _, _, nq in self._cols]) & np.isfinite(self.lower)
-        unknown = [h for h in hold if h not in names]
-        if unknown:
-            raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
-        self._held = np.array([model.names[j] in set(hold) for j in moving], bool)
-        self._hold_weight = 0.0
-        # every joint of the model integrates as q + v (one coordinate, a vector space): the batch
-        # solve steps in numpy instead of calling pin.integrate per target
-        self._vector_space = all(model.joints[j].shortname() in _VECTOR_SPACE_JOINTS for j in range(1, model.njoints))
-        self._cq = np.array([c for c, _, _, _ in self._cols], int)  # columns of the moving joints
-
-    # -- construction ---------------------------------------------------------------------------
-    @classmethod
-    def for_calibration(cls, calibration: Calibration, joint_names=None, components: str = "xyz",
-                        hold=()) -> PointIK:
-        """IK of the calibrated model's measured point (``calibrated.urdf`` + ``instrument_T_base``)."""
-        robot = calibration.robot
-        return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
-                   joint_names or _ik_names(robot), components, hold, robot.mimics)
-
-    @classmethod
-    def for_nominal(cls, calibration: Calibration, nominal: Robot, joint_names=None,
-                    components: str = "xyz", hold=()) -> PointIK:
-        """IK of the *nominal* model's measured point: the nominal robot with the calibration's
-        tool point (in the tool link frame) and ``instrument_T_base``, without joint errors.
-
-        Raises:
-            DataError: the nominal robot's chain differs from the calibrated one.
-        """
-        ev = nominal_evaluator(calibration, nominal)
-        return cls(ev.model, ev.frame_id, ev.instrument_T_base, joint_names or _ik_names(nominal), components,
-                   hold, nominal.mimics)
-
-    # -- joint values <-> Pinocchio configurations ----------------------------------------------
-    def configuration(self, values: np.ndarray) -> np.ndarray:
-        """Pinocchio configuration (nq) from one row of joint values (n) [rad or m]."""
-        q = pin.neutral(self.model)
-        for c, iq, _, nq in self._cols:
-            q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
-        for c, iq, nq in self._other:
-            q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
-        return self._couple(q)
-
-    def _couple(self, q: np.ndarray) -> np.ndarray:
-        """Set every mimic joint of configuration(s) q (nq, or M x nq) from its primary (in place)."""
-        for iq, _, k, mult, off in self._mimic:
-            q[..., iq] = mult * (q[..., self._cols[k][1]] if k is not None else 0.0) + off
-        return q
-
-    def _mimic_jacobian(self, J: np.ndarray) -> np.ndarray:
-        """Columns of the moving joints of J (rows x nv), mimic columns folded into their primaries."""
-        out = J[:, self._vcols].copy()
-        for _, iv, k, mult, _ in self._mimic:
-            if k is not None:
-                out[:, k] += mult * J[:, iv]
-        return out
-
-    def values(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
-        """Joint values from a configuration; continuous angles on the turn nearest ``seed``."""
-        out = np.array(seed, dtype=float, copy=True)
-        for c, iq, _, nq in self._cols:
-            if nq == 1:
-                out[c] = q[iq]
-            else:
-                a = np.arctan2(q[iq + 1], q[iq])
-                out[c] = seed[c] + (a - seed[c] + np.pi) % (2 * np.pi) - np.pi
-        for c, iq in self._named_mimics:
-            out[c] = q[iq]
-        return out
-
-    def _moving(self, values: np.ndarray) -> np.ndarray:
-        return np.array([values[c] for c, _, _, _ in self._cols])
-
-    # -- kinematics -----------------------------------------------------------------------------
-    def position(self, q: np.ndarray) -> np.ndarray:
-        """Measured point in the instrument frame at configuration q [m]."""
-        pin.forwardKinematics(self.model, self.data, q)
-        return self.instrument_T_base.act(pin.updateFramePlacement(self.model, self.data, self.frame_id).translation)
-
-    def error_and_jacobian(self, q: np.ndarray, target_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """e = p_B(q) - target_B [m] along the instrument axes in ``components`` (k), and de/dv of
-        the moving joints (k x n_moving); with all three axes, |e| is the distance."""
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
-        e = self.data.oMf[self.frame_id].translation - target_base
-        return self._R_mask @ e, self._R_mask @ self._mimic_jacobian(J[:3])
-
-    def error(self, values: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Instrument-frame error p_I(q) - target [m] at joint values (n)."""
-        return self.position(self.configuration(np.asarray(values, float))) - np.asarray(target, float)
-
-    def jacobian(self, values: np.ndarray) -> np.ndarray:
-        """d p_I / d (moving joint values), instrument axes (3 x n_moving)."""
-        q = self.configuration(np.asarray(values, float))
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, LWA).reshape(6, self.model.nv)
-        return self.instrument_T_base.rotation @ self._mimic_jacobian(J[:3])
-
-    # -- solve ----------------------------------------------------------------------------------
-    def _project(self, q: np.ndarray) -> np.ndarray:
-        """Configuration(s) q (nq, or M x nq) clipped to the limits and coupled (in place)."""
-        b = self._bounded
-        idx = self._qidx[b]
-        q[..., idx] = np.clip(q[..., idx], self.lower[b], self.upper[b])
-        return self._couple(q)
-
-    def _step(self, q: np.ndarray, e: np.ndarray, J: np.ndarray, lam: float) -> np.ndarray:
-        """Weighted damped least-squares step (held joints weighted by ``HOLD_WEIGHT``: they move
-        only where the others cannot do the job), joints pushing outward on their limit removed,
-        capped."""
-        w = np.where(self._held, self._hold_weight, 1.0)
-        Jw = J * w
-        x = q[self._qidx]
-        for _ in range(J.shape[1] + 1):
-            dq = -w * (Jw.T @ np.linalg.solve(Jw @ Jw.T + lam * np.eye(len(e)), e))
-            low, high = x <= self.lower + LIMIT_EPS, x >= self.upper - LIMIT_EPS
-            out = self._bounded & ((low & (dq < 0)) | (high & (dq > 0)))
-            if not out.any():
-                break
-            Jw[:, out] = 0.0
-            dq[out] = 0.0
-        m = np.abs(dq).max()
-        if m > MAX_STEP:
-            dq *= MAX_STEP / m
-        v = np.zeros(self.model.nv)
-        v[self._vcols] = dq
-        return v
-
-    def solve(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-              max_iter: int = MAX_ITERATIONS, accept: float | None = None) -> tuple[np.ndarray, bool, float, int, bool]:
-        """Solve one target (instrument frame, [m]) from one row of seed joint values.
-
-        Held joints stay exactly at the seed when the others reach the target; otherwise the
-        solve goes on from there with them weighted by ``HOLD_WEIGHT``. The iterations go on
-        until |e| <= ``tol``; the target counts as reached when |e| <= ``accept`` (default ``tol``).
-
-        Returns:
-            joint values (n), converged (|e| <= accept), remaining distance |e| [m], accepted
-            iterations, whether a bounded joint sits on a limit.
-        """
-        accept = tol if accept is None else max(accept, tol)
-        self._hold_weight = 0.0
-        sol = self._solve(target, seed, tol, max_iter, accept)
-        if sol[1] or not self._held.any():
-            return sol
-        self._hold_weight = HOLD_WEIGHT
-        try:
-            more = self._solve(target, sol[0], tol, max_iter, accept)
-        finally:
-            self._hold_weight = 0.0
-        return more[0], more[1], more[2], sol[3] + more[3], more[4]
-
-    def _solve(self, target: np.ndarray, seed: np.ndarray, tol: float, max_iter: int, accept: float):
-        seed = np.asarray(seed, dtype=float)
-        target_base = self.base_T_instrument.act(np.asarray(target, dtype=float))
-        q = self._project(self.configuration(seed))
-        e, J = self.error_and_jacobian(q, target_base)
-        err = float(np.linalg.norm(e))
-        lam, it = LAMBDA_INIT, 0
-        while err > tol and it < max_iter:
-            while True:
-                qn = self._project(pin.integrate(self.model, q, self._step(q, e, J, lam)))
-                en, Jn = self.error_and_jacobian(qn, target_base)
-                errn = float(np.linalg.norm(en))
-                if errn < err or lam >= LAMBDA_MAX:
-                    break
-                lam *= 10.0
-            if not errn < err:
-                break  # no descent direction within the limits: local minimum
-            gain = err - errn
-            q, e, J, err, it = qn, en, Jn, errn, it + 1
-            lam = max(lam / 10.0, LAMBDA_MIN)
-            if gain < MIN_GAIN:
-                break
-        x = q[self._qidx]
-        at_limit = bool(np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS))))
-        return self.values(q, seed), err <= accept, err, it, at_limit
-
-    # -- batch solve ----------------------------------------------------------------------------
-    def solve_many(self, targets: np.ndarray, seeds: np.ndarray, tol: float = TOLERANCE,
-                   max_iter: int = MAX_ITERATIONS, accept: float | None = None):
-        """:meth:`solve` for N targets at once: the same iterations on every target (the same
-        arithmetic, so the same results), the damped least squares of all the targets still
-        iterating stacked into batched numpy; only Pinocchio's calls (kinematics, and integration
-        with a continuous joint) run target by target.
-
-        Args:
-            targets: N x 3 targets, instrument frame [m].
-            seeds: N x n seed joint values, or one row (n) for every target.
-
-        Returns:
-            joint values (N x n), converged (N bool), remaining distance (N [m]), accepted
-            iterations (N int), whether a bounded joint sits on a limit (N bool).
-
-        Raises:
-            DataError: targets or seeds of the wrong shape.
-        """
-        targets = np.asarray(targets, dtype=float)
-        if targets.ndim != 2 or targets.shape[1] != 3:
-            raise DataError(f"targets must be N x 3 positions [m], got shape {targets.shape}")
-        seeds = np.asarray(seeds, dtype=float)
-        shape = (targets.shape[0], len(self.joint_names))
-        if seeds.shape not in (shape, shape[1:]):
-            raise DataError(f"seeds must be {shape[0]} x {shape[1]} (or one row of {shape[1]}), "
-                            f"got shape {seeds.shape}")
-        seeds = np.array(np.broadcast_to(seeds, shape))
-        accept = tol if accept is None else max(accept, tol)
-        q, converged, err, it, at_limit = self._solve_many(targets, seeds, tol, max_iter, accept, 0.0)
-        redo = np.flatnonzero(~converged)
-        if redo.size and self._held.any():  # as solve: on from there with the held joints weighted
-            more = self._solve_many(targets[redo], q[redo], tol, max_iter, accept, HOLD_WEIGHT)
-            q[redo], converged[redo], err[redo], at_limit[redo] = more[0], more[1], more[2], more[4]
-            it[redo] += more[3]
-        return q, converged, err, it, at_limit
-
-    def _solve_many(self, targets, seeds, tol, max_iter, accept, hold_weight):
-        """:meth:`_solve` on every row, with the held joints' weight ``hold_weight``."""
-        N, nq = len(targets), self.model.nq
-        act = self.base_T_instrument.act
-        tb = np.empty((N, 3))
-        for i in range(N):
-            tb[i] = act(targets[i])
-        if self._vector_space:
-            Q = np.tile(pin.neutral(self.model), (N, 1))
-            Q[:, self._qidx] = seeds[:, self._cq]
-            for c, iq, _ in self._other:
-                Q[:, iq] = seeds[:, c]
-            Q = self._project(Q)
-        else:
-            Q = np.empty((N, nq))
-            for i in range(N):
-                Q[i] = self._project(self.configuration(seeds[i]))
-        E, J = self._kinematics_many(Q, tb)
-        err = _norms(E)
-        lam = np.full(N, LAMBDA_INIT)
-        it = np.zeros(N, int)
-        w = np.where(self._held, hold_weight, 1.0)
-        active = np.flatnonzero((err > tol) & (it < max_iter))
-        while active.size:  # one trial step of every active target: a new iteration or a retry
-            dq = self._step_many(Q[active][:, self._qidx], E[active], J[active], lam[active], w)
-            Qn = self._integrate_many(Q[active], dq)
-            En, Jn = self._kinematics_many(Qn, tb[active])
-            errn = _norms(En)
-            better = errn < err[active]
-            acc, rej = active[better], active[~better]
-            gain = err[acc] - errn[better]
-            Q[acc], E[acc], J[acc], err[acc] = Qn[better], En[better], Jn[better], errn[better]
-            it[acc] += 1
-            lam[acc] = np.maximum(lam[acc] / 10.0, LAMBDA_MIN)
-            retry = rej[lam[rej] < LAMBDA_MAX]  # the others: no descent within the limits, stop
-            lam[retry] *= 10.0
-            go = np.zeros(N, bool)
-            go[acc[(gain >= MIN_GAIN) & (err[acc] > tol) & (it[acc] < max_iter)]] = True
-            go[retry] = True
-            active = np.flatnonzero(go)
-        x = Q[:, self._qidx]
-        at_limit = np.any(self._bounded & ((x <= self.lower + LIMIT_EPS) | (x >= self.upper - LIMIT_EPS)), axis=1)
-        if self._vector_space:
-            values = seeds.copy()
-            values[:, self._cq] = x
-            for c, iq in self._named_mimics:
-                values[:, c] = Q[:, iq]
-        else:
-            values = np.empty_like(seeds)
-            for i in range(N):
-                values[i] = self.values(Q[i], seeds[i])
-        return values, err <= accept, err, it, at_limit
-
-    def _kinematics_many(self, Q: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`error_and_jacobian` of every row of Q (M x nq) for base-frame targets tb (M x 3):
-        e (M x k) and J (M x k x n_moving)."""
-        model, data, fid = self.model, self.data, self.frame_id
-        M = len(Q)
-        J6 = np.empty((M, 6, model.nv))
-        rows = J6[:, :, 0] if model.nv == 1 else J6  # Pinocchio returns a 6-vector for nv = 1
-        p = np.empty((M, 3))
-        oMf = data.oMf
-        jac = pin.computeFrameJacobian
-        for i in range(M):
-            rows[i] = jac(model, data, Q[i], fid, LWA)
-            p[i] = oMf[fid].translation
-        J = np.ascontiguousarray(J6[:, :3, self._vcols])
-        for _, iv, k, mult, _ in self._mimic:
-            if k is not None:
-                J[:, :, k] += mult * J6[:, :3, iv]
-        e = (self._R_mask @ (p - tb)[:, :, None])[:, :, 0]
-        return e, self._R_mask @ J
-
-    def _step_many(self, x: np.ndarray, e: np.ndarray, J: np.ndarray, lam: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """:meth:`_step` of M targets at once (moving joint values x, M x n; e, M x k; J, M x k x n;
-        lam, M): the joint steps dq (M x n), capped."""
-        M, k, n = J.shape
-        Jw = J * w
-        eye = np.eye(k)
-        b = self._bounded
-        low, high = (x <= self.lower + LIMIT_EPS) & b, (x >= self.upper - LIMIT_EPS) & b
-        dq = np.empty((M, n))
-        rows = np.arange(M)
-        Jr, er, lr = Jw, e[:, :, None], lam[:, None, None]
-        for _ in range(n + 1):  # while a joint on a limit steps outward: without it
-            JT = Jr.transpose(0, 2, 1)
-            d = -w * (JT @ np.linalg.solve(Jr @ JT + lr * eye, er))[:, :, 0]
-            out = (low[rows] & (d < 0)) | (high[rows] & (d > 0))
-            d[out] = 0.0
-            dq[rows] = d
-            hit = out.any(axis=1)
-            if not hit.any():
-                break
-            rows, out = rows[hit], out[hit]
-            Jr = np.where(out[:, None, :], 0.0, Jr[hit])
-            er, lr = er[hit], lr[hit]
-        m = np.abs(dq).max(axis=1)
-        big = m > MAX_STEP
-        dq[big] *= (MAX_STEP / m[big])[:, None]
-        return dq
-
-    def _integrate_many(self, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """pin.integrate of every row of Q by its moving joints' step dq, projected on the limits
-        (in place)."""
-        if self._vector_space:
-            Q[:, self._qidx] += dq
-        else:
-            v = np.zeros(self.model.nv)
-            for i in range(len(Q)):
-                v[self._vcols] = dq[i]
-                Q[i] = pin.integrate(self.model, Q[i], v)
-        return self._project(Q)
-
-    def solve_with_restarts(self, target: np.ndarray, seed: np.ndarray, tol: float = TOLERANCE,
-                            max_iter: int = MAX_ITERATIONS, restarts: int = RESTARTS, rng_seed: int = 0,
-                            accept: float | None = None):
-        """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
-        seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
-        without a seed only: a restart may land on any branch."""
-        return self._restart(target, seed, self.solve(target, seed, tol, max_iter, accept), tol, max_iter,
-                             restarts, rng_seed, accept)
-
-    def _restart(self, target, seed, best, tol, max_iter, restarts, rng_seed, accept):
-        """The restarts of :meth:`solve_with_restarts` after its first attempt ``best`` from ``seed``."""
-        rng = np.random.default_rng(rng_seed)
-        for _ in range(restarts):
-            if best[1]:
-                break
-            s = np.array(seed, dtype=float, copy=True)
-            b = self._bounded
-            span = self.upper[b] - self.lower[b]
-            x = self._moving(s)
-            x[b] = rng.uniform(self.lower[b] + 0.05 * span, self.upper[b] - 0.05 * span)
-            x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
-            for k, (c, _, _, _) in enumerate(self._cols):
-                s[c] = x[k]
-            attempt = self.solve(target, s, tol, max_iter, accept)
-            if attempt[2] < best[2]:
-                best = attempt
-        return best
-
-    def mid_range(self) -> np.ndarray:
-        """Joint values (n) at the middle of the limits (0 for unbounded and passed-through joints)."""
-        out = np.zeros(len(self.joint_names))
-        for k, (c, _, _, _) in enumerate(self._cols):
-            if self._bounded[k]:
-                out[c] = 0.5 * (self.lower[k] + self.upper[k])
-        return out
-
-
-def _norms(e: np.ndarray) -> np.ndarray:
-    """|e| of every row (M x k), computed as ``np.linalg.norm`` of one row is (sqrt of a dot
-    product), so that the batch solve's decisions are those of the one-target solve."""
-    return np.sqrt((e[:, None, :] @ e[:, :, None])[:, 0, 0])
-
-
-def _ik_names(robot: Robot) -> list[str]:
-    """Default joint columns of the IK: the chain without its mimic joints (they follow)."""
-    return [n for n in robot.chain_names if n not in robot.mimics]
-
-
-def nominal_evaluator(calibration: Calibration, nominal: Robot) -> KinematicEvaluator:
-    """The nominal model's measured point: no joint errors, the calibration's tool point and
-    ``instrument_T_base``.
-
-    Raises:
-        DataError: the nominal robot's chain differs from the calibrated one.
-    """
-    if nominal.chain_names != calibration.robot.chain_names:
-        raise DataError(
-            f"the nominal robot's chain ({', '.join(nominal.chain_names)}) differs from the calibrated "
-            f"one ({', '.join(calibration.robot.chain_names)}); wrong URDF or tool?"
-        )
-    ev = KinematicEvaluator(nominal)
-    x = np.zeros(ev.layout.size)
-    x[ev.layout.tool_slice()] = calibration.result.tool_offset()
-    ev.set_parameters(x, calibration.instrument_T_base)
-    return ev
-
 
 def nominal_targets(calibration: Calibration, nominal: Robot, joint_names, q: np.ndarray) -> np.ndarray:
     """Where the nominal model puts the measured point at joint values q: N x 3, instrument frame [m].
@@ -730,6 +208,18 @@ def load_joint_targets(path: str | Path, require_q: bool = False):
     return q, names, pos
 
 
+def load_target_payload(path: str | Path) -> np.ndarray | None:
+    """The ``payload`` array (N x 4: mass [kg], centre of mass [m] in the tool link's frame) of a
+    targets ``.npz``, or None (a CSV, or no such array).
+
+    Raises:
+        InputFileError: unreadable.
+    """
+    if Path(path).suffix.lower() == ".csv":
+        return None
+    return read_npz(path).get("payload")
+
+
 def _joint_values(q, joint_names, n_rows: int | None) -> np.ndarray:
     q = np.array(q, dtype=float)
     if q.ndim == 1:
@@ -759,6 +249,7 @@ def compensate(
     components: str | None = None,
     hold: list[str] | tuple[str, ...] | None = None,
     session: str | int | None = None,
+    payload=None,
 ) -> CompensationResult:
     """Corrected joint commands that put the calibrated model's measured point on the targets.
 
@@ -770,8 +261,8 @@ def compensate(
             ``nominal`` is given (itself started at mid-range), else the mid-range configuration.
         joint_names: columns of ``q_seed`` and of the result (default: the calibrated chain).
         nominal: the nominal robot, used only to seed when ``q_seed`` is None.
-        trajectory: the targets are an ordered path: target i is seeded from solution i-1 plus the
-            seed increment ``q_seed[i] - q_seed[i-1]`` (plain solution i-1 without ``q_seed``).
+        trajectory: the targets are an ordered path (module docstring): with a seed per target,
+            each from its own seed unless the solution jumps; without, target i from solution i-1.
         tol: convergence tolerance on the distance [m]; default :func:`default_tolerance`, the
             calibration's noise estimate (at least :data:`TOLERANCE`).
         max_iter: maximum accepted iterations per target.
@@ -782,17 +273,55 @@ def compensate(
             (``result.joint_ranges``): their motion is not calibrated.
         session: for a calibration from several sessions, the session whose instrument frame the
             targets are in (default: the first session's, the frame of ``result.instrument_T_base``).
+        payload: a calibration with joint-space terms: the payload the robot carries, a mass [kg],
+            (mass, x, y, z) [m, tool link frame] or N x 4 (one per target); default none.
 
     Returns:
         A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
 
     Raises:
-        DataError: targets or seeds malformed, joint names not matching the robot, or a session
-            with its own tool (each session's point differs: not supported).
+        DataError: targets, seeds or payload malformed, joint names not matching the robot, or a
+            session with its own tool (each session's point differs: not supported).
         UnknownSessionError: ``session`` is not one of the calibration's.
     """
     if session is not None:
         targets = session_to_first(calibration, targets, session)
+    accept, tol, source = _tolerances(calibration, tol)
+    if max_iter < 1:
+        raise DataError(f"max_iter must be positive, got {max_iter}")
+    targets = _checked_targets(targets)
+    n = targets.shape[0]
+    names = tuple(joint_names) if joint_names is not None else tuple(ik_names(calibration.robot))
+    components = components or calibration.result.components
+    if hold is None:
+        ranges = calibration.result.joint_ranges
+        hold = [n for n in names if n in ranges and ranges[n][1] - ranges[n][0] <= 1e-12]
+    hold = tuple(hold)
+    from .jointterms import check_payload
+
+    loads = check_payload(payload, n)
+    distinct, which = np.unique(loads, axis=0, return_inverse=True)
+    which = np.ravel(which)
+    iks = [PointIK.for_calibration(calibration, names, components, hold, payload=p) for p in distinct]
+    solve = _Solve(iks, which, tol, max_iter, accept)
+    seeds, given = _seeds(calibration, iks[0], targets, q_seed, names, nominal, trajectory, components, hold, solve)
+    if trajectory and not given:
+        out = solve.path(targets, seeds, np.arange(n), given=False)
+    else:
+        out = solve.batches(targets, seeds, restarts=not given, label="compensating targets")
+        if trajectory:
+            out = solve.mend_jumps(targets, seeds, out)
+    return CompensationResult(q=out[0], joint_names=names, target=targets, converged=out[1], residual=out[2],
+                              iterations=out[3], at_limit=out[4], seed=out[5], tolerance=float(accept),
+                              tolerance_source=source)
+
+
+def _tolerances(calibration: Calibration, tol: float | None) -> tuple[float, float, str]:
+    """(tolerance a target counts as reached within, tolerance iterated to, where the first came from).
+
+    Raises:
+        DataError: not a positive number of metres.
+    """
     source = "given"
     if tol is None:
         tol = default_tolerance(calibration)
@@ -800,9 +329,11 @@ def compensate(
                   "calibration") + "; --tol to change"
     if not (np.isfinite(tol) and tol > 0):
         raise DataError(f"tolerance must be a positive number of metres, got {tol}")
-    accept, tol = tol, min(tol, TOLERANCE)  # iterate to TOLERANCE, count as reached within the tolerance
-    if max_iter < 1:
-        raise DataError(f"max_iter must be positive, got {max_iter}")
+    return tol, min(tol, TOLERANCE), source  # iterate to TOLERANCE, count as reached within the tolerance
+
+
+def _checked_targets(targets) -> np.ndarray:
+    """Raises: DataError: not N x 3 finite positions, N >= 1."""
     targets = np.array(targets, dtype=float)
     if targets.ndim == 1:
         targets = targets[None, :]
@@ -811,67 +342,81 @@ def compensate(
     if not np.all(np.isfinite(targets)):
         row = int(np.argwhere(~np.isfinite(targets))[0][0])
         raise DataError(f"targets contain NaN or inf (target {row + 1}, index {row})")
-    n = targets.shape[0]
-    names = tuple(joint_names) if joint_names is not None else tuple(_ik_names(calibration.robot))
-    components = components or calibration.result.components
-    if hold is None:
-        ranges = calibration.result.joint_ranges
-        hold = [n for n in names if n in ranges and ranges[n][1] - ranges[n][0] <= 1e-12]
-    hold = tuple(hold)
-    ik = PointIK.for_calibration(calibration, names, components, hold)
+    return targets
 
-    given = q_seed is not None
-    if given:
-        seeds = _joint_values(q_seed, names, n)
-    elif nominal is not None:
-        nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
-        prev = nominal_ik.mid_range()
-        if trajectory:
-            seeds = np.empty((n, len(names)))
-            for i, p in progress(enumerate(targets), total=n, label="nominal seeds"):
-                if i > 0:
-                    seeds[i] = nominal_ik.solve(p, seeds[i - 1], tol, max_iter, accept)[0]
-                else:
-                    seeds[i] = nominal_ik.solve_with_restarts(p, prev, tol, max_iter, rng_seed=i, accept=accept)[0]
-        else:
-            seeds = _solve_batches(nominal_ik, targets, np.tile(prev, (n, 1)), tol, max_iter, accept,
-                                   restarts=True, label="nominal seeds")[0]
-        given = True  # a seed per target, as if the planner had given it
-    else:
-        seeds = np.tile(ik.mid_range(), (n, 1))
 
-    if not trajectory:  # independent targets: solved in batches
-        q, converged, residual, iterations, at_limit = _solve_batches(
-            ik, targets, seeds, tol, max_iter, accept, restarts=not given, label="compensating targets")
-        return CompensationResult(
-            q=q, joint_names=names, target=targets, converged=converged, residual=residual,
-            iterations=iterations, at_limit=at_limit, seed=seeds, tolerance=float(accept), tolerance_source=source,
-        )
+def _seeds(calibration, ik, targets, q_seed, names, nominal, trajectory, components, hold, solve) -> tuple:
+    """A seed per target and whether they are seeds of the branch (given, or the nominal model's
+    solutions: then no random restart), else mid-range."""
+    n = len(targets)
+    if q_seed is not None:
+        return _joint_values(q_seed, names, n), True
+    if nominal is None:
+        return np.tile(ik.mid_range(), (n, 1)), False
+    nominal_ik = PointIK.for_nominal(calibration, nominal, names, components, hold)
+    start = np.tile(nominal_ik.mid_range(), (n, 1))
+    nominal_solve = _Solve([nominal_ik], np.zeros(n, int), solve.tol, solve.max_iter, solve.accept)
+    if trajectory:
+        return nominal_solve.path(targets, start, np.arange(n), given=False, label="nominal seeds")[0], True
+    return nominal_solve.batches(targets, start, restarts=True, label="nominal seeds")[0], True
 
-    # a trajectory: each target seeded from the previous solution
-    q = np.empty((n, len(names)))
-    converged = np.zeros(n, bool)
-    residual = np.empty(n)
-    iterations = np.zeros(n, int)
-    at_limit = np.zeros(n, bool)
-    used = np.empty_like(q)
-    last_ok: int | None = None
-    for i, p in progress(enumerate(targets), total=n, label="compensating targets"):
-        seed = seeds[i]
-        if trajectory and last_ok is not None:
-            seed = q[last_ok] + (seeds[i] - seeds[last_ok]) if given else q[last_ok]
-        used[i] = seed
-        if given or (trajectory and last_ok is not None):
-            sol = ik.solve(p, seed, tol, max_iter, accept)
-        else:  # no seed at all: mid-range, then random restarts
-            sol = ik.solve_with_restarts(p, seed, tol, max_iter, rng_seed=i, accept=accept)
-        q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
-        if converged[i]:
-            last_ok = i
-    return CompensationResult(
-        q=q, joint_names=names, target=targets, converged=converged, residual=residual,
-        iterations=iterations, at_limit=at_limit, seed=used, tolerance=float(accept), tolerance_source=source,
-    )
+
+class _Solve:
+    """The IK of targets that carry different payloads (one :class:`PointIK` each, ``which`` per
+    target), with the compensation's tolerances."""
+
+    def __init__(self, iks: list[PointIK], which: np.ndarray, tol: float, max_iter: int, accept: float) -> None:
+        self.iks, self.which, self.tol, self.max_iter, self.accept = iks, which, tol, max_iter, accept
+
+    def batches(self, targets, seeds, restarts: bool, label: str) -> tuple:
+        """:func:`_solve_batches` of every payload's targets: (q, converged, residual, iterations,
+        at_limit, seeds used)."""
+        n = len(targets)
+        out = (np.empty_like(seeds), np.zeros(n, bool), np.empty(n), np.zeros(n, int), np.zeros(n, bool))
+        for k, ik in enumerate(self.iks):
+            at = np.flatnonzero(self.which == k)
+            sol = _solve_batches(ik, targets[at], seeds[at], self.tol, self.max_iter, self.accept, restarts, label,
+                                 rng_offsets=at)
+            for a, b in zip(out, sol, strict=True):
+                a[at] = b
+        return (*out, seeds.copy())
+
+    def path(self, targets, seeds, rows: np.ndarray, given: bool, label: str = "compensating targets",
+             out: tuple | None = None) -> tuple:
+        """Targets ``rows`` of a path one by one, each from the previous converged solution (plus the
+        seed increment when the seeds are ``given``); without a previous one, from its seed (with
+        random restarts unless ``given``). ``out`` (the arrays of :meth:`batches`) is filled in."""
+        n = len(targets)
+        if out is None:
+            out = (np.empty_like(seeds), np.zeros(n, bool), np.empty(n), np.zeros(n, int), np.zeros(n, bool),
+                   np.empty_like(seeds))
+        q, converged, used = out[0], out[1], out[5]
+        last = None if rows[0] == 0 or not converged[rows[0] - 1] else rows[0] - 1
+        for i in progress(rows, total=len(rows), label=label):
+            ik = self.iks[self.which[i]]
+            seed = seeds[i] if last is None else (q[last] + (seeds[i] - seeds[last]) if given else q[last])
+            used[i] = seed
+            if given or last is not None:
+                sol = ik.solve(targets[i], seed, self.tol, self.max_iter, self.accept)
+            else:  # no seed at all: mid-range, then random restarts
+                sol = ik.solve_with_restarts(targets[i], seed, self.tol, self.max_iter, rng_seed=int(i),
+                                             accept=self.accept)
+            for a, v in zip(out[:5], sol, strict=True):
+                a[i] = v
+            if converged[i]:
+                last = i
+        return out
+
+    def mend_jumps(self, targets, seeds, out: tuple) -> tuple:
+        """A trajectory solved target by target from its own seed: from the first solution that
+        jumps from the previous one by :data:`JUMP` more than the seeds do (a branch change), the
+        rest of the path is solved from the previous solution instead (:meth:`path`)."""
+        q = out[0]
+        jump = np.abs(np.diff(q, axis=0)) - np.abs(np.diff(seeds, axis=0))
+        bad = np.flatnonzero(np.any(jump > JUMP, axis=1) & out[1][1:] & out[1][:-1])
+        if not len(bad):
+            return out
+        return self.path(targets, seeds, np.arange(bad[0] + 1, len(targets)), given=True, out=out)
 
 
 def session_to_first(calibration: Calibration, targets: np.ndarray, session: str | int) -> np.ndarray:
@@ -895,11 +440,11 @@ def session_to_first(calibration: Calibration, targets: np.ndarray, session: str
 
 
 def _solve_batches(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, tol: float, max_iter: int,
-                   accept: float, restarts: bool, label: str):
+                   accept: float, restarts: bool, label: str, rng_offsets: np.ndarray | None = None):
     """:meth:`PointIK.solve_many` of every target from its seed, :data:`BATCH` targets at a time
     (a progress step each); with ``restarts``, a target not reached goes on as in
-    :meth:`PointIK.solve_with_restarts` with ``rng_seed`` its index, so the results are those of
-    that call on every target.
+    :meth:`PointIK.solve_with_restarts` with ``rng_seed`` its index (or its ``rng_offsets`` entry:
+    its index among all the targets), so the results are those of that call on every target.
 
     Returns:
         (q, converged, residual, iterations, at_limit), N rows each.
@@ -919,6 +464,7 @@ def _solve_batches(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, tol: flo
             continue
         for i in start + np.flatnonzero(~converged[b]):
             first = (q[i].copy(), converged[i], residual[i], iterations[i], at_limit[i])
-            sol = ik._restart(targets[i], seeds[i], first, tol, max_iter, RESTARTS, int(i), accept)
+            rng = int(i) if rng_offsets is None else int(rng_offsets[i])
+            sol = ik._restart(targets[i], seeds[i], first, tol, max_iter, RESTARTS, rng, accept)
             q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
     return q, converged, residual, iterations, at_limit

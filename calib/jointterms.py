@@ -209,3 +209,30 @@ def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
                        [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain],
                        tuple(robot.chain_names))
     return terms.shift(Q, dq)
+
+
+class Deflector:
+    """Commanded configurations -> those the real robot has, carrying one payload: every chain joint
+    turned by the identified terms' deflection there (what the compensation's IK evaluates, so that
+    its commands put the loaded robot on the target).
+
+    Args:
+        robot: the nominal robot (its inertias give the torques; its tool link carries the payload);
+            the configurations are those of any model with the same joints (the calibrated one).
+        joint_terms: ``result.joint_terms``.
+        payload: a mass [kg], (mass, x, y, z) [m, tool link frame], or None (none).
+        gravity: the gravity vector [m/s^2] in the base frame.
+    """
+
+    def __init__(self, robot, joint_terms: list[dict], payload=None, gravity=GRAVITY) -> None:
+        self.robot = robot
+        self.kinds = tuple(k for k, names in KINDS.items() if any(t["term"] in names for t in joint_terms))
+        self.value = {(t["joint"], t["term"]): float(t["value"]) for t in joint_terms}
+        self.payload = check_payload(payload, 1)[0]
+        self.gravity = gravity
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        terms = JointTerms.for_campaign(self.robot, Q, self.kinds, np.tile(self.payload, (len(Q), 1)), self.gravity)
+        theta = np.array([self.value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term,
+                                                                                         strict=True)])
+        return terms.shift(Q, terms.deflections(theta, np.arange(len(Q))))

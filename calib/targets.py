@@ -14,7 +14,7 @@ A file with both configurations and positions is read as configurations (a measu
 positions are in the instrument frame).
 
 **Positions to configurations.** :func:`configurations_from_positions` solves the position IK of
-the measured point (:class:`calib.compensation.PointIK`: damped least squares, joint limits
+the measured point (:class:`calib.ik.PointIK`: damped least squares, joint limits
 honoured) at the planning geometry, every target seeded from one configuration (``calib plan``:
 ``--home``, default mid-range), so that a redundant arm (a 6-joint arm has 3 free joints for a
 position) stays on the seed's branch, nearest it; a target the seed does not reach is solved again
@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .compensation import PointIK
 from .csvdialect import sniff
 from .design import Geometry
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError, InputFileError, JointLimitError
+from .ik import PointIK
 from .measurements import read_npz
 from .robot import Robot
 

@@ -1,0 +1,196 @@
+"""Joint-space error terms (issue 18): compliance under gravity and payload, harmonics of the joint
+angle; their Jacobian, their recovery and std, their choice by cross-validation, and everything that
+predicts with them (the calibration, the compensation, the URDF alone)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import calib
+from calib.cli import main
+from calib.jointterms import GRAVITY, JointTerms, gravity_torques
+from calib.simulate import sample_joints
+
+NOISE = 20e-6
+COMPLIANCE = {"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6, "wrist_1_joint": 1e-5}
+
+
+@pytest.fixture(scope="module")
+def ur10():
+    return calib.load_robot(robot="ur10", tool="tool0")
+
+
+def _loaded(n: int) -> np.ndarray:
+    """Half the poses unloaded, half carrying 5 kg 5 cm along the tool's z."""
+    pl = np.zeros((n, 4))
+    pl[n // 2 :] = [5.0, 0.0, 0.0, 0.05]
+    return pl
+
+
+def test_gravity_torques_are_pinocchios_with_the_payload_as_a_point_mass(ur10):
+    """The payload's torque is J_c^T m g of its centre of mass (an independent formula)."""
+    qv = sample_joints(ur10, 5, np.random.default_rng(0))
+    Q = ur10.configurations(ur10.chain_names, qv)
+    com = np.array([0.01, -0.02, 0.05])
+    with_load = gravity_torques(ur10, Q, np.tile([3.0, *com], (5, 1)))
+    without = gravity_torques(ur10, Q, np.zeros((5, 4)))
+    model = ur10.model.copy()
+    frame = model.frames[ur10.tool_frame_id]
+    fid = model.addFrame(pin.Frame("com", frame.parentJoint, ur10.tool_frame_id,
+                                   frame.placement * pin.SE3(np.eye(3), com), pin.FrameType.OP_FRAME))
+    data = model.createData()
+    v = [model.idx_vs[j.joint_id] for j in ur10.chain]
+    for i, q in enumerate(Q):
+        Jc = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        expected = -Jc.T @ (3.0 * np.array(GRAVITY))
+        np.testing.assert_allclose(with_load[i] - without[i], expected[v], rtol=0, atol=1e-10)
+    assert np.abs(without[:, 0]).max() < 1e-12  # a vertical first axis: no torque but for round-off,
+    phi = JointTerms.for_campaign(ur10, Q, ("compliance",), np.zeros((5, 4))).phi
+    assert np.all(phi[:, 0] == 0.0)  # which the features set to zero
+
+
+@pytest.mark.parametrize("payload", [None, 4.0])
+def test_term_columns_match_finite_differences(ur10, payload):
+    """The terms' Jacobian (the joint's own-axis column times the feature) against central
+    differences of the residual, with and without a payload."""
+    meas = calib.simulate(ur10, 12, seed=2, payload=payload)
+    problem = calib.build_problem(ur10, meas, terms="compliance,harmonics")
+    terms = problem.layout.terms_indices()
+    assert len(terms) == 6 * 5  # every revolute joint: compliance, sin1, cos1, sin2, cos2
+    held = set(terms.tolist()) - set(problem.identifiable_terms.tolist())
+    assert problem.layout.index("shoulder_pan_joint.compliance") in held  # no torque about a vertical axis
+    rng = np.random.default_rng(3)
+    x = problem.x0.copy()
+    x[terms] = 1e-3 * rng.standard_normal(len(terms)) * problem.col_scale[terms] * ur10.reach
+    J = problem.full_jacobian(x)[:, terms]
+    h = 1e-6 * problem.col_scale[terms] * ur10.reach  # a deflection of about 1e-6 rad
+    for k, i in enumerate(terms):
+        e = np.zeros_like(x)
+        e[i] = h[k]
+        fd = (problem.evaluate(x + e, problem.all_rows, jacobian=False)[0].copy()
+              - problem.evaluate(x - e, problem.all_rows, jacobian=False)[0]) / (2 * h[k])
+        assert np.abs(J[:, k] - fd).max() <= 1e-6 * np.abs(fd).max() + 1e-12, problem.layout.names[i]
+
+
+def _compliant_campaign(ur10, seed, n=300):
+    return calib.simulate(ur10, n, noise=NOISE, seed=seed, compliance=COMPLIANCE, payload=_loaded(n))
+
+
+def test_compliance_recovered_and_its_std_is_the_spread(ur10):
+    """Forced compliance on simulated truth: each recovered within 3 std, and the std the spread of
+    20 noise draws on the same poses (Monte-Carlo) within 35 %."""
+    truth = calib.simulate(ur10, 150, noise=0.0, seed=0, compliance=COMPLIANCE, payload=_loaded(150))
+    values, stds = [], []
+    for seed in range(20):
+        noise = NOISE * np.random.default_rng(100 + seed).standard_normal(truth.position.shape)
+        meas = calib.Measurements(q=truth.q, joint_names=truth.joint_names, payload=truth.payload,
+                                  position=truth.position + noise)
+        got = {t["joint"]: t for t in calib.identify(ur10, meas, terms="compliance").joint_terms}
+        values.append([got[j]["value"] for j in COMPLIANCE])
+        stds.append([got[j]["std"] for j in COMPLIANCE])
+    values, stds = np.array(values), np.array(stds)
+    assert np.all(np.abs(values - np.array(list(COMPLIANCE.values()))) <= 3 * stds)
+    spread, predicted = values.std(axis=0, ddof=1), stds.mean(axis=0)
+    assert np.all(np.abs(spread / predicted - 1) < 0.35), (spread, predicted)
+
+
+def test_harmonics_recovered_within_three_std(ur10):
+    h = {"elbow_joint.sin1": 4e-4, "wrist_1_joint.cos2": -3e-4, "shoulder_lift_joint.cos1": 2e-4}
+    meas = calib.simulate(ur10, 300, noise=NOISE, seed=4, harmonics=h)
+    res = calib.identify(ur10, meas, terms="harmonics")
+    got = {f"{t['joint']}.{t['term']}": t for t in res.joint_terms}
+    for name, value in h.items():
+        assert abs(got[name]["value"] - value) <= 3 * got[name]["std"], (name, got[name])
+    others = [t for n, t in got.items() if n not in h]
+    assert sum(abs(t["value"]) > 3 * t["std"] for t in others) <= 1  # noise: at most one 3-sigma of ~17
+
+
+@pytest.mark.parametrize("name, seed", [("ur5", 0), ("ur5", 1), ("panda", 2), ("ur10", 3)])
+def test_geometric_truth_keeps_no_term(name, seed):
+    robot = calib.load_robot(robot=name)
+    meas = calib.simulate(robot, 120, noise=NOISE, seed=seed)
+    res = calib.identify(robot, meas, model="auto")
+    assert res.model_selection["terms"] == [] and res.joint_terms == [] and res.urdf_geometry is None
+
+
+def test_compliance_truth_keeps_compliance_and_predicts_another_payload(ur10, tmp_path):
+    """Fitted at 0 and 5 kg, predicting other poses carrying 8 kg: the default within 25 um RMS of
+    the truth (issue 18's goal), the geometric fit beyond 300 um; calibrated.urdf alone predicts
+    (unloaded) like the geometric fit of the same data."""
+    meas = _compliant_campaign(ur10, seed=0)
+    res = calib.identify(ur10, meas, model="auto")
+    assert res.model_selection["terms"] == ["compliance"]
+    geo = calib.identify(ur10, meas, model="full")
+    calib.save_calibration(tmp_path / "terms", ur10, res)
+    calib.save_calibration(tmp_path / "geo", ur10, geo)
+    cal, cal_geo = calib.load_calibration(tmp_path / "terms"), calib.load_calibration(tmp_path / "geo")
+    qt = sample_joints(ur10, 200, np.random.default_rng(7))
+    test = calib.simulate(ur10, noise=0.0, seed=0, compliance=COMPLIANCE, payload=8.0, joints=qt)
+
+    def rms(p):
+        return float(np.sqrt(np.mean(np.sum((p - test.position) ** 2, axis=1))))
+
+    assert rms(cal.positions(test.joint_names, test.q, payload=8.0)) < 25e-6
+    assert rms(cal_geo.positions(test.joint_names, test.q)) > 300e-6
+    # the URDF alone (in its own instrument frame) against the geometric calibration, unloaded
+    unloaded = calib.simulate(ur10, noise=0.0, seed=0, compliance=COMPLIANCE, joints=qt)
+    alone = cal.positions(test.joint_names, test.q, terms=False)
+    plain = cal_geo.positions(test.joint_names, test.q)
+    e_alone = np.sqrt(np.mean(np.sum((alone - unloaded.position) ** 2, axis=1)))
+    e_plain = np.sqrt(np.mean(np.sum((plain - unloaded.position) ** 2, axis=1)))
+    assert e_alone < 1.1 * e_plain, (e_alone, e_plain)
+    d = json.loads((tmp_path / "terms" / "result.json").read_text())
+    assert {t["joint"] for t in d["joint_terms"]} >= set(COMPLIANCE) and d["rms_after_urdf"] > d["rms_after"]
+
+
+def test_compensation_at_a_payload_lands_the_loaded_tool(ur10, tmp_path):
+    """Compensated commands for targets carrying 8 kg, played on the simulated true robot carrying
+    8 kg: within the noise of the targets (the same commands without the payload miss by more)."""
+    res = calib.identify(ur10, _compliant_campaign(ur10, seed=1), terms="compliance")
+    calib.save_calibration(tmp_path / "cal", ur10, res)
+    cal = calib.load_calibration(tmp_path / "cal")
+    qt = sample_joints(ur10, 40, np.random.default_rng(9))
+    targets = calib.simulate(ur10, noise=0.0, seed=1, compliance=COMPLIANCE, payload=8.0, joints=qt).position
+    out = calib.compensate(cal, targets, q_seed=qt, joint_names=ur10.chain_names, payload=8.0)
+    reached = calib.simulate(ur10, noise=0.0, seed=1, compliance=COMPLIANCE, payload=8.0, joints=out.q).position
+    miss = np.linalg.norm(reached - targets, axis=1)
+    assert out.all_converged and np.sqrt(np.mean(miss**2)) < 2 * NOISE, miss.max()
+    unloaded = calib.compensate(cal, targets, q_seed=qt, joint_names=ur10.chain_names)
+    reached0 = calib.simulate(ur10, noise=0.0, seed=1, compliance=COMPLIANCE, payload=8.0, joints=unloaded.q).position
+    assert np.sqrt(np.mean(np.sum((reached0 - targets) ** 2, axis=1))) > 5 * np.sqrt(np.mean(miss**2))
+
+
+def test_command_line_terms_payload_and_csv(ur10, tmp_path, capsys):
+    """simulate --compliance --payload-range writes the payload (CSV columns payload_mass ...),
+    identify --terms compliance reads it back, the summary says what the URDF alone gives up."""
+    data = tmp_path / "m.csv"
+    assert main(["simulate", "--robot", "ur10", "--tool", "tool0", "--poses", "200", "--noise", "2e-5", "--seed", "5",
+                 "--compliance", ",".join(f"{k}={v}" for k, v in COMPLIANCE.items()), "--payload-range", "0,6",
+                 "--out", str(data)]) == 0
+    header = data.read_text().splitlines()[1]
+    assert header.endswith("payload_mass,payload_x,payload_y,payload_z")
+    assert main(["identify", "--robot", "ur10", "--tool", "tool0", "--data", str(data), "--terms", "compliance",
+                 "--model", "full", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "calibrated.urdf alone (geometric" in out and "elbow_joint.compliance" in out
+    d = json.loads((tmp_path / "o" / "result.json").read_text())
+    assert d["payloads"] and all(0 <= p["mass"] <= 6 for p in d["payloads"])
+    got = {t["joint"]: t for t in d["joint_terms"]}
+    for j, v in COMPLIANCE.items():
+        assert abs(got[j]["value"] - v) <= 4 * got[j]["std"]
+
+
+def test_terms_refused_where_they_cannot_be(tmp_path):
+    """Compliance on a URDF without inertias is refused by name; an unknown kind too."""
+    scara = calib.load_robot("robots/scara.urdf")
+    meas = calib.simulate(scara, 40, seed=0)
+    if not np.any(JointTerms.for_campaign(scara, scara.configurations(scara.chain_names, meas.q), ("compliance",),
+                                          np.zeros((40, 4))).phi):
+        with pytest.raises(calib.DataError, match="no mass"):
+            calib.identify(scara, meas, terms="compliance")
+    with pytest.raises(calib.DataError, match="terms must be"):
+        calib.identify(scara, meas, terms="backlash")
