@@ -1,8 +1,10 @@
 """The issue-11 benchmarks run (STYLE.md 12): ``benchmarks/scaling.py --small`` prints its table,
-and ``benchmarks/vs_figaroh.py`` runs its calib side (FIGAROH is optional). No timing is asserted."""
+and ``benchmarks/vs_figaroh.py`` runs its calib side and reads FIGAROH's example data (FIGAROH itself
+is optional). No timing is asserted."""
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import sys
 from pathlib import Path
@@ -33,25 +35,55 @@ def test_scaling_small_prints_every_row(capsys):
     assert sum(r[-1] == "/s" for r in rows) == 2  # one compensation rate per robot
 
 
-def test_vs_figaroh_calib_side_on_a_small_campaign():
+def test_vs_figaroh_calib_side_on_a_small_campaign(tmp_path):
     bench = _load("vs_figaroh")
-    c = bench.simulated("ur5", "ur5", "tool0", 40, seed=1)
-    fit = bench.fit_calib(c, "full")
-    assert isinstance(fit, bench.Fit), fit
-    assert fit.evaluations > 0 and fit.residual < 5 * bench.NOISE and fit.held_out < 5 * bench.NOISE
+    case = bench.simulated_case("ur5", "ur5", "tool0", 40, 1, tmp_path)
+    fold = case.folds[0]
+    seconds, result = bench.calib_fit(case, fold, "full")
+    fit = bench.calib_score(case, fold, result, seconds)
+    assert fit.evaluations > 0 and fit.train < 5 * bench.NOISE and bench._rms(fit.held_out) < 5 * bench.NOISE
+
+
+def test_vs_figaroh_example_data_are_figaroh_s_files_in_its_folds(tmp_path):
+    """The shipped UR10 and TIAGo files are FIGAROH's (the sha256 of its protocol files), split as
+    its protocols split them: 5 folds of the 23 UR10 poses, one TIAGo session against three others."""
+    bench = _load("vs_figaroh")
+    sha = {"ur10-camera/calibration.csv": "31d5a3d56cbb5ea3f69775a3f2620bbe31cb750e68c6a2258ed585c3f01cdfd6",
+           "tiago-mocap/qualisys_2021-11-30_static_postures.csv":
+               "b6c0051e20c6a077a6d2cf64ba912996945bbb85d6860cd6cea7d8ff65b1b9af",
+           "tiago-mocap/qualisys_2021-11-26_static_postures.csv":
+               "7c986df711757c4d31d8bb6db34b354f72318a78673dac280fd3a14abc5460a0",
+           "tiago-mocap/qualisys_2021-11-30-1403_static_postures.csv":
+               "e44c678fbbc1fbc852107b0fe6793470dbf3a7cef77ddf5faa25c9e4ff4cb503",
+           "tiago-mocap/qualisys_2021-11-30-1504_static_postures.csv":
+               "cc19eaa74fe8b74be28d758424ef4acd18f516dc59e40754b37d87f8592fbb84"}
+    for rel, digest in sha.items():
+        assert hashlib.sha256((bench.DATA / rel).read_bytes()).hexdigest() == digest, rel
+    ur10 = bench.ur10_case(bench.DATA / "ur10-camera", tmp_path)
+    held = sorted(i for f in ur10.folds for i in range(len(f.held_out.q)))
+    assert len(ur10.folds) == 5 and len(held) == 23 and ur10.pose
+    assert all(len(f.train.q) + len(f.held_out.q) == 23 for f in ur10.folds)
+    tiago = bench.tiago_case(bench.DATA / "tiago-mocap", tmp_path)
+    (fold,) = tiago.folds
+    assert (len(fold.train.q), len(fold.held_out.q)) == (37, 62 + 63 + 59) and not tiago.pose
 
 
 def test_vs_figaroh_reports_a_missing_data_folder(tmp_path, capsys, monkeypatch):
     bench = _load("vs_figaroh")
     monkeypatch.setattr(bench, "FIGAROH_ERROR", "not installed (test)")
-    assert bench.main(["--case", "ur10-camera", "--data", str(tmp_path)]) == 0
+    assert bench.main(["--case", "examples", "--data", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "skipped" in out and "calibration.csv" in out
+    assert out.count("skipped") == 2 and "calibration.csv" in out and "qualisys" in out
 
 
 @pytest.mark.skipif(importlib.util.find_spec("figaroh") is None, reason="figaroh (bench extra) not installed")
-def test_figaroh_is_driven_on_a_small_campaign():
+def test_figaroh_is_driven_on_a_small_campaign(tmp_path):
+    """FIGAROH with its examples' residual on a tiny simulated campaign (no timing asserted)."""
     bench = _load("vs_figaroh")
-    c = bench.simulated("ur5", "ur5", "tool0", 40, seed=1)
-    fit = bench.fit_figaroh(c)
-    assert fit.evaluations > 0 and fit.held_out < 5 * bench.NOISE
+    case = bench.simulated_case("ur5", "ur5", "tool0", 25, 1, tmp_path)
+    fits = bench.run_case(case, 1, tmp_path)
+    (fit,) = fits["FIGAROH full_params"]
+    assert isinstance(fit, bench.Fit), fit
+    assert fit.evaluations > 0 and bench._rms(fit.held_out) < 5 * bench.NOISE
+    (mine,) = fits["calib full"]
+    assert bench._rms(mine.held_out) < 5 * bench.NOISE
