@@ -54,6 +54,7 @@ of its cost function (scipy's finite-difference columns included).
     python benchmarks/vs_figaroh.py                          # every case
     python benchmarks/vs_figaroh.py --case examples --runs 5 # FIGAROH's own data, with whole runs
     python benchmarks/vs_figaroh.py --case simulated --repeat 5
+    python benchmarks/vs_figaroh.py --case tiago-sim-full --cost-calls   # the 48-joint tiago.urdf
 """
 
 from __future__ import annotations
@@ -298,7 +299,7 @@ def calib_score(case: Case, fold: Fold, result, seconds: float) -> Fit:
     train, _ = _errors(predict, fold.train)
     held, rot = _errors(predict, fold.held_out)
     chosen = f"{result.model}" + (f", prior {result.prior:g}" if result.model == "full" and result.prior else "")
-    n = sum(1 for p in result.parameters if p.identifiable)
+    n = sum(1 for p in result.parameters if p.identifiable and p.free)  # what the chosen model solved for
     return Fit(seconds, int(result.nfev), _rms(train), held, rot, n, chosen)
 
 
@@ -393,9 +394,10 @@ def figaroh_score(case: Case, fold: Fold, cal, model: pin.Model, seconds: float)
 
 
 # -- in-process: every solver on every fold, interleaved --------------------------------------------
-def run_case(case: Case, repeat: int, tmp: Path) -> dict[str, list[Fit | str]]:
-    """Per solver label, one Fit (or the reason it has none) per fold."""
-    labels = ["calib full", "calib auto"] + [f"FIGAROH {lv}" for lv in case.levels]
+def run_case(case: Case, repeat: int, tmp: Path, models: tuple[str, ...] = ("full", "auto")
+             ) -> dict[str, list[Fit | str]]:
+    """Per solver label, one Fit (or the reason it has none) per fold; calib with each of ``models``."""
+    labels = [f"calib {m}" for m in models] + [f"FIGAROH {lv}" for lv in case.levels]
     out: dict[str, list[Fit | str]] = {k: [] for k in labels}
     model = pin.buildModelFromUrdf(str(case.urdf))
     for i, fold in enumerate(case.folds):
@@ -426,6 +428,43 @@ def run_case(case: Case, repeat: int, tmp: Path) -> dict[str, list[Fit | str]]:
                 out[label].append(calib_score(case, fold, r, best[label]))
             else:
                 out[label].append(figaroh_score(case, fold, r, model, best[label]))
+    return out
+
+
+def cost_calls(case: Case, tmp: Path, rounds: int = 20, calls: int = 30) -> dict[str, float]:
+    """Seconds per call of FIGAROH's cost function at its ``full_params`` solution (median of
+    ``rounds`` interleaved rounds of ``calls`` calls): the residual of its examples and the one
+    earlier versions of this benchmark timed (world-frame position, ``apply_measurement_weighting``
+    with its default weights). The cost is what FIGAROH pays for every evaluation, finite-difference
+    columns included, so it shows what the model's size costs it.
+    """
+    fold = case.folds[0]
+    model = pin.buildModelFromUrdf(str(case.urdf))
+    config = figaroh_config(case, fold.train_csv, "full_params", tmp / f"{case.name}_cost.yaml")
+    _, cal = figaroh_fit(case, fold, "full_params", config, model)
+    x = cal.LM_result.x
+
+    def examples(var):
+        return type(cal).cost_function(cal, var)
+
+    def earlier(var):
+        PEEe = calc_updated_fkm(cal.model, cal.data, var, cal.q_measured, cal.calib_config)
+        res = cal._compute_logmap_residuals(cal.PEE_measured, PEEe, position_frame="world")
+        return cal.apply_measurement_weighting(res)
+
+    times: dict[str, list[float]] = {"examples": [], "earlier": []}
+    for _ in range(rounds):
+        for name, f in (("examples", examples), ("earlier", earlier)):
+            t = time.perf_counter()
+            for _ in range(calls):
+                f(x)
+            times[name].append((time.perf_counter() - t) / calls)
+    out = {k: statistics.median(v) for k, v in times.items()}
+    n = len(fold.train.q)
+    per_pose = 1e6 * out["examples"] / n
+    print(f"  FIGAROH cost call ({model.njoints - 1} joints, {model.nframes} frames, {n} poses): "
+          f"its examples' residual {1e3 * out['examples']:.2f} ms ({per_pose:.0f} us a pose), "
+          f"the earlier benchmark's {1e3 * out['earlier']:.2f} ms ({out['earlier'] / out['examples']:.2f}x)")
     return out
 
 
@@ -556,20 +595,36 @@ def summarise(case: Case, fits: dict[str, list[Fit | str]], whole: dict | None) 
     return rows
 
 
+def per_fold(case: Case, fits: dict[str, list[Fit | str]]) -> None:
+    """Print every fold's held-out RMS [mm] per solver."""
+    print("  per fold, held-out position RMS [mm]: " + "; ".join(
+        f"{label} " + " ".join("-" if isinstance(f, str) else f"{1e3 * _rms(f.held_out):.2f}" for f in folds)
+        for label, folds in fits.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--case", default="all",
-                    choices=["all", "examples", "simulated", "ur10-camera", "tiago-mocap", "tiago-sim", "talos-sim"])
+                    choices=["all", "examples", "simulated", "ur10-camera", "tiago-mocap", "tiago-sim", "talos-sim",
+                             "tiago-sim-full"])
     ap.add_argument("--data", type=Path, default=DATA, help="folder holding ur10-camera/ and tiago-mocap/")
     ap.add_argument("--ur10-kind", choices=["pose", "position"], default="pose",
                     help="UR10 data as FIGAROH's example fits them (pose, default) or their position only")
     ap.add_argument("--repeat", type=int, default=3, help="fits per solver and fold; the best time is kept")
     ap.add_argument("--runs", type=int, default=0, help="whole-process runs per solver (FIGAROH's own data)")
+    ap.add_argument("--models", default="full,auto",
+                    help="calib models, comma-separated (full, auto, offsets, base-tool; default full,auto)")
+    ap.add_argument("--folds", action="store_true", help="also print every fold's held-out error")
+    ap.add_argument("--cost-calls", action="store_true",
+                    help="also time FIGAROH's cost function per call (its examples' residual, the earlier one)")
     ap.add_argument("--seed", type=int, default=0, help="simulated campaigns")
     args = ap.parse_args(argv)
     want = {"all": ["ur10-camera", "tiago-mocap", "tiago-sim", "talos-sim"],
             "examples": ["ur10-camera", "tiago-mocap"], "simulated": ["tiago-sim", "talos-sim"]}.get(
         args.case, [args.case])
+    models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    if not set(models) <= {"full", "auto", "offsets", "base-tool"}:
+        ap.error(f"--models: unknown model in {args.models!r}")
     print(f"FIGAROH: {FIGAROH_ERROR or 'installed'}; {_load()}")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -584,6 +639,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{name}: skipped, {args.data / folder / marker} not found (pass --data)")
         if "tiago-sim" in want:
             cases.append(simulated_case("tiago-sim", "tiago_no_hand", "wrist_ft_tool_link", 34, args.seed + 1, tmp))
+        if "tiago-sim-full" in want:  # the whole 48-joint tiago.urdf, as earlier versions of this benchmark
+            cases.append(simulated_case("tiago-sim-full", "tiago", "wrist_ft_tool_link", 34, args.seed + 1, tmp))
         if "talos-sim" in want:
             cases.append(simulated_case("talos-sim", "talos_reduced", "arm_left_7_link", 61, args.seed + 2, tmp))
         for group, heading in (("example", "FIGAROH's own example data"),
@@ -592,9 +649,13 @@ def main(argv: list[str] | None = None) -> int:
             if todo:
                 print(f"\n== {heading} ==")
             for case in todo:
-                fits = run_case(case, max(args.repeat, 1), tmp)
+                fits = run_case(case, max(args.repeat, 1), tmp, models)
                 whole = whole_runs(case, args.runs, tmp) if args.runs > 0 and case.whole_csv else None
                 summarise(case, fits, whole)
+                if args.folds and len(case.folds) > 1:
+                    per_fold(case, fits)
+                if args.cost_calls and not FIGAROH_ERROR:
+                    cost_calls(case, tmp)
                 print(f"  ({_load()})")
     return 0
 

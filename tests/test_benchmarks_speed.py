@@ -87,3 +87,5 @@ def test_figaroh_is_driven_on_a_small_campaign(tmp_path):
     assert fit.evaluations > 0 and bench._rms(fit.held_out) < 5 * bench.NOISE
     (mine,) = fits["calib full"]
     assert bench._rms(mine.held_out) < 5 * bench.NOISE
+    per_call = bench.cost_calls(case, tmp_path, rounds=1, calls=1)
+    assert per_call["examples"] > 0 and per_call["earlier"] > 0
