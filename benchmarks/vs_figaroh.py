@@ -15,19 +15,22 @@ FIGAROH's own example data (real measurements, copied into ``data/`` with their 
 - ``tiago-mocap``: ``data/tiago-mocap``, FIGAROH's TIAGo motion-capture example: fit on the session
   of 2021-11-30 15:44 (37 postures), scored on the three other sessions of FIGAROH's frozen protocol
   (2021-11-26: 62, 2021-11-30 14:03: 63 and 15:04: 59 postures), all in the same base frame; marker 1
-  (``x1, y1, z1``) as FIGAROH uses it. FIGAROH as in
-  ``examples/tiago`` (``tiago_unified_config.yaml``, ``TiagoCalibration``): ``full_params`` (the
+  (``x1, y1, z1``) as FIGAROH uses it. FIGAROH as in ``examples/tiago``
+  (``tiago_unified_config.yaml``, ``TiagoCalibration``): ``full_params`` (the
   config's level; ``joint_offset``, its documentation's reference, on an extra row), the body-frame
   log residual unweighted, outlier threshold 0.05 m. Robot: example-robot-data's
   ``tiago_no_hand.urdf`` with the two joint origins where it differs from the
   ``tiago_48_schunk.urdf`` of FIGAROH's example (``arm_2_joint`` y 0.0195 m, ``arm_3_joint`` z
   -0.0015 m; that URDF's licence does not allow copying it); with them FIGAROH reproduces its
-  published numbers (``full_params`` 31 parameters, 1.64 / 3.07 mm; ``joint_offset`` 2.88 / 4.23 mm).
+  published numbers (``full_params`` 31 parameters, 1.64 mm training, 3.07 / 2.83 / 2.44 mm on the
+  three sessions; ``joint_offset`` 2.88 and 4.23 / 4.09 / 3.83 mm).
 
 Simulated campaigns on example-robot-data models (not FIGAROH's data; position data, FIGAROH with
 the residual of its position-data examples): ``tiago-sim`` (``tiago_no_hand``, torso + arm, 34
 poses) and ``talos-sim`` (``talos_reduced``, torso + left arm, 61 poses); random mm/mrad errors,
-0.2 mm noise, 500 held-out poses compared with the true robot.
+0.2 mm noise, 500 held-out poses compared with the true robot. ``tiago-sim-full`` (not in ``all``):
+the TIAGo campaign on the whole 48-joint ``tiago.urdf``, which earlier versions of this benchmark
+gave FIGAROH.
 
 Both tools read the same training CSV and are scored the same way: training and held-out error are
 the RMS over poses of the 3-D distance between the predicted and the measured point [m] (and, for
@@ -40,8 +43,8 @@ Times:
   ``calib.identify(robot, meas, model=...)`` (identifiability analysis, gauge, uncertainty and, for
   ``auto``, the cross-validated model choice included). FIGAROH: the calibration object from its
   YAML config, ``initialize()`` (reads the CSV, its structural parameter selection, the drop of
-  parameters the frames absorb) and ``solve()`` (fit, evaluation, standard deviations, quality
-  report, printed to a buffer).
+  parameters the frames absorb) and ``solve(enable_logging=False)`` as its held-out scripts call it
+  (fit, evaluation, standard deviations, quality report, printed to a buffer).
 - ``whole run`` (one process each, median of ``--runs``, interleaved; FIGAROH's own data only), on
   the whole training file: ``calib identify --urdf ... --data ... --out ...`` (writes its output
   folder) against a script that does what FIGAROH's example does to calibrate: imports, the model
@@ -55,6 +58,7 @@ of its cost function (scipy's finite-difference columns included).
     python benchmarks/vs_figaroh.py --case examples --runs 5 # FIGAROH's own data, with whole runs
     python benchmarks/vs_figaroh.py --case simulated --repeat 5
     python benchmarks/vs_figaroh.py --case tiago-sim-full --cost-calls   # the 48-joint tiago.urdf
+    python benchmarks/vs_figaroh.py --case tiago-mocap --models full,auto,offsets,base-tool
 """
 
 from __future__ import annotations
