@@ -296,8 +296,10 @@ class KinematicEvaluator:
         """The joint-space terms' columns of ``rows`` (N x W x P), from its joint columns in tangent
         coordinates: d/d q_k = the joint's rotation twist columns times its axis; d/d theta_t =
         d/d q_k(t) phi_t."""
-        t = self.terms
-        N, W, nj = rows.shape[0], rows.shape[1], self.layout.n_joints
-        rot = rows[:, :, 6 : 6 + 6 * nj].reshape(N, W, nj, 6)[..., 3:]
-        dq = np.einsum("nwjc,jc->nwj", rot, t.axis)
-        rows[:, :, self.layout.terms_indices()] = dq[:, :, t.joint] * phi[:, None, :]
+        t, start = self.terms, self.layout.terms_indices()[0]
+        for k in np.unique(t.joint):  # a joint's terms are consecutive columns
+            at = np.flatnonzero(t.joint == k)
+            r = 6 + 6 * int(k) + 3
+            a = t.axis[k]  # d/d q_k: its own-axis twist column (N x W)
+            dq = sum(rows[:, :, r + c] * a[c] for c in range(3) if a[c] != 0.0)
+            rows[:, :, start + at[0] : start + at[-1] + 1] = dq[:, :, None] * phi[:, None, at]

@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import DataError
-from .identifiability import ColumnAnalysis, analyse_columns, gauge_columns
+from .identifiability import ColumnAnalysis, analyse_columns, gauge_columns, triangular
 from .layout import INSTRUMENT, JOINTS, POINTS
 from .parametrisation import gauge_order, priority_order, structural_parameters
 
@@ -69,20 +69,25 @@ def fix_gauge(problem) -> None:
     problem.scale_gauge = None
     if fixed_point and not len(problem.distances):
         _hold_scale(problem)
-    problem.identifiable_terms = _terms_gauge(problem)
+    problem.identifiable_terms = terms_gauge(problem)
 
 
-def _terms_gauge(problem) -> np.ndarray:
+def terms_gauge(problem, x: np.ndarray | None = None) -> np.ndarray:
     """The joint-space terms the data can determine beside the gauge-fixed geometry: an
-    order-preserving rank test of the identifiable parameters then the terms, at the gauge's
-    perturbed geometry. A term that the geometry or the other terms make (exactly) redundant is
-    held at 0: a compliance whose torque never varies (a vertical first axis), a harmonic of a
-    joint that never moves, a last joint's terms with the measured point on its axis."""
+    order-preserving rank test of the identifiable parameters then the terms, at ``x`` (where the
+    complete fit stands: its Jacobian then serves the cross-validation too), or without ``x`` at the
+    gauge's perturbed geometry. A term that the geometry or the other terms make (exactly)
+    redundant is held at 0: a compliance whose torque never varies (a vertical first axis), a
+    harmonic of a joint that never moves, a last joint's terms with the measured point on its axis."""
     terms = problem.layout.terms_indices()
     if not len(terms):
         return np.zeros(0, int)
     cols = np.concatenate([problem.identifiable, terms])
-    an = rank_test(problem, problem.x0, seed=problem.seed, tol=problem.rank_tol, columns=cols)
+    if x is None:
+        an = rank_test(problem, problem.x0, seed=problem.seed, tol=problem.rank_tol, columns=cols)
+    else:
+        J = problem.evaluate(x, problem.all_rows)[1]
+        an = analyse_columns(triangular(J[:, cols] * problem.col_scale[cols]), problem.rank_tol)
     kept = cols[an.kept]
     return kept[np.isin(kept, terms)]
 

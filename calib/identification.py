@@ -186,8 +186,10 @@ def solve(
 
         sel = select_model(problem, folds=o["folds"], priors=None if prior is None else [prior], rows=rows,
                            full_columns=full_cols, starts={"base-tool": x_bt, "full": x_full},
-                           terms=o["terms"] if problem.terms is not None else ())
+                           terms=o["terms"] if o["terms"] == "auto" or problem.terms is not None else ())
         model, prior, terms, selection, start = sel.model, sel.prior, sel.terms, sel.to_dict(), sel.x
+        if sel.problem is not problem:  # the chosen model has joint-space terms: its problem is the larger one
+            problem, x_full, x_bt = sel.problem, _padded(x_full, sel.problem), _padded(x_bt, sel.problem)
     prior = 0.0 if prior is None else float(prior)
 
     # 3. the final fit, warm-started (from the cross-validation's fit of the chosen candidate)
@@ -203,6 +205,11 @@ def solve(
     x_urdf = urdf_geometry(problem, x, cols, rows) if len(problem.term_columns(terms)) else None
     return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, fit, outliers,
                                                   dropped, selection, problem.n_evaluations - n_eval0, x_urdf))
+
+
+def _padded(x: np.ndarray, problem) -> np.ndarray:
+    """``x`` with ``problem``'s joint-space terms after it, at 0."""
+    return np.concatenate([x, np.zeros(problem.layout.size - len(x))])
 
 
 def urdf_geometry(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -44,8 +44,10 @@ class CampaignKinematics:
         terms = self.evaluator.terms
         if terms is None or not len(terms.joint):
             return self.Q[rows], None
-        dq = terms.deflections(x[self.layout.terms_indices()], rows)
-        return terms.shift(self.Q[rows], dq), terms.phi[rows]
+        theta = x[self.layout.terms_indices()]
+        if not np.any(theta):  # a geometric model: the joints as commanded
+            return self.Q[rows], terms.phi[rows]
+        return terms.shift(self.Q[rows], terms.deflections(theta, rows)), terms.phi[rows]
 
     def instrument_T_base(self, x: np.ndarray, s: int) -> pin.SE3:
         """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""

@@ -36,6 +36,8 @@ regressor times Jexp6 (:mod:`calib.errormodel`).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pinocchio as pin
 
@@ -137,10 +139,12 @@ class AssembledProblem:
         self.fix_base = fix_base
         sessions = session_names(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
-        kinds = (tuple(jointterms.KINDS) if model == "auto" else ()) if terms is None else parse_kinds(terms)
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
-        if kinds:
-            add_terms(self, kinds, payload, gravity, forced=terms is not None)
+        #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
+        self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
+        self._terms_options = (payload, gravity)
+        if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start
+            add_terms(self, parse_kinds(terms), payload, gravity, forced=True)
         if tool_offset is not None:
             tool_offset = vector3(tool_offset, "tool_offset")
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
@@ -197,6 +201,26 @@ class AssembledProblem:
     def model_columns(self, model: str) -> np.ndarray:
         """:func:`calib.gauge.model_columns`."""
         return gauge.model_columns(self, model)
+
+    def with_terms(self, kinds, at: np.ndarray | None = None) -> AssembledProblem | None:
+        """This problem with the joint-space terms of ``kinds`` as one more parameter block after the
+        others (:mod:`calib.jointterms`): the same data, registration, gauge and weights, the
+        geometric parameters where they were, the terms at 0; which terms are determined is
+        decided at ``at`` (a full vector of this problem: where the complete fit stands), else at
+        the gauge's perturbed geometry (:func:`calib.gauge.terms_gauge`). None when the robot has
+        none of them (no revolute joint, no inertia)."""
+        ext = copy.copy(self)
+        ext._cache = ext._cache_r = None
+        ext.__dict__.pop("_tangent_r", None)
+        add_terms(ext, tuple(kinds), *self._terms_options, forced=False)
+        if ext.terms is None:
+            return None
+        ext.kinematics.session_base0 = self.kinematics.session_base0  # the same registrations
+        n = len(ext.layout.terms_indices())
+        ext.x0 = np.concatenate([self.x0, np.zeros(n)])
+        ext.col_scale = np.concatenate([self.col_scale, ext.terms.scale(self.robot.reach)])
+        ext.identifiable_terms = gauge.terms_gauge(ext, None if at is None else np.concatenate([at, np.zeros(n)]))
+        return ext
 
     def term_columns(self, kinds) -> np.ndarray:
         """The joint-space terms of ``kinds`` the data determine (:attr:`identifiable_terms`), as

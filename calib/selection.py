@@ -64,6 +64,8 @@ class Selection:
     x: np.ndarray | None = field(default=None, repr=False, compare=False)
     #: the chosen candidate's joint-space terms
     terms: tuple[str, ...] = ()
+    #: the problem the chosen candidate is of: with its terms (:meth:`calib.problem.AssembledProblem.with_terms`)
+    problem: object = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         return {
@@ -136,6 +138,7 @@ def cross_validate(
     starts: dict[str, np.ndarray] | None = None,
     extra_columns: np.ndarray | None = None,
     fold_data: _Folds | None = None,
+    linear: bool = False,
 ) -> list[Candidate]:
     """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data
     (module docstring: one fit per candidate on all ``rows``, linearised fold fits).
@@ -150,6 +153,8 @@ def cross_validate(
             fitted here). A candidate whose full-data fit fails scores inf.
         extra_columns: parameters free in every candidate (joint-space terms the user asked for).
         fold_data: the partition and the rows' layout (default made here from ``folds``, ``seed``).
+        linear: on the prior path, score each prior's residual as the linearisation's (``r + J d``
+            at the complete fit) instead of evaluating it (one kinematics pass less per prior).
     """
     full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
     rows = problem.all_rows if rows is None else np.asarray(rows)
@@ -179,7 +184,12 @@ def cross_validate(
                 # Grams for every prior; a prior's solution is the Gauss-Newton step with it
                 x = starts["full"] if prior == 0 and not len(extra) else _prior_step(problem, starts["full"], cols,
                                                                                       prior, shared[:2])
-                r = shared[2] if prior == 0 and not len(extra) else problem.evaluate(x, rows, jacobian=False)[0]
+                if prior == 0 and not len(extra):
+                    r = shared[2]
+                elif linear:
+                    r = shared[2] + shared[3] @ (x - starts["full"])[cols]
+                else:
+                    r = problem.evaluate(x, rows, jacobian=False)[0]
                 lin = shared
             else:
                 if model == "base-tool" and not len(extra):
@@ -305,13 +315,14 @@ def select_model(
     """Choose the candidate with the smallest cross-validated held-out position RMS: the simplest
     within one standard error of the best (paired over the held-out poses).
 
-    The geometric candidates come first. With ``terms="auto"`` (the problem holds joint-space terms,
-    :mod:`calib.jointterms`), the complete model on its prior path (and the chosen geometric model,
-    if a reduced one) is then scored again with each set of terms (compliance, harmonics, both) on
-    the same folds; terms are kept only when they predict the held-out poses better than the best
-    geometric candidate by more than :data:`TERMS_SE` standard errors, and then the simplest of
-    those within one standard error of the best of them. A tuple of kinds is added to every
-    candidate instead (the user asked for those terms).
+    The geometric candidates come first. With ``terms="auto"`` (the problem's term candidates,
+    :mod:`calib.jointterms`, added as one more parameter block by
+    :meth:`calib.problem.AssembledProblem.with_terms`), the complete model on its prior path (and
+    the chosen geometric model, if a reduced one) is then scored again with each set of terms
+    (compliance, harmonics, both) on the same folds; terms are kept only when they predict the
+    held-out poses better than the best geometric candidate by more than :data:`TERMS_SE` standard
+    errors, and then the simplest of those within one standard error of the best of them. A tuple
+    of kinds is added to every candidate instead (the user asked for those terms).
 
     Args:
         problem: a built :class:`calib.IdentificationProblem`.
@@ -344,16 +355,28 @@ def select_model(
     for c in scored:
         c.terms = forced
     chosen = _one_standard_error(scored)
-    if terms == "auto" and problem.terms is not None:
-        with_terms = _score_terms(problem, chosen, priors, full_columns, rows_, fd, starts)
+    owner = problem
+    ext = None
+    if terms == "auto" and problem.term_candidates:  # the terms decided where the complete fit stands
+        ext = problem.with_terms(problem.term_candidates, at=(starts or {}).get("full"))
+    if ext is not None:
+        with_terms = _score_terms(ext, chosen, priors, full_columns, rows_, fd, _extended(starts, ext))
         better = _beat_geometry(with_terms, min(scored, key=lambda c: c.cv_position_rms))
         scored += with_terms
         if better:
-            chosen = _one_standard_error(better)
+            chosen, owner = _one_standard_error(better), ext
     x = chosen._x
     for c in scored:
         del c._sq, c._x
-    return Selection(chosen.model, chosen.prior, folds, seed, scored, x, terms=chosen.terms)
+    return Selection(chosen.model, chosen.prior, folds, seed, scored, x, terms=chosen.terms, problem=owner)
+
+
+def _extended(starts: dict | None, ext) -> dict | None:
+    """Full-data solutions with the joint-space terms at 0 (the layout of ``ext``)."""
+    if starts is None:
+        return None
+    n = len(ext.layout.terms_indices())
+    return {k: np.concatenate([v, np.zeros(n)]) for k, v in starts.items()}
 
 
 def _one_standard_error(scored: list[Candidate]) -> Candidate:
@@ -393,7 +416,7 @@ def _beat_geometry(with_terms: list[Candidate], geometric: Candidate) -> list[Ca
 
 def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndarray, fd: _Folds,
                  starts: dict | None) -> list[Candidate]:
-    """The candidates with each set of joint-space terms the problem holds (compliance, harmonics,
+    """The candidates with each set of joint-space terms ``problem`` holds (compliance, harmonics,
     both): the complete model on the prior path (linearised at the complete fit, whose Jacobian
     already holds the terms' columns) and the chosen geometric model if it is a reduced one, on the
     same folds."""
@@ -408,7 +431,7 @@ def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndar
         if not len(extra):
             continue
         scored = cross_validate(problem, cands, len(fd.parts), 0, rows, full_columns, starts, extra_columns=extra,
-                                fold_data=fd)
+                                fold_data=fd, linear=True)
         for c in scored:
             c.terms = terms
         out += scored
