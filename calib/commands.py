@@ -196,6 +196,10 @@ def cmd_report(args) -> int:
     if d.rotation_before is not None:
         print(f"orientation error RMS before {1e3 * np.sqrt(np.mean(d.rotation_before**2)):.4g} mrad, "
               f"after {1e3 * np.sqrt(np.mean(d.rotation_after**2)):.4g} mrad")
+    if d.urdf_alone is not None:
+        nu = d.pose_norm(d.urdf_alone - d.measured)
+        print(f"with its {len(cal.result.joint_terms)} joint-space terms; calibrated.urdf alone: error RMS "
+              f"{length(np.sqrt(np.mean(nu**2)))}")
     print(f"wrote {args.out}/report.html and {', '.join(f'{n}.png' for n in PLOTS)}")
     return 0
 

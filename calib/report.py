@@ -123,7 +123,15 @@ def plot_errors(d: ReportData) -> bytes:
                 continue
             v = d.norm(e) if r == 3 else e[:, r]
             scale, unit = _unit(v)
+            if c == 1 and d.urdf_alone is not None:  # with joint-space terms: the URDF alone beside them
+                eu = d.urdf_alone - d.measured
+                vu = d.norm(eu) if r == 3 else eu[:, r]
+                scale, unit = _unit(vu)
+                ax.plot(idx, vu * scale, ".", ms=2, color="tab:gray", label=f"calibrated.urdf alone, RMS "
+                        f"{rms(vu) * scale:.3g} {unit}")
             ax.plot(idx, v * scale, "o-", ms=3, lw=0.8, color="tab:red" if c == 0 else "tab:green")
+            if c == 1 and d.urdf_alone is not None:
+                ax.legend(fontsize=7, loc="upper right")
             ax.axhline(0.0, color="k", lw=0.5)
             ax.set_ylabel(f"{label} error [{unit}]")
             ax.set_title(f"{label}, {when}: RMS {rms(v) * scale:.3g} {unit}, max |e| "
@@ -281,6 +289,10 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
         rows.append(("orientation error RMS before / after",
                      f"{1e3 * rms(rb):.4g} mrad / {1e3 * rms(ra):.4g} mrad (max {1e3 * rb.max():.4g} / "
                      f"{1e3 * ra.max():.4g} mrad)"))
+    if d.urdf_alone is not None:
+        pu = d.pose_norm(d.urdf_alone - d.measured)
+        rows.append(("error RMS with the joint-space terms / calibrated.urdf alone",
+                     f"{1e3 * rms(pa):.4g} mm / {1e3 * rms(pu):.4g} mm (no URDF field holds the terms)"))
     rows += [
         ("identifiable parameters", str(r.n_identifiable)),
         ("condition number", f"{r.condition_number:.3g}"),
@@ -316,6 +328,13 @@ def render_html(d: ReportData, pngs: dict[str, bytes]) -> str:
         "</td></tr>"
         for name, coefs in natural.items()
     )
+    terms = "".join(
+        f"<tr><td>{e(t['joint'] + '.' + t['term'])}</td><td>{t['value']:+.6g}</td>"
+        f"<td>{'' if t['std'] is None else format(t['std'], '.3g')}</td><td>{e(t['unit'])}</td></tr>\n"
+        for t in r.joint_terms)
+    if terms:
+        terms = ("<h2>joint-space terms (value, std; result.json's joint_terms, not in calibrated.urdf)</h2>\n"
+                 f"<table><tr><th>term</th><th>value</th><th>std</th><th>unit</th></tr>\n{terms}</table>")
     imgs = "\n".join(
         f'<h2>{e(name)}</h2>\n<img alt="{e(name)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
         for name, png in pngs.items()
@@ -336,6 +355,7 @@ calibrated model.</p>
 <table><tr><th>parameter</th><th>value</th><th>std</th></tr>
 {ident}
 </table>
+{terms}
 <h2>not determined by these measurements (absorbed by)</h2>
 <table><tr><th>parameter</th><th>absorbed by</th></tr>
 {absorbed}

@@ -55,6 +55,9 @@ class ReportData:
         rotation_before, rotation_after: N orientation errors [rad] (angle of
             ``R_pred R_meas^T``) for pose data, else None.
         nominal: the nominal robot.
+        urdf_alone: with joint-space terms, M x 3 points of ``calibrated.urdf`` alone (in its own
+            instrument frame: what a URDF reader gets), else None. ``after`` includes the terms at
+            the campaign's payloads.
     """
 
     calibration: Calibration
@@ -69,6 +72,7 @@ class ReportData:
     rotation_before: np.ndarray | None = None
     rotation_after: np.ndarray | None = None
     nominal: Robot | None = None
+    urdf_alone: np.ndarray | None = None
 
     @property
     def error_before(self) -> np.ndarray:
@@ -164,7 +168,7 @@ def compute(
     sessions = _session_labels(result, meas, data_path)
     markers = np.asarray(meas.markers, dtype=float)
     seen = ~np.isnan(markers).any(axis=2)
-    before, after, R_before, R_after = _predict(cal, nominal, meas, sessions, markers, seen)
+    before, after, R_before, R_after, alone = _predict(cal, nominal, meas, sessions, markers, seen)
     rot_b = rot_a = None
     if R_before is not None:
         R_meas = meas.pose[:, :3, :3]
@@ -173,7 +177,7 @@ def compute(
     pose_index, marker = np.nonzero(seen)
     return ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
                       after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
-                      rotation_after=rot_a, nominal=nominal)
+                      rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen])
 
 
 def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading, other_urdf=False):
@@ -239,10 +243,11 @@ def _same_nominal(cal: Calibration, nominal: Robot, urdf) -> None:
 
 
 def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, markers, seen):
-    """Points (N x K x 3) before and after, and for pose data the rotations (N x 3 x 3) before and
-    after (else None). Before: exactly as the identification starts (initial tool offset, Kabsch
-    or known base); with several sessions each is registered and predicted in its own instrument
-    frame."""
+    """Points (N x K x 3) before and after, for pose data the rotations (N x 3 x 3) before and
+    after (else None), and with joint-space terms the points of the URDF alone (else None). Before:
+    exactly as the identification starts (initial tool offset, Kabsch or known base); with several
+    sessions each is registered and predicted in its own instrument frame; after, at the
+    campaign's payloads."""
     result = cal.result
     lay = result_layout(nominal, result)
     ev = KinematicEvaluator(nominal, lay.tool_rotation, lay.n_markers)
@@ -253,6 +258,8 @@ def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, mar
     after = np.empty((n, lay.n_markers, 3))
     R_before = np.empty((n, 3, 3)) if lay.tool_rotation else None
     R_after = np.empty((n, 3, 3)) if lay.tool_rotation else None
+    alone = np.empty((n, lay.n_markers, 3)) if result.joint_terms else None
+    load = np.zeros((n, 4)) if meas.payload is None else meas.payload
     x0_all = np.array([p.initial for p in result.parameters])
     for name, at in sessions:
         x0 = x0_all
@@ -269,10 +276,12 @@ def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, mar
         for s in progress(range(0, len(at), CHUNK), label="evaluating poses"):
             rows = at[s : s + CHUNK]
             before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
-            after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name)
+            after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name, payload=load[rows])
+            if alone is not None:
+                alone[rows] = cal.measure(meas.joint_names, meas.q[rows], session=name, terms=False)[0]
             if lay.tool_rotation:
                 R_before[rows], R_after[rows] = Rb, Ra
-    return before, after, R_before, R_after
+    return before, after, R_before, R_after, alone
 
 
 def _session_labels(result, meas: Measurements, data_path) -> list[tuple[str | None, np.ndarray]]:
@@ -314,7 +323,7 @@ def _fixed_point_data(cal: Calibration, nominal: Robot, meas: Measurements, data
     ev.set_parameters(np.array([p.initial for p in result.parameters]), pin.SE3.Identity())
     Q = nominal.configurations(meas.joint_names, meas.q)
     p_nom = ev.measure(Q, jacobian=False)[0][:, 0]
-    after = cal.positions(meas.joint_names, meas.q)
+    after = cal.positions(meas.joint_names, meas.q, payload=meas.payload)
     known = {int(f["id"]): np.asarray(f["xyz"], float) for f in result.fixed_points or []}
     ids = np.asarray(meas.point_id)
     centre = np.empty_like(after)

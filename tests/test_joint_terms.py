@@ -194,3 +194,23 @@ def test_terms_refused_where_they_cannot_be(tmp_path):
             calib.identify(scara, meas, terms="compliance")
     with pytest.raises(calib.DataError, match="terms must be"):
         calib.identify(scara, meas, terms="backlash")
+
+
+def test_report_with_terms_agrees_with_identify(ur10, tmp_path, capsys):
+    """calib report on a calibration with compliance: after (with the terms, at the campaign's
+    payloads) and the URDF alone are identify's rms_after and rms_after_urdf; the page lists the terms."""
+    pytest.importorskip("matplotlib")
+    meas = _compliant_campaign(ur10, seed=2, n=120)
+    calib.save_measurements(tmp_path / "m.npz", meas)
+    res = calib.identify(ur10, meas, terms="compliance")
+    calib.save_calibration(tmp_path / "cal", ur10, res)
+    from calib.report import compute
+
+    d = compute(tmp_path / "cal", tmp_path / "m.npz")
+    assert np.sqrt(np.mean(d.pose_norm(d.error_after) ** 2)) == pytest.approx(res.rms_after, rel=1e-6)
+    assert np.sqrt(np.mean(d.pose_norm(d.urdf_alone - d.measured) ** 2)) == pytest.approx(res.rms_after_urdf, rel=1e-6)
+    assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(tmp_path / "m.npz"),
+                 "--out", str(tmp_path / "rep")]) == 0
+    assert "calibrated.urdf alone" in capsys.readouterr().out
+    page = (tmp_path / "rep" / "report.html").read_text()
+    assert "joint-space terms" in page and "elbow_joint.compliance" in page
