@@ -7,6 +7,8 @@ blocks; nothing here solves.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from . import jointterms, weights
@@ -117,3 +119,25 @@ def session_names(measurements: Measurements, fix_base: bool, instrument_T_base)
         raise DataError("several sessions each have their own instrument frame, identified: fix_base and "
                         "instrument_T_base apply to one session")
     return names
+
+
+def with_terms(problem, kinds, at: np.ndarray | None = None):
+    """``problem`` with the joint-space terms of ``kinds`` as one more parameter block after the
+    others (:mod:`calib.jointterms`): the same data, registration, gauge and weights, the geometric
+    parameters where they were, the terms at 0; which terms are determined is decided at ``at`` (a
+    full vector of ``problem``), else at the gauge's perturbed geometry
+    (:func:`calib.gauge.terms_gauge`). None when the robot has none of them."""
+    from .gauge import terms_gauge
+
+    ext = copy.copy(problem)
+    ext._cache = ext._cache_r = None
+    ext.__dict__.pop("_tangent_r", None)
+    add_terms(ext, tuple(kinds), *problem._terms_options, forced=False)
+    if ext.terms is None:
+        return None
+    ext.kinematics.session_base0 = problem.kinematics.session_base0  # the same registrations
+    n = len(ext.layout.terms_indices())
+    ext.x0 = np.concatenate([problem.x0, np.zeros(n)])
+    ext.col_scale = np.concatenate([problem.col_scale, ext.terms.scale(problem.robot.reach)])
+    ext.identifiable_terms = terms_gauge(ext, None if at is None else np.concatenate([at, np.zeros(n)]))
+    return ext

@@ -36,14 +36,12 @@ regressor times Jexp6 (:mod:`calib.errormodel`).
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pinocchio as pin
 
 from . import gauge, jointterms, weights
 from . import rows as rows_
-from .assembly import add_terms, assemble, check_fixed_point_options, session_names
+from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
 from .exceptions import DataError
 from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
 from .inputs import vector3
@@ -204,23 +202,10 @@ class AssembledProblem:
 
     def with_terms(self, kinds, at: np.ndarray | None = None) -> AssembledProblem | None:
         """This problem with the joint-space terms of ``kinds`` as one more parameter block after the
-        others (:mod:`calib.jointterms`): the same data, registration, gauge and weights, the
-        geometric parameters where they were, the terms at 0; which terms are determined is
-        decided at ``at`` (a full vector of this problem: where the complete fit stands), else at
-        the gauge's perturbed geometry (:func:`calib.gauge.terms_gauge`). None when the robot has
-        none of them (no revolute joint, no inertia)."""
-        ext = copy.copy(self)
-        ext._cache = ext._cache_r = None
-        ext.__dict__.pop("_tangent_r", None)
-        add_terms(ext, tuple(kinds), *self._terms_options, forced=False)
-        if ext.terms is None:
-            return None
-        ext.kinematics.session_base0 = self.kinematics.session_base0  # the same registrations
-        n = len(ext.layout.terms_indices())
-        ext.x0 = np.concatenate([self.x0, np.zeros(n)])
-        ext.col_scale = np.concatenate([self.col_scale, ext.terms.scale(self.robot.reach)])
-        ext.identifiable_terms = gauge.terms_gauge(ext, None if at is None else np.concatenate([at, np.zeros(n)]))
-        return ext
+        others (:func:`calib.assembly.with_terms`), decided at ``at`` (a full vector of this problem:
+        where the complete fit stands), else at the gauge's perturbed geometry; None when the robot
+        has none of them (no revolute joint, no inertia)."""
+        return with_terms(self, kinds, at)
 
     def term_columns(self, kinds) -> np.ndarray:
         """The joint-space terms of ``kinds`` the data determine (:attr:`identifiable_terms`), as
