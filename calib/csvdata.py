@@ -49,7 +49,6 @@ import pinocchio as pin
 
 from .campaign import Measurements, spreadsheet_column
 from .csvcolumns import (
-    ORIENTATION,
     ORIENTATION_STD,
     PAYLOAD,
     POINT,
@@ -174,41 +173,6 @@ def _std_extras(values: np.ndarray, stds: dict[str, list[str]], col: dict[str, i
             s = values[:, [col[n] for n in cols]]
             extras[name] = s * scale if name == "position_std" else (np.deg2rad(s) if angles == "deg" else s)
     return extras
-
-
-def load_table(path: str | Path) -> dict[str, np.ndarray]:
-    """Joint values and, when present, target points from a CSV (m and rad; dialect sniffed): what
-    ``calib compensate --targets``/``--nominal-joints`` and ``calib plan --measured`` read from a
-    ``.csv`` as they read the arrays of an ``.npz``.
-
-    Columns: ``x, y, z`` (the points, instrument frame [m]); calib's other measurement columns
-    (orientation, std, ``session``) are left out; every other column is a joint, by URDF name.
-
-    Returns:
-        ``{"q": N x n, "joint_names": n names, "position": N x 3}``, each only when present.
-
-    Raises:
-        InputFileError: unreadable, not UTF-8 or not CSV.
-        DataError: no data row, repeated names, cells that are not numbers (file line and column).
-    """
-    path = Path(path)
-    rows, lines, dialect = _read_rows(path, None, None)
-    header, keys = _header(path, rows, lines, None, None)
-    measured = {"point", SESSION, *POSITION_STD, *(c for cs in ORIENTATION_STD for c in cs),
-                *(k + s for cs in ORIENTATION.values() for k in cs for s in ("", "1"))}
-    point = [keys.index(a) for a in "xyz" if a in keys]
-    joints = [i for i, k in enumerate(keys) if k not in measured and not POINT.match(k)]
-    values = _numbers(path, rows, lines, header, sorted(point + joints), dialect)
-    _no_empty_cells(path, rows, joints + point, lines[1:], header)
-    out: dict[str, np.ndarray] = {}
-    if joints:
-        out["q"] = values[:, joints]
-        out["joint_names"] = np.array([keys[i] for i in joints], dtype=str)
-    if point:
-        if len(point) != 3:
-            raise DataError(f"{path}: the target points need the columns x, y, z; header: {', '.join(header)}")
-        out["position"] = values[:, point]
-    return out
 
 
 def _no_empty_cells(path, rows, cols, lines, header) -> None:
@@ -347,44 +311,6 @@ class _Layout:
         return cls(orient, stds, session_col, payload_cols, joint_cols, ignored, parsed)
 
 
-def _poses(path, values, orient, col, pts, data_lines, header, angles, euler) -> np.ndarray:
-    """N x 4 x 4 measured frames from the orientation columns and the (single) marker's position.
-
-    Raises:
-        DataError: an empty orientation or position cell, several markers, a quaternion whose
-            norm is not 1.
-    """
-    kind, names = orient
-    o = values[:, [col[n] for n in names]]
-    if not np.all(np.isfinite(o)):
-        i, c = np.argwhere(~np.isfinite(o))[0]
-        raise DataError(f"{path}: {_cell(data_lines[i], col[names[c]], header)}: orientation cell is empty "
-                        "or not finite")
-    if pts.shape[1] > 1:
-        raise DataError(f"{path}: orientation columns with several markers are not supported")
-    if not np.all(np.isfinite(pts[:, 0])):
-        i = int(np.argwhere(~np.isfinite(pts[:, 0]))[0][0])
-        raise DataError(f"{path}: line {data_lines[i]}: the position of a pose is empty or not finite")
-    if kind != "quaternion" and angles == "deg":
-        o = np.deg2rad(o)
-    pose = np.tile(np.eye(4), (len(values), 1, 1))
-    if euler is not None:
-        pose[:, :3, :3] = euler_matrix(euler, o)
-    for i, v in enumerate(o if euler is None else ()):
-        if kind == "quaternion":
-            qn = np.linalg.norm(v)
-            if not 0.9 < qn < 1.1:
-                raise DataError(f"{path}: line {data_lines[i]}: quaternion norm {qn:.3g} is not 1")
-            R = pin.Quaternion(v[3], v[0], v[1], v[2]).normalized().toRotationMatrix()
-        elif kind == "rotvec":
-            R = pin.exp3(v)
-        else:
-            R = pin.rpy.rpyToMatrix(v[0], v[1], v[2])
-        pose[i, :3, :3] = R
-    pose[:, :3, 3] = pts[:, 0]
-    return pose
-
-
 def _session_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
     """The ``session`` column: integers when every label is an integer written plainly (``12``,
     ``-3``), else the labels as text, compared exactly (``1`` and ``01`` are not one label:
@@ -465,3 +391,41 @@ def _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units
                             columns={n: i + 1 for i, n in enumerate(keys)}, ignored_columns=ignored)
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
+
+
+def _poses(path, values, orient, col, pts, data_lines, header, angles, euler) -> np.ndarray:
+    """N x 4 x 4 measured frames from the orientation columns and the (single) marker's position.
+
+    Raises:
+        DataError: an empty orientation or position cell, several markers, a quaternion whose
+            norm is not 1.
+    """
+    kind, names = orient
+    o = values[:, [col[n] for n in names]]
+    if not np.all(np.isfinite(o)):
+        i, c = np.argwhere(~np.isfinite(o))[0]
+        raise DataError(f"{path}: {_cell(data_lines[i], col[names[c]], header)}: orientation cell is empty "
+                        "or not finite")
+    if pts.shape[1] > 1:
+        raise DataError(f"{path}: orientation columns with several markers are not supported")
+    if not np.all(np.isfinite(pts[:, 0])):
+        i = int(np.argwhere(~np.isfinite(pts[:, 0]))[0][0])
+        raise DataError(f"{path}: line {data_lines[i]}: the position of a pose is empty or not finite")
+    if kind != "quaternion" and angles == "deg":
+        o = np.deg2rad(o)
+    pose = np.tile(np.eye(4), (len(values), 1, 1))
+    if euler is not None:
+        pose[:, :3, :3] = euler_matrix(euler, o)
+    for i, v in enumerate(o if euler is None else ()):
+        if kind == "quaternion":
+            qn = np.linalg.norm(v)
+            if not 0.9 < qn < 1.1:
+                raise DataError(f"{path}: line {data_lines[i]}: quaternion norm {qn:.3g} is not 1")
+            R = pin.Quaternion(v[3], v[0], v[1], v[2]).normalized().toRotationMatrix()
+        elif kind == "rotvec":
+            R = pin.exp3(v)
+        else:
+            R = pin.rpy.rpyToMatrix(v[0], v[1], v[2])
+        pose[i, :3, :3] = R
+    pose[:, :3, 3] = pts[:, 0]
+    return pose

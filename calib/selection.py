@@ -27,8 +27,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .exceptions import CalibError, DataError
+from .folds import Folds, fold_indices
 from .progress import progress
 from .solver import prior_scale
+
+__all__ = ["PRIORS", "TERMS_SE", "Candidate", "Selection", "cross_validate", "fold_indices", "select_model"]
 
 #: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
 #: than this many standard errors (:func:`_beat_geometry`).
@@ -101,33 +104,6 @@ class Selection:
         return "\n".join(lines)
 
 
-def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = None,
-                 strata: np.ndarray | None = None) -> list[np.ndarray]:
-    """A seeded random partition of ``range(n)`` into ``folds`` near-equal parts; with ``groups``
-    (an id per index), every group in one part (duplicated poses: a copy in the training fold
-    would predict its twin in the test fold). Without repeated ids the parts are those of no
-    ``groups``.
-
-    With ``strata`` (fixed-point data: the point id of every index), the groups of each stratum are
-    dealt round-robin over the parts from a random start, so a part holds at most ceil(n_s /
-    folds) groups of a stratum of n_s: a stratum of at least 2 groups keeps some in every training
-    fold (a stratum of one group, only duplicates, has nothing to be predicted from)."""
-    rng = np.random.default_rng(seed)
-    if strata is not None:
-        g = np.arange(n) if groups is None else np.asarray(groups)
-        part = np.empty(n, int)
-        for s in np.unique(strata):
-            ids = rng.permutation(np.unique(g[strata == s]))
-            start = int(rng.integers(folds))
-            for k, i in enumerate(ids):
-                part[g == i] = (start + k) % folds
-        return [np.flatnonzero(part == f) for f in range(folds)]
-    if groups is None:
-        return [np.sort(p) for p in np.array_split(rng.permutation(n), folds)]
-    ids = rng.permutation(np.unique(groups))
-    return [np.sort(np.flatnonzero(np.isin(groups, part))) for part in np.array_split(ids, folds)]
-
-
 def cross_validate(
     problem,
     candidates: list[tuple[str, float]],
@@ -137,7 +113,7 @@ def cross_validate(
     full_columns: np.ndarray | None = None,
     starts: dict[str, np.ndarray] | None = None,
     extra_columns: np.ndarray | None = None,
-    fold_data: _Folds | None = None,
+    fold_data: Folds | None = None,
     linear: bool = False,
 ) -> list[Candidate]:
     """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data
@@ -160,7 +136,7 @@ def cross_validate(
     rows = problem.all_rows if rows is None else np.asarray(rows)
     starts = dict(starts or {})
     extra = np.zeros(0, int) if extra_columns is None else np.asarray(extra_columns, int)
-    fd = _Folds(problem, rows, folds, seed) if fold_data is None else fold_data
+    fd = Folds(problem, rows, folds, seed) if fold_data is None else fold_data
     if "base-tool" not in starts:
         starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows)
     out = []
@@ -208,18 +184,7 @@ def cross_validate(
     return sorted(out, key=lambda c: order[(c.model, c.prior)])
 
 
-class _Folds:
-    """The cross-validation's partition of ``rows`` and what scoring a fold needs of the rows: which
-    pose, marker and kind each stacked row is, its weight, and per fold its test rows."""
-
-    def __init__(self, problem, rows: np.ndarray, folds: int, seed: int) -> None:
-        self.parts = _partition(problem, rows, folds, seed)
-        self.owner, self.marker, self.is_rot = problem.row_layout(rows)
-        self.weights = problem.row_weights(rows)
-        self.tests = [np.isin(self.owner, test) for test in self.parts]
-
-
-def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd: _Folds) -> tuple:
+def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd: Folds) -> tuple:
     """The residual at ``x`` and the linearisation of the free columns ``cols`` there (the base-tool
     candidate's columns need no regressor)."""
     r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
@@ -228,20 +193,8 @@ def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd
     return r, lin
 
 
-def _partition(problem, rows: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
-    """The folds (positions into ``rows``): duplicated poses in one fold; every fixed point and every
-    session keeps poses in every training fold (a held-out pose is scored against the point, or in
-    the instrument frame, as the other poses of its id or session place it)."""
-    groups = problem.measurements.duplicate_groups()[rows]
-    if problem.fixed_point:
-        return fold_indices(len(rows), folds, seed, groups, strata=problem.measurements.point_id[rows])
-    if len(problem.layout.sessions) > 1:
-        return fold_indices(len(rows), folds, seed, groups, strata=problem.session_index[rows])
-    return fold_indices(len(rows), folds, seed, groups)
-
-
 def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r: np.ndarray, lin: tuple,
-           fd: _Folds, terms: tuple[str, ...] = ()) -> Candidate:
+           fd: Folds, terms: tuple[str, ...] = ()) -> Candidate:
     """A candidate's held-out errors: per fold the Gauss-Newton step from its full-data solution
     ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda D^2 (x -
     x0))``, and the held-out residual ``r_te + J_te d`` (module docstring)."""
@@ -349,7 +302,7 @@ def select_model(
     if "full" in models:
         cands += [("full", float(p)) for p in priors]
     forced = () if terms == "auto" else tuple(terms)
-    fd = _Folds(problem, rows_, folds, seed)
+    fd = Folds(problem, rows_, folds, seed)
     scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts,
                             extra_columns=problem.term_columns(forced), fold_data=fd)
     for c in scored:
@@ -414,7 +367,7 @@ def _beat_geometry(with_terms: list[Candidate], geometric: Candidate) -> list[Ca
     return out
 
 
-def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndarray, fd: _Folds,
+def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndarray, fd: Folds,
                  starts: dict | None) -> list[Candidate]:
     """The candidates with each set of joint-space terms ``problem`` holds (compliance, harmonics,
     both): the complete model on the prior path (linearised at the complete fit, whose Jacobian
