@@ -337,22 +337,29 @@ class PointIK:
                              restarts, rng_seed, accept)
 
     def _restart(self, target, seed, best, tol, max_iter, restarts, rng_seed, accept):
-        """The restarts of :meth:`solve_with_restarts` after its first attempt ``best`` from ``seed``."""
+        """The restarts of :meth:`solve_with_restarts` after its first attempt ``best`` from ``seed``:
+        every random seed drawn (in the order one after the other would draw them) and solved in one
+        :meth:`solve_many`; the attempts are then taken in order, stopping at the first that
+        converges, as if they had been tried one by one."""
+        if best[1] or restarts <= 0:
+            return best
         rng = np.random.default_rng(rng_seed)
-        for _ in range(restarts):
-            if best[1]:
-                break
-            s = np.array(seed, dtype=float, copy=True)
-            b = self._bounded
-            span = self.upper[b] - self.lower[b]
+        b = self._bounded
+        span = self.upper[b] - self.lower[b]
+        seeds = np.tile(np.asarray(seed, dtype=float), (restarts, 1))
+        for s in seeds:
             x = self._moving(s)
             x[b] = rng.uniform(self.lower[b] + 0.05 * span, self.upper[b] - 0.05 * span)
             x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
             for k, (c, _, _, _) in enumerate(self._cols):
                 s[c] = x[k]
-            attempt = self.solve(target, s, tol, max_iter, accept)
-            if attempt[2] < best[2]:
-                best = attempt
+        q, ok, err, it, lim = self.solve_many(np.tile(np.asarray(target, float), (restarts, 1)), seeds, tol,
+                                              max_iter, accept)
+        for r in range(restarts):
+            if best[1]:
+                break
+            if err[r] < best[2]:
+                best = q[r], bool(ok[r]), float(err[r]), int(it[r]), bool(lim[r])
         return best
 
     def mid_range(self) -> np.ndarray:
