@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 import calib
 from calib.errormodel import KinematicEvaluator
-from calib.export import identified_evaluator
 from calib.identification import build_problem
 from calib.sockets import load_sockets, placements
 
@@ -38,10 +38,22 @@ DISTANCE = 0.05
 MODELS = ("nominal", "base-tool", "full", "auto")
 
 
-def held_out(robot, ev, meas) -> tuple[np.ndarray, np.ndarray]:
+def base_points(cal: calib.Calibration, meas) -> np.ndarray:
+    """The ball centre (N x 3) [m] in the robot's base frame as the calibration predicts it (with
+    joint-space terms, the model's)."""
+    T = cal.instrument_T_base.inverse()
+    return cal.positions(meas.joint_names, meas.q) @ T.rotation.T + T.translation
+
+
+def nominal_points(robot, ev: KinematicEvaluator, meas) -> np.ndarray:
+    """The ball centre (N x 3) [m] in the base frame of the nominal robot."""
+    return ev.base_positions(robot.configurations(meas.joint_names, meas.q))
+
+
+def held_out(robot, points, meas) -> tuple[np.ndarray, np.ndarray]:
     """Per configuration, its ball centre's distance from its socket centre [m]; per placement,
-    |d - 50 mm| [m] (sockets 2k, 2k+1 of ``meas``)."""
-    p = ev.base_positions(robot.configurations(meas.joint_names, meas.q))
+    |d - 50 mm| [m] (sockets 2k, 2k+1 of ``meas``); ``points(meas)``: the ball centres (N x 3)."""
+    p = points(meas)
     ids = np.unique(meas.point_id)
     c = {i: p[meas.point_id == i].mean(axis=0) for i in ids}
     spread = np.array([np.linalg.norm(p[k] - c[i]) for k, i in enumerate(meas.point_id)])
@@ -73,10 +85,10 @@ def main(argv=None) -> int:
         train_names, test_names = [names[i] for i in order[: args.train]], [names[i] for i in order[args.train:]]
         train = load_sockets_many(DATA, train_names, robot)
         problem = build_problem(robot, train, **opts)
-        evs = {"nominal": KinematicEvaluator(robot)}
+        evs = {"nominal": partial(nominal_points, robot, KinematicEvaluator(robot))}
         for m in models[1:]:
             res = problem.solve(model=m)
-            evs[m] = identified_evaluator(robot, res)
+            evs[m] = partial(base_points, calib.Calibration.of(robot, res))
             if m == "auto":
                 chosen.append(f"{res.model}" + (f" {res.prior:g}" if res.model == "full" else ""))
         for m, ev in evs.items():

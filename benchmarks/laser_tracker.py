@@ -20,7 +20,6 @@ import numpy as np
 
 import calib
 from calib.errormodel import rotation_errors
-from calib.export import identified_evaluator
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
 COLUMNS = {"x": "measurement_x", "y": "measurement_y", "z": "measurement_z",
@@ -38,9 +37,9 @@ def load(kind: str) -> tuple[calib.Robot, calib.Measurements]:
 
 
 def held_out(robot, result, test) -> tuple[float, float | None]:
-    """Held-out position RMS [m] and, for pose data, orientation RMS [rad]."""
-    p, R, _, _ = identified_evaluator(robot, result).measure(robot.configurations(test.joint_names, test.q),
-                                                             jacobian=False)
+    """Held-out position RMS [m] and, for pose data, orientation RMS [rad] (the calibration's
+    prediction: with joint-space terms, the model's)."""
+    p, R = calib.Calibration.of(robot, result).measure(test.joint_names, test.q)
     pos = float(np.sqrt(np.mean(np.sum((p[:, 0] - test.points) ** 2, axis=1))))
     if R is None:
         return pos, None

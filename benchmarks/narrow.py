@@ -17,7 +17,6 @@ import time
 import numpy as np
 
 import calib
-from calib.export import identified_evaluator
 from calib.simulate import narrow_campaign
 from calib.validation import identify_checked
 
@@ -26,7 +25,7 @@ ORACLE_PRIORS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 
 def held_out(robot, result, test) -> float:
     """Held-out position RMS [m] of a result on the test poses."""
-    p = identified_evaluator(robot, result).positions(robot.configurations(test.joint_names, test.q))
+    p = calib.Calibration.of(robot, result).positions(test.joint_names, test.q)
     return float(np.sqrt(np.mean(np.sum((p - test.points) ** 2, axis=1))))
 
 

@@ -27,7 +27,6 @@ import pinocchio as pin
 
 import calib
 from calib.errormodel import rotation_errors
-from calib.export import identified_evaluator
 from calib.identification import build_problem
 from calib.registration import kabsch
 
@@ -61,7 +60,7 @@ def split_errors(robot, meas, train, test, folds: int = 5) -> dict[str, tuple]:
         except calib.CalibError:
             out[model] = (np.nan, None, "refused")
             continue
-        p, R, _, _ = identified_evaluator(robot, res).measure(Q_te, jacobian=False)
+        p, R = calib.Calibration.of(robot, res).measure(te.joint_names, te.q)
         pos = np.linalg.norm(p[:, 0] - te.points, axis=1)
         rot = None if R is None else np.linalg.norm(rotation_errors(R, te.pose[:, :3, :3]), axis=1)
         name = res.model + (f" {res.prior:g}" if res.model == "full" else "")

@@ -102,15 +102,33 @@ class Calibration:
     instrument_T_base: pin.SE3
     result: CalibrationResult
     nominal_path: Path | None = None
+    nominal_robot: Robot | None = None
+
+    @classmethod
+    def of(cls, robot: Robot, result: CalibrationResult) -> Calibration:
+        """The calibration of ``robot`` (the nominal robot ``result`` was identified on) held in
+        memory, as :func:`load_calibration` would give it back from the folder
+        :func:`calib.save_calibration` writes: to predict with a result (joint-space terms included)
+        without writing files.
+
+        Raises:
+            URDFError: as :func:`calibrated_urdf`.
+        """
+        text = calibrated_urdf(robot, result)
+        return cls(robot=robot_from_xml(text, tool=MEASURED_LINK), instrument_T_base=result.instrument_T_base_se3(),
+                   result=result, nominal_robot=robot)
 
     def nominal(self, urdf: str | Path | None = None) -> Robot | None:
-        """The nominal robot (tool as calibrated) from ``urdf`` or :attr:`nominal_path`, or None.
+        """The nominal robot (tool as calibrated) from ``urdf`` or :attr:`nominal_path` (or the one
+        :meth:`of` was given), or None.
 
         Raises:
             InputFileError, URDFError, UnknownFrameError: the nominal URDF cannot be used.
         """
         from .robot import load_robot
 
+        if urdf is None and self.nominal_path is None and self.nominal_robot is not None:
+            return self.nominal_robot
         path = urdf or self.nominal_path
         return None if path is None else load_robot(path, tool=self.result.tool)
 

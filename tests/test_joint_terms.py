@@ -145,6 +145,11 @@ def test_compliance_truth_keeps_compliance_and_predicts_another_payload(ur10, tm
     assert e_alone < 1.1 * e_plain, (e_alone, e_plain)
     d = json.loads((tmp_path / "terms" / "result.json").read_text())
     assert {t["joint"] for t in d["joint_terms"]} >= set(COMPLIANCE) and d["rms_after_urdf"] > d["rms_after"]
+    # held in memory (Calibration.of), the calibration predicts as the folder loaded back
+    mem = calib.Calibration.of(ur10, res)
+    for kw in ({"payload": 8.0}, {"terms": False}):
+        np.testing.assert_allclose(mem.positions(test.joint_names, test.q, **kw),
+                                   cal.positions(test.joint_names, test.q, **kw), rtol=0, atol=1e-12)
 
 
 def test_compensation_at_a_payload_lands_the_loaded_tool(ur10, tmp_path):
