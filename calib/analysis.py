@@ -329,8 +329,12 @@ def check_sane(problem, x: np.ndarray, std: dict[int, float]) -> None:
         sj = np.array([std.get(i, 0.0) for i in range(s.start, s.stop)])
         t, r = np.linalg.norm(xj[:3]), np.linalg.norm(xj[3:])
         if t - 3 * np.linalg.norm(sj[:3]) > max_t or r - 3 * np.linalg.norm(sj[3:]) > MAX_JOINT_ROTATION:
+            terms = lay.terms_indices()
+            why = ("with joint-space terms the campaign does not tell apart from the geometry (narrow joint "
+                   "ranges?): identify with fewer terms (--terms none)" if np.any(x[terms] != 0) else
+                   "wrong URDF (not the measured robot's?), joint order, units, or tool link?")
             raise IdentificationError(
                 f"identified error of {name} ({1e3 * t:.1f} mm, {r:.3f} rad) is beyond sane bounds "
                 f"({1e3 * max_t:.0f} mm = 10 % of the reach (at most 250 mm), {MAX_JOINT_ROTATION:.3f} rad, by more "
-                "than 3 std): wrong URDF (not the measured robot's?), joint order, units, or tool link?"
+                f"than 3 std): {why}"
             )

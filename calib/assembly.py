@@ -31,13 +31,15 @@ def add_terms(problem, kinds: tuple[str, ...], payload, gravity, forced: bool) -
     given = getattr(meas, "payload", None)  # the campaign's own payloads
     problem.payload = check_payload(given if payload is None else payload, len(meas))
     problem.gravity = np.array(jointterms.GRAVITY if gravity is None else gravity, dtype=float)
-    terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity)
+    terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity,
+                                    covered=not forced)
     if jointterms.COMPLIANCE in kinds and not np.any(np.abs(terms.phi[:, terms.of_kinds([jointterms.COMPLIANCE])])
                                                     > 1e-9):
         if forced:
             raise DataError("compliance needs gravity torques, and the URDF's links have no mass (no <inertial>)")
         kinds = tuple(k for k in kinds if k != jointterms.COMPLIANCE)
-        terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity)
+        terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity,
+                                        covered=not forced)
     if not len(terms.joint):
         return
     problem.terms = terms

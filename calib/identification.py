@@ -202,7 +202,7 @@ def solve(
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
     fit = problem.last_fit
-    x_urdf = urdf_geometry(problem, x, cols, rows) if len(problem.term_columns(terms)) else None
+    x_urdf = urdf_geometry(problem, x, cols, rows, start=x_full) if len(problem.term_columns(terms)) else None
     return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, fit, outliers,
                                                   dropped, selection, problem.n_evaluations - n_eval0, x_urdf))
 
@@ -212,13 +212,17 @@ def _padded(x: np.ndarray, problem) -> np.ndarray:
     return np.concatenate([x, np.zeros(problem.layout.size - len(x))])
 
 
-def urdf_geometry(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def urdf_geometry(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray,
+                  start: np.ndarray | None = None) -> np.ndarray:
     """What a URDF can hold of a model with joint-space terms: the joint error frames, the tool and
     the instrument frames that make the purely geometric robot closest to it on the campaign's poses
     (least squares of the two models' predictions), so that ``calibrated.urdf`` loaded alone is the
     best geometric calibration (to first order the geometric fit of the data itself) and not the
     geometric part of a model whose terms took over some of its work (on the laser-tracker data
     that part alone missed held-out poses by 1.3 mm where a geometric fit misses by 0.42).
+
+    ``start`` (a full vector, e.g. the geometric complete fit, which is that robot to first order)
+    is where the refit starts, else ``x`` without its terms.
 
     Returns:
         ``x`` with the terms at 0 and the geometry refitted (its instrument twists are the URDF's
@@ -230,6 +234,8 @@ def urdf_geometry(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarra
     target = problem.evaluate(x, rows, jacobian=False)[0].copy()  # the model with terms, as residual rows
     x_geo = x.copy()
     x_geo[terms] = 0.0
+    if start is not None:
+        x_geo[geo] = start[geo]
     return _urdf_fit(problem, x_geo, geo, rows, target)
 
 

@@ -38,6 +38,19 @@ UNITS = {"compliance": "rad/(N m)", "sin1": "rad", "cos1": "rad", "sin2": "rad",
 GRAVITY = (0.0, 0.0, -9.81)
 #: A gravity torque below this fraction of the campaign's largest is round-off (a vertical axis).
 ROUND_OFF = 1e-9
+#: A compliance is a candidate only where the campaign's torques span at least this fraction of the
+#: joint's torque range over the joint limits (:meth:`JointTerms.for_campaign`, ``covered``).
+TORQUE_COVERAGE = 0.5
+#: Configurations within the limits that give a joint's torque range over them (seeded).
+WORKSPACE_POSES = 256
+
+
+def workspace_configurations(robot, n: int = WORKSPACE_POSES, seed: int = 0) -> np.ndarray:
+    """``n`` seeded Pinocchio configurations (n x nq) with the chain's joints uniform within their
+    limits (``<mimic>`` followers following): the joint ranges a calibrated robot is used over."""
+    lo, hi = robot.joint_limits(robot.chain_names)
+    q = np.random.default_rng(seed).uniform(lo, hi, size=(n, len(lo)))
+    return robot.configurations(robot.chain_names, q)
 
 
 def parse_kinds(terms) -> tuple[str, ...]:
@@ -124,20 +137,31 @@ class JointTerms:
 
     @classmethod
     def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
-                     gravity=GRAVITY) -> JointTerms:
-        """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic follower."""
+                     gravity=GRAVITY, covered: bool = False) -> JointTerms:
+        """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic
+        follower. With ``covered``, only the terms whose feature the campaign covers: a joint's
+        harmonic of order k where the campaign's range of that joint spans its period 2 pi / k
+        (over less it is not told from the joint's geometry and a polynomial in the angle), its
+        compliance where the campaign's gravity torques span :data:`TORQUE_COVERAGE` of their range
+        over the joint limits (:func:`workspace_configurations`, carrying the campaign's payloads):
+        beyond that, a term fitted on the campaign predicts by extrapolation."""
         model = robot.model
         q_index = [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain]
         angles = np.column_stack([Q[:, i] if n == 1 else np.arctan2(Q[:, i + 1], Q[:, i]) for i, n in q_index])
         torques = gravity_torques(robot, Q, payload, gravity) if COMPLIANCE in kinds else None
         if torques is not None:  # a torque that is zero but for round-off (a vertical axis) is zero
             torques[np.abs(torques) <= ROUND_OFF * max(np.abs(torques).max(initial=0.0), 1e-300)] = 0.0
+        spans = _torque_spans(robot, payload, gravity) if covered and torques is not None else None
         joint, term, phi = [], [], []
         for k, j in enumerate(robot.chain):
             if j.kind == "prismatic" or j.name in robot.mimics:
                 continue
             for kind in kinds:
                 for t in KINDS[kind]:
+                    if covered and t != "compliance" and np.ptp(angles[:, k]) < 2 * np.pi / int(t[-1]) - 1e-9:
+                        continue
+                    if spans is not None and t == "compliance" and np.ptp(torques[:, k]) < TORQUE_COVERAGE * spans[k]:
+                        continue
                     joint.append(k)
                     term.append(t)
                     phi.append(torques[:, k] if t == "compliance" else
@@ -145,6 +169,13 @@ class JointTerms:
         return cls(tuple(kinds), np.array(joint, int), tuple(term),
                    np.column_stack(phi) if phi else np.zeros((len(Q), 0)),
                    np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names))
+
+    def at(self, robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
+        """The features (len(Q) x T) of these terms at other configurations ``Q`` of ``robot``,
+        carrying ``payload`` (N x 4)."""
+        full = JointTerms.for_campaign(robot, Q, self.kinds, payload, gravity)
+        where = {(j, t): i for i, (j, t) in enumerate(zip(full.joint.tolist(), full.term, strict=True))}
+        return full.phi[:, [where[(j, t)] for j, t in zip(self.joint.tolist(), self.term, strict=True)]]
 
     @property
     def spec(self) -> tuple[tuple[str, str, str], ...]:
@@ -198,6 +229,14 @@ def deflections_at(robot, joint_terms: list[dict], joint_names, q: np.ndarray, p
     value = {(t["joint"], t["term"]): float(t["value"]) for t in joint_terms}
     theta = np.array([value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term, strict=True)])
     return terms.deflections(theta, np.arange(len(q)))
+
+
+def _torque_spans(robot, payload: np.ndarray, gravity) -> np.ndarray:
+    """Per chain joint, the range of its gravity torque [N m] over the joint limits
+    (:func:`workspace_configurations`), each configuration carrying a payload of the campaign's."""
+    Q = workspace_configurations(robot)
+    pick = np.random.default_rng(0).integers(len(payload), size=len(Q))
+    return np.ptp(gravity_torques(robot, Q, payload[pick], gravity), axis=0)
 
 
 def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:

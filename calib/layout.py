@@ -65,8 +65,9 @@ class ParameterBlock:
 
     @property
     def prior(self) -> bool:
-        """Whether the prior on joint errors (calib.solver.fit) applies to it."""
-        return self.kind == JOINTS
+        """Whether the prior on joint errors (calib.solver.fit) applies to it: the joint error frames
+        and the joint-space terms (deflections of the joints)."""
+        return self.kind in (JOINTS, JOINT_TERMS)
 
 
 def _twist(owner: str, group: str) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:

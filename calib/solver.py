@@ -248,13 +248,18 @@ def _least_squares(fun, n: int, **options):
 
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
     """D of the prior per free parameter ``cols``: 1 for joint translations, the reach [m] for joint
-    rotations (a rotation counts as the displacement it causes at the reach), 0 for the instrument
-    frame, the tool, the fixed points and the joint-space terms, which the prior leaves free (the
-    error frames' block is the one with :attr:`calib.layout.ParameterBlock.prior`)."""
+    rotations (a rotation counts as the displacement it causes at the reach), for a joint-space term
+    the reach times its feature's RMS over the campaign (its RMS deflection counts as a rotation of
+    the joint: ``1 / col_scale``), 0 for the instrument frame, the tool and the fixed points, which
+    the prior leaves free (the blocks with :attr:`calib.layout.ParameterBlock.prior`)."""
     lay = problem.layout
     cols = np.asarray(cols, int)
     joint = lay.prior_mask[cols]
-    return np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0), 0.0)
+    D = np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0), 0.0)
+    terms = np.isin(cols, lay.terms_indices())
+    if terms.any():
+        D[terms] = 1.0 / problem.col_scale[cols[terms]]
+    return D
 
 
 def _data_only_loss(loss: str, n_data: int):

@@ -117,6 +117,80 @@ def test_geometric_truth_keeps_no_term(name, seed):
     assert res.model_selection["terms"] == [] and res.joint_terms == [] and res.urdf_geometry is None
 
 
+def test_candidates_only_where_the_campaign_covers_the_feature(ur10):
+    """The default's term candidates: a harmonic of order k only where the campaign's range of the
+    joint spans 2 pi / k, a compliance only where the campaign's torques span half their range over
+    the joint limits (both computed here independently of calib's term list); forced terms keep
+    every one."""
+    q = sample_joints(ur10, 80, np.random.default_rng(5))
+    q[:, 1] = np.random.default_rng(6).uniform(-1.8, -1.4, 80)  # shoulder lift over 0.4 rad
+    q[:, 3] = np.random.default_rng(7).uniform(-1.0, 1.5, 80)  # wrist 1 over 2.5 rad: pi > 2.5
+    Q = ur10.configurations(ur10.chain_names, q)
+    payload = np.zeros((80, 4))
+    got = JointTerms.for_campaign(ur10, Q, ("compliance", "harmonics"), payload, covered=True)
+    every = JointTerms.for_campaign(ur10, Q, ("compliance", "harmonics"), payload)
+    names = set(zip(got.joint.tolist(), got.term, strict=True))
+    tau = gravity_torques(ur10, Q, payload)
+    lo, hi = ur10.joint_limits(ur10.chain_names)
+    q_w = np.random.default_rng(11).uniform(lo, hi, size=(2000, 6))
+    tau_w = gravity_torques(ur10, ur10.configurations(ur10.chain_names, q_w), np.zeros((2000, 4)))
+    for k in range(6):
+        span = np.ptp(q[:, k])
+        for t in ("sin1", "cos1", "sin2", "cos2"):
+            assert ((k, t) in names) == (span >= 2 * np.pi / int(t[-1])), (k, t, span)
+        if np.ptp(tau_w[:, k]) == 0:  # a vertical axis: no torque anywhere (the gauge holds it)
+            continue
+        ratio = np.ptp(tau[:, k]) / np.ptp(tau_w[:, k])
+        if abs(ratio - 0.5) > 0.05:  # clear of the threshold (calib samples the limits with 256 poses)
+            assert ((k, "compliance") in names) == (ratio >= 0.5), (k, ratio)
+    assert (1, "compliance") not in names and (1, "sin2") not in names and (3, "sin2") not in names
+    assert len(every.term) == 6 * 5
+
+
+def test_workspace_variance_is_the_spread_of_the_fit(ur10):
+    """Test 3 of the terms' choice: the linearised variance of the predicted point over the joint
+    ranges (calib.termchoice) against the spread of the predicted points when the candidate's
+    parameters are drawn from its covariance (Monte-Carlo through the nonlinear model), within 15 %."""
+    from calib.crossval import cross_validate
+    from calib.folds import Folds
+    from calib.jointterms import workspace_configurations
+    from calib.termchoice import prediction_variance, workspace_moments
+
+    meas = _compliant_campaign(ur10, seed=3, n=120)
+    problem = calib.build_problem(ur10, meas, terms="compliance")
+    cols = np.concatenate([problem.model_columns("full"), problem.term_columns(("compliance",))])
+    x_bt = problem.fit(problem.model_columns("base-tool"), 0.0, problem.all_rows)
+    x = problem.fit(cols, 0.0, problem.all_rows, start=x_bt)
+    fd = Folds(problem, problem.all_rows, 5, 0)
+    c = cross_validate(problem, [("full", 0.0)], 5, 0, None, problem.model_columns("full"), {"full": x},
+                       extra_columns=problem.term_columns(("compliance",)), fold_data=fd)[0]
+    Q = workspace_configurations(ur10, 64)
+    phi = problem.terms.at(ur10, Q, np.zeros((64, 4)))
+    predicted = prediction_variance(workspace_moments(problem, x, Q, phi), c)
+    C = c._sigma2 * np.linalg.pinv(c._gram, hermitian=True)
+    draws = np.random.default_rng(0).multivariate_normal(np.zeros(len(c._cols)), C, size=400)
+    ev = problem.evaluator
+    p = []
+    for d in draws:
+        z = x.copy()
+        z[c._cols] += d
+        ev.set_parameters(z, problem.kinematics.session_base0[0])
+        p.append(ev.measure(Q, jacobian=False, phi=phi)[0][:, 0])
+    spread = float(np.mean(np.sum(np.var(np.array(p), axis=0), axis=1)))
+    assert abs(spread / predicted - 1) < 0.15, (spread, predicted)
+
+
+def test_narrow_campaign_with_unmodelled_error_keeps_geometry(ur10):
+    """A narrow campaign (+-0.3 rad), mm noise and an unmodelled sin(2q) error: the default keeps no
+    term (the campaign covers neither a harmonic's period nor the torque ranges), so it predicts the
+    whole joint ranges as geometry alone does."""
+    meas = calib.simulate(ur10, 60, noise=5e-4, seed=2, joint_span=0.3, transmission=2e-3)
+    res = calib.identify(ur10, meas, model="auto")
+    geo = calib.identify(ur10, meas, model="auto", terms="none")
+    assert res.model_selection["terms"] == [] and res.joint_terms == []
+    np.testing.assert_allclose(res.values, geo.values, rtol=0, atol=1e-12)
+
+
 def test_compliance_truth_keeps_compliance_and_predicts_another_payload(ur10, tmp_path):
     """Fitted at 0 and 5 kg, predicting other poses carrying 8 kg: the default within 25 um RMS of
     the truth (issue 18's goal), the geometric fit beyond 300 um; calibrated.urdf alone predicts
