@@ -11,7 +11,7 @@ origins ``origin_j' = origin_j exp6(x_j)`` as identify wrote them, at full preci
 
 What a file cannot hold is said in :attr:`Export.notes`, not dropped: the measured point (in
 ``result.json`` and the calibrated URDF's ``measured_point`` link) is in neither YAML file; a
-non-geometric joint term (``result.json``'s ``joint_terms``) is in none of the three. Files are
+joint-space term (``result.json``'s ``joint_terms``) is in none of the three. Files are
 written atomically (:func:`calib.output.write_file`), marked as calib's, and never over an input or
 a file calib did not write.
 """
@@ -158,10 +158,13 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         text, what = _urdf(cal)
     if fmt != "urdf":
         notes.append(_tool_note(cal, directory, fmt))
-    terms = getattr(cal.result, "joint_terms", None) or []
-    if terms:  # issue 18's non-geometric terms: no URDF or YAML of joint origins holds them
-        notes.append(f"the calibration's {len(terms)} non-geometric joint term(s) are not in a {fmt} file: it gives "
-                     f"the geometric joint origins alone (the terms stay in {directory}/result.json)")
+    r = cal.result
+    if r.joint_terms:  # no URDF or YAML of joint origins holds joint-space terms
+        alone = "" if r.rms_after_urdf is None else (f", {1e3 * r.rms_after_urdf:.3f} mm RMS on the campaign against "
+                                                     f"{1e3 * r.rms_after:.3f} mm with the terms")
+        notes.append(f"the calibration's {len(r.joint_terms)} joint-space term(s) are not in a {fmt} file: it gives "
+                     f"the geometric robot of calibrated.urdf, the closest to the model with the terms{alone} "
+                     f"(the terms stay in {directory}/result.json)")
     check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)  # nominal: an input
     signed = sign_text(text)  # the mark holds a digest of the rest: a user's edited copy is not calib's
     write_file(out, lambda tmp: tmp.write_text(signed, encoding="utf-8"), force=force)

@@ -142,20 +142,32 @@ def test_refusals(case, ur5_cal, scara_cal, tmp_path, capsys):
     assert snapshot(tmp_path) == before and snapshot(ur5_cal[0]) == inputs
 
 
-def test_joint_terms_are_said(ur5_cal, tmp_path, capsys, monkeypatch):
-    """A calibration with non-geometric joint terms (issue 18, not there yet): the export says what the
-    file gives up, in one line."""
-    load = calib.export.load_calibration
-
-    def with_terms(directory):
-        cal = load(directory)
-        cal.result.joint_terms = [{"joint": "elbow_joint", "kind": "compliance"}]
-        return cal
-
-    monkeypatch.setattr(calib.export, "load_calibration", with_terms)
-    assert run_export(ur5_cal[0], "urdf", tmp_path / "r.urdf") == 0
-    notes = [line for line in capsys.readouterr().err.splitlines() if "non-geometric" in line]
-    assert len(notes) == 1 and "1 non-geometric joint term" in notes[0], notes
+def test_joint_terms_are_said(tmp_path, capsys):
+    """A calibration with joint-space terms (simulated UR10 compliance at 0 and 5 kg): each export
+    says in one line what the file gives up (the URDF alone against the model with the terms, both
+    on the campaign, as result.json has them), and the exported URDF is calibrated.urdf's geometry."""
+    robot = calib.load_robot(robot="ur10", tool="tool0")
+    payload = np.zeros((120, 4))
+    payload[60:, 0] = 5.0
+    meas = calib.simulate(robot, 120, noise=20e-6, seed=0, payload=payload,
+                          compliance={"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6})
+    res = calib.identify(robot, meas, model="full", terms="compliance")
+    calib.save_calibration(tmp_path / "cal", robot, res)
+    for fmt, name in (("urdf", "out.urdf"), ("joint-origins", "out.yaml")):
+        assert run_export(tmp_path / "cal", fmt, tmp_path / name) == 0
+        notes = [line for line in capsys.readouterr().err.splitlines() if "joint-space term" in line]
+        assert len(notes) == 1, notes
+        want = (f"{len(res.joint_terms)} joint-space term(s) are not in a {fmt} file", f"{1e3 * res.rms_after_urdf:.3f} "
+                f"mm RMS on the campaign against {1e3 * res.rms_after:.3f} mm with the terms")
+        assert all(w in notes[0] for w in want), notes
+    q = calib.simulate(robot, 5, seed=9).q
+    tips = []
+    for path in (tmp_path / "out.urdf", tmp_path / "cal" / "calibrated.urdf"):
+        r = calib.load_robot(path, tool="tool0")
+        ev = calib.KinematicEvaluator(r)
+        ev.set_parameters(np.zeros(ev.layout.size), pin.SE3.Identity())
+        tips.append(ev.positions(r.configurations(robot.chain_names, q)))
+    np.testing.assert_allclose(tips[0], tips[1], rtol=0, atol=1e-12)
 
 
 @given(st.floats(allow_nan=False, allow_infinity=False))
