@@ -3,7 +3,9 @@
 For each robot: a simulated campaign with random errors is identified, then a batch of reachable
 targets (the true robot at random joints) is solved twice, by the nominal model's IK (the planner's
 commands, :meth:`PointIK.solve_many` seeded at the true joints) and by :func:`calib.compensate`
-seeded from them. Prints targets/s for both.
+seeded from them; then a smooth joint path of as many targets (a straight line in joint space
+between two of the random configurations) is compensated as a trajectory (``trajectory=True``, each
+target seeded from the previous solution plus the nominal increment). Prints targets/s of each.
 
     python benchmarks/compensation_speed.py            # UR5 and Panda, 2000 targets
     python benchmarks/compensation_speed.py --robot ur5 --targets 5000
@@ -48,9 +50,18 @@ def run(name: str, n_targets: int, n_poses: int, seed: int = 0) -> dict[str, flo
     t_comp = time.perf_counter() - t
     miss = np.linalg.norm(truth.positions(robot.configurations(names, res.q)) - targets, axis=1)
     miss_nominal = np.linalg.norm(truth.positions(robot.configurations(names, q_nominal)) - targets, axis=1)
+
+    s = np.linspace(0.0, 1.0, n_targets)[:, None]
+    path = q_true[0] + s * (q_true[1] - q_true[0])
+    path_targets = truth.positions(robot.configurations(names, path))
+    t = time.perf_counter()
+    traj = compensate(cal, path_targets, q_seed=path, joint_names=names, trajectory=True)
+    t_traj = time.perf_counter() - t
     return {
         "nominal_rate": n_targets / t_nominal,
         "rate": n_targets / t_comp,
+        "trajectory_rate": n_targets / t_traj,
+        "trajectory_converged": float(traj.converged.mean()),
         "converged": float(res.converged.mean()),
         "iterations": float(res.iterations.mean()),
         "miss_nominal_rms": float(np.sqrt(np.mean(miss_nominal**2))),
@@ -68,12 +79,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     n_targets, n_poses = (100, 60) if args.small else (args.targets, args.poses)
     print(f"{'robot':6s} {'targets':>7s} {'nominal IK':>16s} {'compensation':>16s} {'converged':>9s} "
-          f"{'iter':>5s} {'miss before':>11s} {'miss after':>10s}")
+          f"{'iter':>5s} {'miss before':>11s} {'miss after':>10s} {'trajectory':>16s} {'converged':>9s}")
     for name in args.robot or ["ur5", "panda"]:
         r = run(name, n_targets, n_poses)
         print(f"{name:6s} {n_targets:7d} {r['nominal_rate']:9.0f} targets/s {r['rate']:9.0f} targets/s "
               f"{100 * r['converged']:8.1f}% {r['iterations']:5.1f} {1e3 * r['miss_nominal_rms']:8.3f} mm "
-              f"{1e6 * r['miss_rms']:7.1f} um")
+              f"{1e6 * r['miss_rms']:7.1f} um {r['trajectory_rate']:9.0f} targets/s "
+              f"{100 * r['trajectory_converged']:8.1f}%")
     return 0
 
 

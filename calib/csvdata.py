@@ -38,8 +38,6 @@ keep their line numbers (:attr:`calib.Measurements.lines`).
 
 from __future__ import annotations
 
-import csv
-import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,9 +59,9 @@ from .csvcolumns import (
     orientation_columns,
 )
 from .csvcolumns import keys as column_keys
-from .csvdialect import sniff
+from .csvdialect import read_rows
 from .csvwrite import csv_text
-from .exceptions import DataError, InputFileError
+from .exceptions import DataError
 
 __all__ = ["READING_OPTIONS", "SESSION", "check_euler", "check_reading_options", "csv_text", "euler_matrix",
            "load_csv"]
@@ -111,7 +109,7 @@ def load_csv(
     path = Path(path)
     joint_angles = angles if joint_angles is None else joint_angles
     _check_reading(units, angles, joint_angles, euler, delimiter, decimal)
-    rows, lines, dialect = _read_rows(path, delimiter, decimal)
+    rows, lines, dialect = read_rows(path, delimiter, decimal)
     header, keys = _header(path, rows, lines, columns, robot)
     col = {n: i for i, n in enumerate(keys)}
     markers = _markers(keys, col)
@@ -198,29 +196,6 @@ def _check_reading(units, angles, joint_angles, euler, delimiter, decimal) -> No
         check_euler(euler)
     if delimiter is not None or decimal is not None:
         Dialect(delimiter or (";" if decimal == "," else ","), decimal or ".")  # refuse bad values early
-
-
-def _read_rows(path: Path, delimiter: str | None, decimal: str | None):
-    """The file's non-blank, non-``#`` rows (cells), their file lines (1-based) and the dialect.
-
-    Raises:
-        InputFileError: unreadable, not UTF-8, or not CSV.
-    """
-    from .inputs import MAX_DATA_BYTES, read_text
-
-    text = read_text(path, MAX_DATA_BYTES)
-    data = [s for s in text.splitlines() if s.strip() and not s.lstrip().startswith("#")]
-    dialect = sniff(data, delimiter, decimal)
-    rows, lines = [], []
-    try:
-        reader = csv.reader(io.StringIO(text, newline=""), delimiter=dialect.delimiter)
-        for r in reader:
-            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
-                rows.append(r)
-                lines.append(reader.line_num)
-    except csv.Error as e:
-        raise InputFileError(path, f"not a readable CSV file: {e}") from e
-    return rows, lines, dialect
 
 
 def _header(path: Path, rows, lines, columns, robot) -> tuple[list[str], list[str]]:

@@ -25,7 +25,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .exceptions import DataError
+from .exceptions import DataError, InputFileError
 
 #: Delimiters sniffed, in order of preference when several fit.
 DELIMITERS = (",", ";", "\t")
@@ -141,3 +141,27 @@ def read_column_map(path: str | Path) -> dict[str, str]:
     from .inputs import MAX_TEXT_BYTES, read_text
 
     return parse_column_map(read_text(path, MAX_TEXT_BYTES), str(path))
+
+
+def read_rows(path: Path, delimiter: str | None = None, decimal: str | None = None):
+    """A CSV file's non-blank, non-``#`` rows (cells as text), their file lines (1-based) and its
+    dialect (``delimiter``, ``decimal`` kept when given, else sniffed).
+
+    Raises:
+        InputFileError: unreadable, not UTF-8, or not CSV.
+    """
+    from .inputs import MAX_DATA_BYTES, read_text
+
+    text = read_text(path, MAX_DATA_BYTES)
+    data = [s for s in text.splitlines() if s.strip() and not s.lstrip().startswith("#")]
+    dialect = sniff(data, delimiter, decimal)
+    rows, lines = [], []
+    try:
+        reader = csv.reader(io.StringIO(text, newline=""), delimiter=dialect.delimiter)
+        for r in reader:
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
+                rows.append(r)
+                lines.append(reader.line_num)
+    except csv.Error as e:
+        raise InputFileError(path, f"not a readable CSV file: {e}") from e
+    return rows, lines, dialect

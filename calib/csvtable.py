@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from .csvcolumns import ORIENTATION, ORIENTATION_STD, POINT, POSITION_STD, SESSION
-from .csvdata import _header, _no_empty_cells, _numbers, _read_rows
+from .csvdata import _header, _no_empty_cells, _numbers
+from .csvdialect import read_rows
 from .exceptions import DataError
 
 
@@ -28,7 +29,7 @@ def load_table(path: str | Path) -> dict[str, np.ndarray]:
         DataError: no data row, repeated names, cells that are not numbers (file line and column).
     """
     path = Path(path)
-    rows, lines, dialect = _read_rows(path, None, None)
+    rows, lines, dialect = read_rows(path)
     header, keys = _header(path, rows, lines, None, None)
     measured = {"point", SESSION, *POSITION_STD, *(c for cs in ORIENTATION_STD for c in cs),
                 *(k + s for cs in ORIENTATION.values() for k in cs for s in ("", "1"))}

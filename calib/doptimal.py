@@ -205,18 +205,25 @@ def select(
         gain[st.chosen] = -np.inf
         st.add(int(np.argmax(gain)))
     st.refresh()
+    exchange(st, max_passes, lambda: EXCHANGE_TOL)
+    return np.array(st.chosen, int), st.logdet()
+
+
+def exchange(st, max_passes: int, threshold) -> None:
+    """Up to ``max_passes`` exchange passes over the design ``st`` (a :class:`DesignState` or one
+    with the same ``exchange_gains``, ``swap`` and ``refresh``): each chosen candidate is swapped for
+    the best other one when that gains more than ``threshold()``; a pass without a swap ends them."""
     for _ in range(max_passes):
         improved = False
         for i in list(st.chosen):
             gain = st.exchange_gains(i)
             j = int(np.argmax(gain))
-            if gain[j] > EXCHANGE_TOL:
+            if gain[j] > threshold():
                 st.swap(i, j)
                 improved = True
         st.refresh()
         if not improved:
             break
-    return np.array(st.chosen, int), st.logdet()
 
 
 def motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -170,17 +170,7 @@ def select(
             gain[st.chosen] = -np.inf
             st.add(int(np.argmax(gain)))
     st.refresh()
-    for _ in range(max_passes):
-        improved = False
-        for i in list(st.chosen):
-            gain = st.exchange_gains(i)
-            j = int(np.argmax(gain))
-            if gain[j] > EXCHANGE_TOL * st.criterion():
-                st.swap(i, j)
-                improved = True
-        st.refresh()
-        if not improved:
-            break
+    doptimal.exchange(st, max_passes, lambda: EXCHANGE_TOL * st.criterion())
     return np.array(st.chosen, int), st.criterion()
 
 

@@ -72,7 +72,8 @@ class CalibrationResult:
     ``model_selection`` holds the cross-validation table when they were chosen automatically.
     ``correlations``: pairs ``{a, b, rho}`` of fitted parameters with |rho| > 0.95.
     ``nfev``: model evaluations of the whole solve (every fit, the model selection), each one
-    kinematics pass over the poses; ``solver_*``: scipy's status of the final fit.
+    kinematics pass over the poses; ``solver_*``: the final fit's solver status and message
+    (:mod:`calib.gauss_newton` for least squares, scipy's TRF for the robust losses).
     ``prediction_std_rms``: RMS over the measured poses of the model's predicted position std
     ``sigma sqrt(trace(J_i (J^T J)^-1 J_i^T))`` [m]. ``outliers``: indices of poses with a residual
     beyond 4 robust sigmas; ``dropped``: those left out of the fit (``drop_outliers``).

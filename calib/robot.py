@@ -7,6 +7,7 @@ moving joints on the path from the URDF root to that tool (the *chain*, the join
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import re
 import xml.etree.ElementTree as ET
@@ -49,8 +50,10 @@ _PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismat
 _HOSTILE_XML = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
 
 
+@functools.cache
 def _example_robot_data_urdfs() -> dict[str, Path]:
-    """URDF files of the installed example-robot-data distribution, by file name (no network)."""
+    """URDF files of the installed example-robot-data distribution, by file name (no network; read
+    once per process: its file list is read from the distribution's RECORD)."""
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:

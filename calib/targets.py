@@ -24,18 +24,16 @@ from :data:`RESTARTS` random seeds within the limits. A target no seed reaches (
 
 from __future__ import annotations
 
-import csv
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from .csvdialect import sniff
+from .csvdialect import read_rows
 from .design import Geometry
 from .errormodel import KinematicEvaluator
-from .exceptions import DataError, InputFileError, JointLimitError
+from .exceptions import DataError, JointLimitError
 from .ik import PointIK
 from .measurements import read_npz
 from .robot import Robot
@@ -108,19 +106,7 @@ def _from_npz(path: Path) -> TargetFile:
 def _table(path: Path):
     """Header, data rows (cells as text), their file line numbers and the dialect of a CSV file
     (comments and blank lines left out)."""
-    from .inputs import MAX_DATA_BYTES, read_text
-
-    text = read_text(path, MAX_DATA_BYTES)
-    dialect = sniff([s for s in text.splitlines() if s.strip() and not s.lstrip().startswith("#")])
-    rows, lines = [], []
-    try:
-        reader = csv.reader(io.StringIO(text, newline=""), delimiter=dialect.delimiter)
-        for r in reader:
-            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#"):
-                rows.append(r)
-                lines.append(reader.line_num)
-    except csv.Error as e:
-        raise InputFileError(path, f"not a readable CSV file: {e}") from e
+    rows, lines, dialect = read_rows(path)
     if len(rows) < 2:
         raise DataError(f"{path}: needs a header row and at least one data row")
     header = [c.strip() for c in rows[0]]
