@@ -70,7 +70,9 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t0
             out[m].append((*held_out(robot, res, test), dt))
             if m == "auto":
-                chosen.append(res.model + (f" {res.prior:g}" if res.model == "full" else ""))
+                terms = (res.model_selection or {}).get("terms") or []
+                chosen.append(res.model + (f" {res.prior:g}" if res.model == "full" else "")
+                              + "".join(f" + {t}" for t in terms))
     print(f"UR10 laser tracker, {n} {args.kind} rows, {args.splits} random 70/30 splits (held-out, mean +- se)")
     print(f"{'method':10s} {'position RMS [mm]':>20s} {'orientation [mrad]':>19s} {'fit [s]':>8s}")
     for m, v in out.items():
