@@ -158,7 +158,8 @@ def test_joint_terms_are_said(tmp_path, capsys):
         notes = [line for line in capsys.readouterr().err.splitlines() if "joint-space term" in line]
         assert len(notes) == 1, notes
         want = (f"{len(res.joint_terms)} joint-space term(s) are not in a {fmt} file",
-                f"{1e3 * res.rms_after_urdf:.3f} mm RMS on the campaign against {1e3 * res.rms_after:.3f} mm with the terms")
+                f"{1e3 * res.rms_after_urdf:.3f} mm RMS on the campaign against {1e3 * res.rms_after:.3f} mm "
+                "with the terms")
         assert all(w in notes[0] for w in want), notes
     q = calib.simulate(robot, 5, seed=9).q
     tips = []
