@@ -16,8 +16,11 @@ from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2
 lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
 much leaving a fold out moves the solution (tests/test_selection.py checks it against refitting).
 One Jacobian evaluation per candidate serves every fold; the priors share the complete fit's
-Jacobian and its per-fold Gram matrices (the prior path is linearised there), each with its own
-residual.
+Jacobian and its per-fold Gram matrices (the prior path is linearised there), and each prior's
+residual is that linearisation's, ``r + J (x_lambda - x_full)``, as its folds' are: one linear model
+around the complete fit scores the whole path (evaluating each prior's exact residual instead cost a
+kinematics pass per prior, and chose the same models on the regression scenarios, base + tool less
+often on the 23-pose camera data).
 """
 
 from __future__ import annotations
@@ -143,7 +146,7 @@ def select_model(
     forced = () if terms == "auto" else tuple(terms)
     fd = Folds(problem, rows_, folds, seed)
     scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts,
-                            extra_columns=problem.term_columns(forced), fold_data=fd)
+                            extra_columns=problem.term_columns(forced), fold_data=fd, linear=True)
     for c in scored:
         c.terms = forced
     chosen = _one_standard_error(scored)
