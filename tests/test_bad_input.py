@@ -600,6 +600,9 @@ def test_robots_without_example_robot_data(capsys, monkeypatch, tmp_path):
         raise importlib.metadata.PackageNotFoundError(name)
 
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    cache = calib.robot._example_robot_data_urdfs  # read once per process: the package is gone from here on
+    cache.cache_clear()
+    monkeypatch.setattr(calib.robot, "_example_robot_data_urdfs", cache.__wrapped__)
     assert main(["robots"]) == 0
     assert "scara" in capsys.readouterr().out
     refused(capsys, ["simulate", "--robot", "ur5", "--out", str(tmp_path / "m.npz")], "unknown robot 'ur5'", "scara")
