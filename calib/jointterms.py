@@ -47,8 +47,14 @@ WORKSPACE_POSES = 256
 
 def workspace_configurations(robot, n: int = WORKSPACE_POSES, seed: int = 0) -> np.ndarray:
     """``n`` seeded Pinocchio configurations (n x nq) with the chain's joints uniform within their
-    limits (``<mimic>`` followers following): the joint ranges a calibrated robot is used over."""
+    limits (``<mimic>`` followers following): the joint ranges a calibrated robot is used over. A
+    revolute joint whose URDF gives no usable range (a ``<limit>`` without bounds reads as 0, 0)
+    turns over a whole turn; a prismatic one stays at its single value."""
     lo, hi = robot.joint_limits(robot.chain_names)
+    revolute = np.array([j.kind != "prismatic" for j in robot.chain])
+    unusable = revolute & ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
+    lo, hi = np.where(unusable, -np.pi, lo), np.where(unusable, np.pi, hi)
+    hi = np.where(np.isfinite(hi), hi, lo)
     q = np.random.default_rng(seed).uniform(lo, hi, size=(n, len(lo)))
     return robot.configurations(robot.chain_names, q)
 
