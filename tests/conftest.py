@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.simulate import sample_joints
+from calib.simulate import random_errors, random_instrument, sample_joints
 
 #: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)) and whose last
 #: joint's axis is not a coordinate axis (Pinocchio: JointModelRevoluteUnaligned). The axes and
@@ -93,6 +93,28 @@ def true_evaluator(robot: calib.Robot, meas: calib.Measurements) -> calib.Kinema
 def true_positions(robot: calib.Robot, meas: calib.Measurements, qv: np.ndarray) -> np.ndarray:
     """Measured point of the true robot in the instrument frame at chain joint values qv (N x n)."""
     return true_evaluator(robot, meas).positions(robot.configurations(robot.chain_names, qv))
+
+
+def planning_campaign(robot: calib.Robot, q: np.ndarray, seed: int, tool: np.ndarray, noise: float):
+    """A simulated real robot for the planning tests (random 1 mm / 1 mrad joint errors, the marker
+    at ``tool``, an instrument 2 m away and rotated) measured at chain joint values q with ``noise``
+    [m]: its evaluator and the campaign."""
+    rng = np.random.default_rng(1000 + seed)
+    x = random_errors(robot, rng)
+    x[calib.ParameterLayout.for_robot(robot).tool_slice()] = tool
+    truth = calib.KinematicEvaluator(robot)
+    truth.set_parameters(x, random_instrument(rng))
+    p = truth.positions(robot.configurations(robot.chain_names, q))
+    p = p + noise * rng.standard_normal(p.shape)
+    return truth, calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p)
+
+
+def held_out_rms(robot: calib.Robot, truth, result: calib.CalibrationResult, q: np.ndarray) -> float:
+    """RMS distance [m] between the identified model (no URDF) and the true robot ``truth`` at chain
+    joint values q."""
+    Q = robot.configurations(robot.chain_names, q)
+    e = calib.export.identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
 def identified_positions(robot: calib.Robot, result: calib.CalibrationResult, qv: np.ndarray) -> np.ndarray:

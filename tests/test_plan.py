@@ -9,45 +9,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import refused, snapshot
+from conftest import held_out_rms, planning_campaign, refused, snapshot
 
 import calib
 from calib import doptimal
 from calib.cli import main
-from calib.errormodel import KinematicEvaluator
-from calib.export import identified_evaluator
 from calib.measurements import read_npz
 from calib.plan import Constraints, DesignModel, sample_configurations, tool_points
-from calib.simulate import random_errors, random_instrument
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA = 20e-6  # [m], a laser tracker
 TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker on the tool, known to the planner
 
 
-def _truth(robot, seed):
-    """A simulated real robot: random 1 mm / 1 mrad joint errors, the marker at TOOL, an instrument
-    2 m away and rotated."""
-    rng = np.random.default_rng(1000 + seed)
-    x = random_errors(robot, rng)
-    x[calib.ParameterLayout.for_robot(robot).tool_slice()] = TOOL
-    ev = KinematicEvaluator(robot)
-    ev.set_parameters(x, random_instrument(rng))
-    return ev, rng
-
-
 def _campaign(robot, q, seed, noise=SIGMA):
-    truth, rng = _truth(robot, seed)
-    p = truth.positions(robot.configurations(robot.chain_names, q))
-    p = p + noise * rng.standard_normal(p.shape)
-    meas = calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p)
-    return truth, meas
-
-
-def _held_out_rms(robot, truth, result, q):
-    Q = robot.configurations(robot.chain_names, q)
-    e = identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+    """A simulated real robot (1 mm / 1 mrad errors, marker at TOOL, instrument 2 m away) measured at q."""
+    return planning_campaign(robot, q, seed, TOOL, noise)
 
 
 # -- the selection algorithm --------------------------------------------------------------------
@@ -163,7 +140,7 @@ def test_prediction_matches_simulated_campaigns(robots, name, n_poses):
         achieved = []
         for seed in range(8):
             truth, meas = _campaign(robot, q, seed)
-            achieved.append(_held_out_rms(robot, truth, calib.identify(robot, meas, model="full"), wq))
+            achieved.append(held_out_rms(robot, truth, calib.identify(robot, meas, model="full"), wq))
         ratio = np.sqrt(np.mean(np.square(achieved))) / predicted
         assert abs(ratio - 1) < 0.15, (name, ratio, predicted)
     assert plan.accuracy.rms < predicted_random.rms
@@ -232,7 +209,7 @@ def test_cli_plan_round_trips_into_identify(tmp_path, capsys, ur5):
                  "--out", str(tmp_path / "cal")]) == 0
     result = calib.CalibrationResult.load(tmp_path / "cal" / "result.json")
     wq = sample_configurations(ur5, 200, seed=11)
-    assert _held_out_rms(ur5, truth, result, wq) < 3 * float(plan["predicted_rms"])
+    assert held_out_rms(ur5, truth, result, wq) < 3 * float(plan["predicted_rms"])
     # never overwritten without --force
     before = snapshot(tmp_path)
     refused(capsys, argv, "already exists", "--force")

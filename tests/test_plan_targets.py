@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import refused, snapshot
+from conftest import held_out_rms, planning_campaign, refused, snapshot
 
 import calib
 from calib import doptimal, ioptimal
@@ -18,7 +18,6 @@ from calib.errormodel import KinematicEvaluator
 from calib.export import identified_evaluator
 from calib.measurements import read_npz
 from calib.plan import Constraints, DesignModel, sample_configurations, tool_points
-from calib.simulate import random_errors, random_instrument
 from calib.targets import read_targets
 
 SIGMA = 20e-6  # [m], a laser tracker
@@ -30,21 +29,7 @@ SCARA_REGION = Constraints(home=SCARA_HOME, joint_range=np.array([0.3, 0.3, 0.05
 
 def _campaign(robot, q, seed, noise=SIGMA):
     """A simulated real robot (1 mm / 1 mrad errors, marker at TOOL, instrument 2 m away) measured at q."""
-    rng = np.random.default_rng(1000 + seed)
-    x = random_errors(robot, rng)
-    x[calib.ParameterLayout.for_robot(robot).tool_slice()] = TOOL
-    truth = KinematicEvaluator(robot)
-    truth.set_parameters(x, random_instrument(rng))
-    p = truth.positions(robot.configurations(robot.chain_names, q))
-    p = p + noise * rng.standard_normal(p.shape)
-    meas = calib.Measurements(q=q, joint_names=tuple(robot.chain_names), position=p)
-    return truth, meas
-
-
-def _held_out_rms(robot, truth, result, q):
-    Q = robot.configurations(robot.chain_names, q)
-    e = identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+    return planning_campaign(robot, q, seed, TOOL, noise)
 
 
 # -- the criterion -------------------------------------------------------------------------------
@@ -126,7 +111,7 @@ def test_in_a_region_the_workspace_design_beats_the_d_optimal_one_achieved(ur5):
     d_plan = calib.plan_poses(ur5, 25, SIGMA, candidates=cq, workspace=300, criterion="d", tool_offset=TOOL, seed=2)
     achieved = {}
     for name, q in (("workspace", plan.q), ("d", d_plan.q)):
-        errors = [_held_out_rms(ur5, t, calib.identify(ur5, m, model="full"), check)
+        errors = [held_out_rms(ur5, t, calib.identify(ur5, m, model="full"), check)
                   for t, m in (_campaign(ur5, q, seed) for seed in range(6))]
         achieved[name] = float(np.sqrt(np.mean(np.square(errors))))
         predicted = calib.predict_accuracy(ur5, q, SIGMA, workspace=check, tool_offset=TOOL).rms
@@ -293,7 +278,7 @@ def test_cli_plan_simulate_joints_identify_round_trip(tmp_path, capsys, scara):
     truth = KinematicEvaluator(scara)
     truth.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
     # the simulated marker is not the planner's (a random point within 5 cm): the prediction is approximate
-    err = _held_out_rms(scara, truth, result, tq)
+    err = held_out_rms(scara, truth, result, tq)
     assert err < 2 * float(plan["predicted_rms"]), (err, float(plan["predicted_rms"]))
     # a CSV of joint values measures the same configurations
     lines = ",".join(scara.chain_names) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in plan["q"])
