@@ -76,12 +76,7 @@ def cross_validate(
     # the unregularised complete fit's linearisation, for the prior path (first: its Jacobian is
     # usually the one the outlier step left in the problem's cache)
     if shared is None and "full" in starts and any(m == "full" for m, _ in candidates):
-        try:
-            r0, J0 = problem.evaluate(starts["full"], rows)
-            shared = linearisation(J0[:, np.concatenate([full_columns, extra])], r0, fd.tests, keep=True)
-            del J0
-        except CalibError:
-            shared = None
+        shared = complete_linearisation(problem, starts["full"], rows, np.concatenate([full_columns, extra]), fd)
     for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
                                  label="cross-validation"):
         cols = np.concatenate([full_columns if model == "full" else problem.model_columns(model), extra])
@@ -152,6 +147,17 @@ def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r
     # the fit's linearisation, for its covariance sigma^2 (G + D^2)^-1 (calib.termchoice)
     cand._cols, cand._gram, cand._sigma2 = cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1)
     return cand
+
+
+def complete_linearisation(problem, x_full: np.ndarray, rows: np.ndarray, cols: np.ndarray, fd: Folds) -> tuple | None:
+    """The complete fit's linearisation (:func:`linearisation` with ``keep``) over the columns
+    ``cols`` at ``x_full``, which the prior path shares; None when the model cannot be evaluated
+    there."""
+    try:
+        r0, J0 = problem.evaluate(x_full, rows)
+    except CalibError:
+        return None
+    return linearisation(J0[:, cols], r0, fd.tests, keep=True)
 
 
 def columns_of(lin: tuple, ix: np.ndarray) -> tuple:

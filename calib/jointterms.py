@@ -59,6 +59,13 @@ def workspace_configurations(robot, n: int = WORKSPACE_POSES, seed: int = 0) -> 
     return robot.configurations(robot.chain_names, q)
 
 
+def workspace(robot, payload: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`workspace_configurations` and, for each, the payload (N x 4) of a campaign pose drawn
+    at random (seeded) from ``payload``: where, and carrying what, a calibrated robot is used."""
+    Q = workspace_configurations(robot)
+    return Q, payload[np.random.default_rng(0).integers(len(payload), size=len(Q))]
+
+
 def parse_kinds(terms) -> tuple[str, ...]:
     """The kinds of term from ``"compliance,harmonics"``, a sequence of names, or ``"none"``.
 
@@ -240,9 +247,7 @@ def deflections_at(robot, joint_terms: list[dict], joint_names, q: np.ndarray, p
 def _torque_spans(robot, payload: np.ndarray, gravity) -> np.ndarray:
     """Per chain joint, the range of its gravity torque [N m] over the joint limits
     (:func:`workspace_configurations`), each configuration carrying a payload of the campaign's."""
-    Q = workspace_configurations(robot)
-    pick = np.random.default_rng(0).integers(len(payload), size=len(Q))
-    return np.ptp(gravity_torques(robot, Q, payload[pick], gravity), axis=0)
+    return np.ptp(gravity_torques(robot, *workspace(robot, payload), gravity), axis=0)
 
 
 def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:

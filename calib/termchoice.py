@@ -28,10 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .crossval import Candidate, columns_of, cross_validate, linearisation
-from .exceptions import CalibError
+from .crossval import Candidate, columns_of, complete_linearisation, cross_validate
 from .folds import Folds
-from .jointterms import workspace_configurations
+from .jointterms import workspace
 
 #: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
 #: than this many standard errors (test 2).
@@ -60,9 +59,8 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     if not better:
         return scored, []
     # test 3, every candidate linearised where the complete fit stands (as its prior path is)
-    Q = workspace_configurations(problem.robot)
-    pick = np.random.default_rng(0).integers(len(ext.payload), size=len(Q))
-    phi = ext.terms.at(problem.robot, Q, ext.payload[pick], ext.gravity)
+    Q, payload = workspace(problem.robot, ext.payload)
+    phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
     at = (starts or {}).get("full", best._x)
     M_geo = workspace_moments(problem, at, Q, None)
     M_ext = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
@@ -100,12 +98,7 @@ def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndar
     where = {int(c): k for k, c in enumerate(every)}
     shared = None
     if starts is not None and "full" in starts:
-        try:
-            r0, J0 = problem.evaluate(starts["full"], rows)
-            shared = linearisation(J0[:, every], r0, fd.tests, keep=True)
-            del J0
-        except CalibError:
-            shared = None
+        shared = complete_linearisation(problem, starts["full"], rows, every, fd)
     out = []
     for terms in sets:
         extra = problem.term_columns(terms)
