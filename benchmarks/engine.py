@@ -35,10 +35,9 @@ import pinocchio as pin
 import calib
 from calib.layout import ParameterLayout
 
-ROOT = Path(__file__).resolve().parents[1]
-TRACKER = ROOT / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
-TRACKER_MAP = "x = measurement_x\ny = measurement_y\nz = measurement_z\nrx = measurement_rx\nry = measurement_ry\n" \
-              "rz = measurement_rz\n"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from laser_tracker import COLUMNS  # noqa: E402  (the tracker file's columns, as benchmarks/laser_tracker.py maps them)
+from laser_tracker import DATA as TRACKER  # noqa: E402
 
 
 def flat_campaign(n: int) -> tuple[calib.Robot, calib.Measurements]:
@@ -69,7 +68,7 @@ def cases(work: Path, args) -> dict[str, list[str]]:
         lines = TRACKER.read_text(encoding="utf-8").splitlines()
         rows = np.sort(np.random.default_rng(0).choice(len(lines) - 1, args.tracker_rows, replace=False)) + 1
         (work / "tracker.csv").write_text("\n".join([lines[0]] + [lines[i] for i in rows]) + "\n", encoding="utf-8")
-        (work / "tracker.map").write_text(TRACKER_MAP, encoding="utf-8")
+        (work / "tracker.map").write_text("".join(f"{k} = {v}\n" for k, v in COLUMNS.items()), encoding="utf-8")
         out["tracker"] = ["--robot", "ur10", "--tool", "tool0", "--data", str(work / "tracker.csv"), "--units", "mm",
                           "--angles", "deg", "--joint-angles", "rad", "--euler", "XYZ", "--columns",
                           str(work / "tracker.map")]
