@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 import calib
+from calib.checked import identify_checked
 from calib.simulate import narrow_campaign
-from calib.validation import identify_checked
 
 ORACLE_PRIORS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 

@@ -32,9 +32,10 @@ import numpy as np
 
 import calib
 from calib import doptimal, ioptimal
-from calib.errormodel import KinematicEvaluator, ParameterLayout
+from calib.design import Constraints, DesignModel, sample_configurations
+from calib.errormodel import KinematicEvaluator
 from calib.export import identified_evaluator
-from calib.plan import Constraints, DesignModel, sample_configurations
+from calib.layout import ParameterLayout
 from calib.simulate import random_errors, random_instrument
 
 NOISE = 20e-6  # [m], a laser tracker

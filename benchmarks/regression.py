@@ -132,7 +132,6 @@ def scenarios(tmp: Path) -> dict:
     r = {"simulate": run(tmp, "simulate", "--urdf", scara, "--errors", "seed", "--grid", "6x6x1", "--noise", "2e-5",
                          "--seed", "1", "--out", m)}
     r.update(identify(tmp, "scara", m, "--urdf", scara))
-    robot = calib.load_robot(scara)
     targets = tmp / "targets.npz"
     np.savez(targets, position=np.array([[0.4, 0.1, 0.0], [0.3, -0.2, 0.0], [0.5, 0.2, -0.05]]))
     r["compensate"] = run(tmp, "compensate", "--calibration", tmp / "scara", "--targets", targets, "--out",

@@ -35,7 +35,7 @@ import pinocchio as pin
 import calib
 from calib.cli import main as calib_main
 from calib.errormodel import KinematicEvaluator
-from calib.simulate import sample_joints
+from calib.sampling import sample_joints
 
 DESCRIPTION = Path(__file__).resolve().parents[1] / "data" / "ur-description"
 

@@ -27,7 +27,7 @@ import numpy as np
 import calib
 import calib.identification  # noqa: F401 - loaded before any fit is timed or traced
 import calib.selection  # noqa: F401
-from calib.simulate import sample_joints
+from calib.sampling import sample_joints
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = {  # name: load_robot arguments

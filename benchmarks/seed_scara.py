@@ -36,9 +36,9 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.compensation import PointIK
 from calib.identifiability import analyse_columns
-from calib.simulate import sample_joints
+from calib.ik import PointIK
+from calib.sampling import sample_joints
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = ROOT / "robots" / "scara.urdf"

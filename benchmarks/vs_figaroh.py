@@ -84,7 +84,7 @@ import pinocchio as pin
 
 import calib
 from calib.robot import known_robots
-from calib.simulate import sample_joints
+from calib.sampling import sample_joints
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"  # holds ur10-camera/ and tiago-mocap/

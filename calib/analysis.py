@@ -60,7 +60,7 @@ def nominal_joints(problem, x: np.ndarray) -> np.ndarray:
 
 
 def weak_at_nominal(problem, x: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Parameters of ``cols`` that are dependent (to :data:`calib.problem.NOMINAL_TOL`; the F-test
+    """Parameters of ``cols`` that are dependent (to :data:`calib.gauge.NOMINAL_TOL`; the F-test
     decides what is freed) at the *nominal* joint geometry (the
     joint errors of ``x`` reset to their initial values, the instrument frame and tool kept): they
     are determined only through the real robot's deviation from the URDF's exact alignments

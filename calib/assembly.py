@@ -12,11 +12,11 @@ import copy
 import numpy as np
 
 from . import jointterms, weights
+from .campaign import Measurements
 from .errormodel import KinematicEvaluator
 from .exceptions import DataError
 from .jointterms import JointTerms, check_payload
 from .kinematics import CampaignKinematics
-from .measurements import Measurements
 from .residuals import DistanceRows, FixedPointRows, MarkerRows, RotationRows
 
 

@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
 def length(v: float) -> str:
     """A length [m] in the unit its magnitude reads best in (m, mm, um, nm)."""
-    from .summary import length
+    from .text import length
 
     return length(v)
 
@@ -117,7 +117,7 @@ def delimiter(s: str) -> str:
 
 
 def euler(s: str) -> str:
-    from .csvdata import check_euler
+    from .csvcolumns import check_euler
     from .exceptions import DataError
 
     try:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from . import __version__
 from . import cliargs as t
+from . import __version__
 
 ROBOT, READING, EXCLUSIVE = "robot", "reading", "exclusive"
 _FORCE = (("--force",), dict(action="store_true", help="replace an existing output calib wrote"))

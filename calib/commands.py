@@ -12,9 +12,10 @@ from .exceptions import CalibError
 
 def cmd_simulate(args) -> int:
     from .exceptions import DataError
+    from .inputs import check_input_file
     from .measurements import save_measurements
+    from .output import check_output_path
     from .simulate import simulate
-    from .validation import check_input_file, check_output_path
 
     if str(args.out).endswith(("/", os.sep)):  # it wrote a file named like the folder
         from .exceptions import OutputError
@@ -49,11 +50,13 @@ def cmd_identify(args) -> int:
 
     if Path(args.data).is_dir():
         return cmd_fleet(args)
+    from .checked import identify_checked
     from .export import save_calibration
+    from .inputs import check_input_file
     from .measurements import load_measurements
+    from .output import check_output_path
     from .progress import stage
     from .summary import summary
-    from .validation import check_input_file, check_output_path, identify_checked
 
     check_output_path(args.out, [args.data, args.columns, robot_file(args)], force=args.force, folder=True)
     robot = load_robot_of(args)
@@ -81,7 +84,7 @@ def cmd_identify(args) -> int:
 
 
 def identify_options(args) -> dict:
-    """The ``calib.validation.identify_checked`` keywords of ``calib identify`` (one campaign or a fleet)."""
+    """The ``calib.checked.identify_checked`` keywords of ``calib identify`` (one campaign or a fleet)."""
     return {"strict": args.strict, "components": args.components, "fix_base": args.fix_base,
             "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
             "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
@@ -92,7 +95,7 @@ def identify_options(args) -> dict:
 def cmd_fleet(args) -> int:
     """``calib identify --data FOLDER``: every campaign of the folder, in ``--jobs`` processes."""
     from .fleet import SUMMARY, campaign_files, identify_fleet, table
-    from .validation import check_output_path
+    from .output import check_output_path
 
     files = campaign_files(args.data)
     check_output_path(args.out, [args.data, *files, args.columns, robot_file(args)], force=args.force, folder=True)
@@ -113,8 +116,8 @@ def cmd_sockets(args) -> int:
     from .diagnosis import MAX_DISTANCE_REACH
     from .exceptions import DataError
     from .measurements import save_measurements
+    from .output import check_output_path
     from .sockets import load_sockets
-    from .validation import check_output_path
 
     check_output_path(args.out, [robot_file(args)], force=args.force)
     robot = load_robot_of(args)
@@ -132,10 +135,11 @@ def cmd_sockets(args) -> int:
 def cmd_compensate(args) -> int:
     from pathlib import Path
 
-    from .compensation import compensate, load_joint_targets, load_target_payload, nominal_targets
+    from .compensation import compensate, nominal_targets
+    from .compensationfiles import load_joint_targets, load_target_payload
     from .exceptions import DataError, InputFileError, OutputError
     from .export import load_calibration
-    from .validation import check_output_path
+    from .output import check_output_path
 
     if Path(args.out).suffix.lower() == ".csv":
         raise OutputError(args.out, "compensate writes an .npz (q, joint_names, converged, residual, ...); "
@@ -179,8 +183,8 @@ def cmd_report(args) -> int:
     import numpy as np
 
     from .export import load_calibration
+    from .output import check_output_path
     from .report import PLOTS, write_report
-    from .validation import check_output_path
 
     inputs = [args.calibration, args.data, args.urdf, args.columns]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
@@ -210,8 +214,8 @@ def _plan_geometry(args, robot):
     joint values already measured (None without ``--measured``)."""
     from .design import Geometry
     from .exceptions import DataError
+    from .inputs import check_input_file
     from .targets import chain_values, read_targets
-    from .validation import check_input_file
 
     geometry = None
     if args.calibration:
@@ -227,8 +231,8 @@ def _plan_geometry(args, robot):
                         "columns), not positions alone")
     measured = chain_values(robot, tf.joint_names, tf.q)
     if geometry is None and tf.measured:
+        from .checked import identify_checked
         from .measurements import load_measurements
-        from .validation import identify_checked
 
         try:
             meas = load_measurements(args.measured, robot=robot)
@@ -255,8 +259,8 @@ def _plan_targets(args, robot):
     """``--targets``: (chain configurations, None) or (None, tool positions [m]), or (None, None)."""
     if not args.targets:
         return None, None
+    from .inputs import check_input_file
     from .targets import chain_values, read_targets
-    from .validation import check_input_file
 
     tf = read_targets(check_input_file(args.targets), robot)
     if tf.ignored:
@@ -270,9 +274,10 @@ def _plan_targets(args, robot):
 def cmd_plan(args) -> int:
     from pathlib import Path
 
+    from .design import Constraints
     from .exceptions import DataError, OutputError
-    from .plan import Constraints, plan_poses
-    from .validation import check_output_path
+    from .output import check_output_path
+    from .plan import plan_poses
 
     if Path(args.out).suffix.lower() == ".csv":  # it wrote an npz under the .csv name
         raise OutputError(args.out, "plan writes an .npz (q, joint_names, the prediction); give a .npz name")

@@ -62,7 +62,7 @@ class CompensationResult:
 
     def report(self, limit: int = 20) -> str:
         """One summary line, then one line per target not reached (at most ``limit``)."""
-        from .summary import length
+        from .text import length
 
         n, f = len(self), len(self.failed)
         ok = self.residual[self.converged]

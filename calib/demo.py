@@ -45,14 +45,15 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
     Raises:
         OutputExistsError, OutputError: ``out`` exists (without ``force``) or is not calib's.
     """
+    from .checked import identify_checked
     from .compensation import compensate, nominal_targets
     from .export import load_calibration, save_calibration
     from .measurements import save_measurements
     from .output import check_replaceable, npz_mark, write_folder
     from .robot import load_robot
-    from .simulate import sample_joints, simulate
-    from .summary import length
-    from .validation import identify_checked
+    from .sampling import sample_joints
+    from .simulate import simulate
+    from .text import length
 
     check_replaceable(out, force, folder=True)
     robot = load_robot(robot="scara")

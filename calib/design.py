@@ -28,12 +28,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .errormodel import KinematicEvaluator, ParameterLayout
+from .errormodel import KinematicEvaluator
 from .exceptions import DataError
+from .gauge import PERTURBATION
 from .identifiability import analyse_columns
 from .inputs import vector3
+from .layout import ParameterLayout
 from .parametrisation import parse_components, priority_order, structural_parameters
-from .problem import PERTURBATION  # the identification's: plan and identify see the same aliases
 from .result import CalibrationResult
 from .robot import Robot
 

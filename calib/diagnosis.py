@@ -3,7 +3,7 @@ likely causes named on a refusal.
 
 - :func:`result_warnings`: a result that may be wrong (orientation residuals beyond any instrument,
   joint errors beyond any manufacturing tolerance, an RMS carried by a few outlier poses), one line
-  each, or a refusal where calib is sure; :func:`calib.validation.check_result` calls it.
+  each, or a refusal where calib is sure; :func:`calib.checked.check_result` calls it.
 - :func:`check_frames`: refusals before solving that name their cause (``--fix-base`` on data in an
   instrument frame, socket distances in millimetres).
 - :func:`likely_causes`: what the data themselves suggest when a campaign is refused (a single
@@ -78,7 +78,7 @@ def result_warnings(robot: Robot, result: CalibrationResult, rms_limit: float) -
 
     Args:
         rms_limit: the largest RMS residual [m] a model explaining its data may leave
-            (:data:`calib.validation.MAX_RMS_FRACTION` of the reach).
+            (:data:`calib.checked.MAX_RMS_FRACTION` of the reach).
 
     Raises:
         IdentificationError: orientation residuals beyond :data:`ROTATION_RMS_MAX`; an RMS residual

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errormodel import KinematicEvaluator, ParameterLayout
+from .errormodel import KinematicEvaluator
 from .exceptions import CalibError, DataError, InputFileError, URDFError
 from .jointterms import GRAVITY, deflections_at, shift_joints
+from .layout import ParameterLayout
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
@@ -313,7 +314,7 @@ def identified_evaluator(robot: Robot, result: CalibrationResult, urdf: bool = F
 def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n: int = 20) -> float:
     """Largest distance [m] between the identified model and the reloaded calibrated URDF (plus
     ``instrument_T_base``) at ``n`` seeded random configurations of the chain."""
-    from .simulate import sample_joints  # local: simulate is not needed to read a calibration
+    from .sampling import sample_joints
 
     ev = identified_evaluator(robot, result, urdf=True)
     qv = sample_joints(robot, n, np.random.default_rng(0))
@@ -338,8 +339,7 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
         OutputError: ``out`` holds the robot's URDF file, or calib did not write it.
         URDFError: the exported URDF does not reproduce the identified model.
     """
-    from .output import write_folder
-    from .validation import check_output_path
+    from .output import check_output_path, write_folder
 
     check_output_path(out, [robot.urdf_path], force=force, folder=True)  # never over the URDF read
     text = calibrated_urdf(robot, result)

@@ -69,14 +69,15 @@ def identify_campaign(robot_source: dict, data: str | Path, out: str | Path, opt
         robot_source: ``calib.load_robot`` keywords (``urdf`` or ``robot``, and ``tool``).
         data: the campaign file.
         out: its calibration folder (must not exist).
-        options: :data:`calib.csvdata.READING_OPTIONS` (reading) and ``calib.validation.identify_checked``
+        options: :data:`calib.csvcolumns.READING_OPTIONS` (reading) and ``calib.checked.identify_checked``
             keywords.
     """
-    from .csvdata import READING_OPTIONS
+    from .checked import identify_checked
+    from .csvcolumns import READING_OPTIONS
     from .export import save_calibration
+    from .inputs import check_input_file
     from .measurements import load_measurements
     from .robot import load_robot
-    from .validation import check_input_file, identify_checked
 
     t0 = time.perf_counter()
     name = Path(data).stem
@@ -142,7 +143,7 @@ def identify_fleet(robot_source: dict, folder: str | Path, out: str | Path, opti
 
 def table(rows: list[CampaignRow]) -> str:
     """The summary as ``calib identify`` prints it."""
-    from .summary import length
+    from .text import length
 
     lines = [f"{'campaign':24s} {'poses':>6s} {'model':>9s} {'before':>11s} {'after':>11s} {'time':>7s}  status"]
     for r in rows:

@@ -32,10 +32,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import analysis, outcome
+from .campaign import Measurements
 from .exceptions import ArgumentError, DataError, IdentificationError
+from .gauge import MODELS
 from .layout import POINTS
-from .measurements import Measurements
-from .problem import MODELS, AssembledProblem
+from .problem import AssembledProblem
 from .result import CalibrationResult
 from .robot import Robot
 from .solver import LOSSES, fit_linearised
@@ -103,7 +104,7 @@ def _check_groups_left(problem: IdentificationProblem, rows: np.ndarray, n_dropp
     Raises:
         DataError: naming the session or the fixed point.
     """
-    from .measurements import MIN_SESSION_POSES
+    from .campaign import MIN_SESSION_POSES
 
     meas = problem.measurements
     if meas.session is not None and len(problem.layout.sessions) > 1:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import stat
+import zipfile
 from pathlib import Path
 
 from .exceptions import ArgumentError, InputFileError
@@ -104,3 +105,29 @@ def vector3(value, name: str):
         got = f"shape {v.shape}" if v is not None and v.shape != (3,) else repr(value)
         raise ArgumentError(f"{name} must be 3 finite numbers x, y, z [m] (e.g. [0, 0, 0.1]), got {got}")
     return v
+
+
+def check_input_file(path: str | Path) -> Path:
+    """An input data path that exists, is a regular file (not a device, FIFO or socket) of at most
+    :data:`MAX_DATA_BYTES` and can be opened.
+
+    For ``.npz`` files, also refuse a declared uncompressed size over :data:`MAX_NPZ_BYTES`.
+
+    Raises:
+        InputFileError: missing, a folder, not a regular file, unreadable, or too large.
+    """
+    path = regular_file(path, MAX_DATA_BYTES)
+    try:
+        with open(path, "rb") as f:
+            f.read(1)
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from e
+    if zipfile.is_zipfile(path):
+        try:
+            with zipfile.ZipFile(path) as z:
+                size = sum(i.file_size for i in z.infolist())
+        except (zipfile.BadZipFile, OSError) as e:
+            raise InputFileError(path, f"not a readable npz file: {e}") from e
+        if size > MAX_NPZ_BYTES:
+            raise InputFileError(path, f"holds {size / 2**30:.1f} GiB once uncompressed; refused")
+    return path

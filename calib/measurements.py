@@ -193,7 +193,7 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
     if Path(path).suffix.lower() == ".csv":
         if meas.point_id is not None:
             raise DataError(f"{path}: fixed-point data (point_id, distances) are written as .npz")
-        from .csvdata import csv_text
+        from .csvwrite import csv_text
 
         text = csv_text(meas)
         write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)

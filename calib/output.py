@@ -27,7 +27,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from .exceptions import CalibError, OutputError, OutputExistsError
@@ -340,3 +340,41 @@ def write_file(out: str | Path, write: Callable[[Path], None], force: bool = Fal
             raise CalibError(f"cannot write {given}: {e}") from e
         raise
     return given
+
+
+def check_output_path(
+    out: str | Path, inputs: Iterable[str | Path | None], force: bool = False, *, folder: bool = False
+) -> None:
+    """Refuse, before any work, an output that must not be written: one that exists (without
+    ``force``), that calib did not write (whatever ``force``, :func:`check_replaceable`),
+    that is one of the inputs, a folder holding one or a path inside an input folder (a
+    calibration folder), or whose folder cannot be created.
+
+    Args:
+        out: the output path.
+        inputs: every file or folder the command reads (None entries are skipped): the data, the
+            URDF (also the one ``--robot`` names), the calibration folder and the nominal URDF
+            its ``result.json`` points to.
+        force: replace an existing output calib wrote.
+        folder: ``out`` is a folder (identify, report) rather than a file (simulate, compensate).
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``force`` is False.
+        OutputError: naming the input that would be lost, or why ``out`` must not be replaced.
+    """
+    path = Path(out)
+    real_out = Path(os.path.realpath(path))
+    for p in inputs:
+        if p is None:
+            continue
+        real_in = Path(os.path.realpath(p))
+        if real_in == real_out or real_out in real_in.parents:
+            raise OutputError(out, f"holds the input {p}; choose another output")
+        if real_in.is_dir() and real_in in real_out.parents:
+            raise OutputError(out, f"is inside the input folder {p}; choose another output")
+    check_replaceable(path, force, folder=folder)
+    parent = Path(os.path.abspath(path)).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(out, f"cannot be written: {parent} is not a writable folder")

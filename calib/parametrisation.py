@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errormodel import ParameterLayout
 from .exceptions import DataError
+from .layout import ParameterLayout
 from .robot import Robot
 
 

@@ -42,11 +42,11 @@ import pinocchio as pin
 from . import gauge, jointterms, weights
 from . import rows as rows_
 from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .campaign import Measurements
 from .exceptions import DataError
 from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
 from .inputs import vector3
 from .jointterms import parse_kinds
-from .measurements import Measurements
 from .parametrisation import parse_components
 from .residuals import POSITION, ROTATION
 from .robot import Robot

@@ -36,7 +36,7 @@ from .exceptions import CalibError, DataError
 from .output import write_folder
 from .progress import progress
 from .reportdata import ReportData, compute, rms
-from .summary import length
+from .text import length
 
 __all__ = ["PLOTS", "ReportData", "compute", "plot_accuracy_map", "render_html", "summary_rows", "write_report"]
 
@@ -185,7 +185,7 @@ def plot_parameters(d: ReportData) -> bytes:
 
 
 def plot_accuracy_map(accuracy, title: str, poses: np.ndarray | None = None, label: str = "measured poses") -> bytes:
-    """Predicted error over the workspace (a :class:`calib.plan.Accuracy`): top (x-y) and side (x-z)
+    """Predicted error over the workspace (a :class:`calib.accuracy.Accuracy`): top (x-y) and side (x-z)
     views of the measured point in the robot base frame, coloured by sqrt(trace) of the predicted
     covariance; ``poses`` (N x 3, base frame [m]) are marked with crosses."""
     fig, axes = _figure(1, 2, size=(11.0, 4.8))
@@ -215,8 +215,9 @@ def plot_accuracy_map(accuracy, title: str, poses: np.ndarray | None = None, lab
 
 def plot_accuracy(d: ReportData) -> bytes:
     """Predicted error of a campaign at the reported poses with the calibration's noise estimate,
-    over the joint box those poses span (:func:`calib.plan.predict_accuracy`)."""
-    from .plan import Constraints, predict_accuracy, tool_points
+    over the joint box those poses span (:func:`calib.accuracy.predict_accuracy`)."""
+    from .accuracy import predict_accuracy
+    from .design import Constraints, tool_points
 
     r = d.calibration.result
     if d.nominal is None or r.measurement != "position" or r.n_markers != 1:
@@ -387,7 +388,7 @@ def write_report(
 
     check_replaceable(out, force, folder=True)
     d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading, other_urdf=other_urdf)
-    from .validation import check_output_path
+    from .output import check_output_path
 
     inputs = [calibration_dir, data_path, urdf, d.calibration.nominal_path, d.calibration.result.urdf_path]
     check_output_path(out, inputs, force=force, folder=True)  # never over an input

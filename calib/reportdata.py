@@ -17,16 +17,18 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .campaign import Measurements
+from .datachecks import check_campaign
 from .diagnosis import check_scale
-from .errormodel import KinematicEvaluator, rotation_errors
+from .errormodel import KinematicEvaluator
 from .exceptions import DataError, InputFileError
 from .export import Calibration, load_calibration, result_layout
-from .measurements import Measurements, load_measurements
+from .measurements import load_measurements
 from .parametrisation import parse_components
 from .progress import progress
 from .registration import kabsch
 from .robot import Robot
-from .validation import check_campaign
+from .so3 import rotation_errors
 
 #: Poses evaluated per progress-bar step.
 CHUNK = 256
@@ -141,7 +143,7 @@ def compute(
             ``result.json``).
         units, angles: how to read a CSV (default: as ``identify`` read its data, ``result.json``'s
             ``data_options``).
-        reading: other :data:`calib.csvdata.READING_OPTIONS` that replace those of ``data_options``
+        reading: other :data:`calib.csvcolumns.READING_OPTIONS` that replace those of ``data_options``
             (``None`` values are left out).
         other_urdf: accept a ``urdf`` that is not the calibration's nominal one (its joint origins
             differ): "before" is then that robot's.
@@ -149,7 +151,7 @@ def compute(
     Raises:
         InputFileError: a file is missing or invalid, or the nominal URDF cannot be found.
         DataError: the data do not match the calibrated robot or its data kind, look like degrees
-            or millimetres (:func:`calib.validation.check_campaign`), spread over another scale than
+            or millimetres (:func:`calib.datachecks.check_campaign`), spread over another scale than
             the nominal model's (:func:`calib.diagnosis.check_scale`: a unit read wrongly), or
             ``urdf`` is not the calibration's nominal URDF (without ``other_urdf``).
     """

@@ -120,7 +120,7 @@ class CalibrationResult:
     #: is not calibrated in its motion (compensation holds it)
     joint_ranges: dict[str, list[float]] = field(default_factory=dict)
     #: how the data were read (``units``, ``angles`` of a CSV and the other
-    #: :data:`calib.csvdata.READING_OPTIONS` given): ``calib report`` reads its data the same way by default
+    #: :data:`calib.csvcolumns.READING_OPTIONS` given): ``calib report`` reads its data the same way by default
     data_options: dict = field(default_factory=lambda: {"units": "m", "angles": "rad"})
     #: False when ``instrument_T_base`` was given, not identified (``fix_base``; fixed-point data,
     #: which have no instrument: the identity)
@@ -166,7 +166,7 @@ class CalibrationResult:
 
     @property
     def values(self) -> np.ndarray:
-        """Full parameter vector (layout of :class:`calib.errormodel.ParameterLayout`)."""
+        """Full parameter vector (layout of :class:`calib.layout.ParameterLayout`)."""
         return np.array([p.value for p in self.parameters])
 
     @property
@@ -305,7 +305,7 @@ class CalibrationResult:
             raise ValueError(f"urdf_path must be a string or null, got {self.urdf_path!r}")
         if not isinstance(self.joint_names, list) or not all(isinstance(n, str) for n in self.joint_names):
             raise ValueError("joint_names must be a list of strings")
-        from .csvdata import check_reading_options
+        from .csvcolumns import check_reading_options
         from .exceptions import DataError
 
         try:

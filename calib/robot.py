@@ -192,7 +192,7 @@ class Robot:
         Joints not named keep their neutral value. Continuous joints (nq = 2 in Pinocchio) take an
         angle and are stored as (cos, sin). A ``<mimic>`` joint always follows its primary:
         ``q_mimic = multiplier * q_primary + offset`` (the primary at 0 when it is not named); a
-        value given for it is overwritten (:func:`calib.validation.check_campaign` refuses values
+        value given for it is overwritten (:func:`calib.datachecks.check_campaign` refuses values
         that disagree with the coupling).
 
         Raises:

@@ -132,12 +132,11 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         ExportError: unknown format, ``robot_hash`` for another format or not of UR's form, a suffix
             that is not the format's, a robot the format cannot describe.
         InputFileError: the calibration folder cannot be read.
-        OutputExistsError, OutputError: see :func:`calib.validation.check_output_path`.
+        OutputExistsError, OutputError: see :func:`calib.output.check_output_path`.
     """
     from .export import load_calibration
-    from .output import sign_text, write_file
+    from .output import check_output_path, sign_text, write_file
     from .urkinematics import check_hash
-    from .validation import check_output_path
 
     if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; formats: {', '.join(FORMATS)}")

@@ -122,7 +122,7 @@ def select_model(
     Args:
         problem: a built :class:`calib.IdentificationProblem`.
         folds: K (reduced to the number of distinct poses if larger); at least 2. Duplicated poses
-            stay in one fold (:meth:`calib.measurements.Measurements.duplicate_groups`).
+            stay in one fold (:meth:`calib.campaign.Measurements.duplicate_groups`).
         seed: seed of the fold partition.
         priors: lambda values tried for ``full`` (default :data:`PRIORS`).
         models: candidate models.

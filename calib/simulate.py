@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .errormodel import KinematicEvaluator, ParameterLayout
+from .campaign import Measurements
+from .errormodel import KinematicEvaluator
 from .exceptions import DataError
-from .measurements import Measurements
+from .layout import ParameterLayout
 from .robot import Robot
+from .sampling import follow_mimics, sample_joints
 
 #: The seed paper's Table 2 (SCARA): T_err = Tx(ex) Ty(ey) Rz(etheta) on joints 1 and 2 [m, rad].
 SEED_TABLE2 = {"joint1": (0.001, 0.002, 0.1), "joint2": (0.005, 0.003, 0.07)}
@@ -62,34 +64,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def sample_joints(
-    robot: Robot,
-    n: int,
-    rng: np.random.Generator,
-    grid: tuple[int, ...] | None = None,
-    margin: float = 0.05,
-    span: float | None = None,
-) -> np.ndarray:
-    """Joint values of the chain (n x n_chain) [rad or m]: uniform within the limits shrunk by
-    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid).
-    With ``span``, uniform within +-span [rad or m] of the middle of each joint's range (clipped to
-    the limits): a narrow campaign, as when a marker or a board must stay visible.
-    A ``<mimic>`` joint's column follows its primary (``multiplier * q_primary + offset``)."""
-    lo, hi = robot.joint_limits(robot.chain_names)
-    if span is not None and grid is None:
-        mid = (lo + hi) / 2
-        return _follow_mimics(robot, np.clip(mid + rng.uniform(-span, span, size=(n, len(lo))), lo, hi))
-    if grid is not None:
-        if len(grid) != len(lo):
-            raise DataError(f"grid needs one count per chain joint ({len(lo)}), got {len(grid)}")
-        axes = [
-            np.linspace(a, b, c) if c > 1 else np.array([(a + b) / 2]) for a, b, c in zip(lo, hi, grid, strict=True)
-        ]
-        return _follow_mimics(robot, np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(lo), -1).T)
-    span = hi - lo
-    return _follow_mimics(robot, rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo))))
-
-
 def _checked_joints(robot: Robot, joints) -> np.ndarray:
     """Given chain joint values as a finite N x n_chain float array (N >= 1), ``<mimic>`` columns
     following their primaries.
@@ -102,20 +76,7 @@ def _checked_joints(robot: Robot, joints) -> np.ndarray:
         raise DataError(f"joints must be N x {len(robot.chain)} chain joint values (N >= 1), got shape {joints.shape}")
     if not np.all(np.isfinite(joints)):
         raise DataError("joints contain NaN or inf")
-    return _follow_mimics(robot, joints)
-
-
-def _follow_mimics(robot: Robot, qv: np.ndarray) -> np.ndarray:
-    """Chain joint values whose ``<mimic>`` columns follow their primaries (URDF coupling)."""
-    if not robot.mimics:
-        return qv
-    names = robot.chain_names
-    mimic = robot.mimic_values({n: qv[:, c] for c, n in enumerate(names)}, len(qv))
-    qv = qv.copy()
-    for c, n in enumerate(names):
-        if n in mimic:
-            qv[:, c] = mimic[n]
-    return qv
+    return follow_mimics(robot, joints)
 
 
 def simulate(robot: Robot, n_poses: int = 50, *, errors: str | np.ndarray = "random", noise: float = 0.0,

@@ -6,7 +6,7 @@ comma-separated (rad, m for prismatic joints), no header; lines starting with ``
 lines are skipped. Every file is one fixed point (``point_id`` 0, 1, ... in the order placements
 then files sort by name); with ``distance``, every pair of files of one placement is that far apart
 (a socket plate with two sockets: one row per placement). The result is fixed-point
-:class:`calib.measurements.Measurements` (``calib sockets`` writes it as ``.npz``).
+:class:`calib.campaign.Measurements` (``calib sockets`` writes it as ``.npz``).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from . import inputs
+from .campaign import Measurements
 from .exceptions import DataError, InputFileError
-from .measurements import Measurements
 
 
 def _read_socket(path: Path, n: int) -> np.ndarray:

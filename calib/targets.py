@@ -223,7 +223,7 @@ def configurations_from_positions(robot: Robot, geometry: Geometry, positions: n
     if not ok.all():
         bad = np.flatnonzero(~ok)
         i = int(bad[0])
-        from .summary import length
+        from .text import length
 
         raise DataError(f"{len(bad)} of {len(positions)} target positions cannot be reached within the joint limits "
                         f"(first: target {i + 1} at {np.round(positions[i], 4).tolist()} m, {length(err[i], 3)} away "

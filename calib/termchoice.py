@@ -47,7 +47,7 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
             (:meth:`calib.problem.AssembledProblem.with_terms`).
         chosen: the geometric candidate the one-standard-error rule chose (scored again with terms
             when it is a reduced model).
-        priors, full_columns, rows, fd, starts: as for :func:`calib.selection.cross_validate`
+        priors, full_columns, rows, fd, starts: as for :func:`calib.crossval.cross_validate`
             (``starts`` of ``problem``'s layout).
 
     Returns:

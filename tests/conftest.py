@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.simulate import random_errors, random_instrument, sample_joints
+from calib.sampling import sample_joints
+from calib.simulate import random_errors, random_instrument
 
 #: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)) and whose last
 #: joint's axis is not a coordinate axis (Pinocchio: JointModelRevoluteUnaligned). The axes and

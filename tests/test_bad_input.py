@@ -18,7 +18,7 @@ import pytest
 from conftest import refused, snapshot
 
 import calib
-import calib.validation
+import calib.inputs
 from calib.cli import main
 from calib.exceptions import JointLimitError, OutputError
 from calib.output import write_file, write_folder
@@ -118,7 +118,7 @@ def test_urdf_not_utf8(tmp_path, capsys, truth):
 
 
 def test_npz_zip_bomb_refused_unread(tmp_path, capsys, monkeypatch, truth):
-    monkeypatch.setattr(calib.validation, "MAX_NPZ_BYTES", 1000)
+    monkeypatch.setattr(calib.inputs, "MAX_NPZ_BYTES", 1000)
     meas = truth[0]
     _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), "GiB once uncompressed")
 
@@ -204,7 +204,7 @@ def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
                       "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
     meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
     with pytest.raises(JointLimitError) as e:
-        calib.validation.check_campaign(scara_robot, meas, strict=True)
+        calib.datachecks.check_campaign(scara_robot, meas, strict=True)
     assert (e.value.joint, e.value.value, e.value.row) == ("joint1", -1.9, 0)
     assert e.value.lower == pytest.approx(-np.pi / 2) and e.value.upper == pytest.approx(np.pi / 2)
 
@@ -790,18 +790,19 @@ def test_report_reads_the_data_as_identify_did(tmp_path, capsys, scara_robot, tr
     capsys.readouterr()
     assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
     out = capsys.readouterr().out
-    r = calib.report.compute(cal, data)
+    r = calib.reportdata.compute(cal, data)
     rms_after = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_after == pytest.approx(result.rms_after, rel=1e-6, abs=1e-12) and rms_after < 1e-9
     assert "after" in out and "e+0" not in out
     # an explicit --units overrides (and is then refused by identify's unit checks, not silently wrong)
     with pytest.raises(calib.DataError, match="millimetres"):
-        calib.report.compute(cal, data, units="m")
+        calib.reportdata.compute(cal, data, units="m")
 
 
 def _pose_campaign(robot, n, seed, n_markers=1, pose=False):
     """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
-    from calib.simulate import random_errors, random_instrument, sample_joints
+    from calib.sampling import sample_joints
+    from calib.simulate import random_errors, random_instrument
 
     rng = np.random.default_rng(seed)
     ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
@@ -834,7 +835,7 @@ def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
     calib.save_calibration(cal, ur5, result)
     assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
     out = capsys.readouterr().out
-    r = calib.report.compute(cal, data)
+    r = calib.reportdata.compute(cal, data)
     rms_b = float(np.sqrt(np.mean(r.norm(r.error_before) ** 2)))
     rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_a < 1e-9 < 1e-3 < rms_b
@@ -1054,7 +1055,7 @@ def test_summary_units_by_magnitude_and_identified_or_absorbed(calibration):
     """The summary listed tool.y as identified and as absorbed ('x-702'); noise '2.29e+03 um'."""
     import dataclasses
 
-    from calib.summary import length
+    from calib.text import length
 
     result = calib.load_calibration(calibration).result
     assert [length(v) for v in (2.29e-3, 1.6, 3.2e-5, 4e-10, 0.0)] == ["2.29 mm", "1.6 m", "32 um", "0.4 nm", "0 m"]

@@ -9,7 +9,7 @@ from conftest import arm_urdf, refused, snapshot
 
 import calib
 from calib.cli import main
-from calib.summary import length
+from calib.text import length
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,10 @@ import pytest
 
 import calib
 from calib.cli import main
-from calib.compensation import MAX_ITERATIONS, PointIK, compensate, nominal_targets
+from calib.compensation import compensate, nominal_targets
 from calib.errormodel import KinematicEvaluator
-from calib.simulate import sample_joints
+from calib.ik import MAX_ITERATIONS, PointIK
+from calib.sampling import sample_joints
 
 ROOT = Path(__file__).resolve().parent.parent
 SCARA = ROOT / "robots" / "scara.urdf"

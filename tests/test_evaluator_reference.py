@@ -15,8 +15,8 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.errormodel import rotation_error_jacobians, rotation_errors
 from calib.simulate import random_instrument
+from calib.so3 import rotation_error_jacobians, rotation_errors
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: relative agreement with the reference (observed: below 2e-15)

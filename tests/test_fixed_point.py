@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import calib
+from calib.campaign import Measurements
 from calib.cli import main
 from calib.exceptions import DataError
-from calib.measurements import Measurements, load_measurements, save_measurements
-from calib.selection import fold_indices
+from calib.folds import fold_indices
+from calib.measurements import load_measurements, save_measurements
 from calib.simulate import random_errors, simulate_fixed_points
 from calib.sockets import load_sockets
 
@@ -30,7 +31,7 @@ def campaign(panda):
     """Truth, a training campaign (5 fixed points x 30) and a held-out one (4 new points x 20)."""
     rng = np.random.default_rng(7)
     x_true = random_errors(panda, rng, 5e-4, 5e-4, tool_offset=0.0)
-    x_true[calib.errormodel.ParameterLayout.for_robot(panda).tool_slice()] = [0.002, -0.001, 0.003]  # the ball is off
+    x_true[calib.layout.ParameterLayout.for_robot(panda).tool_slice()] = [0.002, -0.001, 0.003]  # the ball is off
     train, pts = simulate_fixed_points(panda, x_true, 5, 30, rng, noise=NOISE)
     test, pts_test = simulate_fixed_points(panda, x_true, 4, 20, rng, noise=NOISE)
     return x_true, train, pts, test, pts_test
@@ -245,7 +246,8 @@ def test_report_on_fixed_point_data(panda, campaign, tmp_path):
     """calib report on a fixed-point calibration: after, each configuration's distance from its
     identified fixed point (the identification's own residual); before, the nominal model's spread
     around its own centre, larger; the HTML and plots are written."""
-    from calib.report import compute, write_report
+    from calib.report import write_report
+    from calib.reportdata import compute
 
     _, train, pts, _, _ = campaign
     meas = with_distances(train, pts, [(0, 1)])

@@ -10,7 +10,7 @@ from scipy.optimize import least_squares  # the independent answer
 
 import calib
 import calib.gauss_newton as gn
-from calib.errormodel import ParameterLayout
+from calib.layout import ParameterLayout
 
 
 def _campaign(robot, off_axis: float, n: int = 300, seed: int = 0):

@@ -15,8 +15,9 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.errormodel import KinematicEvaluator, ParameterLayout
+from calib.errormodel import KinematicEvaluator
 from calib.export import MEASURED_LINK, calibrated_urdf, identified_evaluator
+from calib.layout import ParameterLayout
 from calib.robot import robot_from_xml
 from calib.simulate import narrow_campaign
 

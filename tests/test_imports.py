@@ -35,7 +35,6 @@ def test_every_public_name_resolves():
 
 
 def test_functions_named_like_their_modules_stay_functions():
-    from calib.simulate import sample_joints  # noqa: F401 - imports the module calib.simulate
     from calib.summary import summary as summary_function
 
     assert callable(calib.simulate) and calib.simulate.__name__ == "simulate"

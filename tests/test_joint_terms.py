@@ -13,7 +13,7 @@ import pytest
 import calib
 from calib.cli import main
 from calib.jointterms import GRAVITY, JointTerms, gravity_torques
-from calib.simulate import sample_joints
+from calib.sampling import sample_joints
 
 NOISE = 20e-6
 COMPLIANCE = {"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6, "wrist_1_joint": 1e-5}
@@ -283,7 +283,7 @@ def test_report_with_terms_agrees_with_identify(ur10, tmp_path, capsys):
     calib.save_measurements(tmp_path / "m.npz", meas)
     res = calib.identify(ur10, meas, terms="compliance")
     calib.save_calibration(tmp_path / "cal", ur10, res)
-    from calib.report import compute
+    from calib.reportdata import compute
 
     d = compute(tmp_path / "cal", tmp_path / "m.npz")
     assert np.sqrt(np.mean(d.pose_norm(d.error_after) ** 2)) == pytest.approx(res.rms_after, rel=1e-6)

@@ -13,11 +13,10 @@ from conftest import held_out_rms, planning_campaign, refused, snapshot
 import calib
 from calib import doptimal, ioptimal
 from calib.cli import main
-from calib.design import Geometry
+from calib.design import Constraints, DesignModel, Geometry, sample_configurations, tool_points
 from calib.errormodel import KinematicEvaluator
 from calib.export import identified_evaluator
 from calib.measurements import read_npz
-from calib.plan import Constraints, DesignModel, sample_configurations, tool_points
 from calib.targets import read_targets
 
 SIGMA = 20e-6  # [m], a laser tracker

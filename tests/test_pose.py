@@ -9,7 +9,8 @@ from conftest import held_out_joints
 
 import calib
 from calib.errormodel import KinematicEvaluator
-from calib.simulate import random_errors, random_instrument, sample_joints
+from calib.sampling import sample_joints
+from calib.simulate import random_errors, random_instrument
 
 TOL = 1e-9  # [m] and [rad], noise-free recovery
 

@@ -13,7 +13,8 @@ import pytest
 import calib
 from calib.cli import main
 from calib.progress import progress
-from calib.report import PLOTS, compute
+from calib.report import PLOTS
+from calib.reportdata import compute
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -10,7 +10,8 @@ import pytest
 
 import calib
 from calib.residuals import MarkerRows, RotationRows
-from calib.simulate import random_instrument, sample_joints, simulate_fixed_points
+from calib.sampling import sample_joints
+from calib.simulate import random_instrument, simulate_fixed_points
 
 H = 1e-6
 

@@ -16,7 +16,8 @@ from calib.errormodel import KinematicEvaluator
 from calib.exceptions import DataError
 from calib.measurements import load_measurements, save_measurements
 from calib.registration import kabsch
-from calib.simulate import random_errors, random_instrument, sample_joints
+from calib.sampling import sample_joints
+from calib.simulate import random_errors, random_instrument
 from calib.summary import summary
 
 NOISE = 20e-6
@@ -180,7 +181,7 @@ def test_report_of_a_calibration_of_several_sessions(ur5, tmp_path, capsys, tool
     calibration every session's errors are at the noise, and the per-session rows say so; data
     without session labels, or with a session the calibration does not know, are refused."""
     from calib.cli import main
-    from calib.report import compute
+    from calib.reportdata import compute
 
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])] if tool_per_session else None
     meas, *_ = _campaign(ur5, 40, seed=2, sessions=["a", "b"], tools=tools)
@@ -243,7 +244,7 @@ def test_report_of_pose_data_from_several_sessions(ur5, tmp_path, tool_per_sessi
     """Pose data from two sessions (with a tool per session: each its own measured frame, offset and
     rotated): the report's errors are at the noise in position and rotation, every session
     predicted in its own instrument frame with its own tool (``tool@b.*`` of the result)."""
-    from calib.report import compute
+    from calib.reportdata import compute
 
     rng = np.random.default_rng(1)
     ev = KinematicEvaluator(ur5, tool_rotation=True)
@@ -286,7 +287,8 @@ def test_report_sessions_refused_or_drawn_right(ur5, tmp_path, monkeypatch):
     """A calibration from one named session refuses data of another (its instrument frame is that
     session's); with several sessions measured in x and y only, the workspace plot draws the
     measured points where the calibrated model puts them (their z is the model's)."""
-    from calib.report import compute, plot_workspace
+    from calib.report import plot_workspace
+    from calib.reportdata import compute
 
     meas, *_ = _campaign(ur5, 30, seed=5, sessions=["a"])
     calib.save_calibration(tmp_path / "one", ur5, calib.identify(ur5, meas))
@@ -316,7 +318,7 @@ def test_session_tools_of_every_marker(ur5, tmp_path):
     """Two markers, a tool per session: the report's errors are the identification's, and
     ``positions(session=)`` of a calibrated URDF loaded with the second marker link as its tool is
     that marker's own point in the session (it took the first marker's offset)."""
-    from calib.report import compute
+    from calib.reportdata import compute
 
     rng = np.random.default_rng(2)
     ev = KinematicEvaluator(ur5, n_markers=2)

@@ -14,7 +14,7 @@ from conftest import refused, snapshot
 
 import calib
 from calib.cli import main
-from calib.simulate import sample_joints
+from calib.sampling import sample_joints
 from calib.urkinematics import NO_HASH
 
 xacro = pytest.importorskip("xacro", reason="xacro (the test extra) expands ur_description's xacro")
