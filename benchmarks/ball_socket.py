@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 import calib
-from calib.errormodel import KinematicEvaluator
-from calib.identification import build_problem
-from calib.sockets import load_sockets, placements
+from calib.data.sockets import load_sockets, placements
+from calib.identification.pipeline import build_problem
+from calib.identification.problem import DISTANCE_WEIGHT
+from calib.model.evaluator import KinematicEvaluator
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "panda-ball-socket"
 DISTANCE = 0.05
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - t0
     print(f"Panda ball-in-socket, {args.splits} splits: train on {args.train} placements (of {len(names)}), "
           f"test on {len(names) - args.train}; distance weight "
-          f"{args.distance_weight if args.distance_weight is not None else calib.problem.DISTANCE_WEIGHT:g}")
+          f"{args.distance_weight if args.distance_weight is not None else DISTANCE_WEIGHT:g}")
     print(f"{'model':12s} {'spread RMS':>11s} {'distance RMS':>13s} {'distance max':>13s}   (held out, mm)")
     for m in models:
         s, d = np.concatenate(spread[m]), np.concatenate(dist[m])

@@ -23,10 +23,10 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.compensation import compensate
-from calib.errormodel import KinematicEvaluator
-from calib.ik import PointIK
-from calib.sampling import sample_joints
+from calib.compensation.correction import compensate
+from calib.compensation.ik import PointIK
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.sampling import sample_joints
 
 
 def run(name: str, n_targets: int, n_poses: int, seed: int = 0) -> dict[str, float]:

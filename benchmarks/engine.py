@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.layout import ParameterLayout
+from calib.model.layout import ParameterLayout
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from laser_tracker import COLUMNS  # noqa: E402  (the tracker file's columns, as benchmarks/laser_tracker.py maps them)
@@ -92,7 +92,7 @@ def whole_process(args_: list[str], work: Path, pairs: int) -> dict[str, list[fl
 
 def evaluations(args_: list[str], model: str) -> list[int]:
     """Model evaluations of every least-squares fit of ``calib identify`` (in-process)."""
-    import calib.problem as problem_module
+    import calib.identification.problem as problem_module
 
     calls: list[int] = []
     fit = problem_module.AssembledProblem.fit
@@ -105,7 +105,7 @@ def evaluations(args_: list[str], model: str) -> list[int]:
 
     problem_module.AssembledProblem.fit = counted
     try:
-        from calib.cli import main
+        from calib.cli.entry import main
 
         with tempfile.TemporaryDirectory() as d, open(os.devnull, "w") as null:
             stdout, stderr = sys.stdout, sys.stderr

@@ -24,8 +24,8 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib import errormodel
-from calib.simulate import random_instrument
+from calib.model import evaluator as errormodel
+from calib.simulation import random_instrument
 
 REPO = Path(__file__).resolve().parents[1]
 CASES = [("panda", False, 1), ("ur5", False, 3), ("ur5", True, 1)]

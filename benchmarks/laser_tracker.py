@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import calib
-from calib.so3 import rotation_errors
+from calib.model.so3 import rotation_errors
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
 COLUMNS = {"x": "measurement_x", "y": "measurement_y", "z": "measurement_z",

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 import calib
-from calib.sampling import sample_joints
+from calib.model.sampling import sample_joints
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from laser_tracker import load  # noqa: E402  (the series as benchmarks/laser_tracker.py reads it)

@@ -31,12 +31,12 @@ import time
 import numpy as np
 
 import calib
-from calib import doptimal, ioptimal
-from calib.design import Constraints, DesignModel, sample_configurations
-from calib.errormodel import KinematicEvaluator
-from calib.export import identified_evaluator
-from calib.layout import ParameterLayout
-from calib.simulate import random_errors, random_instrument
+from calib.calibration import identified_evaluator
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.layout import ParameterLayout
+from calib.planning import doptimal, ioptimal
+from calib.planning.design import Constraints, DesignModel, sample_configurations
+from calib.simulation import random_errors, random_instrument
 
 NOISE = 20e-6  # [m], a laser tracker
 TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker in the tool link frame (known to the planner)

@@ -26,9 +26,9 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.identification import build_problem
-from calib.registration import kabsch
-from calib.so3 import rotation_errors
+from calib.identification.pipeline import build_problem
+from calib.model.registration import kabsch
+from calib.model.so3 import rotation_errors
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 

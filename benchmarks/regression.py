@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import calib
-from calib.cli import main as cli
+from calib.cli.entry import main as cli
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"

@@ -33,9 +33,9 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.cli import main as calib_main
-from calib.errormodel import KinematicEvaluator
-from calib.sampling import sample_joints
+from calib.cli.entry import main as calib_main
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.sampling import sample_joints
 
 DESCRIPTION = Path(__file__).resolve().parents[1] / "data" / "ur-description"
 

@@ -26,8 +26,8 @@ import numpy as np
 
 import calib
 import calib.identification  # noqa: F401 - loaded before any fit is timed or traced
-import calib.selection  # noqa: F401
-from calib.sampling import sample_joints
+import calib.identification.selection.choice  # noqa: F401
+from calib.model.sampling import sample_joints
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = {  # name: load_robot arguments

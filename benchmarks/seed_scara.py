@@ -36,9 +36,9 @@ import numpy as np
 import pinocchio as pin
 
 import calib
-from calib.identifiability import analyse_columns
-from calib.ik import PointIK
-from calib.sampling import sample_joints
+from calib.compensation.ik import PointIK
+from calib.model.identifiability import analyse_columns
+from calib.model.sampling import sample_joints
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = ROOT / "robots" / "scara.urdf"
@@ -133,7 +133,7 @@ def paper_identify(q1: np.ndarray, q2: np.ndarray, measured_xy: np.ndarray) -> P
         )
         notes.append(
             f"{axis}: C^T C (4 x 4) has rank {rank}, condition number {np.linalg.cond(N):.3g}; {inv}. "
-            f"calib.identifiability.analyse_columns(C_{axis}): kept "
+            f"calib.model.identifiability.analyse_columns(C_{axis}): kept "
             f"{', '.join(names[k] for k in an.kept)}; {absorbed}"
         )
     return PaperModel(np.linalg.pinv(Cx) @ E[:, 0], np.linalg.pinv(Cy) @ E[:, 1], notes)

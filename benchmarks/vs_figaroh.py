@@ -83,8 +83,8 @@ import numpy as np
 import pinocchio as pin
 
 import calib
+from calib.model.sampling import sample_joints
 from calib.robot import known_robots
-from calib.sampling import sample_joints
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"  # holds ur10-camera/ and tiago-mocap/

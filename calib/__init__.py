@@ -15,8 +15,6 @@ The public names below are imported on first use (PEP 562), so that ``import cal
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 
 __version__ = "0.1.0"
 
@@ -37,40 +35,41 @@ from .exceptions import (
     URDFError,
 )
 
-#: public name -> the submodule that defines it
+#: public name -> the subpackage or module that holds it (each subpackage imports its own on first use)
 _LAZY = {
     "CompensationResult": "compensation",
     "compensate": "compensation",
-    "KinematicEvaluator": "errormodel",
-    "ParameterLayout": "layout",
-    "Calibration": "export",
-    "calibrated_urdf": "export",
-    "load_calibration": "export",
-    "save_calibration": "export",
+    "KinematicEvaluator": "model",
+    "ParameterLayout": "model",
+    "Calibration": "calibration",
+    "calibrated_urdf": "calibration",
+    "load_calibration": "calibration",
+    "save_calibration": "calibration",
     "IdentificationProblem": "identification",
     "build_problem": "identification",
     "identify": "identification",
-    "Measurements": "measurements",
-    "load_measurements": "measurements",
-    "save_measurements": "measurements",
+    "Measurements": "data",
+    "load_measurements": "data",
+    "save_measurements": "data",
     "CalibrationResult": "result",
     "ParameterEstimate": "result",
-    "Accuracy": "plan",
-    "Constraints": "plan",
-    "Plan": "plan",
-    "plan_poses": "plan",
-    "predict_accuracy": "plan",
+    "Accuracy": "planning",
+    "Constraints": "planning",
+    "Plan": "planning",
+    "plan_poses": "planning",
+    "predict_accuracy": "planning",
     "Robot": "robot",
     "known_robots": "robot",
     "load_robot": "robot",
     "robot_from_xml": "robot",
-    "simulate": "simulate",
-    "summary": "summary",
+    "simulate": "simulation",
+    "summary": "report",
 }
 
 
 def __getattr__(name: str):
-    """A public name from its submodule, or a submodule itself (``calib.robot.ROBOTS_DIR``), on first use."""
+    """A public name from the part that holds it, or a module or subpackage itself
+    (``calib.robot.ROBOTS_DIR``), on first use."""
     if name in _LAZY:
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
         globals()[name] = value
@@ -87,19 +86,6 @@ def __getattr__(name: str):
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY))
 
-
-class _Package(types.ModuleType):
-    """``calib.simulate`` and ``calib.summary`` are functions named like their modules: importing
-    the module (e.g. ``from calib.simulate import sample_joints``) must not rebind the package
-    attribute to the module, as the eager ``from .simulate import simulate`` never did."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if isinstance(value, types.ModuleType) and _LAZY.get(name) == name:
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "Accuracy",

@@ -73,7 +73,7 @@ class CalibrationResult:
     ``correlations``: pairs ``{a, b, rho}`` of fitted parameters with |rho| > 0.95.
     ``nfev``: model evaluations of the whole solve (every fit, the model selection), each one
     kinematics pass over the poses; ``solver_*``: the final fit's solver status and message
-    (:mod:`calib.gauss_newton` for least squares, scipy's TRF for the robust losses).
+    (:mod:`calib.identification.gauss_newton` for least squares, scipy's TRF for the robust losses).
     ``prediction_std_rms``: RMS over the measured poses of the model's predicted position std
     ``sigma sqrt(trace(J_i (J^T J)^-1 J_i^T))`` [m]. ``outliers``: indices of poses with a residual
     beyond 4 robust sigmas; ``dropped``: those left out of the fit (``drop_outliers``).
@@ -120,7 +120,7 @@ class CalibrationResult:
     #: is not calibrated in its motion (compensation holds it)
     joint_ranges: dict[str, list[float]] = field(default_factory=dict)
     #: how the data were read (``units``, ``angles`` of a CSV and the other
-    #: :data:`calib.csvcolumns.READING_OPTIONS` given): ``calib report`` reads its data the same way by default
+    #: :data:`calib.data.columns.READING_OPTIONS` given): ``calib report`` reads its data the same way by default
     data_options: dict = field(default_factory=lambda: {"units": "m", "angles": "rad"})
     #: False when ``instrument_T_base`` was given, not identified (``fix_base``; fixed-point data,
     #: which have no instrument: the identity)
@@ -141,7 +141,7 @@ class CalibrationResult:
     #: what may make the result wrong without calib being sure (one line each, also printed on
     #: stderr as ``warning: ...``): the campaign's checks and the solver's
     warnings: list[str] = field(default_factory=list)
-    #: joint-space error terms of the model (calib.jointterms): ``[{"joint", "term", "value", "std",
+    #: joint-space error terms of the model (calib.model.jointterms): ``[{"joint", "term", "value", "std",
     #: "unit"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]); empty: purely geometric
     joint_terms: list[dict] = field(default_factory=list)
     #: with joint terms: the campaign's payloads ``[{"mass" [kg], "com" [m, tool link frame], "poses"}]``
@@ -166,7 +166,7 @@ class CalibrationResult:
 
     @property
     def values(self) -> np.ndarray:
-        """Full parameter vector (layout of :class:`calib.layout.ParameterLayout`)."""
+        """Full parameter vector (layout of :class:`calib.model.layout.ParameterLayout`)."""
         return np.array([p.value for p in self.parameters])
 
     @property
@@ -305,7 +305,7 @@ class CalibrationResult:
             raise ValueError(f"urdf_path must be a string or null, got {self.urdf_path!r}")
         if not isinstance(self.joint_names, list) or not all(isinstance(n, str) for n in self.joint_names):
             raise ValueError("joint_names must be a list of strings")
-        from .csvcolumns import check_reading_options
+        from .data.columns import check_reading_options
         from .exceptions import DataError
 
         try:
@@ -343,7 +343,7 @@ class CalibrationResult:
 
     @classmethod
     def load(cls, path: str | Path) -> CalibrationResult:
-        from .inputs import read_text
+        from ._util.files import read_text
 
         path = Path(path)
         text = read_text(path)
@@ -359,7 +359,7 @@ def _check_joint_terms(terms, payloads, gravity) -> None:
     Raises:
         ValueError: naming the field.
     """
-    from .jointterms import UNITS
+    from .model.jointterms import UNITS
 
     if not isinstance(terms, list) or not all(isinstance(t, dict) for t in terms):
         raise ValueError("joint_terms must be a list of {joint, term, value, std, unit} objects")

@@ -89,10 +89,10 @@ def read_urdf_text(path: str | Path) -> str:
 
     Raises:
         InputFileError: the file is missing, unreadable, not UTF-8, not a regular file or larger
-            than :data:`calib.inputs.MAX_TEXT_BYTES`.
+            than :data:`calib._util.files.MAX_TEXT_BYTES`.
         URDFError: it declares a DTD or entities (refused: no entity expansion).
     """
-    from .inputs import read_text
+    from ._util.files import read_text
 
     path = Path(path)
     text = read_text(path)
@@ -192,7 +192,7 @@ class Robot:
         Joints not named keep their neutral value. Continuous joints (nq = 2 in Pinocchio) take an
         angle and are stored as (cos, sin). A ``<mimic>`` joint always follows its primary:
         ``q_mimic = multiplier * q_primary + offset`` (the primary at 0 when it is not named); a
-        value given for it is overwritten (:func:`calib.datachecks.check_campaign` refuses values
+        value given for it is overwritten (:func:`calib.data.checks.check_campaign` refuses values
         that disagree with the coupling).
 
         Raises:

@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.sampling import sample_joints
-from calib.simulate import random_errors, random_instrument
+from calib.model.sampling import sample_joints
+from calib.simulation import random_errors, random_instrument
 
 #: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)) and whose last
 #: joint's axis is not a coordinate axis (Pinocchio: JointModelRevoluteUnaligned). The axes and
@@ -114,13 +114,13 @@ def held_out_rms(robot: calib.Robot, truth, result: calib.CalibrationResult, q: 
     """RMS distance [m] between the identified model (no URDF) and the true robot ``truth`` at chain
     joint values q."""
     Q = robot.configurations(robot.chain_names, q)
-    e = calib.export.identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
+    e = calib.calibration.identified_evaluator(robot, result).positions(Q) - truth.positions(Q)
     return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
 def identified_positions(robot: calib.Robot, result: calib.CalibrationResult, qv: np.ndarray) -> np.ndarray:
     """Prediction of the identified model (Python API, no URDF) at chain joint values qv."""
-    ev = calib.export.identified_evaluator(robot, result)
+    ev = calib.calibration.identified_evaluator(robot, result)
     return ev.positions(robot.configurations(robot.chain_names, qv))
 
 
@@ -144,7 +144,7 @@ def snapshot(folder) -> dict[str, bytes]:
 
 def refused(capsys, argv, *needles, code=2) -> str:
     """Run the CLI on argv: exit ``code``, one stderr line 'error: ...' containing needles, no traceback."""
-    from calib.cli import main
+    from calib.cli.entry import main
 
     rc = main(argv)
     out, err = capsys.readouterr()

@@ -18,10 +18,10 @@ import pytest
 from conftest import refused, snapshot
 
 import calib
-import calib.inputs
-from calib.cli import main
+import calib._util.files
+from calib._util.output import write_file, write_folder
+from calib.cli.entry import main
 from calib.exceptions import JointLimitError, OutputError
-from calib.output import write_file, write_folder
 
 SCARA = calib.robot.ROBOTS_DIR / "scara.urdf"
 SCARA_TEXT = SCARA.read_text()
@@ -118,7 +118,7 @@ def test_urdf_not_utf8(tmp_path, capsys, truth):
 
 
 def test_npz_zip_bomb_refused_unread(tmp_path, capsys, monkeypatch, truth):
-    monkeypatch.setattr(calib.inputs, "MAX_NPZ_BYTES", 1000)
+    monkeypatch.setattr(calib._util.files, "MAX_NPZ_BYTES", 1000)
     meas = truth[0]
     _identifyrefused(capsys, tmp_path, lambda p: _save(p, meas.q, meas.position), "GiB once uncompressed")
 
@@ -204,7 +204,7 @@ def test_joint_limits_strictrefused(tmp_path, capsys, scara_robot, truth):
                       "outside its limits [-1.5708, 1.5708] rad", extra=["--strict"])
     meas = calib.Measurements(q=q, joint_names=scara_robot.chain_names, position=pos)
     with pytest.raises(JointLimitError) as e:
-        calib.datachecks.check_campaign(scara_robot, meas, strict=True)
+        calib.data.checks.check_campaign(scara_robot, meas, strict=True)
     assert (e.value.joint, e.value.value, e.value.row) == ("joint1", -1.9, 0)
     assert e.value.lower == pytest.approx(-np.pi / 2) and e.value.upper == pytest.approx(np.pi / 2)
 
@@ -359,7 +359,7 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_write_file_failure_leaves_nothing(exc, tmp_path):
     out = tmp_path / "m.npz"
-    np.savez(out, **calib.output.npz_mark())  # an npz calib wrote: --force may replace it
+    np.savez(out, **calib._util.output.npz_mark())  # an npz calib wrote: --force may replace it
     previous = out.read_bytes()
 
     def write(tmp):
@@ -488,7 +488,7 @@ def test_inconsistent_data_not_exported(tmp_path, capsys, truth):
      ("joint_far", ("beyond sane bounds", "still misses the data"))],
 )
 def test_solver_failures_never_export(case, needle, tmp_path, capsys, monkeypatch, truth):
-    import calib.gauss_newton as gn
+    import calib.identification.gauss_newton as gn
 
     def fake(fun_jac, n, scale, **kw):
         if case == "raises":
@@ -506,9 +506,9 @@ def test_budget_spent_is_a_warning_not_a_refusal(tmp_path, capsys, monkeypatch, 
     """A fit still improving when its evaluation budget is spent keeps its best point, exports, and
     says so in one warning line, kept in result.json (issue 17: never "the maximum number of
     function evaluations is exceeded" for legitimate data)."""
-    import calib.solver
+    import calib.identification.solver
 
-    monkeypatch.setattr(calib.solver, "MAX_NFEV", 2)
+    monkeypatch.setattr(calib.identification.solver, "MAX_NFEV", 2)
     meas = truth[0]
     data, out = tmp_path / "data.npz", tmp_path / "out"
     _save(data, meas.q, meas.position)
@@ -736,7 +736,7 @@ def test_sigterm_during_report_leaves_nothing(calibration, tmp_path, capsys, mon
     """SIGTERM (like Ctrl-C) removes the temporary folder and exits 143; an existing report stays."""
     import signal
 
-    import calib.report
+    import calib.report.page
 
     data, out = tmp_path / "m.npz", tmp_path / "rep"
     _save(data, truth[0].q, truth[0].position)
@@ -750,7 +750,7 @@ def test_sigterm_during_report_leaves_nothing(calibration, tmp_path, capsys, mon
         if existing:
             assert main(argv) == 0
         before = snapshot(tmp_path)
-        monkeypatch.setitem(calib.report._PLOTTERS, "errors", term)
+        monkeypatch.setitem(calib.report.page._PLOTTERS, "errors", term)
         assert main([*argv, "--force"]) == 143
         monkeypatch.undo()
         err = capsys.readouterr().err
@@ -790,19 +790,19 @@ def test_report_reads_the_data_as_identify_did(tmp_path, capsys, scara_robot, tr
     capsys.readouterr()
     assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
     out = capsys.readouterr().out
-    r = calib.reportdata.compute(cal, data)
+    r = calib.report.data.compute(cal, data)
     rms_after = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_after == pytest.approx(result.rms_after, rel=1e-6, abs=1e-12) and rms_after < 1e-9
     assert "after" in out and "e+0" not in out
     # an explicit --units overrides (and is then refused by identify's unit checks, not silently wrong)
     with pytest.raises(calib.DataError, match="millimetres"):
-        calib.reportdata.compute(cal, data, units="m")
+        calib.report.data.compute(cal, data, units="m")
 
 
 def _pose_campaign(robot, n, seed, n_markers=1, pose=False):
     """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
-    from calib.sampling import sample_joints
-    from calib.simulate import random_errors, random_instrument
+    from calib.model.sampling import sample_joints
+    from calib.simulation import random_errors, random_instrument
 
     rng = np.random.default_rng(seed)
     ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
@@ -835,7 +835,7 @@ def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
     calib.save_calibration(cal, ur5, result)
     assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(rep)]) == 0
     out = capsys.readouterr().out
-    r = calib.reportdata.compute(cal, data)
+    r = calib.report.data.compute(cal, data)
     rms_b = float(np.sqrt(np.mean(r.norm(r.error_before) ** 2)))
     rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_a < 1e-9 < 1e-3 < rms_b
@@ -894,10 +894,10 @@ def test_non_regular_or_huge_input_refused(tmp_path, capsys, monkeypatch, truth)
         refused(capsys, ["identify", *argv, "--out", out], "not a regular file")
     refused(capsys, ["report", "--calibration", str(tmp_path), "--data", "/dev/zero", "--out", out],
             "result.json: no such file")
-    monkeypatch.setattr(calib.inputs, "MAX_DATA_BYTES", 1000)
+    monkeypatch.setattr(calib._util.files, "MAX_DATA_BYTES", 1000)
     refused(capsys, ["identify", "--robot", "scara", "--data", str(tmp_path / "m.npz"), "--out", out],
             "more than the", "calib reads")
-    monkeypatch.setattr(calib.inputs, "MAX_TEXT_BYTES", 1000)
+    monkeypatch.setattr(calib._util.files, "MAX_TEXT_BYTES", 1000)
     refused(capsys, ["simulate", "--urdf", str(SCARA), "--out", str(tmp_path / "s.npz")], "more than the")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz", "pipe.npz"]
 
@@ -1055,7 +1055,7 @@ def test_summary_units_by_magnitude_and_identified_or_absorbed(calibration):
     """The summary listed tool.y as identified and as absorbed ('x-702'); noise '2.29e+03 um'."""
     import dataclasses
 
-    from calib.text import length
+    from calib._util.text import length
 
     result = calib.load_calibration(calibration).result
     assert [length(v) for v in (2.29e-3, 1.6, 3.2e-5, 4e-10, 0.0)] == ["2.29 mm", "1.6 m", "32 um", "0.4 nm", "0 m"]
@@ -1119,7 +1119,7 @@ def test_yourdfpy_is_a_test_dependency_only():
     runtime = text.split("dependencies = [", 1)[1].split("]", 1)[0]
     test_extra = text.split("\ntest = [", 1)[1].split("]", 1)[0]
     assert "numpy" in runtime and "yourdfpy" not in runtime and "yourdfpy" in test_extra
-    code = "import sys, calib, calib.cli, calib.report, calib.export; print('yourdfpy' in sys.modules)"
+    code = "import sys, calib, calib.cli, calib.report, calib.calibration; print('yourdfpy' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "False"
 
@@ -1128,10 +1128,10 @@ def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monk
     """100 000 poses ran 15 minutes without a line on a non-terminal stderr."""
     import io
 
-    import calib.progress
+    import calib._util.progress
 
-    monkeypatch.setattr(calib.progress, "LOG_AFTER", 0.0)
-    monkeypatch.setattr(calib.progress, "LOG_INTERVAL", 1000.0)
+    monkeypatch.setattr(calib._util.progress, "LOG_AFTER", 0.0)
+    monkeypatch.setattr(calib._util.progress, "LOG_INTERVAL", 1000.0)
     data = tmp_path / "m.npz"
     calib.save_measurements(data, truth[0])
     assert main(["identify", "--robot", "scara", "--data", str(data), "--out", str(tmp_path / "o")]) == 0
@@ -1141,11 +1141,11 @@ def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monk
         assert f"calib: {label}" in err, (label, err)
     assert "identification (model selection and fit): done in " in err
     log = io.StringIO()
-    assert list(calib.progress.progress(range(3), label="work", stream=log)) == [0, 1, 2]
+    assert list(calib._util.progress.progress(range(3), label="work", stream=log)) == [0, 1, 2]
     assert log.getvalue().splitlines()[-1].startswith("calib: work: done, 3/3 in ")
-    monkeypatch.setattr(calib.progress, "LOG_AFTER", 5.0)
+    monkeypatch.setattr(calib._util.progress, "LOG_AFTER", 5.0)
     quiet = io.StringIO()
-    with calib.progress.stage("short", stream=quiet):
+    with calib._util.progress.stage("short", stream=quiet):
         pass
     assert quiet.getvalue() == ""  # short work stays silent: captured output of quick runs is clean
 
@@ -1189,7 +1189,7 @@ def test_mimic_joint_follows_its_primary(tmp_path, capsys):
 
 def test_python_api_protects_inputs_too(calibration, tmp_path, truth):
     """save_calibration and write_report (the API) never replace an input, even with force."""
-    import calib.report
+    import calib.report.page
 
     cal = _copy_calibration(calibration, tmp_path / "cal")
     robot = calib.load_robot(cal / "nominal.urdf")

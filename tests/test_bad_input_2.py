@@ -11,7 +11,7 @@ import pytest
 from conftest import refused, snapshot
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 
 SCARA = calib.robot.ROBOTS_DIR / "scara.urdf"
 
@@ -81,7 +81,7 @@ def test_zero_poses_refused(tmp_path, capsys):
                                position=np.zeros((0, 3)))
     assert len(empty.duplicate_groups()) == 0
     with pytest.raises(calib.DataError, match="no poses"):
-        calib.checked.identify_checked(calib.load_robot(SCARA), empty)
+        calib.identification.checked.identify_checked(calib.load_robot(SCARA), empty)
 
 
 # -- 11. typed API errors --------------------------------------------------------------------------------
@@ -231,7 +231,7 @@ def test_orientation_read_in_the_wrong_convention_is_refused(wrong, ur10_tracker
             **wrong}
     meas = calib.load_measurements(LASER, robot=ur10_tracker, **opts).subset(np.arange(0, 600, 15))
     with pytest.raises(calib.IdentificationError, match="orientation residuals are .* mrad RMS .* Euler order"):
-        calib.checked.identify_checked(ur10_tracker, meas, model="base-tool")
+        calib.identification.checked.identify_checked(ur10_tracker, meas, model="base-tool")
 
 
 def test_a_quaternion_written_w_first_warns(tmp_path, ur10_tracker):
@@ -244,14 +244,14 @@ def test_a_quaternion_written_w_first_warns(tmp_path, ur10_tracker):
         qu = pin.Quaternion(T[:3, :3].copy())
         rows.append(",".join(repr(float(v)) for v in [*q, *T[:3, 3], qu.w, qu.x, qu.y, qu.z]))  # w first
     (tmp_path / "w.csv").write_text("\n".join(rows) + "\n")
-    result = calib.checked.identify_checked(ur10_tracker, calib.load_measurements(tmp_path / "w.csv",
+    result = calib.identification.checked.identify_checked(ur10_tracker, calib.load_measurements(tmp_path / "w.csv",
                                                                                     robot=ur10_tracker))
     assert any("wrist_3_joint" in w and "quaternion written w first" in w for w in result.warnings), result.warnings
 
 
 def test_identified_as_the_wrong_robot_warns(ur5):
     meas = calib.simulate(ur5, 60, noise=20e-6, seed=1)
-    result = calib.checked.identify_checked(calib.load_robot(robot="ur10"), meas, model="full")
+    result = calib.identification.checked.identify_checked(calib.load_robot(robot="ur10"), meas, model="full")
     warned = [w for w in result.warnings if "beyond manufacturing tolerances" in w]
     assert len(warned) == 1 and "elbow_joint 187" in warned[0], result.warnings
 
@@ -265,11 +265,11 @@ def gross_outlier(ur5):
 
 
 def test_a_robust_fit_is_judged_robustly(ur5, gross_outlier):
-    result = calib.checked.identify_checked(ur5, gross_outlier, loss="soft_l1", model="full")
+    result = calib.identification.checked.identify_checked(ur5, gross_outlier, loss="soft_l1", model="full")
     assert any("judged by the median pose" in w and "--drop-outliers" in w for w in result.warnings), result.warnings
     with pytest.raises(calib.IdentificationError, match=r"1 outlier pose\(s\) .*7\) may pull the whole fit: "
                                                         "--drop-outliers"):
-        calib.checked.identify_checked(ur5, gross_outlier, model="full")
+        calib.identification.checked.identify_checked(ur5, gross_outlier, model="full")
 
 
 # -- 4. calib sockets keeps every placement; 16. refusals name the likely cause --------------------------------
@@ -303,8 +303,8 @@ def test_refusals_name_the_likely_cause(tmp_path, ur5, monkeypatch):
     flipped = calib.Measurements(q=q, joint_names=meas.joint_names, position=meas.position)
     far = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=meas.position + [2.0, 0, 0])
     with pytest.raises(calib.DataError, match="with --fix-base .* in the instrument's frame; leave out --fix-base"):
-        calib.checked.identify_checked(ur5, far, fix_base=True)
-    from calib.diagnosis import likely_causes
+        calib.identification.checked.identify_checked(ur5, far, fix_base=True)
+    from calib.identification.diagnosis import likely_causes
 
     # on the error line of a refusal (here the solver's "did not converge"), as identify_checked puts it
     assert any("with joint 'wrist_2_joint' negated the nominal model fits" in c for c in likely_causes(ur5, flipped))
@@ -315,14 +315,14 @@ def test_refusals_name_the_likely_cause(tmp_path, ur5, monkeypatch):
 
     monkeypatch.setattr(calib.IdentificationProblem, "solve", refuse)
     with pytest.raises(IdentificationError, match=r"did not converge \(with joint 'wrist_2_joint' negated"):
-        calib.checked.identify_checked(ur5, flipped, model="full")
+        calib.identification.checked.identify_checked(ur5, flipped, model="full")
 
     tiny = calib.Measurements(q=np.deg2rad(meas.q), joint_names=meas.joint_names, position=meas.position)
     assert any("radians read as degrees" in c for c in likely_causes(ur5, tiny))
     assert not any("radians read as degrees" in c or "negated" in c for c in likely_causes(ur5, meas))
     single = calib.Measurements(q=meas.q, joint_names=meas.joint_names, point_id=np.zeros(40, int))
     assert any("single socket" in c for c in likely_causes(ur5, single))
-    from calib.sockets import load_sockets
+    from calib.data.sockets import load_sockets
 
     panda = calib.load_robot(PANDA_SOCKETS / "panda.urdf", tool="ball_link")
     socks = load_sockets(PANDA_SOCKETS, panda.chain_names)
@@ -350,11 +350,11 @@ def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5, monk
     calib.save_calibration(cal, ur5, result)
     assert main(["report", "--calibration", str(cal), "--data", str(data), "--out", str(tmp_path / "rep")]) == 0
     out = capsys.readouterr().out
-    r = calib.reportdata.compute(cal, data)
+    r = calib.report.data.compute(cal, data)
     after = r.pose_norm(r.error_after)
     assert float(np.sqrt(np.mean(after**2))) == pytest.approx(result.rms_after, rel=1e-9)
     assert float(after.max()) == pytest.approx(result.max_after, rel=1e-9)
-    from calib.text import length
+    from calib._util.text import length
 
     assert f"after {length(result.rms_after)} (max {length(result.max_after)})" in out
 
@@ -364,8 +364,8 @@ def test_multi_marker_rms_is_identifys_in_the_report(tmp_path, capsys, ur5, monk
 
 def _no_plots(monkeypatch):
     """The report's PNGs are not what these tests check: draw none (each costs about 0.3 s)."""
-    for name in calib.report.PLOTS:
-        monkeypatch.setitem(calib.report._PLOTTERS, name, lambda d: b"")
+    for name in calib.report.page.PLOTS:
+        monkeypatch.setitem(calib.report.page._PLOTTERS, name, lambda d: b"")
 
 
 def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5, monkeypatch):

@@ -16,7 +16,7 @@ import subprocess
 import pytest
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 
 BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome", "chrome") if shutil.which(b)), None)
 pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium installed (apt-get install chromium)")

@@ -8,8 +8,8 @@ import pytest
 from conftest import arm_urdf, refused, snapshot
 
 import calib
-from calib.cli import main
-from calib.text import length
+from calib._util.text import length
+from calib.cli.entry import main
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,11 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.cli import main
-from calib.compensation import compensate, nominal_targets
-from calib.errormodel import KinematicEvaluator
-from calib.ik import MAX_ITERATIONS, PointIK
-from calib.sampling import sample_joints
+from calib.cli.entry import main
+from calib.compensation.correction import compensate, nominal_targets
+from calib.compensation.ik import MAX_ITERATIONS, PointIK
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.sampling import sample_joints
 
 ROOT = Path(__file__).resolve().parent.parent
 SCARA = ROOT / "robots" / "scara.urdf"
@@ -368,9 +368,9 @@ def test_compensate_in_batches_equals_target_by_target(scara, monkeypatch):
     calls it replaces: solve from a given seed; no seed: solve_with_restarts from mid-range with
     rng_seed the target's index; nominal seeds: the nominal model's solve_with_restarts. Batches of
     7 targets, so the indices of later batches are checked too."""
-    import calib.compensation
+    import calib.compensation.correction
 
-    monkeypatch.setattr(calib.compensation, "BATCH", 7)
+    monkeypatch.setattr(calib.compensation.correction, "BATCH", 7)
     rng = np.random.default_rng(24)
     q_true = _scara_joints(rng, 30)
     targets = scara.true_positions(q_true)

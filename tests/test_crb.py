@@ -71,7 +71,7 @@ def test_crb_rank_is_the_complete_models(ur5):
 def test_crb_test_catches_an_incomplete_model(robots, monkeypatch):
     """The check above has teeth: deleting the columns that are dependent only at the *nominal*
     geometry (the identifiability trap) leaves a systematic error far above the bound."""
-    import calib.gauge as ci
+    import calib.identification.gauge as ci
 
     robot = robots["ur5"]
     meas = calib.simulate(robot, N_TRAIN, errors="random", seed=0)

@@ -10,7 +10,7 @@ import pytest
 from conftest import held_out_joints, identified_positions
 
 import calib
-from calib.csvdata import load_csv
+from calib.data.csvread import load_csv
 
 UR10_CSV = Path(__file__).resolve().parents[1] / "data" / "ur10-camera" / "calibration.csv"
 

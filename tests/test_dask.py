@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 
 dask = pytest.importorskip("dask", reason="dask is not installed (pip install -e \".[dask]\")")
 distributed = pytest.importorskip("dask.distributed", reason="dask.distributed is not installed")
@@ -28,7 +28,7 @@ def test_dask_recipe_matches_jobs(tmp_path, capsys):
     capsys.readouterr()
 
     # the recipe of docs/performance.md, as written there, on a local cluster of two processes
-    from calib.fleet import identify_campaign
+    from calib.cli.fleet import identify_campaign
 
     files = sorted(camps.glob("*.npz"))
     (tmp_path / "results").mkdir()

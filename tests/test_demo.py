@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.cli import main
+from calib.cli.entry import main
 
 ROOT = Path(__file__).resolve().parents[1]
 

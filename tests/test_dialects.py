@@ -10,10 +10,10 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.cli import main
-from calib.csvcolumns import euler_matrix
-from calib.csvdata import load_csv
-from calib.csvdialect import parse_column_map, sniff
+from calib.cli.entry import main
+from calib.data.columns import euler_matrix
+from calib.data.csvread import load_csv
+from calib.data.dialect import parse_column_map, sniff
 
 LASER = Path(__file__).resolve().parents[1] / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
 MAPPING = {"x": "measurement_x", "y": "measurement_y", "z": "measurement_z",
@@ -140,7 +140,7 @@ def test_identify_laser_tracker_subset(tmp_path, capsys):
     assert result["rms_after"] < 1e-3 < result["rms_before"]
     assert result["data_options"] == {"units": "mm", "angles": "deg", "joint_angles": "rad", "columns": MAPPING,
                                       "euler": "XYZ"}
-    from calib.reportdata import compute
+    from calib.report.data import compute
 
     d = compute(out, tmp_path / "lt.csv")  # report reads the file as identify did
     assert len(d.measurements) == 300

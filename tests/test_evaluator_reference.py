@@ -15,8 +15,8 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.simulate import random_instrument
-from calib.so3 import rotation_error_jacobians, rotation_errors
+from calib.model.so3 import rotation_error_jacobians, rotation_errors
+from calib.simulation import random_instrument
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: relative agreement with the reference (observed: below 2e-15)
@@ -150,7 +150,7 @@ def test_a_urdf_link_named_like_the_measured_frame(robots):
     frame) must not be taken for it in the instrument-frame twin."""
     from conftest import arm_urdf
 
-    from calib.errormodel import MEASURED_FRAME
+    from calib.model.evaluator import MEASURED_FRAME
 
     urdf = arm_urdf(False).replace("</robot>", f"""  <link name="{MEASURED_FRAME}"/>
   <joint name="marker_mount" type="fixed"><parent link="base"/><child link="{MEASURED_FRAME}"/>

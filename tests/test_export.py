@@ -11,7 +11,7 @@ import yourdfpy
 from conftest import held_out_joints, identified_positions
 
 import calib
-from calib.export import MEASURED_LINK
+from calib.calibration import MEASURED_LINK
 
 ROUND_TRIP_TOL = 1e-12  # [m]
 
@@ -162,7 +162,7 @@ def test_outputs_get_ordinary_permissions(tmp_path):
     """Temporary files and folders are private (0600/0700); the renamed outputs must not be."""
     import os
 
-    from calib.output import write_file, write_folder
+    from calib._util.output import write_file, write_folder
 
     old = os.umask(0o022)
     try:

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 import calib
-from calib.campaign import Measurements
-from calib.cli import main
+from calib.cli.entry import main
+from calib.data.measurements import Measurements
+from calib.data.npz import load_measurements, save_measurements
+from calib.data.sockets import load_sockets
 from calib.exceptions import DataError
-from calib.folds import fold_indices
-from calib.measurements import load_measurements, save_measurements
-from calib.simulate import random_errors, simulate_fixed_points
-from calib.sockets import load_sockets
+from calib.identification.selection.folds import fold_indices
+from calib.simulation import random_errors, simulate_fixed_points
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "panda-ball-socket"
 NOISE = 1e-4  # the ball's play in the socket, per axis [m]
@@ -31,7 +31,7 @@ def campaign(panda):
     """Truth, a training campaign (5 fixed points x 30) and a held-out one (4 new points x 20)."""
     rng = np.random.default_rng(7)
     x_true = random_errors(panda, rng, 5e-4, 5e-4, tool_offset=0.0)
-    x_true[calib.layout.ParameterLayout.for_robot(panda).tool_slice()] = [0.002, -0.001, 0.003]  # the ball is off
+    x_true[calib.model.layout.ParameterLayout.for_robot(panda).tool_slice()] = [0.002, -0.001, 0.003]  # the ball is off
     train, pts = simulate_fixed_points(panda, x_true, 5, 30, rng, noise=NOISE)
     test, pts_test = simulate_fixed_points(panda, x_true, 4, 20, rng, noise=NOISE)
     return x_true, train, pts, test, pts_test
@@ -43,7 +43,7 @@ def with_distances(meas: Measurements, pts: np.ndarray, pairs) -> Measurements:
 
 
 def predicted_points(robot, result, meas):
-    ev = calib.export.identified_evaluator(robot, result)
+    ev = calib.calibration.identified_evaluator(robot, result)
     return ev.base_positions(robot.configurations(meas.joint_names, meas.q))
 
 
@@ -95,7 +95,7 @@ def test_with_a_known_distance_recovers_the_robot(panda, campaign):
     assert spread < 1.5 * np.sqrt(3) * NOISE
     assert dist_err < 3e-4  # noise level: 20 configurations of 0.1 mm per point
     # the nominal model misses the same distances by millimetres
-    ev = calib.errormodel.KinematicEvaluator(panda)
+    ev = calib.model.evaluator.KinematicEvaluator(panda)
     p0 = ev.base_positions(panda.configurations(test.joint_names, test.q))
     c0 = np.array([p0[test.point_id == i].mean(axis=0) for i in range(len(pts_test))])
     dd = lambda v: np.linalg.norm(v[:, None] - v[None], axis=2)  # noqa: E731
@@ -246,8 +246,8 @@ def test_report_on_fixed_point_data(panda, campaign, tmp_path):
     """calib report on a fixed-point calibration: after, each configuration's distance from its
     identified fixed point (the identification's own residual); before, the nominal model's spread
     around its own centre, larger; the HTML and plots are written."""
-    from calib.report import write_report
-    from calib.reportdata import compute
+    from calib.report.data import compute
+    from calib.report.page import write_report
 
     _, train, pts, _, _ = campaign
     meas = with_distances(train, pts, [(0, 1)])
@@ -296,7 +296,7 @@ def test_chunked_r_counts_the_distance_rows_once_and_is_not_stale(panda, campaig
     """The block-wise R behind every rank test has the Gram matrix of the whole tangent Jacobian:
     the known-distance (or scale-gauge) rows once, however many chunks the poses take, and the
     scale-gauge row included although the gauge's own rank tests ran before it was set."""
-    import calib.gauge as problem_module
+    import calib.identification.gauge as problem_module
 
     _, train, pts, _, _ = campaign
     meas = with_distances(train, pts, [(0, 3)]) if known_distance else train

@@ -1,5 +1,5 @@
 """No flat direction is walked (issue 17): a measured point on the last joint's axis, and the
-rank-revealing Gauss-Newton step (calib.gauss_newton) against scipy on problems with a known answer."""
+rank-revealing Gauss-Newton step (calib.identification.gauss_newton) against scipy on problems with a known answer."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from scipy.optimize import least_squares  # the independent answer
 
 import calib
-import calib.gauss_newton as gn
-from calib.layout import ParameterLayout
+import calib.identification.gauss_newton as gn
+from calib.model.layout import ParameterLayout
 
 
 def _campaign(robot, off_axis: float, n: int = 300, seed: int = 0):
@@ -133,9 +133,9 @@ def test_budget_spent_returns_the_best_point(decay):
 def test_what_the_campaign_cannot_determine_is_held_before_the_complete_fit(fits, ur5):
     """wrist_1 moves by +-0.1 mrad only: two of the directions it leaves are determined at
     the perturbed geometry of the gauge but far beyond a usable std here. They are held where the fit
-    starts (after the base-tool fit, calib.identification._determined), not walked (MINPACK spent 114
+    starts (after the base-tool fit, calib.identification.pipeline._determined), not walked (MINPACK spent 114
     evaluations on them at 0dea437), and the fit of the rest reaches the minimum scipy finds for it."""
-    from calib.identification import _determined, complete_fit
+    from calib.identification.pipeline import _determined, complete_fit
 
     meas = calib.simulate(ur5, 200, errors="random", seed=11, noise=20e-6)
     q = meas.q.copy()

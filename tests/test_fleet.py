@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 
 
 def test_fleet_folder_in_two_processes_matches_single_runs(tmp_path, capsys):

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 from calib.robot import robot_from_xml
 
 SCARA_TEXT = (calib.robot.ROBOTS_DIR / "scara.urdf").read_text()

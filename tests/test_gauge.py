@@ -15,11 +15,11 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.errormodel import KinematicEvaluator
-from calib.export import MEASURED_LINK, calibrated_urdf, identified_evaluator
-from calib.layout import ParameterLayout
+from calib.calibration import MEASURED_LINK, calibrated_urdf, identified_evaluator
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.layout import ParameterLayout
 from calib.robot import robot_from_xml
-from calib.simulate import narrow_campaign
+from calib.simulation import narrow_campaign
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 

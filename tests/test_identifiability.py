@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.identifiability import analyse_columns
+from calib.model.identifiability import analyse_columns
 
 
 def _seed_x_model() -> np.ndarray:

@@ -12,7 +12,7 @@ import pytest
 from conftest import held_out_joints, identified_positions, scara_held_out, true_positions
 
 import calib
-from calib.cli import main
+from calib.cli.entry import main
 
 TOL = 1e-9  # [m] noise-free recovery
 CASES = {

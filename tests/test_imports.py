@@ -35,7 +35,7 @@ def test_every_public_name_resolves():
 
 
 def test_functions_named_like_their_modules_stay_functions():
-    from calib.summary import summary as summary_function
+    from calib.report.text import summary as summary_function
 
     assert callable(calib.simulate) and calib.simulate.__name__ == "simulate"
     assert calib.summary is summary_function

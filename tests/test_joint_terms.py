@@ -11,9 +11,9 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.cli import main
-from calib.jointterms import GRAVITY, JointTerms, gravity_torques
-from calib.sampling import sample_joints
+from calib.cli.entry import main
+from calib.model.jointterms import GRAVITY, JointTerms, gravity_torques
+from calib.model.sampling import sample_joints
 
 NOISE = 20e-6
 COMPLIANCE = {"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6, "wrist_1_joint": 1e-5}
@@ -149,12 +149,12 @@ def test_candidates_only_where_the_campaign_covers_the_feature(ur10):
 
 def test_workspace_variance_is_the_spread_of_the_fit(ur10):
     """Test 3 of the terms' choice: the linearised variance of the predicted point over the joint
-    ranges (calib.termchoice) against the spread of the predicted points when the candidate's
+    ranges (calib.identification.selection.terms) against the spread of the predicted points when the candidate's
     parameters are drawn from its covariance (Monte-Carlo through the nonlinear model), within 15 %."""
-    from calib.crossval import cross_validate
-    from calib.folds import Folds
-    from calib.jointterms import workspace_configurations
-    from calib.termchoice import prediction_variance, workspace_moments
+    from calib.identification.selection.crossval import cross_validate
+    from calib.identification.selection.folds import Folds
+    from calib.identification.selection.terms import prediction_variance, workspace_moments
+    from calib.model.jointterms import workspace_configurations
 
     meas = _compliant_campaign(ur10, seed=3, n=120)
     problem = calib.build_problem(ur10, meas, terms="compliance")
@@ -283,7 +283,7 @@ def test_report_with_terms_agrees_with_identify(ur10, tmp_path, capsys):
     calib.save_measurements(tmp_path / "m.npz", meas)
     res = calib.identify(ur10, meas, terms="compliance")
     calib.save_calibration(tmp_path / "cal", ur10, res)
-    from calib.reportdata import compute
+    from calib.report.data import compute
 
     d = compute(tmp_path / "cal", tmp_path / "m.npz")
     assert np.sqrt(np.mean(d.pose_norm(d.error_after) ** 2)) == pytest.approx(res.rms_after, rel=1e-6)

@@ -11,7 +11,7 @@ import pytest
 from conftest import arm_urdf
 
 import calib
-from calib.sampling import sample_joints
+from calib.model.sampling import sample_joints
 
 
 @pytest.fixture

@@ -12,10 +12,10 @@ import pytest
 from conftest import held_out_rms, planning_campaign, refused, snapshot
 
 import calib
-from calib import doptimal
-from calib.cli import main
-from calib.design import Constraints, DesignModel, sample_configurations, tool_points
-from calib.measurements import read_npz
+from calib.cli.entry import main
+from calib.data.npz import read_npz
+from calib.planning import doptimal
+from calib.planning.design import Constraints, DesignModel, sample_configurations, tool_points
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA = 20e-6  # [m], a laser tracker

@@ -11,13 +11,13 @@ import pytest
 from conftest import held_out_rms, planning_campaign, refused, snapshot
 
 import calib
-from calib import doptimal, ioptimal
-from calib.cli import main
-from calib.design import Constraints, DesignModel, Geometry, sample_configurations, tool_points
-from calib.errormodel import KinematicEvaluator
-from calib.export import identified_evaluator
-from calib.measurements import read_npz
-from calib.targets import read_targets
+from calib.calibration import identified_evaluator
+from calib.cli.entry import main
+from calib.data.npz import read_npz
+from calib.model.evaluator import KinematicEvaluator
+from calib.planning import doptimal, ioptimal
+from calib.planning.design import Constraints, DesignModel, Geometry, sample_configurations, tool_points
+from calib.planning.targets import read_targets
 
 SIGMA = 20e-6  # [m], a laser tracker
 TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker on the tool, known to the planner
@@ -155,7 +155,7 @@ def test_target_files_npz_and_csv(tmp_path, scara):
 # -- at the right geometry ----------------------------------------------------------------------
 def test_prediction_at_an_identified_geometry_is_the_pseudo_inverse_there(ur5):
     """Geometry.from_result puts the Jacobians at the identified geometry: the prediction equals the
-    pseudo-inverse computed with the identified model's own Jacobian (calib.export.identified_evaluator)
+    pseudo-inverse computed with the identified model's own Jacobian (calib.calibration.identified_evaluator)
     over the identification's solved columns."""
     q = sample_configurations(ur5, 30, seed=41)
     wq = sample_configurations(ur5, 200, seed=42)

@@ -8,9 +8,9 @@ import pytest
 from conftest import held_out_joints
 
 import calib
-from calib.errormodel import KinematicEvaluator
-from calib.sampling import sample_joints
-from calib.simulate import random_errors, random_instrument
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.sampling import sample_joints
+from calib.simulation import random_errors, random_instrument
 
 TOL = 1e-9  # [m] and [rad], noise-free recovery
 
@@ -37,7 +37,7 @@ def _campaign(robot, ev, rng, n, noise=0.0):
 
 
 def _predict(robot, result, qv, tool_rotation=False, n_markers=1):
-    ev = calib.export.identified_evaluator(robot, result)
+    ev = calib.calibration.identified_evaluator(robot, result)
     assert (ev.layout.tool_rotation, ev.layout.n_markers) == (tool_rotation, n_markers)
     p, R, _, _ = ev.measure(robot.configurations(robot.chain_names, qv), jacobian=False)
     return p, R

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
+from calib.cli.entry import main
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 SPLITS = 6

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import calib
-from calib.cli import main
-from calib.progress import progress
-from calib.report import PLOTS
-from calib.reportdata import compute
+from calib._util.progress import progress
+from calib.cli.entry import main
+from calib.report.data import compute
+from calib.report.page import PLOTS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -9,9 +9,9 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.residuals import MarkerRows, RotationRows
-from calib.sampling import sample_joints
-from calib.simulate import random_instrument, simulate_fixed_points
+from calib.identification.residuals import MarkerRows, RotationRows
+from calib.model.sampling import sample_joints
+from calib.simulation import random_instrument, simulate_fixed_points
 
 H = 1e-6
 

@@ -17,9 +17,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import calib
-from calib.cli import main
-from calib.output import XML_MARK
-from calib.yamltext import yaml_float, yaml_key
+from calib._util.output import XML_MARK
+from calib.cli.entry import main
+from calib.ros.yamltext import yaml_float, yaml_key
 
 TOL = 1e-12  # [m], [rad]: the files hold the identified values at full precision
 
@@ -51,8 +51,8 @@ def test_urdf_format_is_the_identified_robot(ur5_cal, tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     text = out.read_text()
     assert text.startswith(XML_MARK)
-    exported = calib.load_robot(out, tool=calib.export.MEASURED_LINK)
-    cal = calib.export.Calibration(exported, result.instrument_T_base_se3(), result)
+    exported = calib.load_robot(out, tool=calib.calibration.MEASURED_LINK)
+    cal = calib.calibration.Calibration(exported, result.instrument_T_base_se3(), result)
     qv = held_out_joints(robot, 20, 21)
     d = np.abs(cal.positions(robot.chain_names, qv) - identified_positions(robot, result, qv)).max()
     assert d <= 1e-9, d

@@ -12,8 +12,8 @@ import pytest
 from conftest import held_out_joints, identified_positions, true_positions
 
 import calib
-from calib.selection import select_model
-from calib.simulate import random_errors
+from calib.identification.selection.choice import select_model
+from calib.simulation import random_errors
 
 
 def _held_out_rms(robot, meas, result, seed):
@@ -111,9 +111,9 @@ def test_linearised_robust_fit_flags_what_the_nonlinear_one_flags(ur5, n, size, 
     campaign a quarter of whose poses are 20 cm off (the complete fit is pulled far from the robust
     one: a single linearisation missed one), it flags the planted poses, the same ones as the
     nonlinear robust fit, and its parameters agree with that fit's to a fraction of its step."""
-    from calib import analysis
-    from calib.identification import complete_fit
-    from calib.solver import fit_linearised
+    from calib.identification import analysis
+    from calib.identification.pipeline import complete_fit
+    from calib.identification.solver import fit_linearised
 
     meas = calib.simulate(ur5, n, noise=noise, seed=n, joint_span=span)
     rng = np.random.default_rng(n)
@@ -184,8 +184,8 @@ def test_outliers_are_dropped_before_the_model_is_chosen(ur5):
 
 def _refit_scores(problem, candidates, folds=5, seed=0):
     """Reference cross-validation: every candidate refitted from scratch on every fold."""
-    from calib.folds import fold_indices
-    from calib.identification import complete_fit
+    from calib.identification.pipeline import complete_fit
+    from calib.identification.selection.folds import fold_indices
 
     cols_full = complete_fit(problem)[0]
     out = {}
@@ -216,8 +216,8 @@ def test_linearised_cross_validation_matches_refitting(ur5, case):
         meas = calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points)
     problem = calib.build_problem(robot, meas)
     cands = [("base-tool", 0.0), ("offsets", 0.0), ("full", 0.0), ("full", 0.01), ("full", 1.0), ("full", 100.0)]
-    from calib.crossval import cross_validate
-    from calib.identification import complete_fit
+    from calib.identification.pipeline import complete_fit
+    from calib.identification.selection.crossval import cross_validate
 
     lin = {(c.model, c.prior): c.cv_position_rms
            for c in cross_validate(problem, cands, full_columns=complete_fit(problem)[0])}
@@ -229,7 +229,7 @@ def test_linearised_cross_validation_matches_refitting(ur5, case):
 
 def test_duplicated_poses_stay_in_one_fold():
     """Every group of identical ids lands in one part; without repeats the parts are the plain ones."""
-    from calib.folds import fold_indices
+    from calib.identification.selection.folds import fold_indices
 
     groups = np.array([0, 1, 1, 2, 3, 3, 3, 4, 5, 6, 7, 7])
     parts = fold_indices(len(groups), 3, seed=2, groups=groups)
@@ -244,7 +244,7 @@ def test_duplicated_poses_stay_in_one_fold():
 def test_dropped_gross_outlier_does_not_fail_the_sanity_check(ur5):
     """One pose 0.3 m off among 60 precise ones: flagged, dropped, and the result (its RMS over
     the poses fitted) is accepted; the dropped pose keeps its residual in ``residuals``."""
-    from calib.checked import identify_checked
+    from calib.identification.checked import identify_checked
 
     meas = calib.simulate(ur5, 60, noise=20e-6, seed=2)
     pos = meas.position.copy()

@@ -11,14 +11,14 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.cli import main
-from calib.errormodel import KinematicEvaluator
+from calib.cli.entry import main
+from calib.data.npz import load_measurements, save_measurements
 from calib.exceptions import DataError
-from calib.measurements import load_measurements, save_measurements
-from calib.registration import kabsch
-from calib.sampling import sample_joints
-from calib.simulate import random_errors, random_instrument
-from calib.summary import summary
+from calib.model.evaluator import KinematicEvaluator
+from calib.model.registration import kabsch
+from calib.model.sampling import sample_joints
+from calib.report.text import summary
+from calib.simulation import random_errors, random_instrument
 
 NOISE = 20e-6
 
@@ -180,8 +180,8 @@ def test_report_of_a_calibration_of_several_sessions(ur5, tmp_path, capsys, tool
     """calib report registers and predicts every session in its own instrument frame: after
     calibration every session's errors are at the noise, and the per-session rows say so; data
     without session labels, or with a session the calibration does not know, are refused."""
-    from calib.cli import main
-    from calib.reportdata import compute
+    from calib.cli.entry import main
+    from calib.report.data import compute
 
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])] if tool_per_session else None
     meas, *_ = _campaign(ur5, 40, seed=2, sessions=["a", "b"], tools=tools)
@@ -244,7 +244,7 @@ def test_report_of_pose_data_from_several_sessions(ur5, tmp_path, tool_per_sessi
     """Pose data from two sessions (with a tool per session: each its own measured frame, offset and
     rotated): the report's errors are at the noise in position and rotation, every session
     predicted in its own instrument frame with its own tool (``tool@b.*`` of the result)."""
-    from calib.reportdata import compute
+    from calib.report.data import compute
 
     rng = np.random.default_rng(1)
     ev = KinematicEvaluator(ur5, tool_rotation=True)
@@ -287,8 +287,8 @@ def test_report_sessions_refused_or_drawn_right(ur5, tmp_path, monkeypatch):
     """A calibration from one named session refuses data of another (its instrument frame is that
     session's); with several sessions measured in x and y only, the workspace plot draws the
     measured points where the calibrated model puts them (their z is the model's)."""
-    from calib.report import plot_workspace
-    from calib.reportdata import compute
+    from calib.report.data import compute
+    from calib.report.page import plot_workspace
 
     meas, *_ = _campaign(ur5, 30, seed=5, sessions=["a"])
     calib.save_calibration(tmp_path / "one", ur5, calib.identify(ur5, meas))
@@ -304,7 +304,7 @@ def test_report_sessions_refused_or_drawn_right(ur5, tmp_path, monkeypatch):
     calib.save_measurements(tmp_path / "xy.npz", planar)
     d = compute(tmp_path / "xy", tmp_path / "xy.npz")
     assert np.sqrt(np.mean(d.norm(d.error_after) ** 2)) < 3 * NOISE
-    import calib.report as report
+    import calib.report.page as report
 
     figures = []
     monkeypatch.setattr(report, "_png", lambda fig: figures.append(fig) or b"")
@@ -318,7 +318,7 @@ def test_session_tools_of_every_marker(ur5, tmp_path):
     """Two markers, a tool per session: the report's errors are the identification's, and
     ``positions(session=)`` of a calibrated URDF loaded with the second marker link as its tool is
     that marker's own point in the session (it took the first marker's offset)."""
-    from calib.reportdata import compute
+    from calib.report.data import compute
 
     rng = np.random.default_rng(2)
     ev = KinematicEvaluator(ur5, n_markers=2)

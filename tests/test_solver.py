@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares  # the independent answer
 
-from calib.solver import _robust_cost, robust_linear
+from calib.identification.solver import _robust_cost, robust_linear
 
 
 @pytest.mark.parametrize("loss", ["soft_l1", "huber"])

@@ -13,9 +13,9 @@ import pytest
 from conftest import refused, snapshot
 
 import calib
-from calib.cli import main
-from calib.sampling import sample_joints
-from calib.urkinematics import NO_HASH
+from calib.cli.entry import main
+from calib.model.sampling import sample_joints
+from calib.ros.urkinematics import NO_HASH
 
 xacro = pytest.importorskip("xacro", reason="xacro (the test extra) expands ur_description's xacro")
 yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra, with xacro) reads the exported files")
@@ -262,7 +262,7 @@ def test_what_the_file_cannot_say_is_refused(case, expand):
     arm), a joint not about z, a joint of another type, a joint missing; the expansion itself passes
     and gives back the kinematics file it was expanded with."""
     from calib.exceptions import ExportError
-    from calib.urkinematics import SEGMENTS, ur_origins
+    from calib.ros.urkinematics import SEGMENTS, ur_origins
 
     text = expand("ur5e")
     six = [s[1] for s in SEGMENTS]

@@ -1,0 +1,355 @@
+"""The calibrated URDF, and loading a calibration back for compensation or evaluation.
+
+For a URDF-built model, ``jointPlacements[j]`` ends with the URDF origin of moving joint j (fixed
+joints before it are merged into it), so the right-multiplied error changes only that origin:
+``origin_j' = origin_j * E_j``, written back as xyz/rpy with 17 significant digits (``repr``).
+The measured point becomes a fixed joint ``measured_point_joint`` and a link ``measured_point``
+on the tool link (for pose data, with the measured frame's rotation; further markers become
+``measured_point_2`` ...). ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import CalibError, DataError, InputFileError, URDFError
+from .model.evaluator import KinematicEvaluator
+from .model.jointterms import GRAVITY, deflections_at, shift_joints
+from .model.layout import ParameterLayout
+from .result import CalibrationResult
+from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
+
+MEASURED_LINK = "measured_point"
+#: The nominal URDF, saved into every calibration folder so that it is self-contained.
+NOMINAL_URDF = "nominal.urdf"
+
+
+def _origin_se3(origin: ET.Element | None) -> pin.SE3:
+    if origin is None:
+        return pin.SE3.Identity()
+    xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
+    rpy = np.array([float(v) for v in origin.get("rpy", "0 0 0").split()])
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
+
+
+def _set_origin(elem: ET.Element, M: pin.SE3) -> None:
+    origin = elem.find("origin")
+    if origin is None:
+        origin = ET.SubElement(elem, "origin")
+    origin.set("xyz", " ".join(repr(float(v)) for v in M.translation))
+    origin.set("rpy", " ".join(repr(float(v)) for v in pin.rpy.matrixToRpy(M.rotation)))
+
+
+def calibrated_urdf(robot: Robot, result: CalibrationResult, values: np.ndarray | None = None) -> str:
+    """URDF text of the calibrated robot (see the module docstring): of the geometry
+    ``result.urdf_values`` (or ``values``, a parameter vector of ``result``'s layout).
+
+    Raises:
+        URDFError: the URDF already has a ``measured_point`` link or a chain joint is missing.
+    """
+    root = ET.fromstring(robot.urdf_xml, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    lay = result_layout(robot, result)
+    x = result.urdf_values if values is None else values
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    names = _marker_links(lay.n_markers)
+    taken = [n for n in names if any(link.get("name") == n for link in root.findall("link"))]
+    if taken:
+        raise URDFError(
+            f"the URDF already has a link {taken[0]!r} (a calibrated URDF?); "
+            f"calibrate it with --tool {MEASURED_LINK} or start from the original URDF"
+        )
+    for k, name in enumerate(robot.chain_names):
+        if name not in joints:
+            raise URDFError(f"joint {name!r} not found in the URDF text")
+        elem = joints[name]
+        _set_origin(elem, _origin_se3(elem.find("origin")) * pin.exp6(x[lay.joint_slice(k)]))
+    # the measured point(s), in the tool link's frame (the tool is a link: its body frame); for pose
+    # data the measured frame's rotation too
+    R = pin.exp3(x[lay.tool_rotation_slice()]) if lay.tool_rotation else np.eye(3)
+    for k, link in enumerate(names):
+        ET.SubElement(root, "link", {"name": link})
+        j = ET.SubElement(root, "joint", {"name": f"{link}_joint", "type": "fixed"})
+        ET.SubElement(j, "parent", {"link": robot.tool})
+        ET.SubElement(j, "child", {"link": link})
+        _set_origin(j, pin.SE3(R, x[lay.marker_slice(k)]))
+    ET.indent(root)
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _marker_links(n_markers: int) -> list[str]:
+    """The links of ``calibrated.urdf`` that carry the measured points, marker 1 first."""
+    return [MEASURED_LINK] + [f"{MEASURED_LINK}_{k}" for k in range(2, n_markers + 1)]
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """A calibrated robot loaded back from an output folder.
+
+    Attributes:
+        robot: the calibrated robot, its tool the ``measured_point`` link.
+        instrument_T_base: the identified instrument <- base transform.
+        result: the identification result (``result.json``).
+        nominal_path: the nominal URDF: the folder's ``nominal.urdf`` (written since calib 0.1),
+            else ``result.json``'s ``urdf_path`` when that file exists, else None.
+    """
+
+    robot: Robot
+    instrument_T_base: pin.SE3
+    result: CalibrationResult
+    nominal_path: Path | None = None
+    nominal_robot: Robot | None = None
+
+    @classmethod
+    def of(cls, robot: Robot, result: CalibrationResult) -> Calibration:
+        """The calibration of ``robot`` (the nominal robot ``result`` was identified on) held in
+        memory, as :func:`load_calibration` would give it back from the folder
+        :func:`calib.save_calibration` writes: to predict with a result (joint-space terms included)
+        without writing files.
+
+        Raises:
+            URDFError: as :func:`calibrated_urdf`.
+        """
+        text = calibrated_urdf(robot, result)
+        return cls(robot=robot_from_xml(text, tool=MEASURED_LINK), instrument_T_base=result.instrument_T_base_se3(),
+                   result=result, nominal_robot=robot)
+
+    def nominal(self, urdf: str | Path | None = None) -> Robot | None:
+        """The nominal robot (tool as calibrated) from ``urdf`` or :attr:`nominal_path` (or the one
+        :meth:`of` was given), or None.
+
+        Raises:
+            InputFileError, URDFError, UnknownFrameError: the nominal URDF cannot be used.
+        """
+        from .robot import load_robot
+
+        if urdf is None and self.nominal_path is None and self.nominal_robot is not None:
+            return self.nominal_robot
+        path = urdf or self.nominal_path
+        return None if path is None else load_robot(path, tool=self.result.tool)
+
+    @cached_property
+    def torque_model(self) -> Robot:
+        """The robot whose inertias give the joint-space terms' gravity torques: the nominal one (as
+        the identification had it), else the calibrated URDF with the calibrated tool link."""
+        try:
+            nominal = self.nominal()
+        except CalibError:
+            nominal = None
+        return nominal if nominal is not None else robot_from_xml(self.robot.urdf_xml, tool=self.result.tool)
+
+    def deflections(self, joint_names, q: np.ndarray, payload=None) -> np.ndarray:
+        """The joint-space terms' deflections (N x n_chain) [rad] at joint values q with ``payload``
+        (a mass [kg], (mass, x, y, z) in the tool link's frame, or N x 4; default none): what the
+        real robot's joints add to the commanded values (:func:`calib.model.jointterms.deflections_at`);
+        zero for a purely geometric calibration."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if not self.result.joint_terms:
+            return np.zeros((len(q), len(self.robot.chain)))
+        g = self.result.gravity or GRAVITY
+        return deflections_at(self.torque_model, self.result.joint_terms, joint_names, q, payload, g)
+
+    @cached_property
+    def terms_robot(self) -> Robot:
+        """With joint-space terms, the robot of the identified model's own geometry (``result``'s
+        parameters; ``calibrated.urdf`` holds the purely geometric robot closest to it,
+        ``result.urdf_geometry``), its tool :attr:`robot`'s: what the predictions with the terms
+        turn by the deflections. Without terms: :attr:`robot`.
+
+        Raises:
+            DataError: the nominal URDF is not available (the folder's nominal.urdf).
+        """
+        if not self.result.joint_terms:
+            return self.robot
+        nominal = self.nominal()
+        if nominal is None:
+            raise DataError("a calibration with joint-space terms predicts from its nominal URDF (nominal.urdf in "
+                            "the calibration folder), which is missing")
+        return robot_from_xml(calibrated_urdf(nominal, self.result, self.result.values), tool=self.robot.tool)
+
+    def positions(self, joint_names, q: np.ndarray, session: str | int | None = None,
+                  payload=None, terms: bool = True) -> np.ndarray:
+        """Predicted measured point in the instrument frame (N x 3) [m] at joint values q; with
+        ``session`` (a name of ``result.sessions``), in that session's instrument frame and, when
+        each session had its own tool, at its tool point (default: the first session's, the URDF's).
+        With joint-space terms (``result.joint_terms``) the joints are turned by their deflections
+        at ``payload`` (:meth:`deflections`; left out, the payload is zero); ``terms=False`` predicts
+        with ``calibrated.urdf`` alone (in its own instrument frame), what a URDF reader gets.
+
+        Raises:
+            UnknownSessionError: no such session (a ``KeyError`` too).
+            DataError: a session with its own tool, and the robot's tool is not one of the
+                ``measured_point`` links (the session's points are known only there).
+        """
+        T, offsets, _ = self._session_frame(session, urdf=not terms)
+        if offsets is not None:  # the session's own point of the marker the robot's tool is
+            links = _marker_links(len(offsets))
+            if self.robot.tool not in links:
+                raise DataError(f"session {session!r} has its own tool: its points are those of the "
+                                f"{MEASURED_LINK} links, not of {self.robot.tool!r}")
+            offsets = [offsets[links.index(self.robot.tool)]]
+        return self._predict(joint_names, q, [self.robot.tool_frame_id], T, offsets, None, payload, terms)[0][:, 0]
+
+    def _predict(self, joint_names, q: np.ndarray, fids: list[int], T: pin.SE3, offsets: list | None,
+                 R_off: np.ndarray | None, payload=None, terms: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The frames ``fids`` of the calibrated robot at joint values q (turned by the joint-space
+        terms at ``payload`` unless not ``terms``), seen from the instrument ``T``: their points (N x
+        len(fids) x 3; with ``offsets``, each frame's point there) and the first one's rotation
+        (times ``R_off`` if given)."""
+        robot = self.terms_robot if terms else self.robot
+        model, data = robot.model, robot.model.createData()
+        Q = robot.configurations(joint_names, np.atleast_2d(q))
+        if terms and self.result.joint_terms:
+            Q = shift_joints(robot, Q, self.deflections(joint_names, q, payload))
+        p = np.empty((Q.shape[0], len(fids), 3))
+        R = np.empty((Q.shape[0], 3, 3))
+        for i, qi in enumerate(Q):
+            pin.forwardKinematics(model, data, qi)
+            for k, fid in enumerate(fids):
+                M = T * pin.updateFramePlacement(model, data, fid)
+                p[i, k] = M.translation if offsets is None else M.act(offsets[k])
+                if k == 0:
+                    R[i] = M.rotation if R_off is None else M.rotation @ R_off
+        return p, R
+
+    def _session_frame(self, session: str | int | None, urdf: bool = False
+                       ) -> tuple[pin.SE3, list[np.ndarray] | None, np.ndarray | None]:
+        """The session's instrument <- base transform and, when each session had its own tool (its
+        parameters ``tool@<s>.*``, ``marker<k>@<s>.*`` in ``result.parameters``): per marker, the
+        session's point in the frame of that marker's link of ``calibrated.urdf``, and the rotation
+        of its measured frame relative to the URDF's (pose data). None: the URDF's own."""
+        if session is None:
+            return self.result.instrument_T_base_se3(urdf=True) if urdf else self.instrument_T_base, None, None
+        entry = self.result.session(session)
+        T = self.result.instrument_T_base_se3(session, urdf=urdf)
+        if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's tool
+            return T, None, None
+        r, name = self.result, entry["name"]
+        # the robot predicted from: the URDF's geometry, or (with joint-space terms) the model's own
+        x = r.urdf_values if urdf else r.values
+        at = {p.name: k for k, p in enumerate(r.parameters)}
+
+        def values(owner: str, comps: tuple[str, ...]) -> np.ndarray:
+            return np.array([x[at[f"{owner}.{c}"]] for c in comps])
+
+        pose = r.measurement == "pose"
+        R0 = pin.exp3(values("tool", ("rx", "ry", "rz"))) if pose else np.eye(3)
+        owners = ["tool"] + [f"marker{k}" for k in range(2, r.n_markers + 1)]
+        # the URDF's marker links carry the URDF's tool rotation R0 at their points t_k: the session's
+        # point t_k,s is R0^T (t_k,s - t_k) there
+        offsets = [R0.T @ (values(f"{o}@{name}", ("x", "y", "z")) - values(o, ("x", "y", "z"))) for o in owners]
+        R_off = R0.T @ pin.exp3(values(f"tool@{name}", ("rx", "ry", "rz"))) if pose else None
+        return T, offsets, R_off
+
+    def measure(self, joint_names, q: np.ndarray, session: str | int | None = None, payload=None,
+                terms: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Every predicted marker (N x K x 3) [m] and, for pose data, the predicted rotation of the
+        measured frame (N x 3 x 3), in the instrument frame (with ``session``, that session's, with
+        its own tool if it had one), at joint values q carrying ``payload`` (as :meth:`positions`).
+
+        Raises:
+            UnknownSessionError: no such session (a ``KeyError`` too).
+        """
+        fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
+        p, R = self._predict(joint_names, q, fids, *self._session_frame(session, urdf=not terms), payload, terms)
+        return p, (R if self.result.measurement == "pose" else None)
+
+
+def load_calibration(directory: str | Path) -> Calibration:
+    """Load ``calibrated.urdf`` and ``result.json`` from a ``calib identify`` output folder.
+
+    Raises:
+        InputFileError: the folder or one of its files is missing or invalid.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputFileError(directory, "no such calibration folder")
+    result = CalibrationResult.load(directory / "result.json")
+    text = read_urdf_text(directory / "calibrated.urdf")
+    check_urdf_text(text, str(directory / "calibrated.urdf"))
+    robot = robot_from_xml(text, tool=MEASURED_LINK, path=directory / "calibrated.urdf")
+    for link in _marker_links(result.n_markers)[1:]:
+        if link not in robot.links:
+            raise InputFileError(directory / "calibrated.urdf", f"has no link {link}, but result.json "
+                                 f"says {result.n_markers} markers; not the pair calib wrote")
+    expected = list(result_layout(robot, result).names)
+    names = [p.name for p in result.parameters]
+    if names != expected:
+        missing = [n for n in expected if n not in names] or [n for n in names if n not in expected]
+        raise InputFileError(directory / "result.json", f"its parameters do not match calibrated.urdf's chain "
+                             f"({len(names)} given, {len(expected)} expected; first difference: {missing[:1]}); "
+                             "not the pair calib wrote")
+    nominal = directory / NOMINAL_URDF
+    if not nominal.is_file():
+        nominal = Path(result.urdf_path) if result.urdf_path and Path(result.urdf_path).is_file() else None
+    return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result,
+                       nominal_path=nominal)
+
+
+def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
+    """The parameter layout of ``result`` (position, pose or multi-marker data)."""
+    sessions = tuple(s["name"] for s in result.sessions) if result.sessions else ()
+    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers,
+                                     sessions=sessions, tool_per_session=result.tool_per_session)
+
+
+def identified_evaluator(robot: Robot, result: CalibrationResult, urdf: bool = False) -> KinematicEvaluator:
+    """The identified model of ``robot`` (before any URDF export), set to ``result``'s parameters
+    (with ``urdf``, to the geometry ``calibrated.urdf`` holds: they differ with joint-space terms,
+    which this evaluator leaves out: :meth:`Calibration.positions` includes them);
+    ``result.instrument_T_base`` already holds the base twist, so that twist is zeroed."""
+    lay = result_layout(robot, result)
+    ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers, (), lay.sessions, lay.tool_per_session)
+    x = (result.urdf_values if urdf else result.values).copy()
+    x[lay.base_slice()] = 0.0
+    ev.set_parameters(x, result.instrument_T_base_se3())
+    return ev
+
+
+def check_round_trip(robot: Robot, result: CalibrationResult, urdf_text: str, n: int = 20) -> float:
+    """Largest distance [m] between the identified model and the reloaded calibrated URDF (plus
+    ``instrument_T_base``) at ``n`` seeded random configurations of the chain."""
+    from .model.sampling import sample_joints
+
+    ev = identified_evaluator(robot, result, urdf=True)
+    qv = sample_joints(robot, n, np.random.default_rng(0))
+    expected = ev.positions(robot.configurations(robot.chain_names, qv))
+    reloaded = robot_from_xml(urdf_text, tool=MEASURED_LINK)
+    cal = Calibration(reloaded, result.instrument_T_base_se3(), result)
+    # the URDF holds the geometry: compared without the joint-space terms, which it cannot hold
+    got = cal._predict(robot.chain_names, qv, [reloaded.tool_frame_id], cal.instrument_T_base, None, None,
+                       terms=False)[0][:, 0]
+    return float(np.abs(got - expected).max())
+
+
+def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, force: bool = False) -> Path:
+    """Write ``calibrated.urdf``, ``result.json`` and the nominal URDF (``nominal.urdf``, so that
+    the folder is self-contained) into folder ``out``, atomically (with ``calib-manifest.json``).
+
+    The calibrated URDF is reloaded and checked against the identified model before anything is
+    renamed into place.
+
+    Raises:
+        OutputExistsError: ``out`` exists and ``force`` is False.
+        OutputError: ``out`` holds the robot's URDF file, or calib did not write it.
+        URDFError: the exported URDF does not reproduce the identified model.
+    """
+    from ._util.output import check_output_path, write_folder
+
+    check_output_path(out, [robot.urdf_path], force=force, folder=True)  # never over the URDF read
+    text = calibrated_urdf(robot, result)
+    err = check_round_trip(robot, result, text)
+    if err > 1e-9:
+        raise URDFError(f"the calibrated URDF does not reproduce the identified model ({err:.3g} m)")
+
+    def write(tmp: Path) -> None:
+        (tmp / "calibrated.urdf").write_text(text, encoding="utf-8")
+        (tmp / NOMINAL_URDF).write_text(robot.urdf_xml, encoding="utf-8")
+        result.save(tmp / "result.json")
+
+    return write_folder(out, write, force=force)

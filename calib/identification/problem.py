@@ -1,0 +1,370 @@
+"""The assembled identification problem: parameter blocks, residual blocks, whitening, the gauge.
+
+Build, inspect, then solve (:class:`calib.IdentificationProblem`, :mod:`calib.identification`)::
+
+    problem = build_problem(robot, measurements)         # registration + gauge
+    problem.names(problem.identifiable), problem.jacobian(y)
+    result = problem.solve()
+
+The problem is assembled from parts with one contract each (STYLE.md 14):
+
+- *parameter blocks* (:mod:`calib.model.layout`): the instrument frame of each session, the joint error
+  frames, the tool of each session, the fixed points; their initial values (:mod:`calib.identification.start`);
+- *residual blocks* (:mod:`calib.identification.residuals`): the measured axes of the markers (or the fixed
+  points), the rotation rows of poses, the known distances; each gives its rows and Jacobian blocks
+  from one shared kinematics pass (:mod:`calib.identification.kinematics`);
+- *whitening* (:mod:`calib.identification.weights`): one weight per stacked row;
+- *the gauge* (:mod:`calib.identification.gauge`): what is solved for (``identifiable``).
+
+Sessions (``measurements.session``, docs/error-model.md, "Sessions"): every session has its own
+instrument <- base transform, registered from its own poses (parameters ``base@<s>.*`` beyond the
+first session's ``base.*``), the robot's parameters are shared.
+
+Fixed-point data (``measurements.point_id``): nothing is measured; the unknowns are the robot, the
+measured point on the tool and one point ``c`` per id in the robot base frame (parameters
+``point<id>.x ..``); residual rows ``p_B(q_i) - c_{id(i)}`` (3 per pose) then one row per known
+distance. There is no instrument: ``instrument_T_base`` is the identity, not identified (as with
+``fix_base``); the gauge of :mod:`calib.identification.gauge` holds the rigid motion and, without a known
+distance, the scale (docs/error-model.md, "Fixed-point data").
+
+Residual rows are stacked per pose (every block's rows of the pose, in block order, the missing ones
+left out), then the global rows. The unknowns ``y`` of :meth:`~AssembledProblem.residual` and
+:meth:`~AssembledProblem.jacobian` are the deviations of the identifiable parameters from their
+initial values; joint and base errors enter through exp6, so the Jacobian is Pinocchio's kinematic
+regressor times Jexp6 (:mod:`calib.model.evaluator`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .._util.files import vector3
+from ..data.measurements import Measurements
+from ..exceptions import DataError
+from ..model import jointterms
+from ..model.jointterms import parse_kinds
+from ..model.parametrisation import parse_components
+from ..robot import Robot
+from . import gauge, weights
+from . import rows as rows_
+from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
+from .residuals import POSITION, ROTATION
+from .solver import LOSSES
+from .solver import fit as _fit
+from .start import initial_parameters
+
+__all__ = ["AssembledProblem", "MODELS", "PERTURBATION", "NOMINAL_TOL", "CHUNK", "DISTANCE_WEIGHT",
+           "SCALE_GAUGE_WEIGHT"]
+
+#: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: a known
+#: distance (a machined socket plate, micrometres) counts as a coordinate 10 times more precise
+#: than the ball's seating; on the real Panda sockets 10 (and 100) predict held-out distances to
+#: 0.22 mm RMS, 1 to 0.38 mm (benchmarks/ball_socket.py, docs/error-model.md).
+DISTANCE_WEIGHT = 10.0
+
+
+class AssembledProblem:
+    """A built identification problem: blocks, registration, gauge, residual, Jacobian. Solved by
+    :func:`calib.identification.pipeline.solve` (the method ``solve`` of its subclass
+    :class:`calib.IdentificationProblem`, what :func:`calib.build_problem` returns).
+
+    Residual rows, per pose: the measured components of every marker seen (predicted minus
+    measured [m]) then, for pose data, ``w * log3(R_pred R_meas^T)`` with ``w = position_sigma /
+    angular_sigma`` [m/rad], so that every row is in metres of the position noise.
+
+    Args:
+        robot: the nominal robot.
+        measurements: the campaign: points (N x 3), markers (N x K x 3, NaN rows masked), poses or
+            fixed points.
+        components: measured axes of the instrument used, e.g. ``"xy"`` for planar data.
+        fix_base: the instrument frame is known (``instrument_T_base``, default identity) and not
+            identified; joint 1's error frame then becomes identifiable.
+        instrument_T_base: initial (or, with ``fix_base``, known) instrument <- base transform.
+            Default: closed-form registration of the nominal model's points to the measured ones.
+        tool_offset: initial measured point in the tool link frame [m] (default: its origin).
+        rank_tol: relative tolerance of the identifiability test.
+        seed: seed of the random geometry perturbation used by the rank test.
+        angular_sigma: noise of the measured orientation [rad] (pose data; default: estimated).
+        position_sigma: noise of the measured position [m] (pose data; default: estimated). Only
+            their ratio matters: it weighs rotation residuals against position residuals.
+        model, prior, loss, drop_outliers: what :meth:`solve` does when called without them.
+            ``model="auto"`` chooses the model and the prior by ``folds``-fold cross-validation
+            (:func:`calib.identification.selection.choice.select_model`); the API default is ``"full"`` (the complete
+            model, what precise data need), the command line's is ``"auto"``.
+        folds: K of the cross-validation.
+        distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
+            d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
+        tool_per_session: with several sessions (``measurements.session``), every session has its
+            own tool parameters too (a different probe mount), not only its own instrument frame.
+        terms: joint-space error terms (:mod:`calib.model.jointterms`): ``"compliance"``,
+            ``"harmonics"``, both (``"compliance,harmonics"``) or ``"none"``, fitted with any model;
+            default (None): with ``model="auto"`` both are candidates the cross-validation keeps only
+            when they predict held-out poses better, else none.
+        payload: the payload on the tool link for the compliance: a mass [kg], (mass, x, y, z) with
+            the centre of mass [m] in the tool link's frame, or N x 4 (one per pose); default the
+            campaign's own (``measurements.payload``), else none.
+        gravity: the gravity vector in the robot base frame [m/s^2] (default (0, 0, -9.81): a robot
+            standing on the floor; a wall or ceiling mount says otherwise).
+
+    Raises:
+        DataError: too few measured values for the identifiable parameters, degenerate data,
+            unknown model or loss.
+        UnknownJointError: the data's joint names do not match the robot.
+    """
+
+    def __init__(self, robot: Robot, measurements: Measurements, *, components: str = "xyz",
+                 fix_base: bool = False, instrument_T_base: pin.SE3 | np.ndarray | None = None,
+                 tool_offset: np.ndarray | None = None, rank_tol: float = 1e-9, seed: int = 0,
+                 angular_sigma: float | None = None, position_sigma: float | None = None, model: str = "full",
+                 prior: float | None = None, loss: str = "linear", drop_outliers: bool = False, folds: int = 5,
+                 distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False, terms=None,
+                 payload=None, gravity=None) -> None:
+        self._cache: tuple | None = None  # the last evaluation with a Jacobian
+        self._cache_r: tuple | None = None  # the last residual alone
+        #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
+        self.n_evaluations = 0
+        self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
+                        "folds": folds, "terms": "auto" if terms is None else parse_kinds(terms)}
+        self.robot, self.measurements, self.components = robot, measurements, components
+        self.mask = parse_components(components)
+        self.seed, self.rank_tol = seed, rank_tol
+        #: fixed-point data: the measured point's unknown fixed points are parameters
+        self.fixed_point = measurements.point_id is not None
+        if self.fixed_point:
+            check_fixed_point_options(self.mask, instrument_T_base, distance_weight)
+            fix_base = True
+        self.fix_base = fix_base
+        sessions = session_names(measurements, fix_base, instrument_T_base)
+        self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
+        assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
+        #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
+        self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
+        self._terms_options = (payload, gravity)
+        if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start
+            add_terms(self, parse_kinds(terms), payload, gravity, forced=True)
+        if tool_offset is not None:
+            tool_offset = vector3(tool_offset, "tool_offset")
+        self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
+                                     self.R_meas, tool_offset, instrument_T_base, fix_base, self.point_columns)
+        # rotations [rad] against translations [m]: rotation columns divided by the reach; a joint
+        # term by the reach and its feature's RMS
+        self.col_scale = np.where(self.layout.is_rotation, 1.0 / robot.reach, 1.0)
+        if self.terms is not None:
+            self.col_scale[self.layout.terms_indices()] = self.terms.scale(robot.reach)
+        gauge.fix_gauge(self)
+        n_rows = int(self.row_valid.sum())
+        if n_rows <= len(self.identifiable):
+            raise DataError(f"{len(measurements)} poses give {n_rows} measured values, not more than the "
+                            f"{len(self.identifiable)} identifiable parameters; measure more poses")
+        if model != "auto":
+            self.model_columns(model)
+        if loss not in LOSSES:
+            raise DataError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+        if self.has_rotation:
+            weights.estimate_rotation_weight(self, angular_sigma, position_sigma)
+
+    # -- what other modules read ------------------------------------------------------------------
+    @property
+    def distance_pairs(self) -> list:
+        return self.distances.pairs
+
+    @property
+    def rotation_weight(self) -> float:
+        return self.whitening.rotation_weight
+
+    @property
+    def noise_reference(self) -> float | None:
+        return self.whitening.noise_reference
+
+    @property
+    def base0(self) -> pin.SE3:
+        """The first session's registration (what ``base.*`` is around)."""
+        return self.kinematics.session_base0[0]
+
+    def session_instrument_T_base(self, x: np.ndarray, s: int) -> pin.SE3:
+        """Session ``s``'s instrument <- base transform at ``x`` (0: ``base.*``)."""
+        return self.kinematics.instrument_T_base(x, s)
+
+    def names(self, indices: np.ndarray) -> list[str]:
+        return [self.layout.names[i] for i in indices]
+
+    def full_parameters(self, y: np.ndarray) -> np.ndarray:
+        """Full parameter vector from the identifiable parameters' deviations ``y``."""
+        x = self.x0.copy()
+        x[self.identifiable] += y
+        return x
+
+    # -- the gauge and the tangent Jacobian (calib.identification.gauge) -------------------------------------------
+    def model_columns(self, model: str) -> np.ndarray:
+        """:func:`calib.identification.gauge.model_columns`."""
+        return gauge.model_columns(self, model)
+
+    def with_terms(self, kinds, at: np.ndarray | None = None) -> AssembledProblem | None:
+        """This problem with the joint-space terms of ``kinds`` as one more parameter block after the
+        others (:func:`calib.identification.assembly.with_terms`), decided at ``at`` (a full vector of this problem:
+        where the complete fit stands), else at the gauge's perturbed geometry; None when the robot
+        has none of them (no revolute joint, no inertia)."""
+        return with_terms(self, kinds, at)
+
+    def term_columns(self, kinds) -> np.ndarray:
+        """The joint-space terms of ``kinds`` the data determine (:attr:`identifiable_terms`), as
+        indices into x."""
+        if self.terms is None:
+            return np.zeros(0, int)
+        mine = self.layout.terms_indices()[self.terms.of_kinds(kinds)]
+        return np.array([i for i in self.identifiable_terms if i in set(mine.tolist())], int)
+
+    def rank_test(self, x: np.ndarray, **options):
+        """:func:`calib.identification.gauge.rank_test`."""
+        return gauge.rank_test(self, x, **options)
+
+    def tangent_r(self, x: np.ndarray) -> np.ndarray:
+        """:func:`calib.identification.gauge.tangent_r`."""
+        return gauge.tangent_r(self, x)
+
+    def stacked_r(self, block, rows: np.ndarray | None = None) -> np.ndarray:
+        """:func:`calib.identification.gauge.stacked_r`."""
+        return gauge.stacked_r(self, block, rows)
+
+    def tangent_jacobian(self, x: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """:func:`calib.identification.gauge.tangent_jacobian`."""
+        return gauge.tangent_jacobian(self, x, rows)
+
+    def tangent_to_coordinates(self, J: np.ndarray, x: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """:func:`calib.identification.gauge.tangent_to_coordinates`."""
+        return gauge.tangent_to_coordinates(self, J, x, inverse)
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def stack(self, x, p, R, Jp, Jr, rows, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """The whitened residual and (with ``jacobian``) Jacobian of the poses ``rows``' valid rows,
+        then the global rows, from the kinematics pass ``(p, R, Jp, Jr)`` at ``x``."""
+        n = len(rows)
+        parts = [b.residual(x, p, R, rows) for b in self.pose_blocks]
+        d = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+        W = self.pose_row_weights(rows)
+        if W is not None:
+            d = d * W
+        valid = self.row_valid[rows]
+        J = None
+        if jacobian:
+            J = _join([b.jacobian(x, p, R, Jp, Jr, rows) for b in self.pose_blocks], n)
+            if W is not None:
+                J *= W[:, :, None]
+        if valid.all():
+            r, J = np.nan_to_num(d.reshape(-1)), None if J is None else J.reshape(-1, J.shape[-1])
+        else:
+            r, J = np.nan_to_num(d[valid]), None if J is None else J[valid]
+        if len(self.distances):
+            rd, Jd = self.distances.rows(x, None if J is None else self.layout.size)
+            r = np.concatenate([r, rd])
+            J = None if J is None else np.vstack([J, Jd])
+        return r, J
+
+    def pose_row_weights(self, rows: np.ndarray) -> np.ndarray | None:
+        """Per pose of ``rows`` and stacked row, its weight (:mod:`calib.identification.weights`); None when every
+        row weighs 1."""
+        if self.whitening.ones and not self.has_rotation:
+            return None
+        parts = [self.whitening.block_weights(b.kind, b.width, rows) for b in self.pose_blocks]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+    def evaluate(self, x: np.ndarray, rows: np.ndarray, jacobian: bool = True, joints: bool = True) -> tuple:
+        """Data residual and full-parameter Jacobian (None unless ``jacobian``) at ``x`` for the
+        given poses; ``joints=False``: the joint columns are left zero (no regressor: for fits of
+        the other parameters). The last evaluation is cached (a solver asks for the residual and
+        the Jacobian at the same x)."""
+        c = self._cache
+        if (c is not None and c[0] is rows and np.array_equal(c[1], x)
+                and (not jacobian or c[3] is not None and (c[4] or not joints))):
+            return c[2], c[3]
+        if not jacobian:  # kept apart: a residual alone never evicts the last Jacobian
+            c = self._cache_r
+            if c is not None and c[0] is rows and np.array_equal(c[1], x):
+                return c[2], None
+            self.n_evaluations += 1
+            r = self.stack(x, *self.kinematics.measure(x, rows, jacobian=False), rows, jacobian=False)[0]
+            self._cache_r = (rows, np.array(x, copy=True), r)
+            return r, None
+        self._cache = None  # free the last Jacobian before computing the next one
+        self.n_evaluations += 1
+        r, J = self.stack(x, *self.kinematics.measure(x, rows, jacobian=True, joints=joints), rows)
+        self._cache = (rows, np.array(x, copy=True), r, J, joints)
+        return r, J
+
+    def forget(self) -> None:
+        """Drop the cached last evaluations (a Jacobian is N x P)."""
+        self._cache = self._cache_r = None
+
+    def residual(self, y: np.ndarray) -> np.ndarray:
+        """Predicted minus measured, measured rows stacked per pose [m] (identifiable ``y``)."""
+        return self.evaluate(self.full_parameters(y), self.all_rows, jacobian=False)[0]
+
+    def jacobian(self, y: np.ndarray) -> np.ndarray:
+        """d residual / d y (analytic, from Pinocchio's regressor)."""
+        return self.evaluate(self.full_parameters(y), self.all_rows)[1][:, self.identifiable]
+
+    def full_jacobian(self, x: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """d residual / d x for the full parameter vector at ``x`` ((rows) x P)."""
+        self._cache = None
+        return self.evaluate(x, self.all_rows if rows is None else np.asarray(rows))[1]
+
+    # -- rows and errors --------------------------------------------------------------------------
+    def errors(self, x: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per pose: position error [m] (RMS over the markers seen of the distance over the
+        measured axes) and, for pose data, rotation error angle [rad]."""
+        rows = self.all_rows if rows is None else rows
+        p, R, _, _ = self.kinematics.measure(x, rows, jacobian=False)
+        by_kind = {b.kind: b.errors(x, p, R, rows) for b in self.pose_blocks}
+        return by_kind[POSITION], by_kind.get(ROTATION)
+
+    def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`calib.identification.rows.row_layout`."""
+        return rows_.row_layout(self, rows)
+
+    def row_weights(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """:func:`calib.identification.rows.row_weights`."""
+        return rows_.row_weights(self, rows)
+
+    def rows_by_kind(self, r: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Split stacked residual rows into (position rows, rotation rows)."""
+        rot = rows_.row_layout(self, rows)[2]
+        return r[~rot], r[rot]
+
+    def errors_from_residual(self, r, owner, marker, is_rot, poses, weights) -> tuple[np.ndarray, np.ndarray | None]:
+        """:func:`calib.identification.rows.errors_from_residual`."""
+        return rows_.errors_from_residual(self, r, owner, marker, is_rot, poses, weights)
+
+    def reestimate_rotation_weight(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> bool:
+        """:func:`calib.identification.weights.reestimate_rotation_weight`."""
+        return weights.reestimate_rotation_weight(self, x, cols, rows)
+
+    # -- fitting (calib.identification.solver) -------------------------------------------------------------------
+    def fit(self, cols: np.ndarray, prior: float = 0.0, rows: np.ndarray | None = None, **options) -> np.ndarray:
+        """:func:`calib.identification.solver.fit` of this problem; returns the full parameter vector and keeps
+        the :class:`calib.identification.solver.Fit` in ``self.last_fit``."""
+        self.last_fit = _fit(self, cols, prior, rows, **options)
+        return self.last_fit.x
+
+    def fit_model(self, model: str = "full", prior: float = 0.0, rows: np.ndarray | None = None,
+                  **options) -> np.ndarray:
+        """Fit a candidate model (:meth:`model_columns`), started from the base-tool fit (which
+        starts from the registration)."""
+        bt = self.model_columns("base-tool")
+        x = self.fit(bt, 0.0, rows, **{k: v for k, v in options.items() if k in ("tol", "max_nfev")})
+        if model != "base-tool" or options.get("loss", "linear") != "linear":
+            x = self.fit(self.model_columns(model), prior, rows, start=x, **options)
+        return x
+
+
+def _join(parts: list[np.ndarray], n: int) -> np.ndarray:
+    """The residual blocks' Jacobians (n x width_b x P each) side by side: the pass's one array of
+    every row when they are consecutive views of it (no copy), else a new array."""
+    if len(parts) == 1:
+        return parts[0]
+    whole = parts[0].base
+    width = sum(J.shape[1] for J in parts)
+    if whole is not None and all(J.base is whole for J in parts) and whole.shape == (n, width, parts[0].shape[2]):
+        return whole
+    return np.concatenate(parts, axis=1)

@@ -1,0 +1,197 @@
+"""The cross-validation of candidate models: each scored by K-fold held-out errors, one fit per
+candidate on all the poses and linearised fold fits (:mod:`calib.identification.selection.choice`'s module docstring).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..._util.progress import progress
+from ...exceptions import CalibError
+from ..solver import prior_scale
+from .folds import Folds
+
+
+@dataclass
+class Candidate:
+    """One scored candidate: its cross-validated held-out RMS (position [m], rotation [rad])."""
+
+    model: str
+    prior: float
+    cv_position_rms: float
+    cv_rotation_rms: float | None = None
+    failed_folds: int = 0
+    cv_position_se: float | None = None  # std error of the mean paired difference to the best [m^2]
+    #: the joint-space terms (calib.model.jointterms) the candidate adds to its model
+    terms: tuple[str, ...] = ()
+
+    def release(self) -> None:
+        """Drop what scoring kept for the choice (per-pose errors, solution, its linearisation)."""
+        for name in ("_sq", "_x", "_cols", "_gram", "_sigma2"):
+            self.__dict__.pop(name, None)
+
+
+def cross_validate(
+    problem,
+    candidates: list[tuple[str, float]],
+    folds: int = 5,
+    seed: int = 0,
+    rows: np.ndarray | None = None,
+    full_columns: np.ndarray | None = None,
+    starts: dict[str, np.ndarray] | None = None,
+    extra_columns: np.ndarray | None = None,
+    fold_data: Folds | None = None,
+    linear: bool = False,
+    shared: tuple | None = None,
+) -> list[Candidate]:
+    """K-fold cross-validated held-out errors of each ``(model, prior)`` on ``problem``'s data
+    (module docstring: one fit per candidate on all ``rows``, linearised fold fits).
+
+    Args:
+        problem: a built :class:`calib.IdentificationProblem`.
+        candidates: ``(model, prior)`` pairs.
+        folds, seed: the partition (:func:`fold_indices`).
+        rows: the poses (default all).
+        full_columns: free parameters of ``full`` (default ``problem.model_columns("full")``).
+        starts: full-data solutions to start from, by model (``"base-tool"``, ``"full"``; default
+            fitted here). A candidate whose full-data fit fails scores inf.
+        extra_columns: parameters free in every candidate (joint-space terms the user asked for).
+        fold_data: the partition and the rows' layout (default made here from ``folds``, ``seed``).
+        linear: on the prior path, score each prior's residual as the linearisation's (``r + J d``
+            at the complete fit) instead of evaluating it (one kinematics pass less per prior).
+        shared: the complete fit's linearisation over ``full_columns`` then ``extra_columns``
+            (:func:`linearisation` with ``keep``, or :func:`columns_of` one), when the caller has it.
+    """
+    full_columns = problem.model_columns("full") if full_columns is None else np.asarray(full_columns, int)
+    rows = problem.all_rows if rows is None else np.asarray(rows)
+    starts = dict(starts or {})
+    extra = np.zeros(0, int) if extra_columns is None else np.asarray(extra_columns, int)
+    fd = Folds(problem, rows, folds, seed) if fold_data is None else fold_data
+    if "base-tool" not in starts:
+        starts["base-tool"] = problem.fit(problem.model_columns("base-tool"), 0.0, rows)
+    out = []
+    x_path = None
+    # the unregularised complete fit's linearisation, for the prior path (first: its Jacobian is
+    # usually the one the outlier step left in the problem's cache)
+    if shared is None and "full" in starts and any(m == "full" for m, _ in candidates):
+        shared = complete_linearisation(problem, starts["full"], rows, np.concatenate([full_columns, extra]), fd)
+    for model, prior in progress(sorted(candidates, key=lambda c: (c[0] != "base-tool", c[0] != "offsets", c[1])),
+                                 label="cross-validation"):
+        cols = np.concatenate([full_columns if model == "full" else problem.model_columns(model), extra])
+        try:
+            if model == "full" and shared is not None:
+                # the prior path, linearised at the complete fit: one Jacobian and one set of fold
+                # Grams for every prior; a prior's solution is the Gauss-Newton step with it
+                x = starts["full"] if prior == 0 and not len(extra) else _prior_step(problem, starts["full"], cols,
+                                                                                      prior, shared[:2])
+                if prior == 0 and not len(extra):
+                    r = shared[2]
+                elif linear:
+                    r = shared[2] + shared[3] @ (x - starts["full"])[cols]
+                else:
+                    r = problem.evaluate(x, rows, jacobian=False)[0]
+                lin = shared
+            else:
+                if model == "base-tool" and not len(extra):
+                    x = starts["base-tool"]
+                elif model == "full":
+                    x_path = problem.fit(cols, prior, rows, start=starts["base-tool"] if x_path is None else x_path)
+                    x = x_path
+                else:
+                    x = problem.fit(cols, prior, rows, start=starts["base-tool"])
+                r, lin = _linearise_at(problem, x, cols, rows, fd)
+        except CalibError:
+            out.append(_failed(model, prior, folds, len(rows)))
+            continue
+        out.append(_score(problem, model, prior, cols, x, r, lin, fd))
+    order = {c: k for k, c in enumerate(candidates)}
+    return sorted(out, key=lambda c: order[(c.model, c.prior)])
+
+
+def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd: Folds) -> tuple:
+    """The residual at ``x`` and the linearisation of the free columns ``cols`` there (the base-tool
+    candidate's columns need no regressor)."""
+    r, J = problem.evaluate(x, rows, joints=any(problem.layout.is_joint(int(c)) for c in cols))
+    lin = linearisation(J[:, cols], r, fd.tests)
+    del J
+    return r, lin
+
+
+def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r: np.ndarray, lin: tuple,
+           fd: Folds, terms: tuple[str, ...] = ()) -> Candidate:
+    """A candidate's held-out errors: per fold the Gauss-Newton step from its full-data solution
+    ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda D^2 (x -
+    x0))``, and the held-out residual ``r_te + J_te d`` (module docstring)."""
+    G, _, _, J, folds_ = lin
+    D2 = prior * prior_scale(problem, cols) ** 2
+    g = J.T @ r + D2 * (x - problem.x0)[cols]
+    n = sum(len(t) for t in fd.parts)  # the folds partition the poses
+    sq_pos = np.empty(n)
+    sq_rot = np.empty(n) if problem.has_rotation else None
+    for test, te, (G_te, J_te) in zip(fd.parts, fd.tests, folds_, strict=True):
+        # the fold's training Gram matrix and gradient: the whole ones less the test rows'
+        J_te = J[te] if J_te is None else J_te
+        r_te = r[te]
+        d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
+        pos, rot = problem.errors_from_residual(r_te + J_te @ d, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
+                                                fd.weights[te])
+        sq_pos[test] = pos**2
+        if sq_rot is not None:
+            sq_rot[test] = rot**2
+    cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
+                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0, terms=tuple(terms))
+    cand._sq = sq_pos  # per held-out pose, for the paired rule
+    cand._x = x
+    # the fit's linearisation, for its covariance sigma^2 (G + D^2)^-1 (calib.identification.selection.terms)
+    cand._cols, cand._gram, cand._sigma2 = cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1)
+    return cand
+
+
+def complete_linearisation(problem, x_full: np.ndarray, rows: np.ndarray, cols: np.ndarray, fd: Folds) -> tuple | None:
+    """The complete fit's linearisation (:func:`linearisation` with ``keep``) over the columns
+    ``cols`` at ``x_full``, which the prior path shares; None when the model cannot be evaluated
+    there."""
+    try:
+        r0, J0 = problem.evaluate(x_full, rows)
+    except CalibError:
+        return None
+    return linearisation(J0[:, cols], r0, fd.tests, keep=True)
+
+
+def columns_of(lin: tuple, ix: np.ndarray) -> tuple:
+    """The linearisation ``lin`` (:func:`linearisation`, with ``keep``) of the columns ``ix`` of
+    its own: the same Gram matrices, sub-indexed, instead of new products of the rows."""
+    G, g, r, J, folds = lin
+    sub = np.ix_(ix, ix)
+    return G[sub], g[ix], r, J[:, ix], [(G_te[sub], J_te[:, ix]) for G_te, J_te in folds]
+
+
+def linearisation(J: np.ndarray, r: np.ndarray, tests: list[np.ndarray], keep: bool = False) -> tuple:
+    """``(J^T J, J^T r, r, J, [(J_te^T J_te, J_te or None) per fold])`` of the free columns ``J`` at
+    a candidate's solution: what every fold's Gauss-Newton step needs (with ``keep``, the test
+    rows' J_te too, for a linearisation that serves many candidates)."""
+    folds = []
+    for te in tests:
+        J_te = J[te]
+        folds.append((J_te.T @ J_te, J_te if keep else None))
+    return J.T @ J, J.T @ r, r, J, folds
+
+
+def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tuple) -> np.ndarray:
+    """``x`` moved by the Gauss-Newton step of the problem with a prior of strength ``prior`` on the
+    joint errors (:func:`calib.identification.solver.fit`'s objective), linearised at ``x`` (``gram``: ``J^T J``
+    and ``J^T r`` there, over the free columns ``cols``)."""
+    G, g = gram
+    D2 = prior * prior_scale(problem, cols) ** 2
+    d, *_ = np.linalg.lstsq(G + np.diag(D2), -(g + D2 * (x - problem.x0)[cols]), rcond=None)
+    out = x.copy()
+    out[cols] += d
+    return out
+
+
+def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:
+    cand = Candidate(model, float(prior), float("inf"), None, folds)
+    cand._sq, cand._x = np.full(n, np.inf), None
+    return cand

@@ -1,0 +1,147 @@
+"""Which joint-space terms (:mod:`calib.model.jointterms`) the data support: the terms stage of the model
+selection (:func:`calib.identification.selection.choice.select_model`, ``terms="auto"``).
+
+A term is kept only when it passes three tests, each against what geometry alone gives:
+
+1. *The campaign covers its feature.* A harmonic of order k of a joint is a candidate only where
+   the campaign's range of that joint spans its period 2 pi / k, a compliance only where the
+   campaign's gravity torques on the joint span half their range over the joint limits
+   (:meth:`calib.model.jointterms.JointTerms.for_campaign`, ``covered``): over less a harmonic is not
+   told from the joint's geometry and a polynomial in its angle, and either predicts the rest of
+   the robot's range by extrapolation (on the laser-tracker series, a wrist compliance fitted at
+   nearly constant torque moved the predicted point by centimetres elsewhere). Terms the geometry
+   makes exactly redundant are held by the gauge (:func:`calib.identification.gauge.terms_gauge`).
+2. *It predicts held-out poses.* Scored on the same folds as the geometric candidates (the complete
+   model on its prior path, the prior applying to the terms as to the joint errors, and the chosen
+   reduced model), it must lower the held-out squared error of the best geometric candidate by more
+   than :data:`TERMS_SE` standard errors of the paired difference: a new kind of model has to earn
+   its place beyond the noise of choosing among many.
+3. *It does not cost more where the campaign did not go.* A calibrated robot is used over its whole
+   joint ranges, where held-out folds, drawn from the campaign, do not look. The variance the terms
+   add to the predicted point there (the linearised covariance of the candidate's fit,
+   ``sigma^2 (J^T J + lambda D^2)^-1``, against the geometric candidate of the same model and
+   prior, at :data:`calib.model.jointterms.WORKSPACE_POSES` seeded configurations within the limits
+   carrying the campaign's payloads) must stay below the held-out squared error they remove.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...model.jointterms import workspace
+from .crossval import Candidate, columns_of, complete_linearisation, cross_validate
+from .folds import Folds
+
+#: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
+#: than this many standard errors (test 2).
+TERMS_SE = 2.0
+
+
+def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns,
+                 rows: np.ndarray, fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
+    """The candidates with each set of the terms ``ext`` holds, and those of them that pass tests 2
+    and 3 (module docstring) against the scored geometric candidates ``geometric``.
+
+    Args:
+        problem: the geometric problem; ``ext`` the same with its term candidates
+            (:meth:`calib.identification.problem.AssembledProblem.with_terms`).
+        chosen: the geometric candidate the one-standard-error rule chose (scored again with terms
+            when it is a reduced model).
+        priors, full_columns, rows, fd, starts: as for :func:`calib.identification.selection.crossval.cross_validate`
+            (``starts`` of ``problem``'s layout).
+
+    Returns:
+        ``(scored, kept)``.
+    """
+    scored = _score_terms(ext, chosen, priors, full_columns, rows, fd, extended(starts, ext))
+    best = min(geometric, key=lambda c: c.cv_position_rms)
+    better = _beat_geometry(scored, best)
+    if not better:
+        return scored, []
+    # test 3, every candidate linearised where the complete fit stands (as its prior path is)
+    Q, payload = workspace(problem.robot, ext.payload)
+    phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
+    at = (starts or {}).get("full", best._x)
+    M_geo = workspace_moments(problem, at, Q, None)
+    M_ext = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
+    same = {(c.model, c.prior): c for c in geometric if np.isfinite(c.cv_position_rms)}
+    kept = []
+    for c in better:
+        ref = same.get((c.model, c.prior), best)
+        added = prediction_variance(M_ext, c) - prediction_variance(M_geo, ref)
+        if added < float(np.mean(best._sq - c._sq)):
+            kept.append(c)
+    return scored, kept
+
+
+def extended(starts: dict | None, ext) -> dict | None:
+    """Full-data solutions with the joint-space terms at 0 (the layout of ``ext``)."""
+    if starts is None:
+        return None
+    n = len(ext.layout.terms_indices())
+    return {k: np.concatenate([v, np.zeros(n)]) for k, v in starts.items()}
+
+
+def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndarray, fd: Folds,
+                 starts: dict | None) -> list[Candidate]:
+    """The candidates with each set of joint-space terms ``problem`` holds (compliance, harmonics,
+    both): the complete model on the prior path (linearised at the complete fit, whose Jacobian
+    already holds the terms' columns) and the chosen geometric model if it is a reduced one, on the
+    same folds."""
+    kinds = problem.terms.kinds
+    sets = [(k,) for k in kinds] + ([tuple(kinds)] if len(kinds) > 1 else [])
+    cands = [("full", float(p)) for p in priors]
+    if chosen.model != "full":
+        cands.append((chosen.model, chosen.prior))
+    # one linearisation at the complete fit over the geometry and every term serves each set
+    every = np.concatenate([np.asarray(full_columns, int), problem.term_columns(kinds)])
+    where = {int(c): k for k, c in enumerate(every)}
+    shared = None
+    if starts is not None and "full" in starts:
+        shared = complete_linearisation(problem, starts["full"], rows, every, fd)
+    out = []
+    for terms in sets:
+        extra = problem.term_columns(terms)
+        if not len(extra):
+            continue
+        mine = None if shared is None else columns_of(shared, np.array([where[int(c)] for c in
+                                                                        np.concatenate([full_columns, extra])]))
+        scored = cross_validate(problem, cands, len(fd.parts), 0, rows, full_columns, starts, extra_columns=extra,
+                                fold_data=fd, linear=True, shared=mine)
+        for c in scored:
+            c.terms = terms
+        out += scored
+    return out
+
+
+def _beat_geometry(with_terms: list[Candidate], geometric: Candidate) -> list[Candidate]:
+    """Test 2: the candidates with joint-space terms whose held-out squared errors are below the
+    best geometric candidate's by more than :data:`TERMS_SE` standard errors of the paired
+    difference (on purely geometric simulated truth, one standard error let compliance in on 1
+    campaign of 45)."""
+    out = []
+    for c in with_terms:
+        if not np.isfinite(c.cv_position_rms):
+            continue
+        diff = geometric._sq - c._sq
+        if np.mean(diff) > TERMS_SE * np.std(diff) / np.sqrt(len(diff)):
+            out.append(c)
+    return out
+
+
+def workspace_moments(problem, x: np.ndarray, Q: np.ndarray, phi: np.ndarray | None) -> np.ndarray:
+    """``mean_n J_n^T J_n`` (P x P) of the first marker's position Jacobians ``J_n`` (3 x P) at the
+    configurations ``Q`` (joint-space terms' features ``phi``), the model at ``x`` in the first
+    session's instrument frame: what the mean predicted variance over them needs."""
+    ev = problem.evaluator
+    ev.set_parameters(x, problem.kinematics.session_base0[0])
+    J = ev.measure(Q, phi=phi)[2][:, 0]
+    return np.einsum("nij,nik->jk", J, J) / len(Q)
+
+
+def prediction_variance(M: np.ndarray, c: Candidate) -> float:
+    """Mean over the configurations of ``M`` (:func:`workspace_moments`) of the variance [m^2] of
+    the predicted point under candidate ``c``'s fit: ``mean_n trace(J_n C J_n^T) = trace(C M)``,
+    ``C = sigma^2 (J^T J + lambda D^2)^-1`` over its free parameters (what its scoring linearised)."""
+    C = c._sigma2 * np.linalg.pinv(c._gram, hermitian=True)
+    return float(np.sum(C * M[np.ix_(c._cols, c._cols)]))

@@ -1,0 +1,288 @@
+"""Joint-space error terms: what a geometric model cannot hold (issue "Beyond geometry").
+
+The link angle of a revolute (or continuous) joint i of the chain is its measured value plus
+
+    dq_i = sum_k theta_ik phi_ik(q, payload)
+
+with the features
+
+- ``compliance``: phi = tau_i, the gravity torque on joint i [N m] of the URDF's inertias plus the
+  payload carried by the tool link, from Pinocchio (``computeGeneralizedGravity``) at the measured
+  configuration; theta in rad/(N m) (a joint and its gearbox deflecting under load);
+- ``sin1, cos1, sin2, cos2`` (the ``harmonics``): phi = sin(k q_i), cos(k q_i), k = 1, 2; theta in rad
+  (gear and encoder eccentricity).
+
+The thetas are one parameter block (:data:`calib.model.layout.JOINT_TERMS`) after all the others; their
+Jacobian is analytic: the joint's column of the frame Jacobian (its own-axis twist column of
+Pinocchio's kinematic regressor) times phi (:meth:`calib.model.evaluator.KinematicEvaluator.measure`).
+Prismatic joints and ``<mimic>`` followers get no terms (a follower keeps the commanded coupling).
+
+A payload is given per pose as (mass [kg], centre of mass x, y, z [m] in the tool link's frame);
+gravity is the URDF base frame's -z (9.81 m/s^2) unless stated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import DataError
+
+COMPLIANCE, HARMONICS = "compliance", "harmonics"
+#: The kinds of term and the terms of each.
+KINDS = {COMPLIANCE: ("compliance",), HARMONICS: ("sin1", "cos1", "sin2", "cos2")}
+UNITS = {"compliance": "rad/(N m)", "sin1": "rad", "cos1": "rad", "sin2": "rad", "cos2": "rad"}
+#: Standard gravity in the URDF base frame [m/s^2].
+GRAVITY = (0.0, 0.0, -9.81)
+#: A gravity torque below this fraction of the campaign's largest is round-off (a vertical axis).
+ROUND_OFF = 1e-9
+#: A compliance is a candidate only where the campaign's torques span at least this fraction of the
+#: joint's torque range over the joint limits (:meth:`JointTerms.for_campaign`, ``covered``).
+TORQUE_COVERAGE = 0.5
+#: Configurations within the limits that give a joint's torque range over them (seeded).
+WORKSPACE_POSES = 256
+
+
+def workspace_configurations(robot, n: int = WORKSPACE_POSES, seed: int = 0) -> np.ndarray:
+    """``n`` seeded Pinocchio configurations (n x nq) with the chain's joints uniform within their
+    limits (``<mimic>`` followers following): the joint ranges a calibrated robot is used over. A
+    revolute joint whose URDF gives no usable range (a ``<limit>`` without bounds reads as 0, 0)
+    turns over a whole turn; a prismatic one stays at its single value."""
+    lo, hi = robot.joint_limits(robot.chain_names)
+    revolute = np.array([j.kind != "prismatic" for j in robot.chain])
+    unusable = revolute & ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
+    lo, hi = np.where(unusable, -np.pi, lo), np.where(unusable, np.pi, hi)
+    hi = np.where(np.isfinite(hi), hi, lo)
+    q = np.random.default_rng(seed).uniform(lo, hi, size=(n, len(lo)))
+    return robot.configurations(robot.chain_names, q)
+
+
+def workspace(robot, payload: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`workspace_configurations` and, for each, the payload (N x 4) of a campaign pose drawn
+    at random (seeded) from ``payload``: where, and carrying what, a calibrated robot is used."""
+    Q = workspace_configurations(robot)
+    return Q, payload[np.random.default_rng(0).integers(len(payload), size=len(Q))]
+
+
+def parse_kinds(terms) -> tuple[str, ...]:
+    """The kinds of term from ``"compliance,harmonics"``, a sequence of names, or ``"none"``.
+
+    Raises:
+        DataError: an unknown kind.
+    """
+    if terms is None:
+        return ()
+    names = [t.strip() for t in (terms.split(",") if isinstance(terms, str) else terms) if t.strip()]
+    if names == ["none"]:
+        return ()
+    bad = [t for t in names if t not in KINDS]
+    if bad:
+        raise DataError(f"terms must be 'none' or among {', '.join(KINDS)} (comma-separated), got {bad[0]!r}")
+    return tuple(k for k in KINDS if k in names)
+
+
+def check_payload(payload, n: int) -> np.ndarray:
+    """The payload as N x 4 (mass [kg], x, y, z [m]) from None (no payload), a mass, a 4-vector or an
+    N x 4 array.
+
+    Raises:
+        DataError: wrong shape, not finite, or a negative mass.
+    """
+    if payload is None:
+        return np.zeros((n, 4))
+    a = np.atleast_1d(np.asarray(payload, dtype=float))
+    if a.shape == (1,):
+        a = np.array([a[0], 0.0, 0.0, 0.0])
+    if a.shape == (4,):
+        a = np.tile(a, (n, 1))
+    if a.shape != (n, 4) or not np.all(np.isfinite(a)):
+        raise DataError(f"payload must be a mass [kg], (mass, x, y, z) or N x 4 finite numbers (N = {n}), "
+                        f"got shape {np.shape(payload)}")
+    if np.any(a[:, 0] < 0):
+        raise DataError("payload mass must be >= 0 kg")
+    return a
+
+
+def gravity_torques(robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
+    """Gravity torque on every chain joint (N x n_chain) [N m, or N for a prismatic joint] at the
+    Pinocchio configurations ``Q``, of the URDF's inertias plus ``payload`` (N x 4) on the tool link:
+    ``computeGeneralizedGravity`` on the model with a point mass at the payload's centre of mass
+    (one model per distinct payload)."""
+    model = robot.model.copy()
+    model.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
+    frame = model.frames[robot.tool_frame_id]
+    v = [model.idx_vs[j.joint_id] for j in robot.chain]
+    out = np.empty((len(Q), len(v)))
+    distinct, which = np.unique(payload, axis=0, return_inverse=True)
+    for k, (m, *c) in enumerate(distinct):
+        mp = model.copy()
+        if m > 0:
+            mp.appendBodyToJoint(frame.parentJoint, pin.Inertia(m, np.asarray(c), np.zeros((3, 3))), frame.placement)
+        data = mp.createData()
+        for i in np.flatnonzero(np.ravel(which) == k):
+            out[i] = pin.computeGeneralizedGravity(mp, data, Q[i])[v]
+    return out
+
+
+@dataclass
+class JointTerms:
+    """The joint-space terms of a campaign: which, on which joints, and their features per pose.
+
+    Attributes:
+        kinds: the kinds present (:data:`KINDS`).
+        joint: per term, its chain joint (index in ``robot.chain``).
+        term: per term, its name (``compliance``, ``sin1`` ...).
+        phi: N x T features (module docstring).
+        axis: per chain joint, the unit axis in the joint frame.
+        q_index: per chain joint, its Pinocchio configuration index and size (1, or 2 for a continuous
+            joint stored as cos, sin).
+    """
+
+    kinds: tuple[str, ...]
+    joint: np.ndarray
+    term: tuple[str, ...]
+    phi: np.ndarray
+    axis: np.ndarray
+    q_index: list[tuple[int, int]]
+    joint_names: tuple[str, ...]
+
+    @classmethod
+    def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
+                     gravity=GRAVITY, covered: bool = False) -> JointTerms:
+        """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic
+        follower. With ``covered``, only the terms whose feature the campaign covers: a joint's
+        harmonic of order k where the campaign's range of that joint spans its period 2 pi / k
+        (over less it is not told from the joint's geometry and a polynomial in the angle), its
+        compliance where the campaign's gravity torques span :data:`TORQUE_COVERAGE` of their range
+        over the joint limits (:func:`workspace_configurations`, carrying the campaign's payloads):
+        beyond that, a term fitted on the campaign predicts by extrapolation."""
+        model = robot.model
+        q_index = [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain]
+        angles = np.column_stack([Q[:, i] if n == 1 else np.arctan2(Q[:, i + 1], Q[:, i]) for i, n in q_index])
+        torques = gravity_torques(robot, Q, payload, gravity) if COMPLIANCE in kinds else None
+        if torques is not None:  # a torque that is zero but for round-off (a vertical axis) is zero
+            torques[np.abs(torques) <= ROUND_OFF * max(np.abs(torques).max(initial=0.0), 1e-300)] = 0.0
+        spans = _torque_spans(robot, payload, gravity) if covered and torques is not None else None
+        joint, term, phi = [], [], []
+        for k, j in enumerate(robot.chain):
+            if j.kind == "prismatic" or j.name in robot.mimics:
+                continue
+            for kind in kinds:
+                for t in KINDS[kind]:
+                    if covered and t != "compliance" and np.ptp(angles[:, k]) < 2 * np.pi / int(t[-1]) - 1e-9:
+                        continue
+                    if spans is not None and t == "compliance" and np.ptp(torques[:, k]) < TORQUE_COVERAGE * spans[k]:
+                        continue
+                    joint.append(k)
+                    term.append(t)
+                    phi.append(torques[:, k] if t == "compliance" else
+                               (np.sin if t.startswith("sin") else np.cos)(int(t[-1]) * angles[:, k]))
+        return cls(tuple(kinds), np.array(joint, int), tuple(term),
+                   np.column_stack(phi) if phi else np.zeros((len(Q), 0)),
+                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names))
+
+    def at(self, robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
+        """The features (len(Q) x T) of these terms at other configurations ``Q`` of ``robot``,
+        carrying ``payload`` (N x 4)."""
+        full = JointTerms.for_campaign(robot, Q, self.kinds, payload, gravity)
+        where = {(j, t): i for i, (j, t) in enumerate(zip(full.joint.tolist(), full.term, strict=True))}
+        return full.phi[:, [where[(j, t)] for j, t in zip(self.joint.tolist(), self.term, strict=True)]]
+
+    @property
+    def spec(self) -> tuple[tuple[str, str, str], ...]:
+        """Per term ``(joint name, term, unit)``: the parameter block's names and units."""
+        return tuple((self.joint_names[k], t, UNITS[t]) for k, t in zip(self.joint, self.term, strict=True))
+
+    def of_kinds(self, kinds) -> np.ndarray:
+        """Indices (among the terms) of the terms of ``kinds``."""
+        names = {t for k in kinds for t in KINDS[k]}
+        return np.array([i for i, t in enumerate(self.term) if t in names], int)
+
+    def scale(self, reach: float) -> np.ndarray:
+        """Per term, the size of theta whose RMS deflection over the campaign moves the reach by
+        1 m: ``1 / (reach * RMS phi)`` (what the solver and the rank tests compare it by)."""
+        rms = np.sqrt(np.mean(self.phi**2, axis=0)) if len(self.phi) else np.ones(0)
+        return 1.0 / (reach * np.maximum(rms, 1e-12))
+
+    def deflections(self, theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """dq (len(rows) x n_chain) [rad] of the thetas at the poses ``rows``."""
+        dq = np.zeros((len(rows), len(self.q_index)))
+        np.add.at(dq.T, self.joint, (self.phi[rows] * theta).T)
+        return dq
+
+    def shift(self, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Pinocchio configurations ``Q`` (n x nq) with every chain joint turned by ``dq`` (n x n_chain)."""
+        Q = np.array(Q, dtype=float, copy=True)
+        for k in np.unique(self.joint):
+            i, n = self.q_index[k]
+            if n == 1:
+                Q[:, i] += dq[:, k]
+            else:  # continuous: (cos, sin) of the angle, turned
+                c, s, cd, sd = Q[:, i].copy(), Q[:, i + 1].copy(), np.cos(dq[:, k]), np.sin(dq[:, k])
+                Q[:, i], Q[:, i + 1] = c * cd - s * sd, s * cd + c * sd
+        return Q
+
+
+def deflections_at(robot, joint_terms: list[dict], joint_names, q: np.ndarray, payload=None,
+                   gravity=GRAVITY) -> np.ndarray:
+    """The identified terms' deflections dq (N x n_chain of ``robot``) [rad] at joint values ``q``
+    (N x len(joint_names)) carrying ``payload`` (default none), the gravity torques from
+    ``robot``'s inertias: what a calibration's predictions add to the commanded joint values.
+
+    Args:
+        robot: the nominal robot (its tool the link the payload is on).
+        joint_terms: ``result.joint_terms`` (``{"joint", "term", "value"}`` each).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    Q = robot.configurations(joint_names, q)
+    kinds = tuple(k for k, names in KINDS.items() if any(t["term"] in names for t in joint_terms))
+    terms = JointTerms.for_campaign(robot, Q, kinds, check_payload(payload, len(q)), gravity)
+    value = {(t["joint"], t["term"]): float(t["value"]) for t in joint_terms}
+    theta = np.array([value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term, strict=True)])
+    return terms.deflections(theta, np.arange(len(q)))
+
+
+def _torque_spans(robot, payload: np.ndarray, gravity) -> np.ndarray:
+    """Per chain joint, the range of its gravity torque [N m] over the joint limits
+    (:func:`workspace_configurations`), each configuration carrying a payload of the campaign's."""
+    return np.ptp(gravity_torques(robot, *workspace(robot, payload), gravity), axis=0)
+
+
+def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Pinocchio configurations ``Q`` of ``robot`` with its chain joints turned by ``dq`` (N x n_chain)
+    [rad]: a revolute joint's value plus dq, a continuous joint's (cos, sin) turned by it."""
+    model = robot.model
+    terms = JointTerms((), np.flatnonzero(np.any(dq != 0, axis=0)), (), np.zeros((len(Q), 0)),
+                       np.array([j.axis for j in robot.chain], float),
+                       [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain],
+                       tuple(robot.chain_names))
+    return terms.shift(Q, dq)
+
+
+class Deflector:
+    """Commanded configurations -> those the real robot has, carrying one payload: every chain joint
+    turned by the identified terms' deflection there (what the compensation's IK evaluates, so that
+    its commands put the loaded robot on the target).
+
+    Args:
+        robot: the nominal robot (its inertias give the torques; its tool link carries the payload);
+            the configurations are those of any model with the same joints (the calibrated one).
+        joint_terms: ``result.joint_terms``.
+        payload: a mass [kg], (mass, x, y, z) [m, tool link frame], or None (none).
+        gravity: the gravity vector [m/s^2] in the base frame.
+    """
+
+    def __init__(self, robot, joint_terms: list[dict], payload=None, gravity=GRAVITY) -> None:
+        self.robot = robot
+        self.kinds = tuple(k for k, names in KINDS.items() if any(t["term"] in names for t in joint_terms))
+        self.value = {(t["joint"], t["term"]): float(t["value"]) for t in joint_terms}
+        self.payload = check_payload(payload, 1)[0]
+        self.gravity = gravity
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        terms = JointTerms.for_campaign(self.robot, Q, self.kinds, np.tile(self.payload, (len(Q), 1)), self.gravity)
+        theta = np.array([self.value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term,
+                                                                                         strict=True)])
+        return terms.shift(Q, terms.deflections(theta, np.arange(len(Q))))

@@ -1,0 +1,50 @@
+"""Joint values drawn for a robot: uniform within its limits, on a grid or in a narrow span, with
+``<mimic>`` joints following their primaries."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..exceptions import DataError
+from ..robot import Robot
+
+
+def sample_joints(
+    robot: Robot,
+    n: int,
+    rng: np.random.Generator,
+    grid: tuple[int, ...] | None = None,
+    margin: float = 0.05,
+    span: float | None = None,
+) -> np.ndarray:
+    """Joint values of the chain (n x n_chain) [rad or m]: uniform within the limits shrunk by
+    ``margin`` of their range, or a full-range grid with ``grid[k]`` values of joint k (1 = mid).
+    With ``span``, uniform within +-span [rad or m] of the middle of each joint's range (clipped to
+    the limits): a narrow campaign, as when a marker or a board must stay visible.
+    A ``<mimic>`` joint's column follows its primary (``multiplier * q_primary + offset``)."""
+    lo, hi = robot.joint_limits(robot.chain_names)
+    if span is not None and grid is None:
+        mid = (lo + hi) / 2
+        return follow_mimics(robot, np.clip(mid + rng.uniform(-span, span, size=(n, len(lo))), lo, hi))
+    if grid is not None:
+        if len(grid) != len(lo):
+            raise DataError(f"grid needs one count per chain joint ({len(lo)}), got {len(grid)}")
+        axes = [
+            np.linspace(a, b, c) if c > 1 else np.array([(a + b) / 2]) for a, b, c in zip(lo, hi, grid, strict=True)
+        ]
+        return follow_mimics(robot, np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(lo), -1).T)
+    span = hi - lo
+    return follow_mimics(robot, rng.uniform(lo + margin * span, hi - margin * span, size=(n, len(lo))))
+
+
+def follow_mimics(robot: Robot, qv: np.ndarray) -> np.ndarray:
+    """Chain joint values whose ``<mimic>`` columns follow their primaries (URDF coupling)."""
+    if not robot.mimics:
+        return qv
+    names = robot.chain_names
+    mimic = robot.mimic_values({n: qv[:, c] for c, n in enumerate(names)}, len(qv))
+    qv = qv.copy()
+    for c, n in enumerate(names):
+        if n in mimic:
+            qv[:, c] = mimic[n]
+    return qv
