@@ -19,8 +19,6 @@ from .._util.output import Terminated
 from ..exceptions import CalibError
 from .parser import build_parser
 
-__all__ = ["build_parser", "main"]
-
 
 def _terminate(signum, frame):
     raise Terminated

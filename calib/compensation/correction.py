@@ -27,15 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._util.progress import progress
 from ..calibration import Calibration
 from ..exceptions import DataError
-from .files import CompensationResult, _joint_values, load_joint_targets, load_target_payload
-from .ik import MAX_ITERATIONS, RESTARTS, TOLERANCE, PointIK, ik_names, nominal_evaluator
-
-__all__ = ["BATCH", "MAX_ITERATIONS", "TOLERANCE", "CompensationResult", "PointIK", "compensate", "default_tolerance",
-           "load_joint_targets", "load_target_payload", "nominal_evaluator", "nominal_targets", "session_to_first"]
-from .._util.progress import progress
 from ..robot import Robot
+from .files import CompensationResult, _joint_values
+from .ik import MAX_ITERATIONS, RESTARTS, TOLERANCE, PointIK, ik_names, nominal_evaluator
 
 #: Targets per :meth:`calib.compensation.ik.PointIK.solve_many` call in :func:`compensate` (one progress step each).
 BATCH = 2000

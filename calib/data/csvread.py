@@ -51,20 +51,15 @@ from .columns import (
     PAYLOAD,
     POINT,
     POSITION_STD,
-    READING_OPTIONS,
     SESSION,
     check_euler,
-    check_reading_options,
     euler_matrix,
     orientation_columns,
 )
 from .columns import keys as column_keys
-from .csvwrite import csv_text
 from .dialect import read_rows
 from .measurements import Measurements, spreadsheet_column
 
-__all__ = ["READING_OPTIONS", "SESSION", "check_euler", "check_reading_options", "csv_text", "euler_matrix",
-           "load_csv"]
 
 def _cell(line: int, col: int, header: list[str]) -> str:
     return f"line {line}, column {col + 1} ({spreadsheet_column(col + 1)}, {header[col]!r})"

@@ -36,29 +36,9 @@ import numpy as np
 from .._util.output import npz_mark, write_file
 from ..exceptions import ArgumentError, DataError, InputFileError
 from .measurements import (
-    DISTANCE_TOL,
-    MIN_FLOAT_BYTES,
-    MIN_SESSION_POSES,
     PER_POSE_EXTRAS,
-    POSE_TOL,
     Measurements,
-    check_precision,
-    spreadsheet_column,
 )
-
-__all__ = [
-    "DISTANCE_TOL",
-    "MIN_FLOAT_BYTES",
-    "MIN_SESSION_POSES",
-    "PER_POSE_EXTRAS",
-    "POSE_TOL",
-    "Measurements",
-    "check_precision",
-    "load_measurements",
-    "read_npz",
-    "save_measurements",
-    "spreadsheet_column",
-]
 
 #: Keys a measurement file may contain besides the required ones.
 _TRUTH_PREFIX = "true_"

@@ -46,7 +46,6 @@ MAX_ROUNDS = 3
 #: Poses with a residual row beyond this many robust sigmas are reported as outliers.
 OUTLIER_THRESHOLD = 4.0
 
-__all__ = ["MODELS", "LOSSES", "IdentificationProblem", "build_problem", "identify", "solve", "complete_fit"]
 
 
 def complete_fit(problem: IdentificationProblem, rows: np.ndarray | None = None,

@@ -49,14 +49,10 @@ from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
 from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
-from .gauge import CHUNK, MODELS, NOMINAL_TOL, PERTURBATION, SCALE_GAUGE_WEIGHT
 from .residuals import POSITION, ROTATION
 from .solver import LOSSES
 from .solver import fit as _fit
 from .start import initial_parameters
-
-__all__ = ["AssembledProblem", "MODELS", "PERTURBATION", "NOMINAL_TOL", "CHUNK", "DISTANCE_WEIGHT",
-           "SCALE_GAUGE_WEIGHT"]
 
 #: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: a known
 #: distance (a machined socket plate, micrometres) counts as a coordinate 10 times more precise

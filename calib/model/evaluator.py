@@ -25,11 +25,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot import Robot
-from .layout import NON_JOINT_GROUPS, POINT_COMPONENTS, TWIST_COMPONENTS, ParameterLayout
-from .so3 import cross_columns, rmul, rotation_error_jacobians, rotation_errors, skew
-
-__all__ = ["KinematicEvaluator", "ParameterLayout", "MEASURED_FRAME", "LWA", "NON_JOINT_GROUPS",
-           "POINT_COMPONENTS", "TWIST_COMPONENTS", "rotation_errors", "rotation_error_jacobians"]
+from .layout import ParameterLayout
+from .so3 import cross_columns, rmul, skew
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 MEASURED_FRAME = "calib_measured_point"

@@ -35,12 +35,9 @@ from .._util.output import npz_mark, write_file
 from ..exceptions import DataError
 from ..robot import Robot
 from . import doptimal, ioptimal
-from .accuracy import SINGULAR_TOL, WORKSPACE, Accuracy, accuracy, check_noise, point_std, predict_accuracy
-from .design import Constraints, DesignModel, Geometry, sample_configurations, tool_points
-from .targets import chain_values, check_limits, configurations_from_positions
-
-__all__ = ["Accuracy", "Constraints", "DesignModel", "Geometry", "Plan", "chain_values", "plan_poses",
-           "predict_accuracy", "sample_configurations", "tool_points"]
+from .accuracy import SINGULAR_TOL, WORKSPACE, Accuracy, accuracy, check_noise, point_std
+from .design import Constraints, DesignModel, Geometry, sample_configurations
+from .targets import check_limits, configurations_from_positions
 
 #: Random designs whose median (by RMS over the targets) is reported beside a plan.
 RANDOM_DRAWS = 5

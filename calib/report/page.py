@@ -38,8 +38,6 @@ from .._util.text import length
 from ..exceptions import CalibError, DataError
 from .data import ReportData, compute, rms
 
-__all__ = ["PLOTS", "ReportData", "compute", "plot_accuracy_map", "render_html", "summary_rows", "write_report"]
-
 PLOTS = ("workspace", "errors", "histogram", "parameters", "accuracy")
 AXES = "xyz"
 

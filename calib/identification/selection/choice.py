@@ -31,10 +31,8 @@ import numpy as np
 
 from ...exceptions import DataError
 from .crossval import Candidate, cross_validate
-from .folds import Folds, fold_indices
-from .terms import TERMS_SE, choose_terms
-
-__all__ = ["PRIORS", "TERMS_SE", "Candidate", "Selection", "cross_validate", "fold_indices", "select_model"]
+from .folds import Folds
+from .terms import choose_terms
 
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
