@@ -1,7 +1,7 @@
 """Narrow, noisy campaigns as real ones are: the open reproduction of a humanoid campaign.
 
 TALOS torso + left arm (9 joints), 43 poses within +-0.25 rad of mid-range, 0.5 mm noise, an
-unmodelled 2 mrad sin(2q) transmission error (``calib.simulation.narrow_campaign``); 40 held-out poses
+unmodelled 2 mrad sin(2q) transmission error (``benchmarks/scenarios.py``); 40 held-out poses
 of the same simulated robot. For each seed: whether the default (``model="auto"``) and
 ``model="full"`` refuse, and the held-out position RMS of base + tool, full, the default, and an
 oracle (the full model with the prior that is best on the held-out poses themselves).
@@ -15,10 +15,10 @@ import argparse
 import time
 
 import numpy as np
+from scenarios import narrow_campaign
 
 import calib
 from calib.identification.checked import identify_checked
-from calib.simulation import narrow_campaign
 
 ORACLE_PRIORS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 

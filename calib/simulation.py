@@ -214,23 +214,6 @@ def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, l
     return Q, {"true_terms": theta, "true_term_names": np.array(names, dtype=str)}
 
 
-def narrow_campaign(seed: int, n_train: int = 43, n_test: int = 40) -> tuple[Robot, Measurements, Measurements]:
-    """The open reproduction of a real humanoid campaign used by the tests and
-    ``benchmarks/narrow.py``: TALOS torso + left arm (``talos_reduced``, tool
-    ``gripper_left_base_link``, 9 joints), 1 mm / 2 mrad random errors, an instrument 2 m away,
-    poses within +-0.25 rad of mid-range, 0.5 mm noise and a 2 mrad sin(2q) transmission error.
-
-    Returns:
-        ``(robot, train, test)``: ``n_train`` and ``n_test`` poses of the same simulated robot.
-    """
-    from .robot import load_robot
-
-    robot = load_robot(robot="talos_reduced", tool="gripper_left_base_link")
-    meas = simulate(robot, n_train + n_test, errors="random", noise=5e-4, seed=seed, joint_span=0.25,
-                    transmission=2e-3, rotation_error=2e-3)
-    return robot, meas.subset(np.arange(n_train)), meas.subset(np.arange(n_train, n_train + n_test))
-
-
 def simulate_fixed_points(
     robot: Robot,
     x_true: np.ndarray,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +57,23 @@ def arm_urdf(continuous: bool = True) -> str:
     return CONTINUOUS_URDF.format(
         j2_type="revolute", j2_limit='<limit lower="-3.14159" upper="3.14159" effort="10" velocity="1"/>'
     )
+
+#: the benchmark scripts (benchmarks/*.py)
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def benchmark(name: str):
+    """The benchmark script ``benchmarks/<name>.py`` as a module (loaded once; the folder is put on
+    sys.path so that a script imports its neighbours, as when it is run)."""
+    key = f"bench_{name}"
+    if key not in sys.modules:
+        if str(BENCHMARKS) not in sys.path:
+            sys.path.append(str(BENCHMARKS))
+        spec = importlib.util.spec_from_file_location(key, BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[key] = module
+        spec.loader.exec_module(module)
+    return sys.modules[key]
 
 
 @pytest.fixture(scope="session")

@@ -1,4 +1,4 @@
-"""The issue-11 benchmarks run (STYLE.md 12): ``benchmarks/scaling.py --small`` prints its table,
+"""The issue-11 benchmarks run (a test keeps each from rotting): ``benchmarks/scaling.py --small`` prints its table,
 and ``benchmarks/vs_figaroh.py`` runs its calib side and reads FIGAROH's example data (FIGAROH itself
 is optional). No timing is asserted."""
 
@@ -6,24 +6,16 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import benchmark
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_scaling_small_prints_every_row(capsys):
-    assert _load("scaling").main(["--small"]) == 0
+    assert benchmark("scaling").main(["--small"]) == 0
     out = capsys.readouterr().out
     rows = [line.split() for line in out.splitlines() if line.startswith(("scara ", "ur5 "))]
     fits = [r for r in rows if r[1] in ("full", "auto")]
@@ -36,7 +28,7 @@ def test_scaling_small_prints_every_row(capsys):
 
 
 def test_vs_figaroh_calib_side_on_a_small_campaign(tmp_path):
-    bench = _load("vs_figaroh")
+    bench = benchmark("vs_figaroh")
     case = bench.simulated_case("ur5", "ur5", "tool0", 40, 1, tmp_path)
     fold = case.folds[0]
     seconds, result = bench.calib_fit(case, fold, "full")
@@ -47,7 +39,7 @@ def test_vs_figaroh_calib_side_on_a_small_campaign(tmp_path):
 def test_vs_figaroh_example_data_are_figaroh_s_files_in_its_folds(tmp_path):
     """The shipped UR10 and TIAGo files are FIGAROH's (the sha256 of its protocol files), split as
     its protocols split them: 5 folds of the 23 UR10 poses, one TIAGo session against three others."""
-    bench = _load("vs_figaroh")
+    bench = benchmark("vs_figaroh")
     sha = {"ur10-camera/calibration.csv": "31d5a3d56cbb5ea3f69775a3f2620bbe31cb750e68c6a2258ed585c3f01cdfd6",
            "tiago-mocap/qualisys_2021-11-30_static_postures.csv":
                "b6c0051e20c6a077a6d2cf64ba912996945bbb85d6860cd6cea7d8ff65b1b9af",
@@ -69,7 +61,7 @@ def test_vs_figaroh_example_data_are_figaroh_s_files_in_its_folds(tmp_path):
 
 
 def test_vs_figaroh_reports_a_missing_data_folder(tmp_path, capsys, monkeypatch):
-    bench = _load("vs_figaroh")
+    bench = benchmark("vs_figaroh")
     monkeypatch.setattr(bench, "FIGAROH_ERROR", "not installed (test)")
     assert bench.main(["--case", "examples", "--data", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -79,7 +71,7 @@ def test_vs_figaroh_reports_a_missing_data_folder(tmp_path, capsys, monkeypatch)
 @pytest.mark.skipif(importlib.util.find_spec("figaroh") is None, reason="figaroh (bench extra) not installed")
 def test_figaroh_is_driven_on_a_small_campaign(tmp_path):
     """FIGAROH with its examples' residual on a tiny simulated campaign (no timing asserted)."""
-    bench = _load("vs_figaroh")
+    bench = benchmark("vs_figaroh")
     case = bench.simulated_case("ur5", "ur5", "tool0", 25, 1, tmp_path)
     fits = bench.run_case(case, 1, tmp_path)
     (fit,) = fits["FIGAROH full_params"]

@@ -1,4 +1,4 @@
-"""Noisy recovery against the Cramér–Rao bound (DESIGN.md, "the identifiability trap").
+"""Noisy recovery against the Cramér–Rao bound (docs/error-model.md, "What is solved for").
 
 For an efficient estimator in a *complete* model, the held-out prediction error is
 sigma * sqrt(trace(J_t (J^T J)^+ J_t^T) / n_t), with J the training Jacobian and J_t the test one,

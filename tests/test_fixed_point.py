@@ -196,13 +196,9 @@ def test_socket_files_as_they_come(panda, tmp_path):
 
 
 def test_ball_socket_benchmark_runs_small(capsys):
-    import importlib.util
+    from conftest import benchmark
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ball_socket.py"
-    spec = importlib.util.spec_from_file_location("ball_socket", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    assert mod.main(["--small"]) == 0
+    assert benchmark("ball_socket").main(["--small"]) == 0
     out = capsys.readouterr().out
     rows = {line.split()[0]: [float(v) for v in line.split()[1:4]] for line in out.splitlines()
             if line.split() and line.split()[0] in ("nominal", "base-tool", "full")}

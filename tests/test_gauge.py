@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import benchmark
 
 import calib
 from calib.calibration import MEASURED_LINK, calibrated_urdf, identified_evaluator
 from calib.model.evaluator import KinematicEvaluator
 from calib.model.layout import ParameterLayout
 from calib.robot import robot_from_xml
-from calib.simulation import narrow_campaign
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
 
@@ -142,7 +142,7 @@ def test_narrow_noisy_campaign_is_never_refused_and_matches_a_well_regularised_f
     +-0.25 rad of mid-range, 0.5 mm noise, an unmodelled 2 mrad sin(2q) transmission error). The
     default is held against an oracle: the full model with the prior that is best on the held-out
     poses themselves."""
-    robot, train, test = narrow_campaign(seed)
+    robot, train, test = benchmark("scenarios").narrow_campaign(seed)
     result = calib.identify(robot, train, model="auto")
 
     def held_out(res):

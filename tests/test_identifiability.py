@@ -81,7 +81,7 @@ def _n_revolute(robot):
 
 
 def _expected_solved(robot) -> int:
-    """Complete parametrisation (DESIGN.md): 6 base + 4 per revolute after the first + 2 per
+    """Complete parametrisation (docs/error-model.md): 6 base + 4 per revolute after the first + 2 per
     prismatic + 3 tool (the first joint is a revolute for all robots here)."""
     n_rev = _n_revolute(robot)
     n_pri = sum(j.kind == "prismatic" for j in robot.chain)

@@ -1,4 +1,4 @@
-"""Exact recovery of known errors from noise-free simulated campaigns (STYLE.md 8).
+"""Exact recovery of known errors from noise-free simulated campaigns.
 
 Held-out configurations are drawn independently of the training campaign and the identified model
 is compared with the *true* robot (its true errors and instrument frame), through the Python API,
@@ -79,7 +79,7 @@ def test_exact_recovery_through_cli(robots, name, tmp_path, capsys):
 
 
 def test_scara_seed_errors_match_paper(scara):
-    """The seed's Table 2 errors, instrument = base: about 88 mm RMS before calibration (DESIGN.md),
+    """The seed's Table 2 errors, instrument = base: about 88 mm RMS before calibration (docs/seed-experiment.md),
     and the fit with the instrument frame known (fix_base) removes it entirely."""
     meas = calib.simulate(scara, errors="seed", grid=(6, 6, 1))
     assert len(meas) == 36

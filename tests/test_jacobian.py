@@ -1,4 +1,4 @@
-"""The identification Jacobian against central finite differences on the manifold (STYLE.md 7).
+"""The identification Jacobian against central finite differences on the manifold.
 
 Parameters are exp6 coordinates around the nominal placements, so a coordinate step is a manifold
 step through exp6; the ``tangent=True`` columns are checked against right-multiplied steps

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import benchmark
 
 from calib.cli.entry import main
 
@@ -17,20 +18,10 @@ SPLITS = 6
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="data/ur10-camera not found")
 
 
-def _benchmark():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("realdata", Path(__file__).resolve().parents[1] / "benchmarks"
-                                                  / "realdata.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_auto_not_worse_than_base_tool_on_held_out_splits():
     """The whole default pipeline on the training poses alone (benchmarks/realdata.py), never refused,
     predicts the held-out poses no worse than fitting only the instrument and tool frames."""
-    bench = _benchmark()
+    bench = benchmark("realdata")
     robot, meas = bench.load("position")
     rng = np.random.default_rng(0)
     rms = {"base-tool": [], "full": [], "auto": []}
@@ -62,19 +53,14 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
 
 
 def test_benchmark_runs(capsys):
-    assert _benchmark().main(["--splits", "1"]) == 0
+    assert benchmark("realdata").main(["--splits", "1"]) == 0
     assert "automatic choice" in capsys.readouterr().out
 
 
 def test_laser_tracker_benchmark_runs(capsys):
     """benchmarks/laser_tracker.py on 300 rows of the shipped tracker file: the full model predicts
     held-out poses better than base + tool (the README of the data: 0.83 against 0.44 mm)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("laser_tracker", Path(__file__).resolve().parents[1] / "benchmarks"
-                                                  / "laser_tracker.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = benchmark("laser_tracker")
     assert mod.main(["--rows", "300", "--splits", "1"]) == 0
     out = capsys.readouterr().out
     rows = {line.split()[0]: float(line.split()[1]) for line in out.splitlines()

@@ -3,14 +3,13 @@ identification recovering the identifiable combination exactly."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import identified_positions, scara_held_out, true_positions
+from conftest import benchmark, identified_positions, scara_held_out, true_positions
 
 import calib
 
@@ -18,17 +17,9 @@ ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "benchmarks" / "seed_scara.py"
 
 
-def _load_benchmark():
-    spec = importlib.util.spec_from_file_location("seed_scara", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["seed_scara"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def bench():
-    return _load_benchmark().run(small=True)
+    return benchmark("seed_scara").run(small=True)
 
 
 def _rms(a: np.ndarray) -> np.ndarray:

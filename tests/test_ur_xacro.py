@@ -240,14 +240,10 @@ def test_joint_origins_in_a_xacro_of_ones_own(expand, calibrated, tmp_path, caps
 
 
 def test_the_benchmark_runs(capsys):
-    """benchmarks/ros_export.py --small (STYLE.md 12): its rows hold the goal; no timing asserted."""
-    import importlib.util
+    """benchmarks/ros_export.py --small: its rows hold the goal; no timing asserted."""
+    from conftest import benchmark
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "ros_export.py"
-    spec = importlib.util.spec_from_file_location("bench_ros_export", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    assert bench.main(["--small"]) == 0
+    assert benchmark("ros_export").main(["--small"]) == 0
     rows = [line.split() for line in capsys.readouterr().out.splitlines() if line.startswith(("ur10 ", "ur5e "))]
     assert len(rows) == 2
     for r in rows:

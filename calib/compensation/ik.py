@@ -1,7 +1,7 @@
 """Closed-loop IK of a point on a Pinocchio model: what compensation solves (:mod:`calib.compensation`).
 
 For a target ``p*`` of the measured point in the instrument frame, find joint values ``q`` within
-the joint limits at which the model puts the point there (DESIGN.md, Compensation):
+the joint limits at which the model puts the point there (docs/compensation.md, "Method"):
 
     e(q) = p_B(q) - base_T_instrument * p*         (robot base frame, [m]; |e| is the distance)
     J(q) = J_frame(q)[0:3]                           (LOCAL_WORLD_ALIGNED: base axes, [m/rad], [m/m])

@@ -13,7 +13,7 @@ Columns (any order; names are case-sensitive), by calib's column keys:
 - optionally per-measurement standard deviations ``x_std, y_std, z_std`` (stored as
   ``extras["position_std"]``, N x 3 [m]) and ``rx_std, ry_std, rz_std`` (or ``phix_std, ...``:
   ``extras["orientation_std"]``, N x 3 [rad], of the orientation columns as they are); they weigh
-  the fit's rows (:meth:`calib.identification.problem.IdentificationProblem._set_measurement_weights`).
+  the fit's rows (:class:`calib.identification.weights.Whitening`).
 - optionally ``session``: the measurement session of every pose (integers or text labels; each
   session has its own instrument frame, :attr:`calib.Measurements.session`); never a joint.
 

@@ -6,7 +6,7 @@ Build, inspect, then solve (:class:`calib.IdentificationProblem`, :mod:`calib.id
     problem.names(problem.identifiable), problem.jacobian(y)
     result = problem.solve()
 
-The problem is assembled from parts with one contract each (STYLE.md 14):
+The problem is assembled from parts with one contract each, as Ceres' problems are:
 
 - *parameter blocks* (:mod:`calib.model.layout`): the instrument frame of each session, the joint error
   frames, the tool of each session, the fixed points; their initial values (:mod:`calib.identification.start`);
@@ -342,16 +342,6 @@ class AssembledProblem:
         the :class:`calib.identification.solver.Fit` in ``self.last_fit``."""
         self.last_fit = _fit(self, cols, prior, rows, **options)
         return self.last_fit.x
-
-    def fit_model(self, model: str = "full", prior: float = 0.0, rows: np.ndarray | None = None,
-                  **options) -> np.ndarray:
-        """Fit a candidate model (:meth:`model_columns`), started from the base-tool fit (which
-        starts from the registration)."""
-        bt = self.model_columns("base-tool")
-        x = self.fit(bt, 0.0, rows, **{k: v for k, v in options.items() if k in ("tol", "max_nfev")})
-        if model != "base-tool" or options.get("loss", "linear") != "linear":
-            x = self.fit(self.model_columns(model), prior, rows, start=x, **options)
-        return x
 
 
 def _join(parts: list[np.ndarray], n: int) -> np.ndarray:

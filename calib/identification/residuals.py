@@ -1,5 +1,5 @@
 """Residual blocks: one per kind of measurement, each giving its rows, residuals and Jacobian
-blocks from one shared kinematics pass (Ceres' ResidualBlock, STYLE.md 14).
+blocks from one shared kinematics pass (as Ceres' ResidualBlock).
 
 Two shapes of block:
 

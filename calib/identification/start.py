@@ -11,7 +11,7 @@
 - ``points``: each fixed point at the mean of the nominal model's points of its poses.
 
 A linearised solver started at the identity does not converge when the instrument is metres away
-and arbitrarily rotated (DESIGN.md); from these starts it is in the basin of the solution.
+and arbitrarily rotated; from these starts it is in the basin of the solution.
 """
 
 from __future__ import annotations

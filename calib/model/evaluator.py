@@ -1,6 +1,6 @@
 """The error model's kinematics: the measured point (or frame) of the real robot and its Jacobian.
 
-The measured point of the real robot, in the instrument frame, is (DESIGN.md)
+The measured point of the real robot, in the instrument frame, is (docs/error-model.md, "Frames and the model")
 
     p_I(q) = instrument_T_base * [ M_1 E_1 X_1(q_1) ... M_n E_n X_n(q_n) * M_tool ] * t
 
@@ -144,10 +144,6 @@ class KinematicEvaluator:
         x = self._x.view()
         x.setflags(write=False)
         return x
-
-    def joint_placement_errors(self, x: np.ndarray) -> list[pin.SE3]:
-        """The error frames E_j = exp6(x_j) of the chain joints."""
-        return [pin.exp6(x[self.layout.joint_slice(k)]) for k in range(self.layout.n_joints)]
 
     # -- evaluation -----------------------------------------------------------------------------
     def base_positions(self, Q: np.ndarray) -> np.ndarray:

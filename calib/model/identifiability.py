@@ -11,8 +11,9 @@ ones before it, ``W_dep = W_kept @ beta``: ``beta`` is the "absorbed by" report.
 
 Done at a randomly perturbed geometry (the default in :mod:`calib.identification`), the test finds
 the dependencies that hold at every geometry: exact aliases that no data can separate. Directions
-that are dependent only because nominal axes are exactly parallel are *not* deleted (DESIGN.md, the
-identifiability trap); they show up as weakly determined directions of the solved problem.
+that are dependent only because nominal axes are exactly parallel are *not* deleted (the
+identifiability trap, docs/error-model.md "What is solved for"); they show up as weakly determined
+directions of the solved problem.
 """
 
 from __future__ import annotations

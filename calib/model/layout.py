@@ -1,6 +1,6 @@
 """The unknowns of an identification as parameter blocks, and the full parameter vector they make.
 
-A *parameter block* is one kind of unknown (Ceres' ParameterBlock, STYLE.md 14): its place in the
+A *parameter block* is one kind of unknown (as Ceres' ParameterBlock): its place in the
 full vector ``x``, names, units, its owner group, the measurement session it belongs to, and
 whether the prior on joint errors applies. :class:`ParameterLayout` is the vector assembled from
 the blocks, in this order (docs/error-model.md, "Parameters"):

@@ -1,7 +1,7 @@
 """The parametrisations of the error model: which parameters exist for a campaign, which are exact
 aliases (never solved for), and the order in which they are reported.
 
-See DESIGN.md ("Identifiability ... and the trap in it"): the solver works in the *complete*
+See docs/error-model.md ("What is solved for, and what is reported"): the solver works in the *complete*
 parametrisation of :func:`structural_parameters`, which removes only what is an alias at every
 geometry; what users want to read first (joint offsets, link lengths) is the *natural order* of
 :func:`priority_order`, used by the identifiability report.
@@ -29,7 +29,7 @@ def parse_components(components: str) -> np.ndarray:
 
 
 def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -> np.ndarray:
-    """Indices of the complete parametrisation: everything but the exact aliases (DESIGN.md).
+    """Indices of the complete parametrisation: everything but the exact aliases (docs/error-model.md).
 
     Removed, because they hold at every geometry and for every data set:
 
