@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import DataError
+from .sampling import sample_joints
 
 COMPLIANCE, HARMONICS = "compliance", "harmonics"
 #: The kinds of term and the terms of each.
@@ -47,16 +48,9 @@ WORKSPACE_POSES = 256
 
 def workspace_configurations(robot, n: int = WORKSPACE_POSES, seed: int = 0) -> np.ndarray:
     """``n`` seeded Pinocchio configurations (n x nq) with the chain's joints uniform within their
-    limits (``<mimic>`` followers following): the joint ranges a calibrated robot is used over. A
-    revolute joint whose URDF gives no usable range (a ``<limit>`` without bounds reads as 0, 0)
-    turns over a whole turn; a prismatic one stays at its single value."""
-    lo, hi = robot.joint_limits(robot.chain_names)
-    revolute = np.array([j.kind != "prismatic" for j in robot.chain])
-    unusable = revolute & ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo))
-    lo, hi = np.where(unusable, -np.pi, lo), np.where(unusable, np.pi, hi)
-    hi = np.where(np.isfinite(hi), hi, lo)
-    q = np.random.default_rng(seed).uniform(lo, hi, size=(n, len(lo)))
-    return robot.configurations(robot.chain_names, q)
+    limits (:func:`calib.model.sampling.joint_box`, ``<mimic>`` followers following): the joint
+    ranges a calibrated robot is used over."""
+    return robot.configurations(robot.chain_names, sample_joints(robot, n, np.random.default_rng(seed), margin=0.0))
 
 
 def workspace(robot, payload: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -35,6 +35,7 @@ from ..model.evaluator import KinematicEvaluator
 from ..model.identifiability import analyse_columns
 from ..model.layout import ParameterLayout
 from ..model.parametrisation import parse_components, priority_order, structural_parameters
+from ..model.sampling import joint_box
 from ..result import CalibrationResult
 from ..robot import Robot
 
@@ -76,13 +77,14 @@ class Constraints:
         return self.joint_range is not None or self.box is not None or self.min_distance > 0
 
     def joint_bounds(self, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper chain joint values [rad or m]: the limits intersected with the box.
+        """Lower and upper chain joint values [rad or m]: the limits
+        (:func:`calib.model.sampling.joint_box`) intersected with the box.
 
         Raises:
             DataError: wrong sizes, a home outside the limits, or an empty intersection.
         """
         names = robot.chain_names
-        lo, hi = robot.joint_limits(names)
+        lo, hi = joint_box(robot)
         n = len(names)
         if self.home is not None:
             home = np.asarray(self.home, dtype=float).ravel()
