@@ -320,7 +320,7 @@ def test_solve_many_equals_solve_continuous_and_mimic_joints(arm_continuous):
     instrument_T_base = pin.SE3(pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.array([0.5, -0.2, 0.1]))
     arm = arm_continuous
     ik = PointIK(arm.model, arm.tool_frame_id, instrument_T_base, arm.chain_names)
-    assert not ik._vector_space
+    assert not ik.joints.vector_space
     q_true = sample_joints(arm, 60, rng)
     targets = np.array([ik.position(ik.configuration(x)) for x in q_true])
     seeds = q_true + rng.normal(0.0, 0.3, q_true.shape)
@@ -332,7 +332,7 @@ def test_solve_many_equals_solve_continuous_and_mimic_joints(arm_continuous):
     mimic = calib.load_robot(arm_urdf(continuous=False).replace(
         '<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0.6 0.8"/>\n    <mimic joint="j2" multiplier="-0.5" offset="0.1"/>'))
     ik = PointIK(mimic.model, mimic.tool_frame_id, instrument_T_base, ["j1", "j2"], mimics=mimic.mimics)
-    assert ik._vector_space and ik._mimic
+    assert ik.joints.vector_space and ik.joints.mimics
     q_true = rng.uniform(-1.5, 1.5, (60, 2))
     targets = np.array([ik.position(ik.configuration(x)) for x in q_true])
     _, converged, _, _, _ = _same_as_solve(ik, targets, q_true + rng.normal(0.0, 0.2, q_true.shape))

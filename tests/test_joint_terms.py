@@ -167,13 +167,13 @@ def test_workspace_variance_is_the_spread_of_the_fit(ur10):
     Q = workspace_configurations(ur10, 64)
     phi = problem.terms.at(ur10, Q, np.zeros((64, 4)))
     predicted = prediction_variance(workspace_moments(problem, x, Q, phi), c)
-    C = c._sigma2 * np.linalg.pinv(c._gram, hermitian=True)
-    draws = np.random.default_rng(0).multivariate_normal(np.zeros(len(c._cols)), C, size=400)
+    C = c.scoring.sigma2 * np.linalg.pinv(c.scoring.gram, hermitian=True)
+    draws = np.random.default_rng(0).multivariate_normal(np.zeros(len(c.scoring.cols)), C, size=400)
     ev = problem.evaluator
     p = []
     for d in draws:
         z = x.copy()
-        z[c._cols] += d
+        z[c.scoring.cols] += d
         ev.set_parameters(z, problem.kinematics.session_base0[0])
         p.append(ev.measure(Q, jacobian=False, phi=phi)[0][:, 0])
     spread = float(np.mean(np.sum(np.var(np.array(p), axis=0), axis=1)))

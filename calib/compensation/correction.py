@@ -288,6 +288,6 @@ def _solve_batches(ik: PointIK, targets: np.ndarray, seeds: np.ndarray, tol: flo
         for i in start + np.flatnonzero(~converged[b]):
             first = (q[i].copy(), converged[i], residual[i], iterations[i], at_limit[i])
             rng = int(i) if rng_offsets is None else int(rng_offsets[i])
-            sol = ik._restart(targets[i], seeds[i], first, tol, max_iter, RESTARTS, rng, accept)
+            sol = ik.restart(targets[i], seeds[i], first, tol, max_iter, RESTARTS, rng, accept)
             q[i], converged[i], residual[i], iterations[i], at_limit[i] = sol
     return q, converged, residual, iterations, at_limit

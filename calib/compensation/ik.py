@@ -41,6 +41,7 @@ Build, then solve::
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -69,6 +70,31 @@ _VECTOR_SPACE_JOINTS = frozenset({
     "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
 })
 
+
+
+@dataclass(frozen=True)
+class MovingJoints:
+    """The joints a :class:`PointIK` moves and where their values sit: what its batched steps
+    (:mod:`calib.compensation.ikbatch`) read of it."""
+
+    #: per moving joint: (its column among the joint values, q index, v index, nq)
+    slots: tuple
+    #: the moving joints' columns among the joint values, their q and v indices
+    columns: np.ndarray
+    q_index: np.ndarray
+    v_index: np.ndarray
+    #: which moving joints have finite limits (one coordinate), which are held near their seed
+    bounded: np.ndarray
+    held: np.ndarray
+    #: named joints that do not move the frame: (column, q index, nq)
+    others: tuple
+    #: mimic joints: (q index, v index, their primary's position among the moving joints or None,
+    #: multiplier, offset)
+    mimics: tuple
+    #: mimic joints the joint values name: (column, q index)
+    named_mimics: tuple
+    #: every joint of the model integrates as q + v
+    vector_space: bool
 
 
 class PointIK:
@@ -113,7 +139,8 @@ class PointIK:
         self.deflect = deflect
         #: instrument axes the target fixes (the others are left free: minimum-norm joint motion)
         self.mask = parse_components(components)
-        self._R_mask = pin.SE3(instrument_T_base).rotation[self.mask]
+        #: the rows of the instrument's rotation that the target fixes (base -> measured axes)
+        self.target_rows = pin.SE3(instrument_T_base).rotation[self.mask]
         self.data = model.createData()
         self.frame_id = int(frame_id)
         self.instrument_T_base = pin.SE3(instrument_T_base)
@@ -129,52 +156,9 @@ class PointIK:
                 f"valid joint names: {', '.join(valid)}"
             )
         self.joint_names = tuple(names)
-        mimics = dict(mimics or {})
-        support = list(model.supports[model.frames[self.frame_id].parentJoint])[1:]
-        coupled = [j for j in support if model.names[j] in mimics]
-        missing = [model.names[j] for j in support if model.names[j] not in names and j not in coupled]
-        if missing:
-            raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
-        moving = [j for j in support if j not in coupled]
-        for j in coupled:  # a named primary moves the tool through its mimic
-            pj = model.getJointId(mimics[model.names[j]][0])
-            if pj not in moving and model.names[pj] in names:
-                moving.append(pj)
-        # moving columns: (column in joint_names, q index, v index, nq)
-        self._cols = [(names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in moving]
-        moving_names = [model.names[j] for j in moving]
-        # mimic joints: (q index, v index, column of the primary in _cols or None, multiplier, offset)
-        self._mimic = []
-        for j in [j for j in range(1, model.njoints) if model.names[j] in mimics]:
-            primary, mult, off = mimics[model.names[j]]
-            k = moving_names.index(primary) if primary in moving_names else None
-            self._mimic.append((model.idx_qs[j], model.idx_vs[j], k, mult, off))
-        self._other = [(c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
-                       for c, n in enumerate(names) if model.getJointId(n) not in moving and n not in mimics]
-        self._named_mimics = [(c, model.idx_qs[model.getJointId(n)]) for c, n in enumerate(names) if n in mimics]
-        self._vcols = np.array([iv for _, _, iv, _ in self._cols], int)
-        lo, hi = [], []
-        for _, iq, _, nq in self._cols:
-            a, b = -np.inf, np.inf
-            if nq == 1:
-                a, b = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
-            if not (np.isfinite(a) and np.isfinite(b) and a < b):
-                a, b = -np.inf, np.inf
-            lo.append(a)
-            hi.append(b)
-        #: limits of the moving joints [rad or m], -inf/inf for unbounded ones
-        self.lower, self.upper = np.array(lo), np.array(hi)
-        self._qidx = np.array([iq for _, iq, _, _ in self._cols], int)
-        self._bounded = np.array([nq == 1 for _, _, _, nq in self._cols]) & np.isfinite(self.lower)
-        unknown = [h for h in hold if h not in names]
-        if unknown:
-            raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
-        self._held = np.array([model.names[j] in set(hold) for j in moving], bool)
-        self._hold_weight = 0.0
-        # every joint of the model integrates as q + v (one coordinate, a vector space): the batch
-        # solve steps in numpy instead of calling pin.integrate per target
-        self._vector_space = all(model.joints[j].shortname() in _VECTOR_SPACE_JOINTS for j in range(1, model.njoints))
-        self._cq = np.array([c for c, _, _, _ in self._cols], int)  # columns of the moving joints
+        #: the joints that move the point (:class:`MovingJoints`) and their limits [rad or m], -inf/inf
+        #: for unbounded ones
+        self.joints, self.lower, self.upper = moving_joints(model, self.frame_id, names, hold, dict(mimics or {}))
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -211,22 +195,22 @@ class PointIK:
     def configuration(self, values: np.ndarray) -> np.ndarray:
         """Pinocchio configuration (nq) from one row of joint values (n) [rad or m]."""
         q = pin.neutral(self.model)
-        for c, iq, _, nq in self._cols:
+        for c, iq, _, nq in self.joints.slots:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
-        for c, iq, nq in self._other:
+        for c, iq, nq in self.joints.others:
             q[iq : iq + nq] = values[c] if nq == 1 else (np.cos(values[c]), np.sin(values[c]))
         return self._couple(q)
 
     def _couple(self, q: np.ndarray) -> np.ndarray:
         """Set every mimic joint of configuration(s) q (nq, or M x nq) from its primary (in place)."""
-        for iq, _, k, mult, off in self._mimic:
-            q[..., iq] = mult * (q[..., self._cols[k][1]] if k is not None else 0.0) + off
+        for iq, _, k, mult, off in self.joints.mimics:
+            q[..., iq] = mult * (q[..., self.joints.slots[k][1]] if k is not None else 0.0) + off
         return q
 
     def _mimic_jacobian(self, J: np.ndarray) -> np.ndarray:
         """Columns of the moving joints of J (rows x nv), mimic columns folded into their primaries."""
-        out = J[:, self._vcols].copy()
-        for _, iv, k, mult, _ in self._mimic:
+        out = J[:, self.joints.v_index].copy()
+        for _, iv, k, mult, _ in self.joints.mimics:
             if k is not None:
                 out[:, k] += mult * J[:, iv]
         return out
@@ -234,18 +218,18 @@ class PointIK:
     def values(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
         """Joint values from a configuration; continuous angles on the turn nearest ``seed``."""
         out = np.array(seed, dtype=float, copy=True)
-        for c, iq, _, nq in self._cols:
+        for c, iq, _, nq in self.joints.slots:
             if nq == 1:
                 out[c] = q[iq]
             else:
                 a = np.arctan2(q[iq + 1], q[iq])
                 out[c] = seed[c] + (a - seed[c] + np.pi) % (2 * np.pi) - np.pi
-        for c, iq in self._named_mimics:
+        for c, iq in self.joints.named_mimics:
             out[c] = q[iq]
         return out
 
     def _moving(self, values: np.ndarray) -> np.ndarray:
-        return np.array([values[c] for c, _, _, _ in self._cols])
+        return np.array([values[c] for c, _, _, _ in self.joints.slots])
 
     # -- kinematics -----------------------------------------------------------------------------
     def position(self, q: np.ndarray) -> np.ndarray:
@@ -266,10 +250,10 @@ class PointIK:
         return self.instrument_T_base.rotation @ self._mimic_jacobian(J[:3])
 
     # -- solve ----------------------------------------------------------------------------------
-    def _project(self, q: np.ndarray) -> np.ndarray:
+    def project(self, q: np.ndarray) -> np.ndarray:
         """Configuration(s) q (nq, or M x nq) clipped to the limits and coupled (in place)."""
-        b = self._bounded
-        idx = self._qidx[b]
+        b = self.joints.bounded
+        idx = self.joints.q_index[b]
         q[..., idx] = np.clip(q[..., idx], self.lower[b], self.upper[b])
         return self._couple(q)
 
@@ -321,7 +305,7 @@ class PointIK:
         accept = tol if accept is None else max(accept, tol)
         q, converged, err, it, at_limit = solve_batch(self, targets, seeds, tol, max_iter, accept, 0.0)
         redo = np.flatnonzero(~converged)
-        if redo.size and self._held.any():  # as solve: on from there with the held joints weighted
+        if redo.size and self.joints.held.any():  # as solve: on from there with the held joints weighted
             more = solve_batch(self, targets[redo], q[redo], tol, max_iter, accept, HOLD_WEIGHT)
             q[redo], converged[redo], err[redo], at_limit[redo] = more[0], more[1], more[2], more[4]
             it[redo] += more[3]
@@ -333,10 +317,10 @@ class PointIK:
         """:meth:`solve` from ``seed``, then, while not converged, from up to ``restarts`` random
         seeds within the limits (seeded by ``rng_seed``); the best attempt is returned. For targets
         without a seed only: a restart may land on any branch."""
-        return self._restart(target, seed, self.solve(target, seed, tol, max_iter, accept), tol, max_iter,
+        return self.restart(target, seed, self.solve(target, seed, tol, max_iter, accept), tol, max_iter,
                              restarts, rng_seed, accept)
 
-    def _restart(self, target, seed, best, tol, max_iter, restarts, rng_seed, accept):
+    def restart(self, target, seed, best, tol, max_iter, restarts, rng_seed, accept):
         """The restarts of :meth:`solve_with_restarts` after its first attempt ``best`` from ``seed``:
         every random seed drawn (in the order one after the other would draw them) and solved in one
         :meth:`solve_many`; the attempts are then taken in order, stopping at the first that
@@ -344,14 +328,14 @@ class PointIK:
         if best[1] or restarts <= 0:
             return best
         rng = np.random.default_rng(rng_seed)
-        b = self._bounded
+        b = self.joints.bounded
         span = self.upper[b] - self.lower[b]
         seeds = np.tile(np.asarray(seed, dtype=float), (restarts, 1))
         for s in seeds:
             x = self._moving(s)
             x[b] = rng.uniform(self.lower[b] + 0.05 * span, self.upper[b] - 0.05 * span)
             x[~b] = rng.uniform(-np.pi, np.pi, int((~b).sum()))
-            for k, (c, _, _, _) in enumerate(self._cols):
+            for k, (c, _, _, _) in enumerate(self.joints.slots):
                 s[c] = x[k]
         q, ok, err, it, lim = self.solve_many(np.tile(np.asarray(target, float), (restarts, 1)), seeds, tol,
                                               max_iter, accept)
@@ -365,10 +349,67 @@ class PointIK:
     def mid_range(self) -> np.ndarray:
         """Joint values (n) at the middle of the limits (0 for unbounded and passed-through joints)."""
         out = np.zeros(len(self.joint_names))
-        for k, (c, _, _, _) in enumerate(self._cols):
-            if self._bounded[k]:
+        for k, (c, _, _, _) in enumerate(self.joints.slots):
+            if self.joints.bounded[k]:
                 out[c] = 0.5 * (self.lower[k] + self.upper[k])
         return out
+
+
+def moving_joints(model: pin.Model, frame_id: int, names: list[str], hold,
+                  mimics: dict) -> tuple[MovingJoints, np.ndarray, np.ndarray]:
+    """The joints that move ``frame_id`` and where their values sit among ``names`` (the joint
+    values' columns), with their limits [rad or m] (-inf/inf for unbounded ones).
+
+    Raises:
+        DataError: a joint that moves the frame is not named, or a held joint is not among the names.
+    """
+    support = list(model.supports[model.frames[frame_id].parentJoint])[1:]
+    coupled = [j for j in support if model.names[j] in mimics]
+    missing = [model.names[j] for j in support if model.names[j] not in names and j not in coupled]
+    if missing:
+        raise DataError(f"joint values must include every joint moving the tool; missing: {', '.join(missing)}")
+    moving = [j for j in support if j not in coupled]
+    for j in coupled:  # a named primary moves the tool through its mimic
+        pj = model.getJointId(mimics[model.names[j]][0])
+        if pj not in moving and model.names[pj] in names:
+            moving.append(pj)
+    # moving columns: (column in joint_names, q index, v index, nq)
+    slots = tuple((names.index(model.names[j]), model.idx_qs[j], model.idx_vs[j], model.nqs[j]) for j in moving)
+    moving_names = [model.names[j] for j in moving]
+    mimic = []
+    for j in [j for j in range(1, model.njoints) if model.names[j] in mimics]:
+        primary, mult, off = mimics[model.names[j]]
+        k = moving_names.index(primary) if primary in moving_names else None
+        mimic.append((model.idx_qs[j], model.idx_vs[j], k, mult, off))
+    lo, hi = [], []
+    for _, iq, _, nq in slots:
+        a, b = -np.inf, np.inf
+        if nq == 1:
+            a, b = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        if not (np.isfinite(a) and np.isfinite(b) and a < b):
+            a, b = -np.inf, np.inf
+        lo.append(a)
+        hi.append(b)
+    lower, upper = np.array(lo), np.array(hi)
+    unknown = [h for h in hold if h not in names]
+    if unknown:
+        raise DataError(f"held joint(s) {', '.join(map(repr, unknown))} not among the joint names")
+    joints = MovingJoints(
+        slots=slots,
+        columns=np.array([c for c, _, _, _ in slots], int),
+        q_index=np.array([iq for _, iq, _, _ in slots], int),
+        v_index=np.array([iv for _, _, iv, _ in slots], int),
+        bounded=np.array([nq == 1 for _, _, _, nq in slots], bool) & np.isfinite(lower),
+        held=np.array([model.names[j] in set(hold) for j in moving], bool),
+        others=tuple((c, model.idx_qs[model.getJointId(n)], model.nqs[model.getJointId(n)])
+                     for c, n in enumerate(names) if model.getJointId(n) not in moving and n not in mimics),
+        mimics=tuple(mimic),
+        named_mimics=tuple((c, model.idx_qs[model.getJointId(n)]) for c, n in enumerate(names) if n in mimics),
+        # every joint of the model integrates as q + v (one coordinate, a vector space): the batch
+        # solve steps in numpy instead of calling pin.integrate per target
+        vector_space=all(model.joints[j].shortname() in _VECTOR_SPACE_JOINTS for j in range(1, model.njoints)),
+    )
+    return joints, lower, upper
 
 
 def ik_names(robot) -> list[str]:

@@ -31,24 +31,24 @@ def solve_batch(ik, targets, seeds, tol, max_iter, accept, hold_weight):
     tb = np.empty((N, 3))
     for i in range(N):
         tb[i] = act(targets[i])
-    if ik._vector_space:
+    if ik.joints.vector_space:
         Q = np.tile(pin.neutral(ik.model), (N, 1))
-        Q[:, ik._qidx] = seeds[:, ik._cq]
-        for c, iq, _ in ik._other:
+        Q[:, ik.joints.q_index] = seeds[:, ik.joints.columns]
+        for c, iq, _ in ik.joints.others:
             Q[:, iq] = seeds[:, c]
-        Q = ik._project(Q)
+        Q = ik.project(Q)
     else:
         Q = np.empty((N, nq))
         for i in range(N):
-            Q[i] = ik._project(ik.configuration(seeds[i]))
+            Q[i] = ik.project(ik.configuration(seeds[i]))
     E, J = kinematics_batch(ik, Q, tb)
     err = norms(E)
     lam = np.full(N, LAMBDA_INIT)
     it = np.zeros(N, int)
-    w = np.where(ik._held, hold_weight, 1.0)
+    w = np.where(ik.joints.held, hold_weight, 1.0)
     active = np.flatnonzero((err > tol) & (it < max_iter))
     while active.size:  # one trial step of every active target: a new iteration or a retry
-        dq = damped_step(ik, Q[active][:, ik._qidx], E[active], J[active], lam[active], w)
+        dq = damped_step(ik, Q[active][:, ik.joints.q_index], E[active], J[active], lam[active], w)
         Qn = integrate_batch(ik, Q[active], dq)
         En, Jn = kinematics_batch(ik, Qn, tb[active])
         errn = norms(En)
@@ -64,12 +64,12 @@ def solve_batch(ik, targets, seeds, tol, max_iter, accept, hold_weight):
         go[acc[(gain >= MIN_GAIN) & (err[acc] > tol) & (it[acc] < max_iter)]] = True
         go[retry] = True
         active = np.flatnonzero(go)
-    x = Q[:, ik._qidx]
-    at_limit = np.any(ik._bounded & ((x <= ik.lower + LIMIT_EPS) | (x >= ik.upper - LIMIT_EPS)), axis=1)
-    if ik._vector_space:
+    x = Q[:, ik.joints.q_index]
+    at_limit = np.any(ik.joints.bounded & ((x <= ik.lower + LIMIT_EPS) | (x >= ik.upper - LIMIT_EPS)), axis=1)
+    if ik.joints.vector_space:
         values = seeds.copy()
-        values[:, ik._cq] = x
-        for c, iq in ik._named_mimics:
+        values[:, ik.joints.columns] = x
+        for c, iq in ik.joints.named_mimics:
             values[:, c] = Q[:, iq]
     else:
         values = np.empty_like(seeds)
@@ -91,12 +91,12 @@ def kinematics_batch(ik, Q: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.
     for i in range(M):
         rows[i] = jac(model, data, Qk[i], fid, LWA)
         p[i] = oMf[fid].translation
-    J = np.ascontiguousarray(J6[:, :3, ik._vcols])
-    for _, iv, k, mult, _ in ik._mimic:
+    J = np.ascontiguousarray(J6[:, :3, ik.joints.v_index])
+    for _, iv, k, mult, _ in ik.joints.mimics:
         if k is not None:
             J[:, :, k] += mult * J6[:, :3, iv]
-    e = (ik._R_mask @ (p - tb)[:, :, None])[:, :, 0]
-    return e, ik._R_mask @ J
+    e = (ik.target_rows @ (p - tb)[:, :, None])[:, :, 0]
+    return e, ik.target_rows @ J
 
 def damped_step(ik, x: np.ndarray, e: np.ndarray, J: np.ndarray, lam: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The damped least-squares step of M targets at once, the one step of every solve: held joints
@@ -105,7 +105,7 @@ def damped_step(ik, x: np.ndarray, e: np.ndarray, J: np.ndarray, lam: np.ndarray
     M, k, n = J.shape
     Jw = J * w
     eye = np.eye(k)
-    b = ik._bounded
+    b = ik.joints.bounded
     low, high = (x <= ik.lower + LIMIT_EPS) & b, (x >= ik.upper - LIMIT_EPS) & b
     dq = np.empty((M, n))
     rows = np.arange(M)
@@ -130,14 +130,14 @@ def damped_step(ik, x: np.ndarray, e: np.ndarray, J: np.ndarray, lam: np.ndarray
 def integrate_batch(ik, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:
     """pin.integrate of every row of Q by its moving joints' step dq, projected on the limits
     (in place)."""
-    if ik._vector_space:
-        Q[:, ik._qidx] += dq
+    if ik.joints.vector_space:
+        Q[:, ik.joints.q_index] += dq
     else:
         v = np.zeros(ik.model.nv)
         for i in range(len(Q)):
-            v[ik._vcols] = dq[i]
+            v[ik.joints.v_index] = dq[i]
             Q[i] = pin.integrate(ik.model, Q[i], v)
-    return ik._project(Q)
+    return ik.project(Q)
 
 
 def norms(e: np.ndarray) -> np.ndarray:

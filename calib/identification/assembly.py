@@ -133,9 +133,9 @@ def with_terms(problem, kinds, at: np.ndarray | None = None):
     from .gauge import terms_gauge
 
     ext = copy.copy(problem)
-    ext._cache = ext._cache_r = None
-    ext.__dict__.pop("_tangent_r", None)
-    add_terms(ext, tuple(kinds), *problem._terms_options, forced=False)
+    ext.forget()
+    ext.rank_cache = {}  # its own: the terms' columns are its own
+    add_terms(ext, tuple(kinds), *problem.terms_options, forced=False)
     if ext.terms is None:
         return None
     ext.kinematics.session_base0 = problem.kinematics.session_base0  # the same registrations

@@ -66,7 +66,7 @@ def check_problem(problem) -> list[str]:
         DataError.
     """
     robot, meas = problem.robot, problem.measurements
-    fixed_point = getattr(problem, "fixed_point", False)
+    fixed_point = problem.fixed_point
     # fixed-point data: compared with position data with an instrument frame, whose six are the rigid
     # motion the fixed points carry (joint 1 then stays at its URDF placement either way)
     full = generic_identifiable(robot, components=problem.components, fix_base=problem.fix_base and not fixed_point,

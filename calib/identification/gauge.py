@@ -124,7 +124,7 @@ def _hold_scale(problem) -> None:
     problem.scale_gauge = (lay.point_ids[a], lay.point_ids[b], float(dd[a, b]))
     s0 = lay.point_slice().start
     problem.distances.pairs = [(s0 + 3 * int(a), s0 + 3 * int(b), float(dd[a, b]), SCALE_GAUGE_WEIGHT)]
-    problem._tangent_r = {}  # the gauge's rank tests were made without this row
+    problem.rank_cache.clear()  # the gauge's rank tests were made without this row
 
 
 def model_columns(problem, model: str) -> np.ndarray:
@@ -168,7 +168,7 @@ def model_columns(problem, model: str) -> np.ndarray:
         cols = np.array(base + offs + tool, int)
     else:
         raise DataError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
-    reduced = problem.__dict__.setdefault("_reduced", {})
+    reduced = problem.reduced_columns
     if model not in reduced:
         an = rank_test(problem, problem.x0, columns=cols, gauge=True, perturb=False, tol=NOMINAL_TOL)
         reduced[model] = cols[an.kept]
@@ -202,7 +202,7 @@ def tangent_r(problem, x: np.ndarray) -> np.ndarray:
     Gram matrix of J[:, cols], so the rank tests of every candidate model and the natural report at
     one geometry share one kinematics pass."""
     key = (np.asarray(x, float).tobytes(), problem.whitening.rotation_weight)
-    cache = problem.__dict__.setdefault("_tangent_r", {})
+    cache = problem.rank_cache
     if key not in cache:
         if len(cache) >= 4:
             cache.pop(next(iter(cache)))

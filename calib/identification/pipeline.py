@@ -300,7 +300,41 @@ class IdentificationProblem(AssembledProblem):
 
 
 def build_problem(robot: Robot, measurements: Measurements, **options) -> IdentificationProblem:
-    """Build (but do not solve) the identification problem; see :class:`IdentificationProblem`.
+    """Build (but do not solve) the identification problem (:class:`IdentificationProblem`).
+
+    Args:
+        robot: the nominal robot.
+        measurements: the campaign: points (N x 3), markers (N x K x 3, NaN rows masked), poses or
+            fixed points.
+        components: measured axes of the instrument used, e.g. ``"xy"`` for planar data.
+        fix_base: the instrument frame is known (``instrument_T_base``, default identity) and not
+            identified; joint 1's error frame then becomes identifiable.
+        instrument_T_base: initial (or, with ``fix_base``, known) instrument <- base transform.
+            Default: closed-form registration of the nominal model's points to the measured ones.
+        tool_offset: initial measured point in the tool link frame [m] (default: its origin).
+        rank_tol: relative tolerance of the identifiability test.
+        seed: seed of the random geometry perturbation used by the rank test.
+        angular_sigma: noise of the measured orientation [rad] (pose data; default: estimated).
+        position_sigma: noise of the measured position [m] (pose data; default: estimated). Only
+            their ratio matters: it weighs rotation residuals against position residuals.
+        model, prior, loss, drop_outliers: what :meth:`solve` does when called without them.
+            ``model="auto"`` chooses the model and the prior by ``folds``-fold cross-validation
+            (:func:`calib.identification.selection.choice.select_model`); the API default is ``"full"`` (the complete
+            model, what precise data need), the command line's is ``"auto"``.
+        folds: K of the cross-validation.
+        distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
+            d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
+        tool_per_session: with several sessions (``measurements.session``), every session has its
+            own tool parameters too (a different probe mount), not only its own instrument frame.
+        terms: joint-space error terms (:mod:`calib.model.jointterms`): ``"compliance"``,
+            ``"harmonics"``, both (``"compliance,harmonics"``) or ``"none"``, fitted with any model;
+            default (None): with ``model="auto"`` both are candidates the cross-validation keeps only
+            when they predict held-out poses better, else none.
+        payload: the payload on the tool link for the compliance: a mass [kg], (mass, x, y, z) with
+            the centre of mass [m] in the tool link's frame, or N x 4 (one per pose); default the
+            campaign's own (``measurements.payload``), else none.
+        gravity: the gravity vector in the robot base frame [m/s^2] (default (0, 0, -9.81): a robot
+            standing on the floor; a wall or ceiling mount says otherwise).
 
     Raises:
         ArgumentError: ``robot`` is not a :class:`calib.Robot` or ``measurements`` not a

@@ -36,6 +36,8 @@ regressor times Jexp6 (:mod:`calib.model.evaluator`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pinocchio as pin
 
@@ -54,6 +56,15 @@ from .solver import LOSSES
 from .solver import fit as _fit
 from .start import initial_parameters
 
+if TYPE_CHECKING:
+    from ..model.evaluator import KinematicEvaluator
+    from ..model.identifiability import ColumnAnalysis
+    from ..model.jointterms import JointTerms
+    from ..model.layout import ParameterLayout
+    from .kinematics import CampaignKinematics
+    from .residuals import DistanceRows
+    from .weights import Whitening
+
 #: Default weight of a known-distance row ``w (|c_a - c_b| - d)`` of fixed-point data: a known
 #: distance (a machined socket plate, micrometres) counts as a coordinate 10 times more precise
 #: than the ball's seating; on the real Panda sockets 10 (and 100) predict held-out distances to
@@ -70,45 +81,52 @@ class AssembledProblem:
     measured [m]) then, for pose data, ``w * log3(R_pred R_meas^T)`` with ``w = position_sigma /
     angular_sigma`` [m/rad], so that every row is in metres of the position noise.
 
-    Args:
-        robot: the nominal robot.
-        measurements: the campaign: points (N x 3), markers (N x K x 3, NaN rows masked), poses or
-            fixed points.
-        components: measured axes of the instrument used, e.g. ``"xy"`` for planar data.
-        fix_base: the instrument frame is known (``instrument_T_base``, default identity) and not
-            identified; joint 1's error frame then becomes identifiable.
-        instrument_T_base: initial (or, with ``fix_base``, known) instrument <- base transform.
-            Default: closed-form registration of the nominal model's points to the measured ones.
-        tool_offset: initial measured point in the tool link frame [m] (default: its origin).
-        rank_tol: relative tolerance of the identifiability test.
-        seed: seed of the random geometry perturbation used by the rank test.
-        angular_sigma: noise of the measured orientation [rad] (pose data; default: estimated).
-        position_sigma: noise of the measured position [m] (pose data; default: estimated). Only
-            their ratio matters: it weighs rotation residuals against position residuals.
-        model, prior, loss, drop_outliers: what :meth:`solve` does when called without them.
-            ``model="auto"`` chooses the model and the prior by ``folds``-fold cross-validation
-            (:func:`calib.identification.selection.choice.select_model`); the API default is ``"full"`` (the complete
-            model, what precise data need), the command line's is ``"auto"``.
-        folds: K of the cross-validation.
-        distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
-            d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
-        tool_per_session: with several sessions (``measurements.session``), every session has its
-            own tool parameters too (a different probe mount), not only its own instrument frame.
-        terms: joint-space error terms (:mod:`calib.model.jointterms`): ``"compliance"``,
-            ``"harmonics"``, both (``"compliance,harmonics"``) or ``"none"``, fitted with any model;
-            default (None): with ``model="auto"`` both are candidates the cross-validation keeps only
-            when they predict held-out poses better, else none.
-        payload: the payload on the tool link for the compliance: a mass [kg], (mass, x, y, z) with
-            the centre of mass [m] in the tool link's frame, or N x 4 (one per pose); default the
-            campaign's own (``measurements.payload``), else none.
-        gravity: the gravity vector in the robot base frame [m/s^2] (default (0, 0, -9.81): a robot
-            standing on the floor; a wall or ceiling mount says otherwise).
+    Args: those of :func:`calib.identification.build_problem`.
 
     Raises:
         DataError: too few measured values for the identifiable parameters, degenerate data,
             unknown model or loss.
         UnknownJointError: the data's joint names do not match the robot.
     """
+
+
+    # -- what a problem holds (set by __init__, calib.identification.assembly, .gauge and .weights) --
+    # the blocks (assembly): the evaluator whose layout orders x, the configurations, the rows
+    evaluator: KinematicEvaluator
+    layout: ParameterLayout
+    kinematics: CampaignKinematics  # one kinematics pass over the poses (with their sessions)
+    Q: np.ndarray  # N x nq configurations
+    all_rows: np.ndarray  # the poses' indices 0 .. N-1
+    session_index: np.ndarray  # per pose, its session's index among the layout's sessions
+    has_rotation: bool  # pose data
+    n_markers: int
+    targets: np.ndarray  # the measured points (N x 3) [m]
+    R_meas: np.ndarray | None  # the measured rotations (pose data), N x 3 x 3
+    markers: np.ndarray  # N x K x 3 measured markers (NaN: not seen; zeros for fixed points)
+    markers_seen: np.ndarray  # N x K
+    point_columns: np.ndarray | None  # fixed-point data: per pose, the first column of its point
+    pose_blocks: list  # the residual blocks of every pose (calib.identification.residuals)
+    distances: DistanceRows  # the global rows (known distances, the scale gauge's)
+    row_valid: np.ndarray  # per pose, which of its stacked rows exist (N x rows per pose)
+    row_kind: np.ndarray  # per stacked row of a pose: position or rotation
+    row_marker: np.ndarray  # per stacked row of a pose: its marker (-1 for rotation rows)
+    whitening: Whitening  # one weight per row (calib.identification.weights)
+    terms: JointTerms | None  # the joint-space terms the layout ends with
+    payload: np.ndarray | None  # N x 4, with terms
+    gravity: np.ndarray | None  # [m/s^2], with terms
+    # the gauge (calib.identification.gauge): what is solved for
+    order: np.ndarray  # the natural reporting order
+    solved: np.ndarray  # the complete parametrisation, in the gauge's order
+    aliases: np.ndarray  # the exact aliases, never solved for
+    analysis: ColumnAnalysis  # the gauge's rank test
+    identifiable: np.ndarray  # what is solved for
+    unresolved: np.ndarray  # held at the URDF value, its effect carried by what absorbs it
+    identifiable_terms: np.ndarray  # the joint-space terms the data determine
+    scale_gauge: tuple | None  # fixed-point data without a distance: (id_a, id_b, d0)
+    # pose data's noises (calib.identification.weights): given or estimated, None for position data
+    position_sigma: float | None
+    angular_sigma: float | None
+    estimated_sigmas: set[str]  # which of them were estimated
 
     def __init__(self, robot: Robot, measurements: Measurements, *, components: str = "xyz",
                  fix_base: bool = False, instrument_T_base: pin.SE3 | np.ndarray | None = None,
@@ -119,6 +137,14 @@ class AssembledProblem:
                  payload=None, gravity=None) -> None:
         self._cache: tuple | None = None  # the last evaluation with a Jacobian
         self._cache_r: tuple | None = None  # the last residual alone
+        #: R of the scaled tangent Jacobian's QR at the last few geometries (calib.identification.gauge.tangent_r)
+        self.rank_cache: dict = {}
+        #: the reduced models' columns, by model (calib.identification.gauge.model_columns)
+        self.reduced_columns: dict[str, np.ndarray] = {}
+        #: the last fit (calib.identification.solver.Fit), by :meth:`fit`
+        self.last_fit = None
+        self.position_sigma = self.angular_sigma = None
+        self.estimated_sigmas = set()
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev
         self.n_evaluations = 0
         self.options = {"model": model, "prior": prior, "loss": loss, "drop_outliers": drop_outliers,
@@ -137,7 +163,7 @@ class AssembledProblem:
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
-        self._terms_options = (payload, gravity)
+        self.terms_options = (payload, gravity)
         if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start
             add_terms(self, parse_kinds(terms), payload, gravity, forced=True)
         if tool_offset is not None:

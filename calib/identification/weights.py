@@ -119,7 +119,7 @@ def reestimate_rotation_weight(problem, x: np.ndarray, cols: np.ndarray, rows: n
     does not model): estimate them again from the residual of a better fit ``x`` (free parameters
     ``cols``) on ``rows``. Returns whether the rotation weight changed by more than 10 % (then the
     fits before it should be redone)."""
-    if not problem.has_rotation or not getattr(problem, "estimated_sigmas", None):
+    if not problem.has_rotation or not problem.estimated_sigmas:
         return False
     sp, sa = noises(problem, x, cols, rows)
     if "position" in problem.estimated_sigmas:

@@ -65,7 +65,7 @@ class Selection:
             # a candidate that failed on a fold scores inf: stored as null (JSON has no inf)
             "candidates": [
                 {k: (None if isinstance(v, float) and not np.isfinite(v) else list(v) if isinstance(v, tuple) else v)
-                 for k, v in vars(c).items()}
+                 for k, v in c.to_row().items()}
                 for c in self.candidates
             ],
         }
@@ -158,7 +158,7 @@ def select_model(
         scored += with_terms
         if better:
             chosen, owner = _one_standard_error(better), ext
-    x = chosen._x
+    x = chosen.scoring.x
     for c in scored:
         c.release()
     return Selection(chosen.model, chosen.prior, folds, seed, scored, x, terms=chosen.terms, problem=owner)
@@ -177,7 +177,7 @@ def _one_standard_error(scored: list[Candidate]) -> Candidate:
     for c in sorted(scored, key=_simplicity):
         if not np.isfinite(c.cv_position_rms):
             continue
-        diff = c._sq - best._sq
+        diff = c.scoring.sq - best.scoring.sq
         c.cv_position_se = float(np.std(diff) / np.sqrt(len(diff)))
         if np.mean(diff) <= c.cv_position_se:
             return c

@@ -4,7 +4,7 @@ candidate on all the poses and linearised fold fits (:mod:`calib.identification.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -12,6 +12,22 @@ from ..._util.progress import progress
 from ...exceptions import CalibError
 from ..solver import prior_scale
 from .folds import Folds
+
+
+@dataclass
+class Scoring:
+    """What scoring kept of a candidate for the choice (:mod:`calib.identification.selection.choice`,
+    :mod:`.terms`), dropped once the choice is made (:meth:`Candidate.release`)."""
+
+    #: per held-out pose, its squared position error [m^2] (the paired rule)
+    sq: np.ndarray
+    #: the candidate's full-data solution (full vector), None when its fit failed
+    x: np.ndarray | None
+    #: its free parameters, the Gram matrix of its fit there (J^T J + lambda D^2) and the residual
+    #: variance: its covariance is sigma2 gram^-1 (:mod:`.terms`)
+    cols: np.ndarray | None = None
+    gram: np.ndarray | None = None
+    sigma2: float | None = None
 
 
 @dataclass
@@ -26,11 +42,17 @@ class Candidate:
     cv_position_se: float | None = None  # std error of the mean paired difference to the best [m^2]
     #: the joint-space terms (calib.model.jointterms) the candidate adds to its model
     terms: tuple[str, ...] = ()
+    #: what scoring kept for the choice (not part of the result)
+    scoring: Scoring | None = field(default=None, repr=False, compare=False)
+
+    def to_row(self) -> dict:
+        """The candidate's row of the cross-validation table (``result.json``): every field but
+        :attr:`scoring`."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "scoring"}
 
     def release(self) -> None:
         """Drop what scoring kept for the choice (per-pose errors, solution, its linearisation)."""
-        for name in ("_sq", "_x", "_cols", "_gram", "_sigma2"):
-            self.__dict__.pop(name, None)
+        self.scoring = None
 
 
 def cross_validate(
@@ -142,10 +164,8 @@ def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r
             sq_rot[test] = rot**2
     cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
                      None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0, terms=tuple(terms))
-    cand._sq = sq_pos  # per held-out pose, for the paired rule
-    cand._x = x
     # the fit's linearisation, for its covariance sigma^2 (G + D^2)^-1 (calib.identification.selection.terms)
-    cand._cols, cand._gram, cand._sigma2 = cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1)
+    cand.scoring = Scoring(sq_pos, x, cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1))
     return cand
 
 
@@ -193,5 +213,5 @@ def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tu
 
 def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:
     cand = Candidate(model, float(prior), float("inf"), None, folds)
-    cand._sq, cand._x = np.full(n, np.inf), None
+    cand.scoring = Scoring(np.full(n, np.inf), None)
     return cand

@@ -61,7 +61,7 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     # test 3, every candidate linearised where the complete fit stands (as its prior path is)
     Q, payload = workspace(problem.robot, ext.payload)
     phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
-    at = (starts or {}).get("full", best._x)
+    at = (starts or {}).get("full", best.scoring.x)
     M_geo = workspace_moments(problem, at, Q, None)
     M_ext = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
     same = {(c.model, c.prior): c for c in geometric if np.isfinite(c.cv_position_rms)}
@@ -69,7 +69,7 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     for c in better:
         ref = same.get((c.model, c.prior), best)
         added = prediction_variance(M_ext, c) - prediction_variance(M_geo, ref)
-        if added < float(np.mean(best._sq - c._sq)):
+        if added < float(np.mean(best.scoring.sq - c.scoring.sq)):
             kept.append(c)
     return scored, kept
 
@@ -123,7 +123,7 @@ def _beat_geometry(with_terms: list[Candidate], geometric: Candidate) -> list[Ca
     for c in with_terms:
         if not np.isfinite(c.cv_position_rms):
             continue
-        diff = geometric._sq - c._sq
+        diff = geometric.scoring.sq - c.scoring.sq
         if np.mean(diff) > TERMS_SE * np.std(diff) / np.sqrt(len(diff)):
             out.append(c)
     return out
@@ -143,5 +143,5 @@ def prediction_variance(M: np.ndarray, c: Candidate) -> float:
     """Mean over the configurations of ``M`` (:func:`workspace_moments`) of the variance [m^2] of
     the predicted point under candidate ``c``'s fit: ``mean_n trace(J_n C J_n^T) = trace(C M)``,
     ``C = sigma^2 (J^T J + lambda D^2)^-1`` over its free parameters (what its scoring linearised)."""
-    C = c._sigma2 * np.linalg.pinv(c._gram, hermitian=True)
-    return float(np.sum(C * M[np.ix_(c._cols, c._cols)]))
+    C = c.scoring.sigma2 * np.linalg.pinv(c.scoring.gram, hermitian=True)
+    return float(np.sum(C * M[np.ix_(c.scoring.cols, c.scoring.cols)]))
