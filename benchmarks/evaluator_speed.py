@@ -3,8 +3,9 @@
 Per case (Panda, UR5 with 3 markers, UR5 pose data) at N random poses: ``measure`` with the
 Jacobian, in tangent directions, and forward kinematics only; for pose data also
 ``rotation_errors`` and ``rotation_error_jacobians``. Best of 3, interleaved with the other
-revision's ``calib/errormodel.py`` (read with ``git show REV:calib/errormodel.py``) when
-``--against REV`` is given, and the largest relative difference of the outputs.
+revision's evaluator (``calib/model/evaluator.py``, or ``calib/errormodel.py`` in revisions before
+the package's subpackages, read with ``git show``) when ``--against REV`` is given, and the largest
+relative difference of the outputs.
 
     python benchmarks/evaluator_speed.py                      # 5000 poses
     python benchmarks/evaluator_speed.py --poses 20000 --against b20bc99
@@ -25,6 +26,7 @@ import pinocchio as pin
 
 import calib
 from calib.model import evaluator as errormodel
+from calib.model import so3
 from calib.simulation import random_instrument
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,12 +34,24 @@ CASES = [("panda", False, 1), ("ur5", False, 3), ("ur5", True, 1)]
 
 
 def module_at(rev: str):
-    """calib/errormodel.py of git revision ``rev``, imported as a module of the calib package."""
-    text = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:calib/errormodel.py"], check=True,
-                          capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / "errormodel_at_rev.py"
-    path.write_text(text)
-    spec = importlib.util.spec_from_file_location("calib._errormodel_at_rev", path)
+    """The evaluator module of git revision ``rev``, imported beside today's: ``calib/model/evaluator.py``,
+    or in revisions before the subpackages ``calib/errormodel.py``, whose flat imports (``.layout``,
+    ``.so3``) are pointed at today's modules."""
+    shows = ((package, subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:{path}"], capture_output=True,
+                                      text=True))
+             for path, package in (("calib/model/evaluator.py", "calib.model"), ("calib/errormodel.py", "calib")))
+    package, shown = next(((pkg, r) for pkg, r in shows if r.returncode == 0), (None, None))
+    if shown is None:
+        raise SystemExit(f"no evaluator at revision {rev}")
+    if package == "calib":
+        import calib.model.layout
+        import calib.model.so3
+
+        sys.modules.setdefault("calib.layout", calib.model.layout)
+        sys.modules.setdefault("calib.so3", calib.model.so3)
+    file = Path(tempfile.mkdtemp()) / "evaluator_at_rev.py"
+    file.write_text(shown.stdout)
+    spec = importlib.util.spec_from_file_location(f"{package}._evaluator_at_rev", file)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
@@ -83,9 +97,10 @@ def main(argv: list[str] | None = None) -> int:
             R = evs["now"].measure(Q, jacobian=False)[1]
             R_meas = np.array([pin.exp3(1e-2 * rng.standard_normal(3)) for _ in range(len(Q))]) @ R
             for f in ("rotation_errors", "rotation_error_jacobians"):
-                fns = {key: getattr(m, f) for key, m in modules.items()}
+                # today's are calib.model.so3's; a revision's evaluator module that re-exports them, its own
+                fns = {key: getattr(m, f, getattr(so3, f)) for key, m in modules.items()}
                 times = {key: best_ms(lambda g=g, R=R, R_meas=R_meas: g(R, R_meas)) for key, g in fns.items()}
-                a, b = (getattr(m, f)(R, R_meas) for m in (modules["now"], list(modules.values())[-1]))
+                a, b = (fns[key](R, R_meas) for key in (list(modules)[0], list(modules)[-1]))
                 print(f"{case:22s} {f:26s} " + " ".join(f"{t:8.1f}ms" for t in times.values())
                       + f"  {np.abs(a - b).max() / np.abs(b).max():.1e}")
     return 0

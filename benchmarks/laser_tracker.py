@@ -5,7 +5,7 @@ The file is read as it is (`;`, decimal commas, mm, intrinsic XYZ Euler angles i
 in rad, timestamps and commanded poses ignored). For each split every method is the whole
 ``calib identify`` pipeline on the training rows alone; held-out position and orientation RMS on
 the others. This series has no per-measurement std columns, so the weighted rows of issue 13 cannot
-be shown on it (tests/test_weights.py checks weighting against the Cramér-Rao bound instead).
+be shown on it (tests/identification/test_weights.py checks weighting against the Cramér-Rao bound instead).
 
     python benchmarks/laser_tracker.py [--rows 3000] [--splits 5] [--kind pose|position]
 """

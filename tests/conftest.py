@@ -58,8 +58,10 @@ def arm_urdf(continuous: bool = True) -> str:
         j2_type="revolute", j2_limit='<limit lower="-3.14159" upper="3.14159" effort="10" velocity="1"/>'
     )
 
+#: the repository (the tests read its data/, docs/ and benchmarks/)
+ROOT = Path(__file__).resolve().parents[1]
 #: the benchmark scripts (benchmarks/*.py)
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCHMARKS = ROOT / "benchmarks"
 
 
 def benchmark(name: str):
@@ -175,3 +177,119 @@ def refused(capsys, argv, *needles, code=2) -> str:
         assert n in err, (n, err)
     return err
 
+
+PANDA_SOCKETS = calib.robot.ROBOTS_DIR.parent / "data" / "panda-ball-socket"
+
+
+SCARA = calib.robot.ROBOTS_DIR / "scara.urdf"
+
+
+SCARA_TEXT = SCARA.read_text()
+
+
+def copy_calibration(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for f in src.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+    return dst
+
+
+def campaign_csv(meas, names, units="m", angles="rad", robot=None) -> str:
+    """A campaign as CSV text, points in ``units`` and revolute joints in ``angles``."""
+    q = meas.q.copy()
+    if angles == "deg":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind != "prismatic":
+                q[:, c] = np.degrees(q[:, c])
+    if units == "mm":
+        for c, n in enumerate(names):
+            if robot.chain[robot.chain_names.index(n)].kind == "prismatic":
+                q[:, c] *= 1e3
+    pos = meas.position * (1e3 if units == "mm" else 1.0)
+    lines = [",".join([*names, "x", "y", "z"])]
+    lines += [",".join(repr(float(v)) for v in [*qi, *pi]) for qi, pi in zip(q, pos, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def identify_refused(capsys, tmp_path, data_writer, *needles, extra=(), urdf=None):
+    """Write the inputs, run identify, assert the refusal and that nothing changed or appeared."""
+    data = tmp_path / "data.npz"
+    data_writer(data)
+    before = snapshot(tmp_path)
+    out = tmp_path / "out"
+    robot = ["--urdf", str(urdf or SCARA)]
+    err = refused(capsys, ["identify", *robot, "--data", str(data), "--out", str(out), *extra], *needles)
+    assert not out.exists()
+    assert snapshot(tmp_path) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
+    return err
+
+
+def measure(robot, ev, q, names=None) -> np.ndarray:
+    """The true robot's measured point at chain values q (named columns; missing joints at 0)."""
+    names = list(names or robot.chain_names)
+    full = np.zeros((len(q), len(robot.chain)))
+    for c, n in enumerate(names):
+        full[:, robot.chain_names.index(n)] = q[:, c]
+    return ev.positions(robot.configurations(robot.chain_names, full))
+
+
+def pose_campaign(robot, n, seed, n_markers=1, pose=False):
+    """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
+    from calib.model.sampling import sample_joints
+    from calib.simulation import random_errors, random_instrument
+
+    rng = np.random.default_rng(seed)
+    ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
+    lay0 = calib.ParameterLayout.for_robot(robot)
+    x0 = random_errors(robot, rng)
+    x = np.zeros(ev.layout.size)
+    for k in range(lay0.n_joints):
+        x[ev.layout.joint_slice(k)] = x0[lay0.joint_slice(k)]
+    for m in range(n_markers):
+        x[ev.layout.marker_slice(m)] = rng.uniform(-0.05, 0.05, 3)
+    ev.set_parameters(x, random_instrument(rng))
+    qv = sample_joints(robot, n, rng)
+    p, R, _, _ = ev.measure(robot.configurations(robot.chain_names, qv), jacobian=False)
+    names = tuple(robot.chain_names)
+    if pose:
+        T = np.tile(np.eye(4), (n, 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = R, p[:, 0]
+        return calib.Measurements(q=qv, joint_names=names, pose=T)
+    p[::4, 1] = np.nan  # marker 2 not seen at every 4th pose
+    return calib.Measurements(q=qv, joint_names=names, position=p)
+
+
+def save_npz(path, q, position, names=("joint1", "joint2", "joint3")):
+    np.savez(path, q=q, joint_names=np.array(names), position=position)
+
+
+@pytest.fixture(scope="module")
+def calibration(tmp_path_factory):
+    """The seed SCARA campaign identified by the command line: its calibration folder."""
+    from calib.cli import main
+
+    d = tmp_path_factory.mktemp("cal")
+    assert main(["simulate", "--robot", "scara", "--errors", "seed", "--grid", "6x6x1", "--out", str(d / "m.npz")]) == 0
+    assert main(["identify", "--robot", "scara", "--data", str(d / "m.npz"), "--out", str(d / "cal")]) == 0
+    return d / "cal"
+
+
+@pytest.fixture(scope="module")
+def scara_camp():
+    robot = calib.load_robot(SCARA)
+    return robot, calib.simulate(robot, 30, noise=2e-5, seed=1)
+
+
+@pytest.fixture(scope="module")
+def scara_robot():
+    return calib.load_robot(SCARA)
+
+
+@pytest.fixture(scope="module")
+def truth(scara_robot):
+    """A random-error SCARA campaign (30 poses) and the true robot that measured it."""
+    meas = calib.simulate(scara_robot, 30, errors="random", seed=1)
+    ev = calib.KinematicEvaluator(scara_robot)
+    ev.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
+    return meas, ev

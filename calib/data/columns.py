@@ -36,7 +36,7 @@ def euler_matrix(order: str, angles: np.ndarray) -> np.ndarray:
     Rx(ax) Ry(ay) Rz(az), each rotation about the axis the previous ones moved), lower case
     extrinsic (``"xyz"``: R = Rz(az) Ry(ay) Rx(ax), about fixed axes; calib's own ``phix, phiy,
     phiz`` convention). The angles are taken by axis, whatever the order: column 0 is about x.
-    Computed as the product of the three elementary rotations (tests/test_dialects.py checks it
+    Computed as the product of the three elementary rotations (tests/data/test_dialects.py checks it
     against scipy's ``Rotation.from_euler``, whose import alone costs 0.3 s of every run).
 
     Raises:

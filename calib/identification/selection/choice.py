@@ -14,7 +14,7 @@ path: one Gauss-Newton step with the prior from the unregularised complete fit);
 the Gauss-Newton step
 from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr +
 lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
-much leaving a fold out moves the solution (tests/test_selection.py checks it against refitting).
+much leaving a fold out moves the solution (tests/identification/test_selection.py checks it against refitting).
 One Jacobian evaluation per candidate serves every fold; the priors share the complete fit's
 Jacobian and its per-fold Gram matrices (the prior path is linearised there), and each prior's
 residual is that linearisation's, ``r + J (x_lambda - x_full)``, as its folds' are: one linear model

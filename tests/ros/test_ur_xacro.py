@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import refused, snapshot
+from conftest import ROOT, refused, snapshot
 
 import calib
 from calib.cli.entry import main
@@ -20,7 +20,7 @@ from calib.ros.urkinematics import NO_HASH
 xacro = pytest.importorskip("xacro", reason="xacro (the test extra) expands ur_description's xacro")
 yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra, with xacro) reads the exported files")
 
-DESCRIPTION = Path(__file__).resolve().parent.parent / "data" / "ur-description"
+DESCRIPTION = ROOT / "data" / "ur-description"
 UR_TYPES = sorted(p.name for p in (DESCRIPTION / "config").iterdir() if (p / "default_kinematics.yaml").is_file())
 TOL = 1e-9  # [m] and [rad]: the goal of issue 21
 
@@ -194,7 +194,7 @@ def test_a_changed_macro_joint_is_refused(calibrated, tmp_path, capsys):
 
 def docs_block(language: str, needle: str) -> str:
     """The ``language`` block of docs/ros.md that contains ``needle``."""
-    text = (Path(__file__).resolve().parent.parent / "docs" / "ros.md").read_text()
+    text = (ROOT / "docs" / "ros.md").read_text()
     blocks = [b.split("```", 1)[0] for b in text.split(f"```{language}\n")[1:]]
     (block,) = [b for b in blocks if needle in b]
     return block

@@ -8,10 +8,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yourdfpy
-from conftest import held_out_joints, identified_positions
+from conftest import SCARA_TEXT, held_out_joints, identified_positions
 
 import calib
 from calib.calibration import MEASURED_LINK
+from calib.cli import main
 
 ROUND_TRIP_TOL = 1e-12  # [m]
 
@@ -172,3 +173,18 @@ def test_outputs_get_ordinary_permissions(tmp_path):
         os.umask(old)
     assert folder.stat().st_mode & 0o777 == 0o755
     assert file.stat().st_mode & 0o777 == 0o644
+
+
+def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, truth):
+    """load_robot(text) treated the text as a path; a calibration from a URDF string could not be
+    reported (the nominal URDF was not saved)."""
+    robot = calib.load_robot(SCARA_TEXT)
+    assert robot.urdf_path is None and calib.robot_from_xml is calib.robot.robot_from_xml
+    meas = truth[0]
+    result = calib.identify(robot, meas, model="full")
+    calib.save_calibration(tmp_path / "cal", robot, result)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, meas)
+    assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(data), "--out",
+                 str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "cal" / "nominal.urdf").read_text() == SCARA_TEXT

@@ -4,13 +4,11 @@ README's two quick-start lines as they are."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
+from conftest import ROOT
 
 from calib.cli.entry import main
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_demo_writes_every_output_and_says_where(tmp_path, capsys):

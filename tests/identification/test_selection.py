@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import held_out_joints, identified_positions, true_positions
+from conftest import ROOT, held_out_joints, identified_positions, true_positions
 
 import calib
 from calib.identification.selection.choice import select_model
@@ -208,9 +208,8 @@ def test_linearised_cross_validation_matches_refitting(ur5, case):
     if case == "ur5-precise":
         robot, meas = ur5, calib.simulate(ur5, 60, noise=20e-6, seed=3)
     else:
-        from pathlib import Path
 
-        data = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
+        data = ROOT / "data" / "ur10-camera"
         robot = calib.load_robot(data / "ur10_robot.urdf", tool="wrist_3_link")
         m = calib.load_measurements(data / "calibration.csv")
         meas = calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points)

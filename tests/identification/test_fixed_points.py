@@ -3,10 +3,9 @@ motion and of the scale, the npz contract, bad input, the socket files as they c
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import ROOT
 
 import calib
 from calib.cli.entry import main
@@ -17,7 +16,7 @@ from calib.exceptions import DataError
 from calib.identification.selection.folds import fold_indices
 from calib.simulation import random_errors, simulate_fixed_points
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "panda-ball-socket"
+DATA = ROOT / "data" / "panda-ball-socket"
 NOISE = 1e-4  # the ball's play in the socket, per axis [m]
 
 

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import held_out_rms, planning_campaign, refused, snapshot
+from conftest import ROOT, held_out_rms, planning_campaign, refused, snapshot
 
 import calib
 from calib.cli.entry import main
@@ -17,7 +16,6 @@ from calib.data.npz import read_npz
 from calib.planning import doptimal
 from calib.planning.design import Constraints, DesignModel, sample_configurations, tool_points
 
-ROOT = Path(__file__).resolve().parents[1]
 SIGMA = 20e-6  # [m], a laser tracker
 TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker on the tool, known to the planner
 

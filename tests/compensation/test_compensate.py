@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import ROOT
 
 import calib
 from calib.cli.entry import main
@@ -17,7 +18,6 @@ from calib.compensation.ik import MAX_ITERATIONS, PointIK
 from calib.model.evaluator import KinematicEvaluator
 from calib.model.sampling import sample_joints
 
-ROOT = Path(__file__).resolve().parent.parent
 SCARA = ROOT / "robots" / "scara.urdf"
 
 

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import benchmark, identified_positions, scara_held_out, true_positions
+from conftest import ROOT, benchmark, identified_positions, scara_held_out, true_positions
 
 import calib
 
-ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "benchmarks" / "seed_scara.py"
 
 

@@ -8,12 +8,11 @@ input (1e-12 m, other units), and an oracle choice of prior made on held-out pos
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import benchmark
+from conftest import ROOT, benchmark
 
 import calib
 from calib.calibration import MEASURED_LINK, calibrated_urdf, identified_evaluator
@@ -21,7 +20,7 @@ from calib.model.evaluator import KinematicEvaluator
 from calib.model.layout import ParameterLayout
 from calib.robot import robot_from_xml
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
+DATA = ROOT / "data" / "ur10-camera"
 
 
 def _urdf_alone(robot, result, q):

@@ -1,18 +1,17 @@
 """``calib export``: the calibrated URDF and the joint origins as files, the refusals (docs/bad-input.md),
 outputs written as calib writes every output, the YAML floats, and the instrument frame for tf
-(docs/ros.md). The UR kinematics file through xacro: tests/test_ur_xacro.py."""
+(docs/ros.md). The UR kinematics file through xacro: tests/ros/test_ur_xacro.py."""
 
 from __future__ import annotations
 
 import json
 import struct
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import held_out_joints, identified_positions, refused, snapshot
+from conftest import ROOT, held_out_joints, identified_positions, refused, snapshot
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -186,7 +185,7 @@ def test_yaml_keys_read_back(key):
 
 def docs_block(needle: str) -> str:
     """The Python block of docs/ros.md that contains ``needle``."""
-    text = (Path(__file__).resolve().parent.parent / "docs" / "ros.md").read_text()
+    text = (ROOT / "docs" / "ros.md").read_text()
     blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
     (block,) = [b for b in blocks if needle in b]
     return block

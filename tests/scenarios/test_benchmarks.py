@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-from pathlib import Path
 
 import pytest
-from conftest import benchmark
+from conftest import ROOT, benchmark
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCH = ROOT / "benchmarks"
 
 
 def test_scaling_small_prints_every_row(capsys):

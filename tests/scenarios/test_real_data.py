@@ -4,15 +4,14 @@ than base+tool only on held-out splits, and the command line reads the CSV as it
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import benchmark
+from conftest import ROOT, benchmark
 
 from calib.cli.entry import main
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "ur10-camera"
+DATA = ROOT / "data" / "ur10-camera"
 SPLITS = 6
 
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="data/ur10-camera not found")

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import held_out_joints, identified_positions
+from conftest import ROOT, held_out_joints, identified_positions
 
 import calib
 from calib.data.csvread import load_csv
 
-UR10_CSV = Path(__file__).resolve().parents[1] / "data" / "ur10-camera" / "calibration.csv"
+UR10_CSV = ROOT / "data" / "ur10-camera" / "calibration.csv"
 
 
 def test_ur10_file_loads_as_it_is():

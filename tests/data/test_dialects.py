@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import ROOT
 
 import calib
 from calib.cli.entry import main
@@ -15,7 +15,7 @@ from calib.data.columns import euler_matrix
 from calib.data.csvread import load_csv
 from calib.data.dialect import parse_column_map, sniff
 
-LASER = Path(__file__).resolve().parents[1] / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
+LASER = ROOT / "data" / "ur10-laser-tracker" / "measurements_grid.csv"
 MAPPING = {"x": "measurement_x", "y": "measurement_y", "z": "measurement_z",
            "rx": "measurement_rx", "ry": "measurement_ry", "rz": "measurement_rz"}
 UR_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
