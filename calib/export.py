@@ -7,18 +7,10 @@ Importing it warns (:class:`DeprecationWarning`) and every name it had still res
 
 from __future__ import annotations
 
-import importlib
 import warnings
 
-#: where the old module's names now live, searched in order
-_MODULES = ("calibration",)
+from ._util.lazy import moved_names
 
 warnings.warn("calib.export is deprecated: use calib.calibration", DeprecationWarning, stacklevel=2)
 
-
-def __getattr__(name: str):
-    for module in _MODULES:
-        mod = importlib.import_module(f"calib.{module}")
-        if hasattr(mod, name):
-            return getattr(mod, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = moved_names(__name__, ("calibration",))

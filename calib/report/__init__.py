@@ -9,35 +9,24 @@ for one release.
 
 from __future__ import annotations
 
-import importlib
-import warnings
-
-from .._util.lazy import lazy_names
+from .._util.lazy import lazy_names, moved_names
 
 #: public name -> the module that defines it
 _PUBLIC = {
     "summary": "text",
     "write_report": "page",
 }
-#: the modules the old ``calib.report`` module's other names now live in, searched in order
-_MOVED_FROM = ("page", "data")
 
 _public_getattr, __dir__ = lazy_names(__name__, _PUBLIC)
+#: the old module's other names, in the modules they now live in
+_moved_getattr = moved_names(__name__, ("report.page", "report.data"), warn_each=True)
 
 
 def __getattr__(name: str):
     try:
         return _public_getattr(name)
     except AttributeError:
-        if name.startswith("__"):
-            raise
-    for module in _MOVED_FROM:
-        mod = importlib.import_module(f"{__name__}.{module}")
-        if hasattr(mod, name):
-            warnings.warn(f"calib.report.{name} is deprecated: use {mod.__name__}.{name}", DeprecationWarning,
-                          stacklevel=2)
-            return getattr(mod, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        return _moved_getattr(name)
 
 
 __all__ = ["summary", "write_report"]
