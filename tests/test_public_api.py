@@ -64,7 +64,8 @@ INTERNAL_MODULES = {
     "calib.planning.accuracy", "calib.planning.design", "calib.planning.doptimal", "calib.planning.ioptimal",
     "calib.planning.plan", "calib.planning.targets",
     "calib.report.data", "calib.report.page", "calib.report.text",
-    "calib.cli.args", "calib.cli.commands", "calib.cli.demo", "calib.cli.entry", "calib.cli.fleet",
+    "calib.cli.__main__", "calib.cli.args", "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
+    "calib.cli.fleet",
     "calib.cli.parser",
 }
 

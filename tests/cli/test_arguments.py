@@ -72,3 +72,12 @@ def test_progress_is_logged_when_stderr_is_not_a_terminal(tmp_path, capsys, monk
     with calib._util.progress.stage("short", stream=quiet):
         pass
     assert quiet.getvalue() == ""  # short work stays silent: captured output of quick runs is clean
+
+
+def test_python_m_calib_cli_runs_the_command_line():
+    """``python -m calib.cli`` (what benchmarks/engine.py runs) is the ``calib`` script."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "calib.cli", "robots"], capture_output=True, text=True)
+    assert r.returncode == 0 and "scara" in r.stdout, r.stderr
