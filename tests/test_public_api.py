@@ -126,3 +126,16 @@ def test_the_report_module_s_other_names_warn_and_forward():
     assert plots is calib.report.page.PLOTS
     with pytest.raises(AttributeError):
         calib.report.not_a_name  # noqa: B018
+
+
+def test_the_wheel_ships_every_layer():
+    """pyproject's package list takes every subpackage (a wheel of ``packages = ["calib"]`` alone
+    installed calib without its layers)."""
+    import fnmatch
+
+    import tomllib
+    from conftest import ROOT
+
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
+    packages = {"calib"} | {m.name for m in pkgutil.walk_packages(calib.__path__, "calib.") if m.ispkg}
+    assert all(any(fnmatch.fnmatch(p, pattern) for pattern in include) for p in packages), packages
