@@ -237,7 +237,7 @@ class Calibration:
         def values(owner: str, comps: tuple[str, ...]) -> np.ndarray:
             return np.array([x[at[f"{owner}.{c}"]] for c in comps])
 
-        pose = r.measurement == "pose"
+        pose = r.measurement in ("pose", "corners")
         R0 = pin.exp3(values("tool", ("rx", "ry", "rz"))) if pose else np.eye(3)
         owners = ["tool"] + [f"marker{k}" for k in range(2, r.n_markers + 1)]
         # the URDF's marker links carry the URDF's tool rotation R0 at their points t_k: the session's
@@ -257,7 +257,7 @@ class Calibration:
         """
         fids = [self.robot.model.getFrameId(n, pin.FrameType.BODY) for n in _marker_links(self.result.n_markers)]
         p, R = self._predict(joint_names, q, fids, *self._session_frame(session, urdf=not terms), payload, terms)
-        return p, (R if self.result.measurement == "pose" else None)
+        return p, (R if self.result.measurement in ("pose", "corners") else None)
 
 
 def load_calibration(directory: str | Path) -> Calibration:
@@ -294,7 +294,8 @@ def load_calibration(directory: str | Path) -> Calibration:
 def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:
     """The parameter layout of ``result`` (position, pose or multi-marker data)."""
     sessions = tuple(s["name"] for s in result.sessions) if result.sessions else ()
-    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement == "pose", n_markers=result.n_markers,
+    return ParameterLayout.for_robot(robot, tool_rotation=result.measurement in ("pose", "corners"),
+                                     n_markers=result.n_markers,
                                      sessions=sessions, tool_per_session=result.tool_per_session)
 
 

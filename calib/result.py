@@ -155,6 +155,10 @@ class CalibrationResult:
     rms_after_urdf: float | None = None
     #: with joint terms, the instrument <- base transform that goes with ``calibrated.urdf`` alone (4 x 4)
     urdf_instrument_T_base: list | None = None
+    #: camera data (measurement ``corners``): the camera's frame and its std, the board's, the intrinsics, the
+    #: reprojection RMS [px] overall and per image (calib.identification.camera); ``rms_*`` are then per-image
+    #: reprojection RMS [px]
+    camera: dict | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -216,6 +220,8 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         d = asdict(self)
         d.pop("residuals")
+        if d["camera"] is None:  # camera data only
+            d.pop("camera")
         d["instrument_T_base"] = [[float(v) for v in row] for row in self.instrument_T_base]
         return {"schema": SCHEMA, **d}
 
@@ -294,8 +300,9 @@ class CalibrationResult:
         for name in ("robot", "tool", "components", "measurement", "model", "loss", "solver_message"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
-        if self.measurement not in ("position", "pose", "fixed-point"):
-            raise ValueError(f"measurement must be 'position', 'pose' or 'fixed-point', got {self.measurement!r}")
+        if self.measurement not in ("position", "pose", "fixed-point", "corners"):
+            raise ValueError(f"measurement must be 'position', 'pose', 'fixed-point' or 'corners', got "
+                             f"{self.measurement!r}")
         if self.fixed_points is not None and not (isinstance(self.fixed_points, list) and all(
                 isinstance(p, dict) and len(p.get("xyz", [])) == 3 for p in self.fixed_points)):
             raise ValueError("fixed_points must be a list of {id, xyz, std} objects or null")

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..exceptions import DataError
+from .corners import CornerObservations
 
 #: A measured pose's rotation must satisfy max |R^T R - I| <= POSE_TOL and det R > 0, its bottom
 #: row be (0, 0, 0, 1) within POSE_TOL.
@@ -85,6 +86,9 @@ class Measurements:
         payload: optional N x 4, the payload on the tool link at every pose: mass [kg] and centre
             of mass x, y, z [m] in the tool link's frame (the joints' compliance under it,
             :mod:`calib.model.jointterms`).
+        corners: camera data: the board's corners detected in every image
+            (:class:`calib.data.corners.CornerObservations`); ``pose`` then holds each image's PnP board
+            pose (the identification's start), and the fit is of the corners' pixels.
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -102,6 +106,7 @@ class Measurements:
     distances: np.ndarray | None = None
     session: np.ndarray | None = None
     payload: np.ndarray | None = None
+    corners: CornerObservations | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -172,12 +177,22 @@ class Measurements:
             if pose.shape != (q.shape[0], 4, 4):
                 raise DataError(f"pose must be N x 4 x 4 with N = {q.shape[0]}, got {pose.shape}")
             self._check_poses(pose)
+        if self.corners is not None:
+            self._check_corners(q.shape[0], pose)
         for a in (q, pos, pose):
             if a is not None:
                 a.setflags(write=False)
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
+
+    def _check_corners(self, n: int, pose: np.ndarray | None) -> None:
+        """Camera data: N images of corners, each with its PnP pose, and nothing else measured."""
+        if len(self.corners.images) != n:
+            raise DataError(f"corners: {len(self.corners.images)} images for {n} rows of q")
+        if pose is None or self.position is not None or self.point_id is not None or self.session is not None:
+            raise DataError("corners (camera data) go with each image's PnP pose ('pose') alone: no position, "
+                            "point_id or session")
 
     def _check_sessions(self, n: int) -> None:
         """Check and freeze ``session``: N labels, every session with enough poses to register; text
@@ -266,7 +281,9 @@ class Measurements:
 
     @property
     def kind(self) -> str:
-        """``"fixed-point"``, ``"pose"`` or ``"position"``."""
+        """``"fixed-point"``, ``"corners"`` (camera data), ``"pose"`` or ``"position"``."""
+        if self.corners is not None:
+            return "corners"
         return "fixed-point" if self.point_id is not None else "pose" if self.pose is not None else "position"
 
     def _check_poses(self, pose: np.ndarray) -> None:
@@ -347,6 +364,7 @@ class Measurements:
             distances=self._distances_within(rows),
             session=None if self.session is None else self.session[rows],
             payload=None if self.payload is None else self.payload[rows],
+            corners=None if self.corners is None else self.corners.subset(rows),
         )
 
     def _distances_within(self, rows) -> np.ndarray | None:

@@ -35,6 +35,7 @@ import numpy as np
 
 from .._util.output import npz_mark, write_file
 from ..exceptions import ArgumentError, DataError, InputFileError
+from .corners import CornerObservations
 from .measurements import (
     PER_POSE_EXTRAS,
     Measurements,
@@ -138,6 +139,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
     kept = ("noise", "seed", *PER_POSE_EXTRAS)
     extras = {k: v for k, v in arrays.items() if k.startswith(_TRUTH_PREFIX) or k in kept}
     try:
+        corners = CornerObservations.from_arrays(arrays) if "corners" in arrays else None
         return Measurements(
             q=arrays["q"],
             joint_names=tuple(str(n) for n in names),
@@ -148,6 +150,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
             distances=arrays.get("distances"),
             session=arrays.get("session"),
             payload=arrays.get("payload"),
+            corners=corners,
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -171,8 +174,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
             f"pass a file name (.npz or .csv) and a calib.Measurements, got {type(path).__name__}, "
             f"{type(meas).__name__}"))
     if Path(path).suffix.lower() == ".csv":
-        if meas.point_id is not None:
-            raise DataError(f"{path}: fixed-point data (point_id, distances) are written as .npz")
+        if meas.point_id is not None or meas.corners is not None:
+            raise DataError(f"{path}: fixed-point and camera data are written as .npz")
         from .csvwrite import csv_text
 
         text = csv_text(meas)
@@ -191,6 +194,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         arrays["session"] = meas.session
     if meas.payload is not None:
         arrays["payload"] = meas.payload
+    if meas.corners is not None:
+        arrays.update(meas.corners.to_arrays())
     arrays.update(meas.extras)
 
     def write(tmp: Path) -> None:

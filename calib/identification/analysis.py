@@ -131,6 +131,8 @@ class Uncertainty:
     weak: list[WeakDirection] = field(default_factory=list)
     correlations: list[dict] = field(default_factory=list)
     prediction_std_rms: float = 0.0
+    #: the fitted parameters' covariance in their units: ``{"columns": fitted, "matrix": p x p}``
+    covariance: dict | None = None
 
 
 def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior: float,
@@ -169,8 +171,9 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
         top = np.argsort(-np.abs(v))[:4]
         comps = {lay.names[fitted[t]]: float(v[t]) for t in top if abs(v[t]) > 0.1}
         weak.append(WeakDirection(float(rel), float(sigma / S[i]), comps))
+    cov = sigma**2 * (V_S @ V_S.T) * np.outer(s_id, s_id)
     return Uncertainty(sigma, dict(zip(fitted.tolist(), std.tolist(), strict=True)), cond, chi2, weak, correlations,
-                       _prediction_std(problem, A, V_S, rows, sigma))
+                       _prediction_std(problem, A, V_S, rows, sigma), {"columns": np.asarray(fitted), "matrix": cov})
 
 
 def _prediction_std(problem, A, V_S, rows, sigma) -> float:

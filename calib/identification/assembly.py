@@ -17,6 +17,7 @@ from ..model import jointterms
 from ..model.evaluator import KinematicEvaluator
 from ..model.jointterms import JointTerms, check_payload
 from . import weights
+from .corners import CornerRows
 from .kinematics import CampaignKinematics
 from .residuals import DistanceRows, FixedPointRows, MarkerRows, RotationRows
 
@@ -45,8 +46,8 @@ def add_terms(problem, kinds: tuple[str, ...], payload, gravity, forced: bool) -
         return
     problem.terms = terms
     lay = problem.evaluator.layout
-    problem.evaluator = KinematicEvaluator(problem.robot, problem.has_rotation, problem.n_markers, lay.point_ids,
-                                           lay.sessions, problem.tool_per_session, terms)
+    problem.evaluator = KinematicEvaluator(problem.robot, lay.tool_rotation, problem.n_markers, lay.point_ids,
+                                           lay.sessions, problem.tool_per_session, terms, camera_spec(lay))
     problem.layout = problem.evaluator.layout
     problem.kinematics = CampaignKinematics(problem.evaluator, problem.Q, problem.session_index,
                                             problem.tool_per_session)
@@ -54,13 +55,17 @@ def add_terms(problem, kinds: tuple[str, ...], payload, gravity, forced: bool) -
 
 def assemble(problem, robot, meas: Measurements, sessions, distance_weight, position_sigma) -> None:
     """The parameter blocks (through the evaluator's layout), the residual blocks and the whitening."""
-    problem.has_rotation = meas.pose is not None
+    # camera data (meas.corners): the pose layout (camera and board frames), the corners' rows
+    problem.corners = meas.corners
+    problem.has_rotation = meas.pose is not None and meas.corners is None  # rotation rows
     problem.n_markers = meas.n_markers
     point_ids = tuple(np.unique(meas.point_id).tolist()) if problem.fixed_point else ()
     # per pose, the index of its session among layout.sessions
     problem.session_index = meas.session_index
-    problem.evaluator = KinematicEvaluator(robot, problem.has_rotation, problem.n_markers, point_ids, sessions,
-                                           problem.tool_per_session)
+    camera = () if meas.corners is None or not problem.refine_intrinsics else tuple(
+        zip(meas.corners.camera.names, meas.corners.camera.units, strict=True))
+    problem.evaluator = KinematicEvaluator(robot, meas.pose is not None, problem.n_markers, point_ids, sessions,
+                                           problem.tool_per_session, camera=camera)
     # the joint-space terms (calib.model.jointterms.JointTerms) the layout ends with, or None
     problem.terms = None
     problem.payload, problem.gravity = None, None
@@ -82,6 +87,9 @@ def assemble(problem, robot, meas: Measurements, sessions, distance_weight, posi
         pairs = [(s0 + 3 * point_ids.index(int(a)), s0 + 3 * point_ids.index(int(b)), float(d),
                   float(distance_weight)) for a, b, d in dist]
         problem.pose_blocks = [FixedPointRows(problem.markers, problem.mask, point_columns=problem.point_columns)]
+    elif meas.corners is not None:
+        problem.markers = np.asarray(meas.markers)  # the PnP poses' origins: the registration's
+        problem.pose_blocks = [CornerRows(meas.corners, lay.camera_indices() if camera else None)]
     else:
         problem.markers = np.asarray(meas.markers)  # N x K x 3, NaN rows not seen
         problem.pose_blocks = [MarkerRows(problem.markers, problem.mask)]
@@ -97,6 +105,13 @@ def assemble(problem, robot, meas: Measurements, sessions, distance_weight, posi
     problem.row_marker = np.concatenate([b.marker for b in problem.pose_blocks])
     problem.whitening = weights.Whitening(meas.extras, len(meas), problem.mask, problem.n_markers, problem.has_rotation,
                                        position_sigma, robot.reach)
+    if meas.corners is not None:
+        problem.whitening.weigh_images(meas.corners)
+
+
+def camera_spec(layout) -> tuple[tuple[str, str], ...]:
+    """The camera intrinsics' ``(name, unit)`` of a layout (none without them)."""
+    return tuple((layout.names[i].split(".", 1)[1], layout.units[i]) for i in layout.camera_indices())
 
 
 def check_fixed_point_options(mask: np.ndarray, instrument_T_base, distance_weight: float) -> None:

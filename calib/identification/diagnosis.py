@@ -84,7 +84,12 @@ def result_warnings(robot: Robot, result: CalibrationResult, rms_limit: float) -
         IdentificationError: orientation residuals beyond :data:`ROTATION_RMS_MAX`; an RMS residual
             beyond ``rms_limit`` that a robust loss does not explain by a few outlier poses.
     """
-    warnings = _residual_warnings(result, rms_limit)
+    if result.measurement == "corners":  # residuals in px: does the fit close (calib.identification.camera)
+        from .camera import camera_warnings
+
+        warnings = camera_warnings(result)
+    else:
+        warnings = _residual_warnings(result, rms_limit)
     rot = result.rotation_rms_after
     if rot is not None and np.isfinite(rot) and rot > ROTATION_RMS_WARN:
         text = (f"the orientation residuals are {1e3 * rot:.4g} mrad RMS after identification, far beyond what any "

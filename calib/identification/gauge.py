@@ -151,7 +151,7 @@ def model_columns(problem, model: str) -> np.ndarray:
     # fixed points first: they, not joint 1, carry the rigid motion of robot and points
     base = list(range(lay.point_slice().start, lay.point_slice().stop)) + (
         [] if problem.fix_base else lay.instrument_parameters().tolist())
-    tool = lay.tool_parameters().tolist()
+    tool = lay.tool_parameters().tolist() + lay.camera_indices().tolist()  # with a camera's intrinsics
     if model == "full":
         return problem.identifiable.copy()
     if model == "base-tool":

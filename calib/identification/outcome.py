@@ -17,6 +17,7 @@ import pinocchio as pin
 from ..model.identifiability import triangular
 from ..result import CalibrationResult, ParameterEstimate
 from . import analysis
+from .camera import camera_section
 
 
 @dataclass
@@ -110,6 +111,8 @@ def result(problem, s: Solved) -> CalibrationResult:
         sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         warnings=_fit_warnings(s.fit),
+        camera=None if problem.corners is None else camera_section(problem, x, rows, unc.covariance, before_pos,
+                                                                   after_pos, s.outliers),
         **_joint_terms(problem, s, unc.std),
         **fixed,
     )

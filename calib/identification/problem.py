@@ -51,12 +51,16 @@ from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
 from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .camera import check_camera_options, intrinsics_scale
+from .corners import PIXEL
+from .handeye import camera_start
 from .residuals import POSITION, ROTATION
 from .solver import LOSSES
 from .solver import fit as _fit
 from .start import initial_parameters
 
 if TYPE_CHECKING:
+    from ..data.corners import CornerObservations
     from ..model.evaluator import KinematicEvaluator
     from ..model.identifiability import ColumnAnalysis
     from ..model.jointterms import JointTerms
@@ -98,7 +102,9 @@ class AssembledProblem:
     Q: np.ndarray  # N x nq configurations
     all_rows: np.ndarray  # the poses' indices 0 .. N-1
     session_index: np.ndarray  # per pose, its session's index among the layout's sessions
-    has_rotation: bool  # pose data
+    has_rotation: bool  # rotation rows (pose data)
+    corners: CornerObservations | None  # camera data: the corners' rows (calib.identification.corners)
+    refine_intrinsics: bool  # camera data: the intrinsics are a parameter block
     n_markers: int
     targets: np.ndarray  # the measured points (N x 3) [m]
     R_meas: np.ndarray | None  # the measured rotations (pose data), N x 3 x 3
@@ -134,7 +140,7 @@ class AssembledProblem:
                  angular_sigma: float | None = None, position_sigma: float | None = None, model: str = "full",
                  prior: float | None = None, loss: str = "linear", drop_outliers: bool = False, folds: int = 5,
                  distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False, terms=None,
-                 payload=None, gravity=None) -> None:
+                 payload=None, gravity=None, refine_intrinsics: bool = False) -> None:
         self._cache: tuple | None = None  # the last evaluation with a Jacobian
         self._cache_r: tuple | None = None  # the last residual alone
         #: R of the scaled tangent Jacobian's QR at the last few geometries (calib.identification.gauge.tangent_r)
@@ -160,6 +166,11 @@ class AssembledProblem:
         self.fix_base = fix_base
         sessions = session_names(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
+        self.refine_intrinsics = bool(refine_intrinsics)
+        if refine_intrinsics and measurements.corners is None:
+            raise DataError("refine_intrinsics needs camera data (a corner campaign: calib images)")
+        if measurements.corners is not None:
+            check_camera_options(self.mask, fix_base, instrument_T_base, tool_offset)
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
@@ -170,11 +181,15 @@ class AssembledProblem:
             tool_offset = vector3(tool_offset, "tool_offset")
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
                                      self.R_meas, tool_offset, instrument_T_base, fix_base, self.point_columns)
+        if self.corners is not None:
+            camera_start(self)  # the robot-world hand-eye of the PnP poses
         # rotations [rad] against translations [m]: rotation columns divided by the reach; a joint
         # term by the reach and its feature's RMS
         self.col_scale = np.where(self.layout.is_rotation, 1.0 / robot.reach, 1.0)
         if self.terms is not None:
             self.col_scale[self.layout.terms_indices()] = self.terms.scale(robot.reach)
+        if len(self.layout.camera_indices()):
+            self.col_scale[self.layout.camera_indices()] = intrinsics_scale(self)
         gauge.fix_gauge(self)
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
@@ -339,7 +354,8 @@ class AssembledProblem:
         rows = self.all_rows if rows is None else rows
         p, R, _, _ = self.kinematics.measure(x, rows, jacobian=False)
         by_kind = {b.kind: b.errors(x, p, R, rows) for b in self.pose_blocks}
-        return by_kind[POSITION], by_kind.get(ROTATION)
+        # camera data: per image, the reprojection RMS [px] in the place of the position error
+        return by_kind.get(POSITION, by_kind.get(PIXEL)), by_kind.get(ROTATION)
 
     def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`calib.identification.rows.row_layout`."""

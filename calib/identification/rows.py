@@ -48,7 +48,7 @@ def errors_from_residual(problem, r, owner, marker, is_rot, poses, weights) -> t
     poses = np.asarray(poses)
     order = np.argsort(poses, kind="stable")
     at = order[np.searchsorted(poses[order], owner)]
-    n, K = len(poses), problem.n_markers
+    n, K = len(poses), max(problem.n_markers, int(problem.row_marker.max()) + 1)  # camera data: K corners
     d2 = np.zeros((n, K))
     seen = np.zeros((n, K), bool)
     pos_rows = ~is_rot

@@ -8,8 +8,15 @@
   (N x 3 [rad]) as well, else the rotation weight ``w = position_sigma / angular_sigma`` [m/rad],
   given or estimated from the residual of a fit (:func:`estimate_rotation_weight`).
 
-``noise_reference`` is sigma_ref (or the given ``position_sigma``): it makes the result's chi-square
-per degree of freedom meaningful. Known-distance rows (global rows) keep the weight their block gives.
+- Camera data's corner rows [px] (:mod:`calib.identification.corners`) weigh ``sigma_ref / max(sigma_i,
+  sigma_ref)`` per image, sigma_i the noise per pixel coordinate its own PnP leaves (``pnp_rms / sqrt(2)``
+  corrected for the 6 degrees of freedom of the pose) and sigma_ref their median
+  (:meth:`Whitening.weigh_images`): an image
+  noisier than the typical one (blurred, far, oblique) counts for what it holds, the others alike.
+
+``noise_reference`` is sigma_ref (or the given ``position_sigma``; for camera data in px): it makes the
+result's chi-square per degree of freedom meaningful. Known-distance rows (global rows) keep the weight
+their block gives.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import DataError
+from .corners import PIXEL
 from .residuals import POSITION
 
 
@@ -51,6 +59,8 @@ class Whitening:
         self.rotation_weights = None
         #: rad against m: the reach until estimated
         self.rotation_weight = reach
+        #: camera data: per image, the weight of its corner rows, or None (:meth:`weigh_images`)
+        self.image_weights = None
         if pos_std is not None:
             ref = float(np.median(pos_std))
             self.noise_reference = ref
@@ -59,13 +69,28 @@ class Whitening:
             if has_rotation and rot_std is not None:
                 self.rotation_weights = ref / np.asarray(rot_std, float)
 
+    def weigh_images(self, corners) -> None:
+        """Camera data (module docstring): every image's corner rows weigh ``sigma_ref / max(sigma_i,
+        sigma_ref)`` [px/px], ``noise_reference`` is sigma_ref [px]."""
+        if corners.pnp_rms is None or not np.any(corners.pnp_rms > 0):
+            return
+        m = 2 * corners.seen.sum(axis=1)
+        # per pixel coordinate (pnp_rms is the RMS distance of a corner: two coordinates)
+        sigma = corners.pnp_rms / np.sqrt(2.0) * np.sqrt(m / np.maximum(m - 6, 1))
+        ref = float(np.median(sigma))
+        self.noise_reference = ref
+        self.image_weights = ref / np.maximum(sigma, ref)
+
     @property
     def ones(self) -> bool:
         """Position rows of weight 1 (no std columns): they need no multiplication."""
-        return self.position_weights is None
+        return self.position_weights is None and self.image_weights is None
 
     def block_weights(self, kind: str, width: int, rows: np.ndarray) -> np.ndarray:
         """The weights of a residual block's rows at the poses ``rows`` (len(rows) x width)."""
+        if kind == PIXEL:
+            w = np.ones(len(rows)) if self.image_weights is None else self.image_weights[rows]
+            return np.repeat(w[:, None], width, axis=1)
         if kind == POSITION:
             return np.ones((len(rows), width)) if self.position_weights is None else self.position_weights[rows]
         if self.rotation_weights is not None:

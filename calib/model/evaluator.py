@@ -49,10 +49,12 @@ class KinematicEvaluator:
 
     def __init__(self, robot: Robot, tool_rotation: bool = False, n_markers: int = 1,
                  point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
-                 tool_per_session: bool = False, terms=None) -> None:
+                 tool_per_session: bool = False, terms=None, camera: tuple[tuple[str, str], ...] = ()) -> None:
         self.robot = robot
+        # a camera's intrinsics (``camera``: (name, unit) each) are a block of the layout whose columns
+        # the evaluator leaves zero: the camera's residual block writes them (calib.identification.corners)
         self.layout = ParameterLayout.for_robot(robot, tool_rotation, n_markers, point_ids, sessions,
-                                                tool_per_session, () if terms is None else terms.spec)
+                                                tool_per_session, () if terms is None else terms.spec, camera)
         #: the joint-space terms (:class:`calib.model.jointterms.JointTerms`), or None
         self.terms = terms
         self.model = robot.model.copy()

@@ -12,6 +12,8 @@ the blocks, in this order (docs/error-model.md, "Parameters"):
   markers 2..K ``marker2.x .. markerK.z`` [m];
 - per session ``s`` beyond the first: its instrument twist ``base@s.*`` and, with
   ``tool_per_session``, a copy of every tool parameter ``tool@s.x ..`` (``marker2@s.x ..``);
+- ``camera``: camera data with ``--refine-intrinsics``, the camera's intrinsics ``camera.fx ..
+  camera.cy`` [px] and its distortion coefficients ``camera.k1 ..`` (dimensionless, :mod:`calib.model.camera`);
 - ``points``: fixed-point data, the unknown fixed points ``point<id>.x .. point<id>.z`` [m] in the
   robot base frame;
 - ``terms``: joint-space error terms (:mod:`calib.model.jointterms`), ``<joint>.compliance`` [rad/(N m)],
@@ -30,9 +32,10 @@ import numpy as np
 TWIST_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
 POINT_COMPONENTS = ("x", "y", "z")
 #: Parameter groups that are not joints (no prior, no sanity bound on joint errors).
-NON_JOINT_GROUPS = ("base", "tool", "points")
+NON_JOINT_GROUPS = ("base", "tool", "points", "camera")
 #: The kinds of parameter block.
 INSTRUMENT, JOINTS, TOOL, POINTS, JOINT_TERMS = "instrument", "joints", "tool", "points", "terms"
+INTRINSICS = "intrinsics"
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,8 @@ class ParameterBlock:
     """One kind of unknown and its place in the full parameter vector.
 
     Attributes:
-        kind: :data:`INSTRUMENT`, :data:`JOINTS`, :data:`TOOL`, :data:`POINTS` or :data:`JOINT_TERMS`.
+        kind: :data:`INSTRUMENT`, :data:`JOINTS`, :data:`TOOL`, :data:`INTRINSICS`, :data:`POINTS` or
+            :data:`JOINT_TERMS`.
         start: index of its first parameter in ``x``.
         names, units, groups: per parameter (units ``"m"``, ``"rad"``, or a joint term's; the group is
             ``"base"``, the joint's name (its error frame and its terms), ``"tool"`` or ``"points"``).
@@ -100,6 +104,7 @@ class ParameterLayout:
         point_ids: for fixed-point data, the ids of the unknown fixed points.
         sessions: the measurement sessions' names (docs/error-model.md, "Sessions").
         blocks: the parameter blocks, in the order of ``x``.
+        camera: camera data with refined intrinsics: their names (``fx``, ..., :mod:`calib.model.camera`).
     """
 
     names: tuple[str, ...]
@@ -113,15 +118,18 @@ class ParameterLayout:
     sessions: tuple[str, ...] = ()
     tool_per_session: bool = False
     blocks: tuple[ParameterBlock, ...] = ()
+    camera: tuple[str, ...] = ()
 
     @classmethod
     def for_robot(cls, robot, tool_rotation: bool = False, n_markers: int = 1,
                   point_ids: tuple[int, ...] = (), sessions: tuple[str, ...] = (),
-                  tool_per_session: bool = False, terms: tuple[tuple[str, str, str], ...] = ()) -> ParameterLayout:
+                  tool_per_session: bool = False, terms: tuple[tuple[str, str, str], ...] = (),
+                  camera: tuple[tuple[str, str], ...] = ()) -> ParameterLayout:
         """Layout for position data (default), pose data (``tool_rotation``), K markers,
         fixed-point data (``point_ids``: 3 coordinates per fixed point after the tool), several
         measurement ``sessions`` (an instrument frame, and with ``tool_per_session`` a tool, per
-        session beyond the first), and joint-space ``terms`` (``(joint, term, unit)`` each, last)."""
+        session beyond the first), a camera's intrinsics (``camera``: ``(name, unit)`` each, after the
+        tools) and joint-space ``terms`` (``(joint, term, unit)`` each, last)."""
         specs = [(INSTRUMENT, *_twist("base", "base"), 0)]
         joints = [_twist(name, name) for name in robot.chain_names]
         specs.append((JOINTS, *(tuple(v for j in joints for v in j[i]) for i in range(3)), 0))
@@ -130,6 +138,9 @@ class ParameterLayout:
             specs.append((INSTRUMENT, *_twist(f"base@{name}", "base"), s))
             if tool_per_session:
                 specs.append((TOOL, *_tool(f"@{name}", tool_rotation, n_markers), s))
+        if camera:
+            specs.append((INTRINSICS, tuple(f"camera.{n}" for n, _ in camera), tuple(u for _, u in camera),
+                          ("camera",) * len(camera), 0))
         if point_ids:
             specs.append((POINTS, tuple(f"point{i}.{c}" for i in point_ids for c in POINT_COMPONENTS),
                           ("m",) * 3 * len(point_ids), ("points",) * 3 * len(point_ids), 0))
@@ -144,7 +155,8 @@ class ParameterLayout:
         units = tuple(u for b in blocks for u in b.units)
         return cls(names, units, np.array([u == "rad" for u in units]), tuple(g for b in blocks for g in b.groups),
                    len(robot.chain), tool_rotation, n_markers, tuple(int(i) for i in point_ids),
-                   tuple(str(s) for s in sessions), bool(tool_per_session), tuple(blocks))
+                   tuple(str(s) for s in sessions), bool(tool_per_session), tuple(blocks),
+                   tuple(n for n, _ in camera))
 
     @property
     def size(self) -> int:
@@ -205,6 +217,11 @@ class ParameterLayout:
         stop = self.size - len(self.terms_indices())
         return slice(stop - 3 * len(self.point_ids), stop)
 
+    def camera_indices(self) -> np.ndarray:
+        """Indices of the camera's intrinsics (empty without them)."""
+        blocks = self.of_kind(INTRINSICS)
+        return blocks[0].indices if blocks else np.zeros(0, int)
+
     def terms_indices(self) -> np.ndarray:
         """Indices of the joint-space terms (empty without them)."""
         blocks = self.of_kind(JOINT_TERMS)
@@ -217,7 +234,7 @@ class ParameterLayout:
 
     def is_joint(self, i: int) -> bool:
         """Whether parameter ``i`` belongs to a joint (its error frame or its terms: not instrument,
-        tool or fixed point); a fit of such parameters needs Pinocchio's regressor."""
+        tool, camera intrinsics or fixed point); a fit of such parameters needs Pinocchio's regressor."""
         return self.group[i] not in NON_JOINT_GROUPS
 
     def index(self, name: str) -> int:

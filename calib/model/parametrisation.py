@@ -52,6 +52,7 @@ def structural_parameters(layout: ParameterLayout, robot: Robot, fix_base: bool 
         drop = {a, 3 + a} if j.kind != "prismatic" else {0, 1, 2, 3 + a}
         keep += [s + i for i in range(6) if i not in drop]
     keep += layout.tool_parameters().tolist()
+    keep += layout.camera_indices().tolist()  # a camera's intrinsics: no exact alias
     keep += list(range(layout.point_slice().start, layout.point_slice().stop))
     keep += layout.terms_indices().tolist()  # a term's alias is the data's to find (the gauge's rank test)
     return np.array(keep, int)
@@ -77,7 +78,7 @@ def priority_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False
             rotations += rot[1:]
         else:
             rotations += rot
-    tool = layout.tool_parameters().tolist()
+    tool = layout.tool_parameters().tolist() + layout.camera_indices().tolist()
     return np.array(order + offsets + tool + translations + rotations, int)
 
 
@@ -98,6 +99,7 @@ def gauge_order(layout: ParameterLayout, robot: Robot, fix_base: bool = False) -
     # and its points together is theirs, so joint 1 keeps its URDF placement
     order += list(range(layout.point_slice().start, layout.point_slice().stop))
     order += layout.tool_parameters().tolist()
+    order += layout.camera_indices().tolist()  # a camera's intrinsics: the instrument's, before the joints
     for k in reversed(range(len(robot.chain))):
         order += list(range(layout.joint_slice(k).start, layout.joint_slice(k).stop))
     # joint-space terms last: a term the geometry (or the data) cannot tell apart is held, the
