@@ -5,7 +5,9 @@ joints before it are merged into it), so the right-multiplied error changes only
 ``origin_j' = origin_j * E_j``, written back as xyz/rpy with 17 significant digits (``repr``).
 The measured point becomes a fixed joint ``measured_point_joint`` and a link ``measured_point``
 on the tool link (for pose data, with the measured frame's rotation; further markers become
-``measured_point_2`` ...). ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
+``measured_point_2`` ...). A camera on the tool (camera data, eye in hand) is also the fixed link
+``camera_optical_frame`` (REP 103's optical frame: z forward, x right, y down), the same frame as
+``measured_point``. ``instrument_T_base`` is not part of the robot: it stays in ``result.json``.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
 
 MEASURED_LINK = "measured_point"
+#: Eye in hand: the camera's optical frame on the tool (calib.identification.camera.CAMERA_FRAME).
+CAMERA_LINK = "camera_optical_frame"
 #: The nominal URDF, saved into every calibration folder so that it is self-contained.
 NOMINAL_URDF = "nominal.urdf"
 
@@ -58,7 +62,13 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult, values: np.ndarray 
     x = result.urdf_values if values is None else values
     joints = {j.get("name"): j for j in root.findall("joint")}
     names = _marker_links(lay.n_markers)
-    taken = [n for n in names if any(link.get("name") == n for link in root.findall("link"))]
+    # eye in hand, the camera on the tool (its optical frame, REP 103) is a link too, where TF and MoveIt find it
+    camera = bool(result.camera) and result.camera.get("mount") == "eye-in-hand"
+    taken = [n for n in names + ([CAMERA_LINK] if camera else [])
+             if any(link.get("name") == n for link in root.findall("link"))]
+    if taken == [CAMERA_LINK]:
+        raise URDFError(f"the URDF already has a link {CAMERA_LINK!r}: calib adds the calibrated camera's optical "
+                        "frame under that name; rename or remove the URDF's")
     if taken:
         raise URDFError(
             f"the URDF already has a link {taken[0]!r} (a calibrated URDF?); "
@@ -72,12 +82,12 @@ def calibrated_urdf(robot: Robot, result: CalibrationResult, values: np.ndarray 
     # the measured point(s), in the tool link's frame (the tool is a link: its body frame); for pose
     # data the measured frame's rotation too
     R = pin.exp3(x[lay.tool_rotation_slice()]) if lay.tool_rotation else np.eye(3)
-    for k, link in enumerate(names):
+    for k, link in enumerate(names + ([CAMERA_LINK] if camera else [])):
         ET.SubElement(root, "link", {"name": link})
         j = ET.SubElement(root, "joint", {"name": f"{link}_joint", "type": "fixed"})
         ET.SubElement(j, "parent", {"link": robot.tool})
         ET.SubElement(j, "child", {"link": link})
-        _set_origin(j, pin.SE3(R, x[lay.marker_slice(k)]))
+        _set_origin(j, pin.SE3(R, x[lay.marker_slice(min(k, lay.n_markers - 1))]))
     ET.indent(root)
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

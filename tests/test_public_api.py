@@ -39,6 +39,7 @@ SUBPACKAGES = {
 }
 #: modules users may import: the layers' packages, the top-level modules, the deprecated paths
 PUBLIC_MODULES = {"calib.calibration", "calib.exceptions", "calib.result", "calib.robot", "calib.simulation",
+                  "calib.rendering",
                   *SUBPACKAGES} - {"calib._util"}
 DEPRECATED = {"calib.measurements": ("calib.data", "load_measurements"),
               "calib.export": ("calib.calibration", "save_calibration"),
@@ -66,8 +67,9 @@ INTERNAL_MODULES = {
     "calib.ros.formats", "calib.ros.urkinematics", "calib.ros.yamltext",
     "calib.planning.accuracy", "calib.planning.design", "calib.planning.doptimal", "calib.planning.ioptimal",
     "calib.planning.plan", "calib.planning.targets",
-    "calib.report.data", "calib.report.page", "calib.report.text",
-    "calib.cli.__main__", "calib.cli.args", "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
+    "calib.report.camera", "calib.report.data", "calib.report.page", "calib.report.text",
+    "calib.cli.__main__", "calib.cli.args", "calib.cli.camera",
+    "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
     "calib.cli.fleet",
     "calib.cli.parser",
 }

@@ -80,6 +80,17 @@ def positive_float(s: str) -> float:
     return v
 
 
+def board_squares(s: str) -> tuple[int, int]:
+    """``CxR``: a board's columns and rows (at least 3 each)."""
+    try:
+        counts = tuple(int(c) for c in s.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected columns x rows such as 7x5, got {s!r}") from None
+    if len(counts) != 2 or min(counts) < 3 or max(counts) > 100:
+        raise argparse.ArgumentTypeError(f"expected columns x rows between 3 and 100 such as 7x5, got {s!r}")
+    return counts
+
+
 def grid(s: str) -> tuple[int, ...]:
     import numpy as np
 

@@ -17,6 +17,17 @@ def cmd_simulate(args) -> int:
     from ..exceptions import DataError
     from ..simulation import simulate
 
+    if args.camera or args.images:  # a camera campaign: images rendered (calib.rendering)
+        from .camera import simulate_images
+
+        return simulate_images(args)
+    from .camera import BOARD_OPTIONS
+
+    given = [f"--{k.replace('_', '-')}" for k in BOARD_OPTIONS if getattr(args, k) is not None]
+    if given:
+        raise DataError(f"{', '.join(given)} describe the board of a camera campaign: give --camera and --images too")
+    if args.out is None:
+        raise DataError("give --out meas.npz (or, for a camera campaign, --camera camera.yaml and --images FOLDER)")
     if str(args.out).endswith(("/", os.sep)):  # it wrote a file named like the folder
         from ..exceptions import OutputError
 
@@ -43,6 +54,12 @@ def cmd_simulate(args) -> int:
           + (f" at the configurations of {args.joints}" if args.joints else "")
           + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
     return 0
+
+
+def cmd_images(args) -> int:
+    from .camera import images
+
+    return images(args)
 
 
 def cmd_identify(args) -> int:
@@ -90,7 +107,7 @@ def identify_options(args) -> dict:
             "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
             "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
             "tool_per_session": args.tool_per_session, "terms": args.terms, "payload": args.payload,
-            "gravity": args.gravity}
+            "gravity": args.gravity, **({"refine_intrinsics": True} if args.refine_intrinsics else {})}
 
 
 def cmd_fleet(args) -> int:

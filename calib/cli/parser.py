@@ -13,6 +13,20 @@ from .. import __version__
 from . import args as t
 
 ROBOT, READING, EXCLUSIVE = "robot", "reading", "exclusive"
+#: the printed board's options (calib images, calib simulate --images; docs/camera.md)
+BOARD = [
+    (("--board",), dict(choices=["charuco", "chessboard", "circles"], help="the printed board: charuco, chessboard, "
+                        "or circles (OpenCV's asymmetric circle grid)")),
+    (("--squares",), dict(type=t.board_squares, help="columns x rows of the board's squares, e.g. 7x5 (circles: "
+                          "circles per row x rows, e.g. 4x11)")),
+    (("--square",), dict(type=t.positive_float, help="side of a square [m], e.g. 0.03 (circles: the grid's unit, half "
+                         "the distance between circles in a row)")),
+    (("--marker",), dict(type=t.positive_float, help="charuco: side of the ArUco markers [m]; circles: the circles' "
+                         "diameter [m] (default 0.7 --square)")),
+    (("--dictionary",), dict(help="charuco: the markers' ArUco dictionary, e.g. DICT_5X5_100")),
+    (("--mount",), dict(choices=["eye-to-hand", "eye-in-hand"], help="eye-to-hand: the camera is fixed and the board "
+                        "on the tool; eye-in-hand: the camera is on the tool and the board fixed")),
+]
 _FORCE = (("--force",), dict(action="store_true", help="replace an existing output calib wrote"))
 
 _IDENTIFY = [
@@ -57,6 +71,8 @@ _IDENTIFY = [
                         "every row instead)")),
     (("--angular-sigma",), dict(type=t.nonneg_float, help="orientation noise of pose data [rad] (default: "
                                 "estimated)")),
+    (("--refine-intrinsics",), dict(action="store_true", help="camera data (calib images): identify the camera's "
+                                    "intrinsics (focal lengths, centre, distortion) with the robot")),
     (("--force",), dict(action="store_true", help="replace an existing output folder")),
 ]
 
@@ -93,8 +109,29 @@ _SIMULATE = [
     (("--gravity",), dict(type=t.gravity, help="gravity in the robot base frame, gx,gy,gz [m/s^2] (default "
                           "0,0,-9.81)")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
-    (("--out",), dict(required=True, help="output .npz file")),
+    (("--out",), dict(help="output .npz file (or, with --camera, --images)")),
+    (("--camera",), dict(help="render a camera campaign: the camera's intrinsics (ROS camera_info or OpenCV YAML); "
+                         "with the board's options and --images")),
+    *BOARD,
+    (("--images",), dict(help="with --camera: output folder of the rendered images, joints.csv and truth.npz")),
+    (("--image-noise",), dict(type=t.nonneg_float, default=2.0, help="with --camera: image noise, std in grey levels "
+                              "of 255 (default 2)")),
+    (("--blur",), dict(type=t.nonneg_float, default=0.8, help="with --camera: Gaussian blur, std [px] (default 0.8)")),
     (("--force",), dict(action="store_true", help="replace an existing output file")),
+]
+
+_IMAGES = [
+    (("--images",), dict(required=True, help="folder of the board's images (png, jpg, ...)")),
+    (("--joints",), dict(required=True, help="joints.csv: a column 'image' (file names) and one column per joint "
+                         "(URDF names, rad or m)")),
+    (EXCLUSIVE, [
+        (("--intrinsics",), dict(help="the camera's intrinsics: ROS camera_info YAML or OpenCV FileStorage YAML")),
+        (("--calibrate-intrinsics",), dict(action="store_true", help="estimate the intrinsics from the same images "
+                                           "(OpenCV's calibrateCamera, plumb_bob)")),
+    ]),
+    *BOARD,
+    (("--out",), dict(required=True, help="output campaign (.npz: corners, joint values, camera, board)")),
+    _FORCE,
 ]
 
 _COMPENSATE = [
@@ -193,7 +230,10 @@ _EXPORT = [
 COMMANDS: dict[str, tuple[str, str, list]] = {
     "identify": ("identify the errors from measurements, write a calibrated URDF", "cmd_identify", _IDENTIFY),
     "sockets": ("ball-in-socket files as they come (one per socket) -> fixed-point .npz", "cmd_sockets", _SOCKETS),
-    "simulate": ("write a synthetic campaign with known errors", "cmd_simulate", _SIMULATE),
+    "simulate": ("write a synthetic campaign with known errors (or, with --camera, render a camera campaign)",
+                 "cmd_simulate", _SIMULATE),
+    "images": ("detect a printed board in images with OpenCV -> a camera campaign (.npz) for identify", "cmd_images",
+               _IMAGES),
     "compensate": ("corrected joint commands for targets, by IK on the calibrated model", "cmd_compensate",
                    _COMPENSATE),
     "report": ("plots and a self-contained HTML report of a calibration on a campaign", "cmd_report", _REPORT),

@@ -20,11 +20,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..calibration import CAMERA_LINK
 from ..data.corners import EYE_TO_HAND
 from ..exceptions import DataError, IdentificationError
 
 #: The camera's frame in calibrated.urdf and in the transforms calib writes (REP 103's optical frame).
-CAMERA_FRAME = "camera_optical_frame"
+CAMERA_FRAME = CAMERA_LINK
 #: A fit whose corners stay farther from the model than this many times the corner noise each
 #: image's own PnP leaves (and more than :data:`CLOSE_FLOOR` px) does not close: refused; beyond
 #: :data:`CLOSE_WARN` times, a warning.
@@ -120,11 +121,23 @@ def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | 
     out["corner_noise"] = None if ref is None else float(ref * np.sqrt(2.0))
     out["corners"] = int(n[fitted].sum())
     out["board"] = corners.board
+    out["prediction_std"] = _prediction_std(problem, x, rows, cov)
     out["images"] = [{"name": name, "corners": int(n[i]), "rms_before": float(before[i]), "rms": float(after[i]),
                       "pnp_rms": None if corners.pnp_rms is None else float(corners.pnp_rms[i]),
                       "fitted": bool(fitted[i]), "outlier": i in set(outliers)}
                      for i, name in enumerate(corners.images)]
     return out
+
+
+def _prediction_std(problem, x: np.ndarray, rows: np.ndarray, cov: dict) -> float:
+    """RMS over the fitted images of the predicted std of the measured frame's origin (the board's, eye
+    to hand; the camera's, eye in hand) in the instrument frame [m]: sqrt(trace(Jp_i C Jp_i^T))."""
+    cols = np.asarray(cov["columns"], int)
+    if not len(cols):
+        return 0.0
+    Jp = problem.kinematics.measure(x, rows)[2][:, 0][:, :, cols]  # n x 3 x p
+    var = np.einsum("nip,pq,niq->n", Jp, cov["matrix"], Jp)
+    return float(np.sqrt(np.mean(np.maximum(var, 0.0))))
 
 
 def camera_warnings(result) -> list[str]:

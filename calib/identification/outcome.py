@@ -83,6 +83,8 @@ def result(problem, s: Solved) -> CalibrationResult:
         natural["weakly_determined"] = [n for n in natural.get("weakly_determined", []) if n not in held]
     w = problem.rotation_weight if problem.has_rotation else None
     meas = problem.measurements
+    camera = None if problem.corners is None else camera_section(problem, x, rows, unc.covariance, before_pos,
+                                                                 after_pos, s.outliers)
     return CalibrationResult(
         robot=problem.robot.name,
         urdf_path=str(Path(problem.robot.urdf_path).resolve()) if problem.robot.urdf_path else None,
@@ -105,14 +107,14 @@ def result(problem, s: Solved) -> CalibrationResult:
         rotation_rms_before=None if before_rot is None else _rms(before_rot[rows]),
         rotation_rms_after=None if after_rot is None else _rms(after_rot[rows]),
         angular_noise_estimate=None if w is None else unc.noise / w,
-        correlations=unc.correlations, prediction_std_rms=unc.prediction_std_rms,
+        correlations=unc.correlations,
+        prediction_std_rms=unc.prediction_std_rms if camera is None else camera["prediction_std"],
         outliers=s.outliers, dropped=s.dropped, model_selection=s.selection,
         identifiability=natural, residuals=after_pos,
         sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         warnings=_fit_warnings(s.fit),
-        camera=None if problem.corners is None else camera_section(problem, x, rows, unc.covariance, before_pos,
-                                                                   after_pos, s.outliers),
+        camera=camera,
         **_joint_terms(problem, s, unc.std),
         **fixed,
     )

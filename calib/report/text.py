@@ -6,6 +6,7 @@ import numpy as np
 
 from .._util.text import length
 from ..result import CalibrationResult
+from .camera import camera_lines, pixels
 
 
 def _fmt(value: float, unit: str) -> tuple[str, str]:
@@ -53,6 +54,7 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     if len(rows) > max_rows:
         lines.append(f"... {len(rows) - max_rows} more in result.json")
     lines += _terms_lines(result)
+    lines += camera_lines(result)
     lines += _identifiability_lines(result.identifiability, max_rows)
     lines += _fixed_point_lines(result, max_rows)
     if result.weak_directions:
@@ -65,13 +67,17 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
 
 def _overview(result: CalibrationResult) -> list[str]:
     """Residuals, model, orientation, sessions, outliers and correlations: the summary's head."""
+    corners = result.measurement == "corners"  # camera data: per-image reprojection RMS [px]
+    res = pixels if corners else length
     lines = [
-        f"robot {result.robot}, tool {result.tool}, {result.n_poses} poses, components {result.components}",
-        f"residual RMS before {length(result.rms_before)} (max {length(result.max_before)}), "
-        f"after {length(result.rms_after)} (max {length(result.max_after)}): "
+        f"robot {result.robot}, tool {result.tool}, {result.n_poses} {'images' if corners else 'poses'}, "
+        f"components {result.components}",
+        f"{'reprojection' if corners else 'residual'} RMS before {res(result.rms_before)} (max "
+        f"{res(result.max_before)}), after {res(result.rms_after)} (max {res(result.max_after)}): "
         f"{100 * result.improvement:.2f} % reduction",
         f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
-        f"noise estimate {length(result.noise_estimate, 3)}, solver: {result.solver_message}",
+        f"noise estimate {pixels(result.noise_estimate) if corners else length(result.noise_estimate, 3)}, "
+        f"solver: {result.solver_message}",
         _model_line(result),
     ]
     if result.rotation_rms_after is not None:
@@ -81,7 +87,8 @@ def _overview(result: CalibrationResult) -> list[str]:
             f"{(result.angular_noise_estimate or 0) * 1e3:.3g} mrad)"
         )
     if result.chi2_per_dof is not None:
-        lines.append(f"weighted by the stated measurement std: chi-square per degree of freedom "
+        by = "each image's own corner noise (its PnP)" if corners else "the stated measurement std"
+        lines.append(f"weighted by {by}: chi-square per degree of freedom "
                      f"{result.chi2_per_dof:.3g} (about 1 when the stated noise and the model are right)")
     for s in result.sessions or []:
         tool = "" if "tool_offset" not in s else ", tool (" + ", ".join(f"{1e3 * v:.3f}" for v in s["tool_offset"]) + \
@@ -89,7 +96,8 @@ def _overview(result: CalibrationResult) -> list[str]:
         lines.append(f"session {s['name'] or '(one)'}: {s['n_poses']} poses, residual RMS before "
                      f"{length(s['rms_before'])}, after {length(s['rms_after'])}{tool}")
     if result.prediction_std_rms is not None:
-        lines.append(f"predicted position std at the measured poses: {length(result.prediction_std_rms)} RMS")
+        what = "" if not corners else " of the board" if result.camera["mount"] == "eye-to-hand" else " of the camera"
+        lines.append(f"predicted position std{what} at the measured poses: {length(result.prediction_std_rms)} RMS")
     if result.outliers:
         kept = "dropped from the fit" if result.dropped else "kept in the fit (--drop-outliers to refit without)"
         lines.append(f"outliers (> 4 robust sigma): poses {', '.join(map(str, result.outliers))}; {kept}")
