@@ -129,14 +129,16 @@ def _board_in_camera(scene: Scene, rng: np.random.Generator, partly: bool) -> pi
     return pin.SE3(R, c - R @ np.array([w / 2, h / 2, 0.0]))
 
 
-def _ik(robot: Robot, target: pin.SE3, rng: np.random.Generator, tries: int = 8) -> np.ndarray | None:
+def _ik(robot: Robot, target: pin.SE3, rng: np.random.Generator, tries: int = 4) -> np.ndarray | None:
     """Chain joint values putting the tool link's frame at ``target`` (base frame) on the nominal model:
-    damped least squares on log6 from random starts; None if none converges within the limits."""
+    damped least squares on log6 from random starts (so that the campaign's configurations are as varied
+    as the robot allows: from the last view's solution they would all stay near one); None if none
+    converges within the limits."""
     model, data, fid = robot.model, robot.model.createData(), robot.tool_frame_id
     lo, hi = robot.joint_limits(robot.chain_names)
     for _ in range(tries):
         qv = sample_joints(robot, 1, rng)[0]
-        for _ in range(100):
+        for _ in range(60):
             q = robot.configurations(robot.chain_names, qv[None])[0]
             pin.framesForwardKinematics(model, data, q)
             err = pin.log6(data.oMf[fid].actInv(target)).vector

@@ -293,3 +293,42 @@ def truth(scara_robot):
     ev = calib.KinematicEvaluator(scara_robot)
     ev.set_parameters(meas.extras["true_parameters"], pin.SE3(meas.extras["true_instrument_T_base"]))
     return meas, ev
+
+
+# -- camera data (issue 27) ------------------------------------------------------------------------
+def camera_setup(width: int = 640, height: int = 480):
+    """A 7x5 ChArUco board and a camera with plumb_bob distortion, ``width`` x ``height`` px."""
+    from calib.data.boards import Board
+    from calib.model.camera import CameraModel
+
+    f = 1000.0 * width / 1280
+    K = np.array([[f, 0.0, width / 2 - 3.5], [0.0, f, height / 2 + 2.2], [0.0, 0.0, 1.0]])
+    return CameraModel(K, [-0.12, 0.08, 0.0005, -0.0003, -0.01], "plumb_bob", width, height), \
+        Board("charuco", (7, 5), 0.03, 0.022, "DICT_5X5_100")
+
+
+def corner_campaign(robot, mount: str, n: int, sigma: float, seed: int, n_test: int = 10):
+    """A corner campaign without images (no OpenCV): the true corners of rendered views plus ``sigma``
+    [px] of noise per coordinate, each view's true pose as its "PnP" pose; the scene and held-out
+    configurations with their true camera_T_board."""
+    from calib.data.corners import CornerObservations
+    from calib.rendering import draw_views, make_scene, true_corners
+
+    camera, board = camera_setup()
+    rng = np.random.default_rng(seed)
+    scene = make_scene(robot, camera, board, mount, rng)
+    q, T = draw_views(robot, scene, n + n_test, rng, partly_out=0.0)
+    uv = true_corners(scene, T[:n]) + sigma * rng.standard_normal((n, len(board.points), 2))
+    pose = T[:n] if mount == "eye-to-hand" else np.linalg.inv(T[:n])
+    corners = CornerObservations(uv, board.points, camera, mount, tuple(f"i{k}.png" for k in range(n)),
+                                 board.to_dict(), np.full(n, sigma * np.sqrt(2)))
+    meas = calib.Measurements(q=q[:n], joint_names=tuple(robot.chain_names), pose=pose, corners=corners)
+    return meas, scene, q[n:], T[n:]
+
+
+def predicted_frames(robot, result, q) -> np.ndarray:
+    """The measured frame in the instrument frame (N x 4 x 4) that a calibration predicts."""
+    p, R = calib.Calibration.of(robot, result).measure(robot.chain_names, q)
+    H = np.tile(np.eye(4), (len(q), 1, 1))
+    H[:, :3, :3], H[:, :3, 3] = R, p[:, 0]
+    return H

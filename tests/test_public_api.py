@@ -67,7 +67,7 @@ INTERNAL_MODULES = {
     "calib.ros.formats", "calib.ros.urkinematics", "calib.ros.yamltext",
     "calib.planning.accuracy", "calib.planning.design", "calib.planning.doptimal", "calib.planning.ioptimal",
     "calib.planning.plan", "calib.planning.targets",
-    "calib.report.camera", "calib.report.data", "calib.report.page", "calib.report.text",
+    "calib.report.camera", "calib.report.camerapage", "calib.report.data", "calib.report.page", "calib.report.text",
     "calib.cli.__main__", "calib.cli.args", "calib.cli.camera",
     "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
     "calib.cli.fleet",

@@ -85,3 +85,18 @@ def simulate_images(args) -> int:
           f"truth.npz (seed {args.seed}, blur {args.blur:g} px, image noise {args.image_noise:g}); then calib images "
           f"--images {args.images} --joints {args.images}/joints.csv ...")
     return 0
+
+
+def report(args) -> int:
+    """``calib report`` of a camera calibration on a corner campaign."""
+    import numpy as np
+
+    from ..report.camerapage import worst_image, write_camera_report
+
+    d = write_camera_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force)
+    k = worst_image(d)
+    print(f"{len(d.detected)} images, {int(d.measurements.corners.n_corners)} corners: reprojection RMS before "
+          f"{d.overall(d.before):.4g} px, after {d.overall(d.after):.4g} px (worst image "
+          f"{d.measurements.corners.images[k]}: {float(np.nanmax(d.per_image(d.after))):.4g} px)")
+    print(f"wrote {args.out}/report.html, reprojection.png, corners.png and parameters.png")
+    return 0

@@ -107,7 +107,8 @@ def identify_options(args) -> dict:
             "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
             "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
             "tool_per_session": args.tool_per_session, "terms": args.terms, "payload": args.payload,
-            "gravity": args.gravity, **({"refine_intrinsics": True} if args.refine_intrinsics else {})}
+            "gravity": args.gravity,
+            **({"refine_intrinsics": args.refine_intrinsics} if args.refine_intrinsics else {})}
 
 
 def cmd_fleet(args) -> int:
@@ -206,6 +207,10 @@ def cmd_report(args) -> int:
 
     inputs = [args.calibration, args.data, args.urdf, args.columns]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
+    if cal.result.measurement == "corners":  # a camera calibration: reprojection errors [px]
+        from .camera import report
+
+        return report(args)
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
                      units=args.units, angles=args.angles, reading=reading_options(args), other_urdf=args.other_urdf)

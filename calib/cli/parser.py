@@ -71,8 +71,9 @@ _IDENTIFY = [
                         "every row instead)")),
     (("--angular-sigma",), dict(type=t.nonneg_float, help="orientation noise of pose data [rad] (default: "
                                 "estimated)")),
-    (("--refine-intrinsics",), dict(action="store_true", help="camera data (calib images): identify the camera's "
-                                    "intrinsics (focal lengths, centre, distortion) with the robot")),
+    (("--refine-intrinsics",), dict(nargs="?", const="pinhole", choices=["pinhole", "all"],
+                                    help="camera data (calib images): identify the camera's focal lengths and centre "
+                                         "(pinhole, the default) or these and its distortion (all) with the robot")),
     (("--force",), dict(action="store_true", help="replace an existing output folder")),
 ]
 

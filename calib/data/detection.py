@@ -31,6 +31,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 #: A board farther than this from the camera [m] is not one an arm moves in front of it: the sizes
 #: are likely in millimetres.
 MAX_DISTANCE = 20.0
+#: Images looked at for the likely cause when no image shows the board.
+HINT_IMAGES = 5
 #: Images --calibrate-intrinsics needs at least.
 MIN_CALIBRATION_IMAGES = 8
 
@@ -177,11 +179,6 @@ def detect_board(images: str | Path, joints: str | Path, board: Board, mount: st
     found, skipped, sizes, seen_hash = [], [], {}, {}
     for f in files:
         img = _read(f)
-        digest = hashlib.sha1(img.tobytes() + str(img.shape).encode()).hexdigest()
-        if digest in seen_hash:
-            raise DataError(f"images {seen_hash[digest]!r} and {f.name!r} are the same image (identical pixels): one "
-                            "image copied under two names gives one board pose two sets of joint values")
-        seen_hash[digest] = f.name
         size = (img.shape[1], img.shape[0])
         sizes[f.name] = size
         if intrinsics is not None and size != intrinsics.size:
@@ -193,6 +190,12 @@ def detect_board(images: str | Path, joints: str | Path, board: Board, mount: st
             skipped.append((f.name, "no board found" if not len(ids) else f"{len(ids)} corners, fewer than "
                                                                           f"{MIN_CORNERS}"))
             continue
+        # one image under two names gives one board pose two sets of joint values
+        digest = hashlib.sha1(img.tobytes() + str(img.shape).encode()).hexdigest()
+        if digest in seen_hash:
+            raise DataError(f"images {seen_hash[digest]!r} and {f.name!r} are the same image (identical pixels): one "
+                            "image copied under two names gives one board pose two sets of joint values")
+        seen_hash[digest] = f.name
         found.append((f, ids, uv))
     if not found:
         raise DataError(_nothing_found(files, skipped, board, intrinsics, sizes))
@@ -253,17 +256,16 @@ def _nothing_found(files, skipped, board: Board, intrinsics, sizes) -> str:
         w, h = next(iter(sizes.values()))
         return (f"every image is {w} x {h} px but the intrinsics are for {intrinsics.width} x {intrinsics.height}: "
                 "intrinsics of another camera or resolution (calibrate at this resolution, or --calibrate-intrinsics)")
-    img = _read(files[0])
     hint = ""
     if board.kind == CHARUCO:
         import cv2
 
-        flipped = _detect(cv2.flip(img, 1), board)[0]
-        if len(flipped) >= MIN_CORNERS:
+        imgs = [_read(f) for f in files[:HINT_IMAGES]]
+        if any(len(_detect(cv2.flip(img, 1), board)[0]) >= MIN_CORNERS for img in imgs):
             hint = ("; the board is found in the mirrored image: it was printed mirrored (or is seen through a "
                     "transparent sheet)")
         else:
-            other = _other_dictionary(img, board)
+            other = _other_dictionary(imgs, board)
             if other:
                 hint = f"; its markers are of {other}: wrong --dictionary?"
     elif board.kind == CHESSBOARD:
@@ -271,20 +273,22 @@ def _nothing_found(files, skipped, board: Board, intrinsics, sizes) -> str:
     return f"no {board.kind} board found in any of the {len(files)} images ({skipped[0][1]} in {skipped[0][0]}){hint}"
 
 
-def _other_dictionary(img, board: Board) -> str | None:
-    """The predefined ArUco dictionary whose markers are in ``img``, when it is not ``board``'s."""
+def _other_dictionary(imgs, board: Board) -> str | None:
+    """The predefined ArUco dictionaries whose markers are in ``imgs``, when they are not ``board``'s (a
+    family, DICT_5X5_50 ... DICT_5X5_1000, shares its first markers: named together)."""
     import cv2
 
-    best = (0, None)
+    counts = {}
     for name in DICTIONARIES:
         if name == board.dictionary:
             continue
         det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)))
-        _, ids, _ = det.detectMarkers(img)
-        n = 0 if ids is None else len(ids)
-        if n > best[0]:
-            best = (n, name)
-    return best[1] if best[0] >= 3 else None
+        counts[name] = sum(0 if ids is None else len(ids) for _, ids, _ in (det.detectMarkers(img) for img in imgs))
+    best = max(counts.values())
+    if best < 3:
+        return None
+    names = [n for n, c in counts.items() if c == best]
+    return names[0] if len(names) == 1 else " or ".join(names)
 
 
 def _calibrate(found, board: Board, sizes) -> tuple[CameraModel, float]:

@@ -176,23 +176,15 @@ class Measurements:
         if pose is not None:
             if pose.shape != (q.shape[0], 4, 4):
                 raise DataError(f"pose must be N x 4 x 4 with N = {q.shape[0]}, got {pose.shape}")
-            self._check_poses(pose)
+            _check_poses(self, pose)
         if self.corners is not None:
-            self._check_corners(q.shape[0], pose)
+            _check_corners(self, q.shape[0], pose)
         for a in (q, pos, pose):
             if a is not None:
                 a.setflags(write=False)
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
-
-    def _check_corners(self, n: int, pose: np.ndarray | None) -> None:
-        """Camera data: N images of corners, each with its PnP pose, and nothing else measured."""
-        if len(self.corners.images) != n:
-            raise DataError(f"corners: {len(self.corners.images)} images for {n} rows of q")
-        if pose is None or self.position is not None or self.point_id is not None or self.session is not None:
-            raise DataError("corners (camera data) go with each image's PnP pose ('pose') alone: no position, "
-                            "point_id or session")
 
     def _check_sessions(self, n: int) -> None:
         """Check and freeze ``session``: N labels, every session with enough poses to register; text
@@ -282,33 +274,8 @@ class Measurements:
     @property
     def kind(self) -> str:
         """``"fixed-point"``, ``"corners"`` (camera data), ``"pose"`` or ``"position"``."""
-        if self.corners is not None:
-            return "corners"
-        return "fixed-point" if self.point_id is not None else "pose" if self.pose is not None else "position"
-
-    def _check_poses(self, pose: np.ndarray) -> None:
-        """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
-        and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
-        noisy, all zero, or a reflection)."""
-        bad = ~np.isfinite(pose).all(axis=(1, 2))
-        if bad.any():
-            raise DataError(f"pose contains NaN or inf (at {self.where(int(np.argmax(bad)))})")
-        bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
-        if (bottom > POSE_TOL).any():
-            row = int(np.argmax(bottom > POSE_TOL))
-            raise DataError(f"{self.where(row)}: the pose's bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
-        R = pose[:, :3, :3]
-        ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
-        if (ortho > POSE_TOL).any():
-            row = int(np.argmax(ortho > POSE_TOL))
-            raise DataError(f"{self.where(row)}: the pose's rotation is not orthonormal (max |R^T R - I| = "
-                            f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
-                            "export quaternions)")
-        det = np.linalg.det(R)
-        if (det < 0).any():
-            row = int(np.argmax(det < 0))
-            raise DataError(f"{self.where(row)}: the pose's rotation is a reflection (det = {det[row]:.3g}); "
-                            "a left-handed frame? give a right-handed rotation")
+        return "corners" if self.corners is not None else "fixed-point" if self.point_id is not None else \
+            "pose" if self.pose is not None else "position"
 
     def duplicate_groups(self) -> np.ndarray:
         """A group id per pose (N ints): poses whose joint values and measurements are identical
@@ -374,6 +341,40 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _check_poses(meas: Measurements, pose: np.ndarray) -> None:
+    """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
+    and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
+    noisy, all zero, or a reflection)."""
+    bad = ~np.isfinite(pose).all(axis=(1, 2))
+    if bad.any():
+        raise DataError(f"pose contains NaN or inf (at {meas.where(int(np.argmax(bad)))})")
+    bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
+    if (bottom > POSE_TOL).any():
+        row = int(np.argmax(bottom > POSE_TOL))
+        raise DataError(f"{meas.where(row)}: the pose's bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
+    R = pose[:, :3, :3]
+    ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
+    if (ortho > POSE_TOL).any():
+        row = int(np.argmax(ortho > POSE_TOL))
+        raise DataError(f"{meas.where(row)}: the pose's rotation is not orthonormal (max |R^T R - I| = "
+                        f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
+                        "export quaternions)")
+    det = np.linalg.det(R)
+    if (det < 0).any():
+        row = int(np.argmax(det < 0))
+        raise DataError(f"{meas.where(row)}: the pose's rotation is a reflection (det = {det[row]:.3g}); "
+                        "a left-handed frame? give a right-handed rotation")
+
+
+def _check_corners(meas: Measurements, n: int, pose: np.ndarray | None) -> None:
+    """Camera data: N images of corners, each with its PnP pose, and nothing else measured."""
+    if len(meas.corners.images) != n:
+        raise DataError(f"corners: {len(meas.corners.images)} images for {n} rows of q")
+    if pose is None or meas.position is not None or meas.point_id is not None or meas.session is not None:
+        raise DataError("corners (camera data) go with each image's PnP pose ('pose') alone: no position, "
+                        "point_id or session")
 
 
 def _checked_payload(payload, n: int) -> np.ndarray:

@@ -17,7 +17,7 @@ from ..model import jointterms
 from ..model.evaluator import KinematicEvaluator
 from ..model.jointterms import JointTerms, check_payload
 from . import weights
-from .corners import CornerRows
+from .corners import CornerRows, refined_count
 from .kinematics import CampaignKinematics
 from .residuals import DistanceRows, FixedPointRows, MarkerRows, RotationRows
 
@@ -62,8 +62,8 @@ def assemble(problem, robot, meas: Measurements, sessions, distance_weight, posi
     point_ids = tuple(np.unique(meas.point_id).tolist()) if problem.fixed_point else ()
     # per pose, the index of its session among layout.sessions
     problem.session_index = meas.session_index
-    camera = () if meas.corners is None or not problem.refine_intrinsics else tuple(
-        zip(meas.corners.camera.names, meas.corners.camera.units, strict=True))
+    camera = () if meas.corners is None else tuple(zip(meas.corners.camera.names, meas.corners.camera.units,
+                                                       strict=True))[: refined_count(problem.refine_intrinsics)]
     problem.evaluator = KinematicEvaluator(robot, meas.pose is not None, problem.n_markers, point_ids, sessions,
                                            problem.tool_per_session, camera=camera)
     # the joint-space terms (calib.model.jointterms.JointTerms) the layout ends with, or None

@@ -23,6 +23,7 @@ import pinocchio as pin
 from ..calibration import CAMERA_LINK
 from ..data.corners import EYE_TO_HAND
 from ..exceptions import DataError, IdentificationError
+from .corners import refined_count
 
 #: The camera's frame in calibrated.urdf and in the transforms calib writes (REP 103's optical frame).
 CAMERA_FRAME = CAMERA_LINK
@@ -34,9 +35,19 @@ CLOSE_WARN = 2.0
 CLOSE_FLOOR = 1.0
 
 
-def check_camera_options(mask: np.ndarray, fix_base: bool, instrument_T_base, tool_offset) -> None:
-    """Raises: DataError: options that do not apply to camera data."""
-    if not mask.all():
+def check_camera_options(problem, refine, fix_base: bool, instrument_T_base, tool_offset) -> None:
+    """Set ``problem.refine_intrinsics``, what ``refine`` asks of its data: False, ``"pinhole"`` or ``"all"``
+    (:func:`calib.identification.corners.refined_count`).
+
+    Raises:
+        DataError: options that do not apply to camera data, refined intrinsics without camera data.
+    """
+    problem.refine_intrinsics = refine = ("all" if refine == "all" else "pinhole") if refined_count(refine) else False
+    if problem.measurements.corners is None:
+        if refine:
+            raise DataError("refine_intrinsics needs camera data (a corner campaign: calib images)")
+        return
+    if not problem.mask.all():
         raise DataError("camera data measure every corner's two pixel coordinates: components must be xyz")
     if fix_base or instrument_T_base is not None or tool_offset is not None:
         raise DataError("camera data start from the robot-world hand-eye calibration of their PnP poses: leave out "
@@ -105,11 +116,13 @@ def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | 
         out["tool_T_camera"] = {**_pose(tool_T_frame), "std_xyz": pos, "std_rotation": rot}
         out["base_T_board"] = _pose(T_IB.inverse())
     cam_idx = lay.camera_indices()
-    theta = corners.camera.intrinsics if not len(cam_idx) else x[cam_idx]
-    camera = corners.camera.with_intrinsics(theta)
-    std = np.sqrt(np.maximum(np.diag(_block_covariance(cov, cam_idx)), 0.0)) if len(cam_idx) else None
-    out["intrinsics"] = {**camera.to_dict(), "refined": bool(len(cam_idx)),
-                         "std": None if std is None else dict(zip(camera.names, [float(v) for v in std], strict=True))}
+    given = corners.camera.intrinsics
+    camera = corners.camera.with_intrinsics(np.concatenate([x[cam_idx], given[len(cam_idx):]]))
+    std = np.sqrt(np.maximum(np.diag(_block_covariance(cov, cam_idx)), 0.0))
+    # the refined intrinsics' std (the others were held as given), and the given ones
+    out["intrinsics"] = {**camera.to_dict(), "refined": [camera.names[k] for k in range(len(cam_idx))],
+                         "std": {n: float(v) for n, v in zip(camera.names, std, strict=False)},
+                         "given": corners.camera.to_dict()}
     seen = corners.seen
     fitted = np.zeros(len(seen), bool)
     fitted[rows] = True

@@ -27,6 +27,27 @@ from ..data.corners import EYE_TO_HAND, CornerObservations
 from ..model.so3 import skew
 
 PIXEL = "pixel"
+#: What ``refine_intrinsics`` identifies: ``pinhole`` the focal lengths and the centre (fx, fy, cx, cy;
+#: ``True`` means this), ``all`` the distortion coefficients too.
+REFINE = ("pinhole", "all")
+
+
+def refined_count(refine) -> int:
+    """How many intrinsics (from fx, in :attr:`calib.model.camera.CameraModel.names`' order) ``refine``
+    identifies: 0 (False or None), 4 (True, ``pinhole``) or all (``all``).
+
+    Raises:
+        DataError: another value.
+    """
+    from ..exceptions import DataError
+
+    if refine is None or refine is False or (isinstance(refine, int) and refine == 0):
+        return 0
+    if refine is True or refine == "pinhole":
+        return 4
+    if refine == "all":
+        return 99
+    raise DataError(f"refine_intrinsics must be False, True, 'pinhole' or 'all', got {refine!r}")
 
 
 @dataclass
@@ -53,8 +74,11 @@ class CornerRows:
         self._pixels = np.nan_to_num(self.corners.pixels)
 
     def theta(self, x: np.ndarray) -> np.ndarray:
-        """The intrinsics at ``x``."""
-        return self.corners.camera.intrinsics if self.columns is None else x[self.columns]
+        """The intrinsics at ``x`` (those not refined as given)."""
+        theta = self.corners.camera.intrinsics
+        if self.columns is None:
+            return theta
+        return np.concatenate([x[self.columns], theta[len(self.columns):]])
 
     def camera_points(self, p: np.ndarray, R: np.ndarray) -> np.ndarray:
         """The board's corners in the camera frame (n x C x 3) [m], from the measured frames (R, p)."""
@@ -85,7 +109,7 @@ class CornerRows:
             DA, DB = -DRt, DRt @ skew(self.corners.board_points[None] - p[:, 0, None, :])
         J = np.einsum("nkij,njp->nkip", DA, J0) + np.einsum("nkij,njp->nkip", DB, Jr)
         if self.columns is not None:
-            J[..., self.columns] = T
+            J[..., self.columns] = T[..., : len(self.columns)]
         return np.nan_to_num(J.reshape(len(rows), self.width, -1))
 
     def errors(self, x, p, R, rows) -> np.ndarray:
@@ -101,8 +125,9 @@ class CornerRows:
         cam = self.corners.camera
         X = self.camera_points(p, R)
         _, _, T = cam.project(X, self.theta(x), jacobian=True)
+        T = T[..., : len(self.columns)]
         seen = self.corners.seen
         f = 0.5 * (cam.matrix[0, 0] + cam.matrix[1, 1])
         lateral = np.linalg.norm(T, axis=2) * (X[..., 2] / f)[..., None]  # n x C x nt [m per unit]
         s = np.sqrt(np.mean(lateral[seen] ** 2, axis=0))
-        return np.where(s > 0, 1.0 / s, 1.0)
+        return 1.0 / np.where(s > 0, s, 1.0)

@@ -51,9 +51,12 @@ def robot_world_hand_eye(A: np.ndarray, B: np.ndarray) -> tuple[pin.SE3, pin.SE3
 
 
 def camera_start(problem) -> None:
-    """The start of a camera campaign's problem: its instrument registration and the measured frame
-    on the tool from :func:`robot_world_hand_eye` of the nominal kinematics and the PnP poses; sets
-    ``problem.kinematics.session_base0`` and the tool block of ``problem.x0``."""
+    """The start of a camera campaign's problem (nothing for other data): its instrument
+    registration and the measured frame on the tool from :func:`robot_world_hand_eye` of the nominal kinematics and the PnP poses, the
+    intrinsics (refined) as given; sets ``problem.kinematics.session_base0``, the tool and camera
+    blocks of ``problem.x0`` and the intrinsics' ``problem.col_scale``."""
+    if problem.corners is None:
+        return
     lay, kin = problem.layout, problem.kinematics
     x = problem.x0.copy()
     x[lay.tool_slice()] = 0.0
@@ -67,4 +70,9 @@ def camera_start(problem) -> None:
     x[lay.base_slice()] = 0.0
     x[lay.tool_slice()] = X.translation
     x[lay.tool_rotation_slice()] = pin.log3(X.rotation)
+    x[lay.camera_indices()] = problem.corners.camera.intrinsics[: len(lay.camera_indices())]  # as given
     problem.x0 = x
+    if len(lay.camera_indices()):
+        from .camera import intrinsics_scale
+
+        problem.col_scale[lay.camera_indices()] = intrinsics_scale(problem)

@@ -51,7 +51,7 @@ from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
 from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
-from .camera import check_camera_options, intrinsics_scale
+from .camera import check_camera_options
 from .corners import PIXEL
 from .handeye import camera_start
 from .residuals import POSITION, ROTATION
@@ -104,7 +104,7 @@ class AssembledProblem:
     session_index: np.ndarray  # per pose, its session's index among the layout's sessions
     has_rotation: bool  # rotation rows (pose data)
     corners: CornerObservations | None  # camera data: the corners' rows (calib.identification.corners)
-    refine_intrinsics: bool  # camera data: the intrinsics are a parameter block
+    refine_intrinsics: str | bool  # camera data: False, or the intrinsics block ("pinhole", "all")
     n_markers: int
     targets: np.ndarray  # the measured points (N x 3) [m]
     R_meas: np.ndarray | None  # the measured rotations (pose data), N x 3 x 3
@@ -166,11 +166,7 @@ class AssembledProblem:
         self.fix_base = fix_base
         sessions = session_names(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
-        self.refine_intrinsics = bool(refine_intrinsics)
-        if refine_intrinsics and measurements.corners is None:
-            raise DataError("refine_intrinsics needs camera data (a corner campaign: calib images)")
-        if measurements.corners is not None:
-            check_camera_options(self.mask, fix_base, instrument_T_base, tool_offset)
+        check_camera_options(self, refine_intrinsics, fix_base, instrument_T_base, tool_offset)
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
@@ -181,15 +177,12 @@ class AssembledProblem:
             tool_offset = vector3(tool_offset, "tool_offset")
         self.x0 = initial_parameters(self.kinematics, self.layout, self.markers, self.markers_seen, self.mask,
                                      self.R_meas, tool_offset, instrument_T_base, fix_base, self.point_columns)
-        if self.corners is not None:
-            camera_start(self)  # the robot-world hand-eye of the PnP poses
         # rotations [rad] against translations [m]: rotation columns divided by the reach; a joint
         # term by the reach and its feature's RMS
         self.col_scale = np.where(self.layout.is_rotation, 1.0 / robot.reach, 1.0)
         if self.terms is not None:
             self.col_scale[self.layout.terms_indices()] = self.terms.scale(robot.reach)
-        if len(self.layout.camera_indices()):
-            self.col_scale[self.layout.camera_indices()] = intrinsics_scale(self)
+        camera_start(self)  # camera data: the robot-world hand-eye of the PnP poses, the intrinsics' scales
         gauge.fix_gauge(self)
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
@@ -354,8 +347,7 @@ class AssembledProblem:
         rows = self.all_rows if rows is None else rows
         p, R, _, _ = self.kinematics.measure(x, rows, jacobian=False)
         by_kind = {b.kind: b.errors(x, p, R, rows) for b in self.pose_blocks}
-        # camera data: per image, the reprojection RMS [px] in the place of the position error
-        return by_kind.get(POSITION, by_kind.get(PIXEL)), by_kind.get(ROTATION)
+        return by_kind.get(POSITION, by_kind.get(PIXEL)), by_kind.get(ROTATION)  # camera data: per image [px]
 
     def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`calib.identification.rows.row_layout`."""

@@ -1,6 +1,5 @@
-"""Camera calibrations in the report: the summary's lines on the camera (its frame, the board's, the
-intrinsics, the reprojection errors), and the report's figures (per-image reprojection errors, one
-image with the detected and the predicted corners drawn)."""
+"""Camera calibrations in the summary: its lines on the camera (its frame, the board's, the intrinsics,
+the reprojection errors); the report's page is :mod:`calib.report.camerapage`."""
 
 from __future__ import annotations
 
@@ -38,7 +37,7 @@ def camera_lines(result) -> list[str]:
         lines.append(_frame(f"{cam['base_frame']} -> board", cam["base_T_board"]))
     intr = cam["intrinsics"]
     K = np.array(intr["camera_matrix"])
-    how = "refined" if intr["refined"] else "as given"
+    how = f"{', '.join(intr['refined'])} refined" if intr["refined"] else "as given"
     lines.append(f"  intrinsics ({how}): fx {K[0, 0]:.3f}, fy {K[1, 1]:.3f}, cx {K[0, 2]:.3f}, cy {K[1, 2]:.3f} px, "
                  f"{intr['model']} " + ", ".join(f"{v:.4g}" for v in intr["distortion"]))
     worst = max((im for im in cam["images"] if im["fitted"]), key=lambda im: im["rms"])
