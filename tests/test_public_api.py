@@ -20,7 +20,7 @@ TOP_LEVEL = {
     "JointLimitError", "KinematicEvaluator", "Measurements", "OutputError", "OutputExistsError",
     "ParameterEstimate", "ParameterLayout", "Plan", "Robot", "URDFError", "UnknownFrameError",
     "UnknownJointError", "UnknownRobotError", "UnknownSessionError", "build_problem", "calibrated_urdf",
-    "compensate", "identify", "known_robots", "load_calibration", "load_measurements", "load_robot",
+    "compensate", "detect_board", "identify", "known_robots", "load_calibration", "load_measurements", "load_robot",
     "plan_poses", "predict_accuracy", "robot_from_xml", "save_calibration", "save_measurements", "simulate",
     "summary",
 }
@@ -28,7 +28,7 @@ TOP_LEVEL = {
 SUBPACKAGES = {
     "calib._util": set(),
     "calib.model": {"KinematicEvaluator", "ParameterLayout"},
-    "calib.data": {"Measurements", "load_measurements", "save_measurements"},
+    "calib.data": {"Measurements", "detect_board", "load_measurements", "save_measurements"},
     "calib.identification": {"IdentificationProblem", "build_problem", "identify", "identify_checked"},
     "calib.identification.selection": {"Selection", "select_model"},
     "calib.compensation": {"CompensationResult", "compensate"},
@@ -76,7 +76,7 @@ INTERNAL_MODULES = {
 
 
 def test_top_level_names_are_pinned_and_resolve():
-    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 41
+    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 42
     for name in TOP_LEVEL:
         assert getattr(calib, name) is not None, name
     assert set(dir(calib)) >= TOP_LEVEL

@@ -149,19 +149,26 @@ def _read(path: Path):
     return img
 
 
-def detect_board(images: str | Path, joints: str | Path, board: Board, mount: str = EYE_TO_HAND,
-                 intrinsics: CameraModel | None = None, calibrate_intrinsics: bool = False) -> Detection:
+def detect_board(images: str | Path, joints: str | Path, board: Board | str, mount: str = EYE_TO_HAND,
+                 intrinsics: CameraModel | str | Path | None = None, calibrate_intrinsics: bool = False,
+                 **board_options) -> Detection:
     """Detect ``board`` in every image of the folder ``images`` and make the corner campaign with the
-    joint values of ``joints`` (module docstring).
+    joint values of ``joints`` (module docstring)::
+
+        det = calib.detect_board("images/", "joints.csv", "charuco", "eye-to-hand", "camera.yaml",
+                                 squares=(7, 5), square=0.03, marker=0.022, dictionary="DICT_5X5_100")
+        calib.save_measurements("corners.npz", det.measurements); print(det.report())
 
     Args:
         images: the folder of images.
         joints: ``joints.csv``.
-        board: the printed board (:class:`calib.data.boards.Board`).
+        board: the printed board (:class:`calib.data.boards.Board`), or its kind (``charuco``,
+            ``chessboard``, ``circles``) with ``board_options``: ``squares`` (columns, rows), ``square``
+            [m], ``marker`` [m], ``dictionary``.
         mount: ``eye-to-hand`` (camera fixed, board on the tool) or ``eye-in-hand``.
-        intrinsics: the camera model (:func:`calib.data.intrinsics.load_intrinsics`), or None with
-            ``calibrate_intrinsics`` (estimated from the same images: OpenCV's ``calibrateCamera``,
-            plumb_bob).
+        intrinsics: the camera model, or its file (:func:`calib.data.intrinsics.load_intrinsics`), or
+            None with ``calibrate_intrinsics`` (estimated from the same images: OpenCV's
+            ``calibrateCamera``, plumb_bob).
 
     Raises:
         InputFileError: a folder or file missing or unreadable.
@@ -169,6 +176,13 @@ def detect_board(images: str | Path, joints: str | Path, board: Board, mount: st
             (with the likely cause: another ArUco dictionary, a mirrored board), intrinsics of another
             resolution than every image, board sizes in millimetres.
     """
+    if isinstance(board, str):
+        board = Board(board, board_options.get("squares", (0, 0)), board_options.get("square", 0.0),
+                      board_options.get("marker"), board_options.get("dictionary"))
+    if isinstance(intrinsics, (str, Path)):
+        from .intrinsics import load_intrinsics
+
+        intrinsics = load_intrinsics(intrinsics)
     if mount not in MOUNTS:
         raise DataError(f"--mount must be {' or '.join(MOUNTS)}, got {mount!r}")
     if (intrinsics is None) == (not calibrate_intrinsics):

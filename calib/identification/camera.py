@@ -89,8 +89,10 @@ def _block_covariance(cov: dict, idx: np.ndarray) -> np.ndarray:
 
 
 def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | None, before: np.ndarray,
-                   after: np.ndarray, outliers: list[int]) -> dict:
-    """``result.camera`` (module docstring): frames with their std, intrinsics, per-image errors [px]."""
+                   after: np.ndarray, outliers: list[int], x_urdf: np.ndarray | None = None) -> dict:
+    """``result.camera`` (module docstring): frames with their std, intrinsics, per-image errors [px].
+    With joint-space terms (``x_urdf``: the geometry calibrated.urdf holds), eye to hand, also
+    ``base_T_camera_urdf``: the camera frame that goes with calibrated.urdf alone."""
     lay, corners = problem.layout, problem.corners
     T_IB = problem.base0 * pin.exp6(x[lay.base_slice()])
     xt, rt = x[lay.tool_slice()], x[lay.tool_rotation_slice()]
@@ -106,6 +108,8 @@ def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | 
         pos, rot = _std(_block_covariance(cov, np.arange(6)), A)
         out["base_T_camera"] = {**_pose(base_T_camera), "std_xyz": pos, "std_rotation": rot}
         out["tool_T_board"] = _pose(tool_T_frame)
+        if x_urdf is not None:
+            out["base_T_camera_urdf"] = _pose((problem.base0 * pin.exp6(x_urdf[lay.base_slice()])).inverse())
     else:
         idx = np.concatenate([np.arange(lay.tool_slice().start, lay.tool_slice().stop),
                               np.arange(lay.tool_rotation_slice().start, lay.tool_rotation_slice().stop)])

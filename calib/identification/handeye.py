@@ -52,9 +52,10 @@ def robot_world_hand_eye(A: np.ndarray, B: np.ndarray) -> tuple[pin.SE3, pin.SE3
 
 def camera_start(problem) -> None:
     """The start of a camera campaign's problem (nothing for other data): its instrument
-    registration and the measured frame on the tool from :func:`robot_world_hand_eye` of the nominal kinematics and the PnP poses, the
-    intrinsics (refined) as given; sets ``problem.kinematics.session_base0``, the tool and camera
-    blocks of ``problem.x0`` and the intrinsics' ``problem.col_scale``."""
+    registration and the measured frame on the tool from :func:`robot_world_hand_eye` of the
+    nominal kinematics and the PnP poses, the intrinsics (refined) as given; sets
+    ``problem.kinematics.session_base0``, the tool and camera blocks of ``problem.x0`` and the
+    intrinsics' ``problem.col_scale``."""
     if problem.corners is None:
         return
     lay, kin = problem.layout, problem.kinematics

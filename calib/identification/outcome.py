@@ -84,7 +84,7 @@ def result(problem, s: Solved) -> CalibrationResult:
     w = problem.rotation_weight if problem.has_rotation else None
     meas = problem.measurements
     camera = None if problem.corners is None else camera_section(problem, x, rows, unc.covariance, before_pos,
-                                                                 after_pos, s.outliers)
+                                                                 after_pos, s.outliers, s.x_urdf)
     return CalibrationResult(
         robot=problem.robot.name,
         urdf_path=str(Path(problem.robot.urdf_path).resolve()) if problem.robot.urdf_path else None,
