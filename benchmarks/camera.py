@@ -22,7 +22,7 @@ reprojection RMS after the fit against the rendered corner noise (detected minus
 against its spread over the seeds within 30 %; and, whole process on seed 0, ``calib images`` under 5 s
 and ``calib identify`` under 2 s (timed with OPENBLAS_NUM_THREADS=1).
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/camera.py [--seeds 5] [--small]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/camera.py [--seeds 5] [--mount eye-in-hand] [--small]
 """
 
 from __future__ import annotations
@@ -210,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--images", type=int, default=40)
     ap.add_argument("--held-out", type=int, default=20)
+    ap.add_argument("--mount", choices=MOUNTS, help="one mount only (default both)")
     ap.add_argument("--small", action="store_true", help="480 x 360, 10 images, 1 seed, lighter noise, --model full, "
                     "no timing (the test)")
     a = ap.parse_args(argv)
@@ -229,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{look.get('image_noise', IMAGE_NOISE):g}, --model {look.get('model', 'auto')}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        for mount in MOUNTS:
+        for mount in MOUNTS if a.mount is None else (a.mount,):
             scene = make_scene(robot, camera, BOARD, mount, np.random.default_rng(3), errors=x)
             rows = [run_seed(robot, scene, mount, s, n, n_test, folder, **look) for s in range(seeds)]
             _print(mount, rows, n)

@@ -87,6 +87,14 @@ def simulate_images(args) -> int:
     return 0
 
 
+def in_pixels(table: str) -> str:
+    """The model choice's table (:meth:`calib.identification.selection.choice.Selection.table`, which writes
+    held-out RMS in mm) of camera data, whose held-out RMS are pixels."""
+    import re
+
+    return re.sub(r"(-?\d+\.\d+) mm", lambda m: f"{float(m.group(1)) / 1e3:>{len(m.group(1))}.4f} px", table)
+
+
 def report(args) -> int:
     """``calib report`` of a camera calibration on a corner campaign."""
     import numpy as np

@@ -94,7 +94,12 @@ def cmd_identify(args) -> int:
     if result.model_selection:
         from ..identification.selection.choice import Selection
 
-        print(Selection.from_dict(result.model_selection).table() + "\n")
+        table = Selection.from_dict(result.model_selection).table()
+        if result.measurement == "corners":  # held-out reprojection RMS: px, not the table's mm
+            from .camera import in_pixels
+
+            table = in_pixels(table)
+        print(table + "\n")
     print(summary(result))
     print(f"\nwrote {args.out}/calibrated.urdf and {args.out}/result.json")
     return 0
