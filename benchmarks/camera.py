@@ -211,10 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--images", type=int, default=40)
     ap.add_argument("--held-out", type=int, default=20)
     ap.add_argument("--mount", choices=MOUNTS, help="one mount only (default both)")
-    ap.add_argument("--small", action="store_true", help="480 x 360, 10 images, 1 seed, lighter noise, --model full, "
+    ap.add_argument("--small", action="store_true", help="480 x 360, 8 images, 1 seed, lighter noise, --model full, "
                     "no timing (the test)")
     a = ap.parse_args(argv)
-    size, n, seeds, n_test = ((480, 360), 10, 1, 5) if a.small else ((1280, 960), a.images, a.seeds, a.held_out)
+    size, n, seeds, n_test = ((480, 360), 8, 1, 4) if a.small else ((1280, 960), a.images, a.seeds, a.held_out)
     look = dict(blur=1.0, image_noise=4.0, model="full") if a.small else {}
     robot = calib.load_robot(robot="ur5")
     camera = camera_model(*size)

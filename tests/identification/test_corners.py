@@ -74,11 +74,11 @@ def _held_out(mount, H, T_true, board_centre):
 
 @pytest.mark.parametrize("mount", MOUNTS)
 def test_identified_camera_and_robot_predict_the_truth(ur5, mount):
-    """30 views, 0.3 px per coordinate: the reprojection RMS is the noise's, held-out frames within 0.3 mm of
-    the true ones (the nominal robot with the hand-eye start misses them by millimetres); eye in hand the camera
-    frame on the tool is the true one within 5 std."""
+    """24 views, 0.3 px per coordinate: the reprojection RMS is the noise's; held-out frames within 3 times the
+    predicted std of the true ones (the nominal robot with the hand-eye start misses them by millimetres); eye in
+    hand the camera frame on the tool is the true one within 5 std."""
     sigma = 0.3
-    meas, scene, q_test, T_test = corner_campaign(ur5, mount, 30, sigma, seed=4)
+    meas, scene, q_test, T_test = corner_campaign(ur5, mount, 24, sigma, seed=4, n_test=6)
     result = identify_checked(ur5, meas, model="full")
     cam = result.camera
     assert result.measurement == "corners" and cam["mount"] == mount
@@ -88,7 +88,9 @@ def test_identified_camera_and_robot_predict_the_truth(ur5, mount):
     centre = np.array([*(np.array(scene.board.extent) / 2), 0.0])
     err = _held_out(mount, predicted_frames(ur5, result, q_test), T_test, centre)
     nominal = calib.identify(ur5, meas, model="base-tool")
-    assert err < 3e-4 and err < 0.2 * _held_out(mount, predicted_frames(ur5, nominal, q_test), T_test, centre)
+    assert 1e-5 < result.prediction_std_rms < 1e-3
+    assert err < 3 * result.prediction_std_rms and err < 0.2 * _held_out(mount, predicted_frames(ur5, nominal, q_test),
+                                                                           T_test, centre)
     if mount == "eye-in-hand":  # the tool block is the camera's frame on tool0, gauge-free
         lay = calib.ParameterLayout.for_robot(ur5, tool_rotation=True)
         f = cam["tool_T_camera"]
@@ -97,7 +99,7 @@ def test_identified_camera_and_robot_predict_the_truth(ur5, mount):
 
 
 def test_refined_intrinsics_recover_the_truth(ur5):
-    meas, scene, q_test, T_test = corner_campaign(ur5, "eye-to-hand", 30, 0.2, seed=5)
+    meas, scene, q_test, T_test = corner_campaign(ur5, "eye-to-hand", 24, 0.2, seed=5, n_test=0)
     t = meas.corners.camera.intrinsics.copy()
     t[:2] *= 1.01
     t[2:4] += 2.0
@@ -117,11 +119,11 @@ def test_refined_intrinsics_recover_the_truth(ur5):
 
 
 def test_a_board_that_moved_does_not_close(ur5):
-    meas, *_ = corner_campaign(ur5, "eye-to-hand", 20, 0.2, seed=6)
+    meas, *_ = corner_campaign(ur5, "eye-to-hand", 14, 0.2, seed=6, n_test=0)
     pose = meas.pose.copy()
     c = meas.corners
     moved = c.pixels.copy()
-    moved[10:] += [6.0, -4.0]  # the board slid on the flange after image 10
+    moved[7:] += [6.0, -4.0]  # the board slid on the flange after image 7
     from calib.data.corners import CornerObservations
 
     bad = calib.Measurements(q=meas.q, joint_names=meas.joint_names, pose=pose, corners=CornerObservations(

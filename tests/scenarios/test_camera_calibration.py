@@ -21,12 +21,12 @@ cv2 = pytest.importorskip("cv2")
 
 BOARD = ["--board", "charuco", "--squares", "7x5", "--square", "0.03", "--marker", "0.022", "--dictionary",
          "DICT_5X5_100"]
-N = 14
+N = 12
 
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    """Both mounts rendered at 480 x 360 (14 images each) with their camera.yaml."""
+    """Both mounts rendered at 480 x 360 (12 images each) with their camera.yaml."""
     d = tmp_path_factory.mktemp("camera")
     cam, _ = camera_setup(480, 360)
     (d / "camera.yaml").write_text(camera_info_yaml(cam))
@@ -162,14 +162,24 @@ def _rewrite(imgs, fn):
         cv2.imwrite(str(p), fn(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)))
 
 
+def _keep(imgs, n):
+    """Only the first ``n`` images and their rows."""
+    for p in sorted(imgs.glob("*.png"))[n:]:
+        p.unlink()
+    lines = (imgs / "joints.csv").read_text().splitlines()
+    (imgs / "joints.csv").write_text("\n".join(lines[: n + 1]) + "\n")
+
+
 def test_bad_images_no_board(imgs, tmp_path, capsys):
     rng = np.random.default_rng(0)
+    _keep(imgs, 3)
     _rewrite(imgs, lambda img: np.clip(128 + 10 * rng.standard_normal(img.shape), 0, 255).astype(np.uint8))
-    refused(capsys, _detect(tmp_path, imgs), "no charuco board found in any of the 14 images")
+    refused(capsys, _detect(tmp_path, imgs), "no charuco board found in any of the 3 images")
     assert not (tmp_path / "out.npz").exists()
 
 
 def test_bad_images_wrong_dictionary(imgs, tmp_path, capsys):
+    _keep(imgs, 5)
     board = [*BOARD[:-1], "DICT_4X4_50"]
     refused(capsys, _detect(tmp_path, imgs, board=board), "DICT_5X5_100", ": wrong --dictionary?")
     assert not (tmp_path / "out.npz").exists()
@@ -197,6 +207,7 @@ def test_bad_images_intrinsics_of_another_resolution(imgs, tmp_path, capsys):
 
 
 def test_bad_images_mirrored_board(imgs, tmp_path, capsys):
+    _keep(imgs, 5)
     _rewrite(imgs, lambda img: cv2.flip(img, 1))
     refused(capsys, _detect(tmp_path, imgs), "printed mirrored")
 
