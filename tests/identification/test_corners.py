@@ -141,3 +141,23 @@ def test_camera_options_that_do_not_apply_are_refused(ur5):
     pose = calib.Measurements(q=meas.q, joint_names=meas.joint_names, pose=meas.pose)
     with pytest.raises(DataError, match="camera data"):
         calib.build_problem(ur5, pose, refine_intrinsics=True)
+
+
+def test_a_misdetected_corner_flags_its_image_and_a_noisy_image_weighs_less(ur5):
+    meas, *_ = corner_campaign(ur5, "eye-to-hand", 16, 0.2, seed=8, n_test=0)
+    from calib.data.corners import CornerObservations
+
+    c = meas.corners
+    uv, rms = c.pixels.copy(), c.pnp_rms.copy()
+    uv[5, 7] += [4.0, -3.0]  # one corner 5 px off (25 sigma)
+    uv[9] += 0.8 * np.random.default_rng(1).standard_normal(uv[9].shape)  # a blurred image: 4 times the noise
+    rms[9] *= 4.0  # as its own PnP says
+    bad = calib.Measurements(q=meas.q, joint_names=meas.joint_names, pose=meas.pose, corners=CornerObservations(
+        uv, c.board_points, c.camera, c.mount, c.images, c.board, rms))
+    problem = calib.build_problem(ur5, bad, model="full")
+    w = problem.whitening.image_weights
+    assert abs(w[9] - 0.25) < 0.01 and np.all(np.delete(w, 9) == 1.0)
+    result = problem.solve()
+    assert result.outliers == [5] and result.camera["images"][5]["outlier"]
+    dropped = problem.solve(drop_outliers=True)
+    assert dropped.dropped == [5] and dropped.camera["reprojection_rms"] < result.camera["reprojection_rms"]

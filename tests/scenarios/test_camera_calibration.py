@@ -235,3 +235,15 @@ def test_benchmark_runs_small(capsys):
     assert benchmark("camera").main(["--small"]) == 0
     out = capsys.readouterr().out
     assert out.count("corners / PnP poses") == 2 and "refined intrinsics minus the truth" in out
+
+
+def test_calibrate_intrinsics_from_the_same_images(rendered, tmp_path, capsys):
+    out = tmp_path / "c.npz"
+    assert main(["images", "--images", str(rendered / "eye-in-hand"), "--joints",
+                 str(rendered / "eye-in-hand" / "joints.csv"), "--calibrate-intrinsics", *BOARD, "--mount",
+                 "eye-in-hand", "--out", str(out)]) == 0
+    assert "intrinsics estimated from the images" in capsys.readouterr().out
+    cam, _ = camera_setup(480, 360)
+    got = calib.load_measurements(out).corners.camera
+    assert abs(got.matrix[0, 0] / cam.matrix[0, 0] - 1) < 0.02
+    assert np.abs(got.matrix[:2, 2] - cam.matrix[:2, 2]).max() < 5
