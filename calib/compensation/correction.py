@@ -43,9 +43,10 @@ JUMP = 0.1
 
 def default_tolerance(calibration: Calibration) -> float:
     """The default tolerance on the remaining distance [m]: the calibration's own noise estimate
-    (a miss below the instrument's 1-sigma noise cannot be told from a hit), at least
-    :data:`TOLERANCE`."""
-    noise = calibration.result.noise_estimate
+    (a miss below the instrument's 1-sigma noise cannot be told from a hit; camera data, whose noise is
+    in pixels: the predicted std of the measured frame's position [m]), at least :data:`TOLERANCE`."""
+    r = calibration.result
+    noise = r.prediction_std_rms if r.measurement == "corners" and r.prediction_std_rms else r.noise_estimate
     return float(max(noise, TOLERANCE)) if np.isfinite(noise) else TOLERANCE
 
 def nominal_targets(calibration: Calibration, nominal: Robot, joint_names, q: np.ndarray) -> np.ndarray:
