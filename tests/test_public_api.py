@@ -20,7 +20,7 @@ TOP_LEVEL = {
     "JointLimitError", "KinematicEvaluator", "Measurements", "OutputError", "OutputExistsError",
     "ParameterEstimate", "ParameterLayout", "Plan", "Robot", "URDFError", "UnknownFrameError",
     "UnknownJointError", "UnknownRobotError", "UnknownSessionError", "build_problem", "calibrated_urdf",
-    "compensate", "identify", "known_robots", "load_calibration", "load_measurements", "load_robot",
+    "compensate", "detect_board", "identify", "known_robots", "load_calibration", "load_measurements", "load_robot",
     "plan_poses", "predict_accuracy", "robot_from_xml", "save_calibration", "save_measurements", "simulate",
     "summary",
 }
@@ -28,7 +28,7 @@ TOP_LEVEL = {
 SUBPACKAGES = {
     "calib._util": set(),
     "calib.model": {"KinematicEvaluator", "ParameterLayout"},
-    "calib.data": {"Measurements", "load_measurements", "save_measurements"},
+    "calib.data": {"Measurements", "detect_board", "load_measurements", "save_measurements"},
     "calib.identification": {"IdentificationProblem", "build_problem", "identify", "identify_checked"},
     "calib.identification.selection": {"Selection", "select_model"},
     "calib.compensation": {"CompensationResult", "compensate"},
@@ -39,6 +39,7 @@ SUBPACKAGES = {
 }
 #: modules users may import: the layers' packages, the top-level modules, the deprecated paths
 PUBLIC_MODULES = {"calib.calibration", "calib.exceptions", "calib.result", "calib.robot", "calib.simulation",
+                  "calib.rendering",
                   *SUBPACKAGES} - {"calib._util"}
 DEPRECATED = {"calib.measurements": ("calib.data", "load_measurements"),
               "calib.export": ("calib.calibration", "save_calibration"),
@@ -47,11 +48,14 @@ DEPRECATED = {"calib.measurements": ("calib.data", "load_measurements"),
 INTERNAL_MODULES = {
     "calib._util", "calib._util.files", "calib._util.lazy", "calib._util.output", "calib._util.progress",
     "calib._util.text",
-    "calib.model.evaluator", "calib.model.identifiability", "calib.model.jointterms", "calib.model.layout",
+    "calib.model.camera", "calib.model.evaluator", "calib.model.identifiability", "calib.model.jointterms",
+    "calib.model.layout",
     "calib.model.parametrisation", "calib.model.registration", "calib.model.sampling", "calib.model.so3",
-    "calib.data.checks", "calib.data.columns", "calib.data.csvread", "calib.data.csvwrite", "calib.data.dialect",
+    "calib.data.boards", "calib.data.checks", "calib.data.columns", "calib.data.corners", "calib.data.detection",
+    "calib.data.intrinsics", "calib.data.csvread", "calib.data.csvwrite", "calib.data.dialect",
     "calib.data.measurements", "calib.data.npz", "calib.data.sockets", "calib.data.tables",
-    "calib.identification.analysis", "calib.identification.assembly", "calib.identification.checked",
+    "calib.identification.analysis", "calib.identification.assembly", "calib.identification.camera",
+    "calib.identification.checked", "calib.identification.corners", "calib.identification.handeye",
     "calib.identification.diagnosis", "calib.identification.gauge", "calib.identification.gauss_newton",
     "calib.identification.kinematics", "calib.identification.outcome", "calib.identification.pipeline",
     "calib.identification.problem", "calib.identification.residuals", "calib.identification.rows",
@@ -63,15 +67,16 @@ INTERNAL_MODULES = {
     "calib.ros.formats", "calib.ros.urkinematics", "calib.ros.yamltext",
     "calib.planning.accuracy", "calib.planning.design", "calib.planning.doptimal", "calib.planning.ioptimal",
     "calib.planning.plan", "calib.planning.targets",
-    "calib.report.data", "calib.report.page", "calib.report.text",
-    "calib.cli.__main__", "calib.cli.args", "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
+    "calib.report.camera", "calib.report.camerapage", "calib.report.data", "calib.report.page", "calib.report.text",
+    "calib.cli.__main__", "calib.cli.args", "calib.cli.camera",
+    "calib.cli.commands", "calib.cli.demo", "calib.cli.entry",
     "calib.cli.fleet",
     "calib.cli.parser",
 }
 
 
 def test_top_level_names_are_pinned_and_resolve():
-    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 41
+    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 42
     for name in TOP_LEVEL:
         assert getattr(calib, name) is not None, name
     assert set(dir(calib)) >= TOP_LEVEL

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..exceptions import DataError
+from .corners import CornerObservations
 
 #: A measured pose's rotation must satisfy max |R^T R - I| <= POSE_TOL and det R > 0, its bottom
 #: row be (0, 0, 0, 1) within POSE_TOL.
@@ -85,6 +86,9 @@ class Measurements:
         payload: optional N x 4, the payload on the tool link at every pose: mass [kg] and centre
             of mass x, y, z [m] in the tool link's frame (the joints' compliance under it,
             :mod:`calib.model.jointterms`).
+        corners: camera data: the board's corners detected in every image
+            (:class:`calib.data.corners.CornerObservations`); ``pose`` then holds each image's PnP board
+            pose (the identification's start), and the fit is of the corners' pixels.
 
     Errors and warnings name a pose as :meth:`where` does: ``line 7`` for a CSV, ``pose 6
     (index 5)`` for arrays; a joint as :meth:`joint_column` does.
@@ -102,6 +106,7 @@ class Measurements:
     distances: np.ndarray | None = None
     session: np.ndarray | None = None
     payload: np.ndarray | None = None
+    corners: CornerObservations | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -171,7 +176,9 @@ class Measurements:
         if pose is not None:
             if pose.shape != (q.shape[0], 4, 4):
                 raise DataError(f"pose must be N x 4 x 4 with N = {q.shape[0]}, got {pose.shape}")
-            self._check_poses(pose)
+            _check_poses(self, pose)
+        if self.corners is not None:
+            _check_corners(self, q.shape[0], pose)
         for a in (q, pos, pose):
             if a is not None:
                 a.setflags(write=False)
@@ -266,32 +273,9 @@ class Measurements:
 
     @property
     def kind(self) -> str:
-        """``"fixed-point"``, ``"pose"`` or ``"position"``."""
-        return "fixed-point" if self.point_id is not None else "pose" if self.pose is not None else "position"
-
-    def _check_poses(self, pose: np.ndarray) -> None:
-        """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
-        and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
-        noisy, all zero, or a reflection)."""
-        bad = ~np.isfinite(pose).all(axis=(1, 2))
-        if bad.any():
-            raise DataError(f"pose contains NaN or inf (at {self.where(int(np.argmax(bad)))})")
-        bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
-        if (bottom > POSE_TOL).any():
-            row = int(np.argmax(bottom > POSE_TOL))
-            raise DataError(f"{self.where(row)}: the pose's bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
-        R = pose[:, :3, :3]
-        ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
-        if (ortho > POSE_TOL).any():
-            row = int(np.argmax(ortho > POSE_TOL))
-            raise DataError(f"{self.where(row)}: the pose's rotation is not orthonormal (max |R^T R - I| = "
-                            f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
-                            "export quaternions)")
-        det = np.linalg.det(R)
-        if (det < 0).any():
-            row = int(np.argmax(det < 0))
-            raise DataError(f"{self.where(row)}: the pose's rotation is a reflection (det = {det[row]:.3g}); "
-                            "a left-handed frame? give a right-handed rotation")
+        """``"fixed-point"``, ``"corners"`` (camera data), ``"pose"`` or ``"position"``."""
+        return "corners" if self.corners is not None else "fixed-point" if self.point_id is not None else \
+            "pose" if self.pose is not None else "position"
 
     def duplicate_groups(self) -> np.ndarray:
         """A group id per pose (N ints): poses whose joint values and measurements are identical
@@ -347,6 +331,7 @@ class Measurements:
             distances=self._distances_within(rows),
             session=None if self.session is None else self.session[rows],
             payload=None if self.payload is None else self.payload[rows],
+            corners=None if self.corners is None else self.corners.subset(rows),
         )
 
     def _distances_within(self, rows) -> np.ndarray | None:
@@ -356,6 +341,40 @@ class Measurements:
         left = set(self.point_id[rows].tolist())
         d = self.distances[[int(a) in left and int(b) in left for a, b, _ in self.distances]]
         return d if len(d) else None
+
+
+def _check_poses(meas: Measurements, pose: np.ndarray) -> None:
+    """Refuse, naming the first pose, non-finite values, a bottom row other than (0, 0, 0, 1)
+    and a rotation block that is not a rotation within :data:`POSE_TOL` (scaled, sheared,
+    noisy, all zero, or a reflection)."""
+    bad = ~np.isfinite(pose).all(axis=(1, 2))
+    if bad.any():
+        raise DataError(f"pose contains NaN or inf (at {meas.where(int(np.argmax(bad)))})")
+    bottom = np.abs(pose[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1)
+    if (bottom > POSE_TOL).any():
+        row = int(np.argmax(bottom > POSE_TOL))
+        raise DataError(f"{meas.where(row)}: the pose's bottom row is {pose[row, 3].tolist()}, not [0, 0, 0, 1]")
+    R = pose[:, :3, :3]
+    ortho = np.abs(np.einsum("nba,nbc->nac", R, R) - np.eye(3)).max(axis=(1, 2))
+    if (ortho > POSE_TOL).any():
+        row = int(np.argmax(ortho > POSE_TOL))
+        raise DataError(f"{meas.where(row)}: the pose's rotation is not orthonormal (max |R^T R - I| = "
+                        f"{ortho[row]:.3g} > {POSE_TOL:g}); give a rotation matrix (re-orthonormalise, or "
+                        "export quaternions)")
+    det = np.linalg.det(R)
+    if (det < 0).any():
+        row = int(np.argmax(det < 0))
+        raise DataError(f"{meas.where(row)}: the pose's rotation is a reflection (det = {det[row]:.3g}); "
+                        "a left-handed frame? give a right-handed rotation")
+
+
+def _check_corners(meas: Measurements, n: int, pose: np.ndarray | None) -> None:
+    """Camera data: N images of corners, each with its PnP pose, and nothing else measured."""
+    if len(meas.corners.images) != n:
+        raise DataError(f"corners: {len(meas.corners.images)} images for {n} rows of q")
+    if pose is None or meas.position is not None or meas.point_id is not None or meas.session is not None:
+        raise DataError("corners (camera data) go with each image's PnP pose ('pose') alone: no position, "
+                        "point_id or session")
 
 
 def _checked_payload(payload, n: int) -> np.ndarray:

@@ -51,12 +51,16 @@ from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
 from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .camera import check_camera_options
+from .corners import PIXEL
+from .handeye import camera_start
 from .residuals import POSITION, ROTATION
 from .solver import LOSSES
 from .solver import fit as _fit
 from .start import initial_parameters
 
 if TYPE_CHECKING:
+    from ..data.corners import CornerObservations
     from ..model.evaluator import KinematicEvaluator
     from ..model.identifiability import ColumnAnalysis
     from ..model.jointterms import JointTerms
@@ -98,7 +102,9 @@ class AssembledProblem:
     Q: np.ndarray  # N x nq configurations
     all_rows: np.ndarray  # the poses' indices 0 .. N-1
     session_index: np.ndarray  # per pose, its session's index among the layout's sessions
-    has_rotation: bool  # pose data
+    has_rotation: bool  # rotation rows (pose data)
+    corners: CornerObservations | None  # camera data: the corners' rows (calib.identification.corners)
+    refine_intrinsics: str | bool  # camera data: False, or the intrinsics block ("pinhole", "all")
     n_markers: int
     targets: np.ndarray  # the measured points (N x 3) [m]
     R_meas: np.ndarray | None  # the measured rotations (pose data), N x 3 x 3
@@ -134,7 +140,7 @@ class AssembledProblem:
                  angular_sigma: float | None = None, position_sigma: float | None = None, model: str = "full",
                  prior: float | None = None, loss: str = "linear", drop_outliers: bool = False, folds: int = 5,
                  distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False, terms=None,
-                 payload=None, gravity=None) -> None:
+                 payload=None, gravity=None, refine_intrinsics: bool = False) -> None:
         self._cache: tuple | None = None  # the last evaluation with a Jacobian
         self._cache_r: tuple | None = None  # the last residual alone
         #: R of the scaled tangent Jacobian's QR at the last few geometries (calib.identification.gauge.tangent_r)
@@ -160,6 +166,7 @@ class AssembledProblem:
         self.fix_base = fix_base
         sessions = session_names(measurements, fix_base, instrument_T_base)
         self.tool_per_session = bool(tool_per_session) and len(sessions) > 1
+        check_camera_options(self, refine_intrinsics, fix_base, instrument_T_base, tool_offset)
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
@@ -175,6 +182,7 @@ class AssembledProblem:
         self.col_scale = np.where(self.layout.is_rotation, 1.0 / robot.reach, 1.0)
         if self.terms is not None:
             self.col_scale[self.layout.terms_indices()] = self.terms.scale(robot.reach)
+        camera_start(self)  # camera data: the robot-world hand-eye of the PnP poses, the intrinsics' scales
         gauge.fix_gauge(self)
         n_rows = int(self.row_valid.sum())
         if n_rows <= len(self.identifiable):
@@ -339,7 +347,7 @@ class AssembledProblem:
         rows = self.all_rows if rows is None else rows
         p, R, _, _ = self.kinematics.measure(x, rows, jacobian=False)
         by_kind = {b.kind: b.errors(x, p, R, rows) for b in self.pose_blocks}
-        return by_kind[POSITION], by_kind.get(ROTATION)
+        return by_kind.get(POSITION, by_kind.get(PIXEL)), by_kind.get(ROTATION)  # camera data: per image [px]
 
     def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`calib.identification.rows.row_layout`."""
