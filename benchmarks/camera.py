@@ -44,7 +44,7 @@ from calib.data.detection import detect_board
 from calib.data.intrinsics import camera_info_yaml
 from calib.model.camera import CameraModel
 from calib.model.evaluator import KinematicEvaluator
-from calib.rendering import draw_views, make_scene, render_campaign
+from calib.simulation.rendering import draw_views, make_scene, render_campaign
 
 MOUNTS = ("eye-to-hand", "eye-in-hand")
 BOARD = Board("charuco", (7, 5), 0.03, 0.022, "DICT_5X5_100")

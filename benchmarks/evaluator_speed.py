@@ -27,7 +27,7 @@ import pinocchio as pin
 import calib
 from calib.model import evaluator as errormodel
 from calib.model import so3
-from calib.simulation import random_instrument
+from calib.simulation.campaigns import random_instrument
 
 REPO = Path(__file__).resolve().parents[1]
 CASES = [("panda", False, 1), ("ur5", False, 3), ("ur5", True, 1)]

@@ -36,7 +36,7 @@ from calib.model.evaluator import KinematicEvaluator
 from calib.model.layout import ParameterLayout
 from calib.planning import doptimal, ioptimal
 from calib.planning.design import Constraints, DesignModel, sample_configurations
-from calib.simulation import random_errors, random_instrument
+from calib.simulation.campaigns import random_errors, random_instrument
 
 NOISE = 20e-6  # [m], a laser tracker
 TOOL = np.array([0.03, -0.02, 0.05])  # [m], the marker in the tool link frame (known to the planner)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 
 import calib
 from calib.model.sampling import sample_joints
-from calib.simulation import random_errors, random_instrument
+from calib.simulation.campaigns import random_errors, random_instrument
 
 #: A 3-joint arm whose middle joint is continuous (Pinocchio: nq = 2, (cos, sin)) and whose last
 #: joint's axis is not a coordinate axis (Pinocchio: JointModelRevoluteUnaligned). The axes and
@@ -163,14 +164,26 @@ def snapshot(folder) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
 
 
+#: the timed stage lines calib writes on stderr when it is not a terminal and a stage lasts over 5 s
+#: (calib._util.progress): a slow or loaded machine prints them before any refusal or warning
+PROGRESS_LINE = re.compile(r"calib: .*: (running for [\d.]+|running, \d+(/\d+)? after [\d.]+|done in [\d.]+"
+                           r"|done, \d+(/\d+)? in [\d.]+) s$")
+
+
+def without_progress(text: str) -> list[str]:
+    """The lines of ``text`` (stderr) but the timed stage lines (:data:`PROGRESS_LINE`)."""
+    return [line for line in text.strip().splitlines() if not PROGRESS_LINE.match(line)]
+
+
 def refused(capsys, argv, *needles, code=2) -> str:
-    """Run the CLI on argv: exit ``code``, one stderr line 'error: ...' containing needles, no traceback."""
+    """Run the CLI on argv: exit ``code``, one stderr line 'error: ...' containing needles (besides the
+    timed stage lines of a slow machine), no traceback."""
     from calib.cli.entry import main
 
     rc = main(argv)
     out, err = capsys.readouterr()
     assert rc == code, (rc, out, err)
-    lines = err.strip().splitlines()
+    lines = without_progress(err)
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert "Traceback" not in out + err
     for n in needles:
@@ -237,7 +250,7 @@ def measure(robot, ev, q, names=None) -> np.ndarray:
 def pose_campaign(robot, n, seed, n_markers=1, pose=False):
     """A simulated campaign of ``robot`` with pose data or several markers (known truth)."""
     from calib.model.sampling import sample_joints
-    from calib.simulation import random_errors, random_instrument
+    from calib.simulation.campaigns import random_errors, random_instrument
 
     rng = np.random.default_rng(seed)
     ev = calib.KinematicEvaluator(robot, tool_rotation=pose, n_markers=n_markers)
@@ -312,7 +325,7 @@ def corner_campaign(robot, mount: str, n: int, sigma: float, seed: int, n_test: 
     [px] of noise per coordinate, each view's true pose as its "PnP" pose; the scene and held-out
     configurations with their true camera_T_board."""
     from calib.data.corners import CornerObservations
-    from calib.rendering import draw_views, make_scene, true_corners
+    from calib.simulation.rendering import draw_views, make_scene, true_corners
 
     camera, board = camera_setup()
     rng = np.random.default_rng(seed)

@@ -36,10 +36,10 @@ SUBPACKAGES = {
     "calib.ros": {"export_calibration"},
     "calib.report": {"summary", "write_report"},
     "calib.cli": {"main"},
+    "calib.simulation": {"simulate"},
 }
 #: modules users may import: the layers' packages, the top-level modules, the deprecated paths
-PUBLIC_MODULES = {"calib.calibration", "calib.exceptions", "calib.result", "calib.robot", "calib.simulation",
-                  "calib.rendering",
+PUBLIC_MODULES = {"calib.calibration", "calib.exceptions", "calib.result", "calib.robot",
                   *SUBPACKAGES} - {"calib._util"}
 DEPRECATED = {"calib.measurements": ("calib.data", "load_measurements"),
               "calib.export": ("calib.calibration", "save_calibration"),
@@ -47,7 +47,7 @@ DEPRECATED = {"calib.measurements": ("calib.data", "load_measurements"),
 #: every other module: internal, imported by calib itself (their names may change without notice)
 INTERNAL_MODULES = {
     "calib._util", "calib._util.files", "calib._util.lazy", "calib._util.output", "calib._util.progress",
-    "calib._util.text",
+    "calib._util.text", "calib.simulation.campaigns", "calib.simulation.rendering",
     "calib.model.camera", "calib.model.evaluator", "calib.model.identifiability", "calib.model.jointterms",
     "calib.model.layout",
     "calib.model.parametrisation", "calib.model.registration", "calib.model.sampling", "calib.model.so3",

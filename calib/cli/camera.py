@@ -76,7 +76,7 @@ def simulate_images(args) -> int:
     robot = load_robot_of(args)
     if args.errors != "random":
         raise DataError("a camera campaign draws random joint errors (--errors random)")
-    from ..rendering import render_campaign
+    from ..simulation.rendering import render_campaign
 
     n = 40 if args.poses is None else args.poses
     render_campaign(robot, camera, board, args.mount, n, args.images, seed=args.seed, blur=args.blur,

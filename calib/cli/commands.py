@@ -15,9 +15,9 @@ def cmd_simulate(args) -> int:
     from .._util.output import check_output_path
     from ..data.npz import save_measurements
     from ..exceptions import DataError
-    from ..simulation import simulate
+    from ..simulation.campaigns import simulate
 
-    if args.camera or args.images:  # a camera campaign: images rendered (calib.rendering)
+    if args.camera or args.images:  # a camera campaign: images rendered (calib.simulation.rendering)
         from .camera import simulate_images
 
         return simulate_images(args)

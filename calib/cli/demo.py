@@ -53,7 +53,7 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
     from ..identification.checked import identify_checked
     from ..model.sampling import sample_joints
     from ..robot import load_robot
-    from ..simulation import simulate
+    from ..simulation.campaigns import simulate
 
     check_replaceable(out, force, folder=True)
     robot = load_robot(robot="scara")

@@ -6,6 +6,7 @@ import csv
 import json
 
 import numpy as np
+from conftest import without_progress
 
 import calib
 from calib.cli.entry import main
@@ -23,7 +24,7 @@ def test_fleet_folder_in_two_processes_matches_single_runs(tmp_path, capsys):
     rc = main(["identify", "--robot", "ur5", "--data", str(camps), "--out", str(tmp_path / "fleet"), "--jobs", "2"])
     out, err = capsys.readouterr()
     summary = f"error: 1 of 4 campaigns failed (see {tmp_path / 'fleet'}/fleet.csv)"
-    assert rc == 1 and err.strip().splitlines() == [summary]
+    assert rc == 1 and without_progress(err) == [summary]
     assert {p.name: p.read_bytes() for p in camps.iterdir()} == before  # inputs untouched
     rows = list(csv.DictReader(open(tmp_path / "fleet" / "fleet.csv")))
     assert [r["campaign"] for r in rows] == ["arm1", "arm2", "arm3", "broken"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, without_progress
 
 import calib
 from calib.cli.entry import main
@@ -14,7 +14,7 @@ from calib.data.npz import load_measurements, save_measurements
 from calib.data.sockets import load_sockets
 from calib.exceptions import DataError
 from calib.identification.selection.folds import fold_indices
-from calib.simulation import random_errors, simulate_fixed_points
+from calib.simulation.campaigns import random_errors, simulate_fixed_points
 
 DATA = ROOT / "data" / "panda-ball-socket"
 NOISE = 1e-4  # the ball's play in the socket, per axis [m]
@@ -165,7 +165,7 @@ def test_bad_input_is_refused_in_one_line(campaign, tmp_path, capsys):
     np.savez(tmp_path / "bad.npz", q=train.q, joint_names=np.array(train.joint_names), point_id=ids)
     code = main(["identify", "--urdf", str(DATA / "panda.urdf"), "--tool", "ball_link", "--data",
                  str(tmp_path / "bad.npz"), "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err.strip().splitlines()
+    err = without_progress(capsys.readouterr().err)
     assert code == 2 and len(err) == 1 and "point_id 99 has 1 configuration" in err[0]
 
 

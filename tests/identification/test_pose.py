@@ -10,7 +10,7 @@ from conftest import held_out_joints
 import calib
 from calib.model.evaluator import KinematicEvaluator
 from calib.model.sampling import sample_joints
-from calib.simulation import random_errors, random_instrument
+from calib.simulation.campaigns import random_errors, random_instrument
 
 TOL = 1e-9  # [m] and [rad], noise-free recovery
 

@@ -11,7 +11,7 @@ import pytest
 import calib
 from calib.identification.residuals import MarkerRows, RotationRows
 from calib.model.sampling import sample_joints
-from calib.simulation import random_instrument, simulate_fixed_points
+from calib.simulation.campaigns import random_instrument, simulate_fixed_points
 
 H = 1e-6
 

@@ -13,7 +13,7 @@ from conftest import ROOT, held_out_joints, identified_positions, true_positions
 
 import calib
 from calib.identification.selection.choice import select_model
-from calib.simulation import random_errors
+from calib.simulation.campaigns import random_errors
 
 
 def _held_out_rms(robot, meas, result, seed):

@@ -18,7 +18,7 @@ from calib.model.evaluator import KinematicEvaluator
 from calib.model.registration import kabsch
 from calib.model.sampling import sample_joints
 from calib.report.text import summary
-from calib.simulation import random_errors, random_instrument
+from calib.simulation.campaigns import random_errors, random_instrument
 
 NOISE = 20e-6
 

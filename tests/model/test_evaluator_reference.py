@@ -16,7 +16,7 @@ import pytest
 
 import calib
 from calib.model.so3 import rotation_error_jacobians, rotation_errors
-from calib.simulation import random_instrument
+from calib.simulation.campaigns import random_instrument
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: relative agreement with the reference (observed: below 2e-15)

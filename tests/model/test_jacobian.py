@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 import calib
-from calib.simulation import random_instrument
+from calib.simulation.campaigns import random_instrument
 
 H = 1e-6
 RTOL = 1e-7

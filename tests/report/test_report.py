@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import base64
 import io
-import re
 import sys
 
 import numpy as np
 import pytest
+from conftest import without_progress
 
 import calib
 from calib._util.progress import progress
@@ -37,8 +37,7 @@ def test_report_writes_pngs_and_html(calibrated, tmp_path, capsys):
     stdout, stderr = capsys.readouterr()
     # no progress bar when stderr is not a TTY: at most the timed stage lines of a slow machine
     assert "report.html" in stdout
-    timed = re.compile(r"calib: .*: (running for \d+|done in [\d.]+) s$")
-    assert [ln for ln in stderr.splitlines() if not timed.match(ln)] == []
+    assert without_progress(stderr) == []
     for name in PLOTS:
         png = (out / f"{name}.png").read_bytes()
         assert png.startswith(PNG_MAGIC) and len(png) > 5000

@@ -69,7 +69,7 @@ def test_chessboard_and_circle_grid_in_their_order(tmp_path, kind, squares, squa
 
 
 def _held_out(robot, rendered, mount, n=8, seed=11):
-    from calib.rendering import Scene, draw_views
+    from calib.simulation.rendering import Scene, draw_views
 
     t = np.load(rendered / mount / "truth.npz")
     cam, board = camera_setup(480, 360)
@@ -96,7 +96,7 @@ def test_eye_to_hand_predicts_the_board_and_compensates(rendered, tmp_path, ur5,
     assert main(["compensate", "--calibration", str(out), "--targets", str(tmp_path / "targets.npz"), "--out",
                  str(tmp_path / "cmd.npz")]) == 0
     cmd = np.load(tmp_path / "cmd.npz")
-    from calib.rendering import Scene, true_board_poses
+    from calib.simulation.rendering import Scene, true_board_poses
 
     t = np.load(rendered / "eye-to-hand" / "truth.npz")
     scene = Scene(t["true_parameters"], pin.SE3(t["true_instrument_T_base"]), *camera_setup(480, 360), "eye-to-hand")

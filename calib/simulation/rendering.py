@@ -25,15 +25,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .data.boards import Board
-from .data.corners import EYE_TO_HAND, MOUNTS
-from .exceptions import DataError
-from .model.camera import CameraModel
-from .model.evaluator import KinematicEvaluator
-from .model.layout import ParameterLayout
-from .model.sampling import sample_joints
-from .robot import Robot
-from .simulation import random_errors
+from ..data.boards import Board
+from ..data.corners import EYE_TO_HAND, MOUNTS
+from ..exceptions import DataError
+from ..model.camera import CameraModel
+from ..model.evaluator import KinematicEvaluator
+from ..model.layout import ParameterLayout
+from ..model.sampling import sample_joints
+from ..robot import Robot
+from .campaigns import random_errors
 
 #: Fraction of the images whose board is put near an edge of the view (some corners out of it).
 PARTLY_OUT = 0.1
@@ -293,7 +293,7 @@ def render_campaign(robot: Robot, camera: CameraModel, board: Board, mount: str,
     """
     import cv2
 
-    from ._util.output import write_folder
+    from .._util.output import write_folder
 
     rng = np.random.default_rng(seed)
     scene = make_scene(robot, camera, board, mount, rng, errors) if scene is None else scene

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .data.measurements import Measurements
-from .exceptions import DataError
-from .model.evaluator import KinematicEvaluator
-from .model.layout import ParameterLayout
-from .model.sampling import follow_mimics, sample_joints
-from .robot import Robot
+from ..data.measurements import Measurements
+from ..exceptions import DataError
+from ..model.evaluator import KinematicEvaluator
+from ..model.layout import ParameterLayout
+from ..model.sampling import follow_mimics, sample_joints
+from ..robot import Robot
 
 #: The seed paper's Table 2 (SCARA): T_err = Tx(ex) Ty(ey) Rz(etheta) on joints 1 and 2 [m, rad].
 SEED_TABLE2 = {"joint1": (0.001, 0.002, 0.1), "joint2": (0.005, 0.003, 0.07)}
@@ -172,7 +172,7 @@ def _payloads(payload, payload_range, n: int, rng: np.random.Generator) -> np.nd
     Raises:
         DataError: a bad payload or range.
     """
-    from .model.jointterms import check_payload
+    from ..model.jointterms import check_payload
 
     load = check_payload(payload, n)
     if payload_range is not None:
@@ -191,7 +191,7 @@ def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, l
     Raises:
         DataError: an unknown joint or term.
     """
-    from .model.jointterms import GRAVITY, HARMONICS, KINDS, JointTerms
+    from ..model.jointterms import GRAVITY, HARMONICS, KINDS, JointTerms
 
     kinds = tuple(k for k, on in (("compliance", bool(compliance)), (HARMONICS, harmonics is not None)) if on)
     terms = JointTerms.for_campaign(robot, Q, kinds, load, GRAVITY if gravity is None else gravity)
