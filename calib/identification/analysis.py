@@ -26,12 +26,10 @@ from ..model.identifiability import analyse_columns, triangular
 from ..result import WeakDirection
 from .gauge import NOMINAL_TOL
 from .residuals import POSITION, ROTATION
+from .solver import MAX_STD_FRACTION, prior_scale
 
 #: At a given geometry only exact dependencies (round-off level) count.
 EXACT_TOL = 1e-12
-#: A parameter whose std exceeds this fraction of the reach [m] (rotations times the reach) is
-#: reported as not determined: the data separate it from its neighbours only by noise.
-MAX_STD_FRACTION = 0.05
 #: A reported alias must reproduce the dependent column to this relative residual at the solution.
 ALIAS_RESIDUAL = 1e-6
 #: Relative singular-value cut-off of the "absorbed by" least squares.
@@ -144,8 +142,8 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
     joint = lay.prior_mask[fitted]
     m, n = A.shape
     if prior > 0:
-        # posterior covariance: in scaled units the prior rows are sqrt(prior) * identity
-        A_aug = np.vstack([A, np.sqrt(prior) * np.diag(joint.astype(float))[joint]])
+        # posterior covariance: the prior rows sqrt(prior) D (calib.identification.solver.prior_scale), in scaled units
+        A_aug = np.vstack([A, np.sqrt(prior) * np.diag(prior_scale(problem, fitted) * s_id)[joint]])
         n_eff = float(np.trace(np.linalg.solve(A_aug.T @ A_aug, A.T @ A)))
     else:
         A_aug, n_eff = A, float(n)

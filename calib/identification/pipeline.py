@@ -318,10 +318,12 @@ def build_problem(robot: Robot, measurements: Measurements, **options) -> Identi
         position_sigma: noise of the measured position [m] (pose data; default: estimated). Only
             their ratio matters: it weighs rotation residuals against position residuals.
         model, prior, loss, drop_outliers: what :meth:`solve` does when called without them.
-            ``model="auto"`` chooses the model and the prior by ``folds``-fold cross-validation
+            ``model="auto"`` chooses the model and the prior on held-out poses
             (:func:`calib.identification.selection.choice.select_model`); the API default is ``"full"`` (the complete
             model, what precise data need), the command line's is ``"auto"``.
-        folds: K of the cross-validation.
+        folds: None (default): the choice leaves each session out on data of several sessions, else
+            scores by generalised cross-validation; K: K-fold cross-validation
+            (:mod:`calib.identification.selection.folds`).
         distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
             d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).
         tool_per_session: with several sessions (``measurements.session``), every session has its

@@ -132,7 +132,8 @@ class AssembledProblem:
                  fix_base: bool = False, instrument_T_base: pin.SE3 | np.ndarray | None = None,
                  tool_offset: np.ndarray | None = None, rank_tol: float = 1e-9, seed: int = 0,
                  angular_sigma: float | None = None, position_sigma: float | None = None, model: str = "full",
-                 prior: float | None = None, loss: str = "linear", drop_outliers: bool = False, folds: int = 5,
+                 prior: float | None = None, loss: str = "linear", drop_outliers: bool = False,
+                 folds: int | None = None,
                  distance_weight: float = DISTANCE_WEIGHT, tool_per_session: bool = False, terms=None,
                  payload=None, gravity=None) -> None:
         self._cache: tuple | None = None  # the last evaluation with a Jacobian
@@ -143,6 +144,8 @@ class AssembledProblem:
         self.reduced_columns: dict[str, np.ndarray] = {}
         #: the last fit (calib.identification.solver.Fit), by :meth:`fit`
         self.last_fit = None
+        #: per chain joint, the prior's lever arm [m] (calib.identification.solver.lever_arms), computed on first use
+        self.lever_arms: np.ndarray | None = None
         self.position_sigma = self.angular_sigma = None
         self.estimated_sigmas = set()
         #: model evaluations so far (residual, with or without the Jacobian), for the result's nfev

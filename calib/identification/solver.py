@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from ..exceptions import IdentificationError
 from . import gauss_newton
@@ -34,10 +35,17 @@ TOL = 1e-10
 STEP_SCALE = 1e-2
 LOSSES = ("linear", "soft_l1", "huber")
 #: A direction whose standard deviation exceeds this fraction of the reach [m] (rotations times the
-#: reach) is not one a calibration can use: no step moves along it (:mod:`calib.identification.gauss_newton`).
-MAX_STD_FRACTION = 0.05
+#: reach) is not one a calibration can use: no step moves along it (:mod:`calib.identification.gauss_newton`),
+#: and the data do not determine it (:func:`calib.identification.analysis.prune_undetermined`): it is held at
+#: its URDF value. On FIGAROH's TIAGo data a wrist tilt of 5.0 % (std 96 mm at the 1.93 m reach) freed by a 5 %
+#: bound half-truncated the fit (3.22 mm held out on other days where any bound of 2-4 % gives 2.80-2.81 mm).
+MAX_STD_FRACTION = 0.025
 #: Evaluation budget of a least-squares fit (each a residual and its Jacobian).
 MAX_NFEV = 200
+#: Poses a joint's lever arm is averaged over (:func:`lever_arms`), and its least value, a fraction of
+#: the reach (a joint whose origin is at the measured point still has its rotations held by the prior).
+LEVER_POSES = 200
+MIN_LEVER = 0.05
 
 
 @dataclass(frozen=True)
@@ -247,19 +255,53 @@ def _least_squares(fun, n: int, **options):
 
 
 def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
-    """D of the prior per free parameter ``cols``: 1 for joint translations, the reach [m] for joint
-    rotations (a rotation counts as the displacement it causes at the reach), for a joint-space term
-    the reach times its feature's RMS over the campaign (its RMS deflection counts as a rotation of
-    the joint: ``1 / col_scale``), 0 for the instrument frame, the tool and the fixed points, which
-    the prior leaves free (the blocks with :attr:`calib.model.layout.ParameterBlock.prior`)."""
+    """D of the prior per free parameter ``cols``: 1 for joint translations, for a joint's rotations
+    its lever arm [m] (:func:`lever_arms`: a rotation counts as the displacement it causes at the
+    measured point), for a joint-space term the reach times its feature's RMS over the campaign (its
+    RMS deflection counts as a rotation of the joint: ``1 / col_scale``), 0 for the instrument frame,
+    the tool and the fixed points, which the prior leaves free (the blocks with
+    :attr:`calib.model.layout.ParameterBlock.prior`)."""
     lay = problem.layout
     cols = np.asarray(cols, int)
     joint = lay.prior_mask[cols]
-    D = np.where(joint, np.where(lay.is_rotation[cols], problem.robot.reach, 1.0), 0.0)
+    arm = lever_arms(problem)
+    owner = np.zeros(len(cols), int)
+    for k in range(lay.n_joints):
+        sl = lay.joint_slice(k)
+        owner[(cols >= sl.start) & (cols < sl.stop)] = k
+    D = np.where(joint, np.where(lay.is_rotation[cols], arm[owner] if len(arm) else 0.0, 1.0), 0.0)
     terms = np.isin(cols, lay.terms_indices())
     if terms.any():
         D[terms] = 1.0 / problem.col_scale[cols[terms]]
     return D
+
+
+def lever_arms(problem) -> np.ndarray:
+    """Per joint of the chain, the RMS over the campaign (at most :data:`LEVER_POSES` of its poses,
+    evenly spread) of the distance [m] from its error frame's origin to the measured point (marker 1,
+    at the start ``problem.x0``), at least :data:`MIN_LEVER` of the reach: what a rotation error of
+    that joint moves the point by, per radian. Computed once per problem (``problem.lever_arms``).
+
+    The prior weighs a joint's rotation by this arm rather than by the robot's reach: scaled by the
+    reach, a prior held a wrist 10-20 times harder than its effect on the point (on FIGAROH's TIAGo
+    data it pulled real wrist errors of 2.8-4 std towards zero, and the calibration predicted other
+    days 30 % worse)."""
+    if problem.lever_arms is not None:
+        return problem.lever_arms
+    robot = problem.robot
+    model, data = robot.model, robot.model.createData()
+    t = problem.x0[problem.layout.marker_slice(0)]
+    Q = np.asarray(problem.Q)[:: max(1, len(problem.Q) // LEVER_POSES)]
+    sq = np.zeros(len(robot.chain))
+    for q in Q:
+        pin.forwardKinematics(model, data, q)
+        p = pin.updateFramePlacement(model, data, robot.tool_frame_id).act(t)
+        for k, j in enumerate(robot.chain):
+            parent = model.parents[j.joint_id]
+            origin = (data.oMi[parent] * model.jointPlacements[j.joint_id]).translation
+            sq[k] += float(np.sum((p - origin) ** 2))
+    problem.lever_arms = np.maximum(np.sqrt(sq / max(len(Q), 1)), MIN_LEVER * robot.reach)
+    return problem.lever_arms
 
 
 def _data_only_loss(loss: str, n_data: int):

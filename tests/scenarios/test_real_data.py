@@ -40,15 +40,17 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
     assert main(["identify", "--urdf", str(DATA / "ur10_robot.urdf"), "--tool", "wrist_3_link",
                  "--data", str(DATA / "calibration.csv"), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "model selection (5-fold cross-validation" in text and "<- chosen" in text
+    assert "model selection, scored by generalised cross-validation" in text and "<- chosen" in text
+    assert "the whitened pose error" in text  # pose data: position and rotation rows compared
     d = json.loads((out / "result.json").read_text())
     assert d["measurement"] == "pose" and d["model_selection"]["model"] == d["model"]
     assert d["rotation_rms_after"] < d["rotation_rms_before"]
     assert d["prediction_std_rms"] > 0
     chosen = [c for c in d["model_selection"]["candidates"]
               if (c["model"], c["prior"]) == (d["model"], d["prior"])][0]
-    best = min(c["cv_position_rms"] for c in d["model_selection"]["candidates"] if c["cv_position_rms"])
-    assert chosen["cv_position_rms"] <= 1.1 * best  # the simplest within one standard error of the best
+    assert d["model_selection"]["scoring"] == "gcv" and "whitened pose error" in d["model_selection"]["scored_by"]
+    geometric = [c for c in d["model_selection"]["candidates"] if c["cv_pose_rms"] and not c["terms"]]
+    assert chosen["cv_pose_rms"] == min(c["cv_pose_rms"] for c in geometric)  # the least held-out pose error
 
 
 def test_benchmark_runs(capsys):

@@ -4,23 +4,30 @@ With tens of noisy samples (a camera, motion capture: millimetre noise), fitting
 identifiable parameter overfits: held-out accuracy gets worse than fitting only the instrument and
 tool frames. The candidates are the reduced models users know (``base-tool``, ``offsets``) and the
 complete model (``full``) with a prior of strength lambda on the joint errors
-(:func:`calib.identification.solver.fit`; lambda = (sigma / sigma_prior)^2, 0 = no
-prior). Each candidate is scored by K-fold cross-validation on the user's own data: fit on K-1
-folds, predict the held-out fold, pool the held-out position errors over the folds into an RMS.
-The simplest candidate within one standard error of the best wins.
+(:func:`calib.identification.solver.fit`; lambda = (sigma / sigma_prior)^2, 0 = no prior; a joint's
+rotations weighed by its lever arm to the measured point, :func:`calib.identification.solver.lever_arms`).
+Each candidate is scored on poses it did not fit (:mod:`.folds`): by generalised cross-validation on
+one session, by leaving each session out on several (how the calibration predicts another day), or by
+K-fold cross-validation when asked; position data by the 3-D position error, pose data by the whitened
+pose error (position and rotation rows as the fit weighs them). The candidate with the least held-out
+RMS wins.
 
 Cost: about one fit, not K x candidates. Each candidate is fitted once on all the poses (the prior
-path: one Gauss-Newton step with the prior from the unregularised complete fit); a fold's fit is then
-the Gauss-Newton step
-from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr +
-lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
-much leaving a fold out moves the solution (tests/identification/test_selection.py checks it against refitting).
-One Jacobian evaluation per candidate serves every fold; the priors share the complete fit's
-Jacobian and its per-fold Gram matrices (the prior path is linearised there), and each prior's
-residual is that linearisation's, ``r + J (x_lambda - x_full)``, as its folds' are: one linear model
-around the complete fit scores the whole path (evaluating each prior's exact residual instead cost a
-kinematics pass per prior, and chose the same models on the regression scenarios, base + tool less
-often on the 23-pose camera data).
+path: one Gauss-Newton step with the prior from the unregularised complete fit); generalised
+cross-validation needs only the trace of its hat matrix there, and a fold's fit is the Gauss-Newton
+step from that solution on the fold's training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr
++ lambda D^2 (x - x0))``, and its held-out residual ``r_te + J_te d``: exact to first order in how
+much leaving a fold out moves the solution (tests/identification/test_selection.py checks it against
+refitting). One Jacobian evaluation per candidate serves every fold; the priors share the complete
+fit's Jacobian and its Gram matrices (the prior path is linearised there), and each prior's residual
+is that linearisation's, ``r + J (x_lambda - x_full)``: one linear model around the complete fit
+scores the whole path.
+
+The rule was judged where calibrations are used (benchmarks/across_days.py): on other days (FIGAROH's
+TIAGo sessions, each fitted alone and scored on the three others) as well as within small campaigns
+(benchmarks/realdata.py's 16-pose splits, benchmarks/narrow.py). The earlier rule (5-fold
+cross-validation of the position error, the simplest candidate within one standard error, the prior
+weighing rotations by the reach) predicted other days 10-40 % worse than the complete model on TIAGo.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...exceptions import DataError
+from ..analysis import ROUND_OFF
 from .crossval import Candidate, cross_validate
 from .folds import Folds
 from .terms import choose_terms
@@ -54,12 +62,18 @@ class Selection:
     #: the problem the chosen candidate is of: with its terms
     #: (:meth:`calib.identification.problem.AssembledProblem.with_terms`)
     problem: object = field(default=None, repr=False, compare=False)
+    #: how the candidates were held out (:data:`calib.identification.selection.folds.GCV`, ``SESSIONS``,
+    #: ``KFOLD``) and that in words; ``folds``: the number of folds (1 for generalised cross-validation)
+    scoring: str = "kfold"
+    scored_by: str = ""
 
     def to_dict(self) -> dict:
         return {
             "model": self.model,
             "prior": self.prior,
             "terms": list(self.terms),
+            "scoring": self.scoring,
+            "scored_by": self.scored_by,
             "folds": self.folds,
             "seed": self.seed,
             # a candidate that failed on a fold scores inf: stored as null (JSON has no inf)
@@ -75,13 +89,19 @@ class Selection:
         cands = [Candidate(**{**c, "cv_position_rms": np.inf if c["cv_position_rms"] is None else c["cv_position_rms"],
                               "terms": tuple(c.get("terms", ()))})
                  for c in d["candidates"]]
-        return cls(d["model"], d["prior"], d["folds"], d["seed"], cands, terms=tuple(d.get("terms", ())))
+        return cls(d["model"], d["prior"], d["folds"], d["seed"], cands, terms=tuple(d.get("terms", ())),
+                   scoring=d.get("scoring", "kfold"),
+                   scored_by=d.get("scored_by", f"{d['folds']}-fold cross-validation"))
 
     def table(self) -> str:
         """Human-readable table of the candidates (what ``calib identify`` prints)."""
-        lines = [f"model selection ({self.folds}-fold cross-validation, held-out RMS):"]
+        pose = any(c.cv_pose_rms is not None for c in self.candidates)
+        lines = [f"model selection, scored by {self.scored_by}: held-out RMS"
+                 + (" (position, rotation, and the whitened pose error compared)" if pose else "")]
         for c in self.candidates:
             rot = "" if c.cv_rotation_rms is None else f"  {c.cv_rotation_rms * 1e3:8.3f} mrad"
+            if c.cv_pose_rms is not None:
+                rot += f"  {c.cv_pose_rms * 1e3:10.4f} mm"
             mark = " <- chosen" if (c.model, c.prior, c.terms) == (self.model, self.prior, self.terms) else ""
             fail = f"  ({c.failed_folds} folds failed)" if c.failed_folds else ""
             name = (c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
@@ -95,7 +115,7 @@ def _simplicity(c: Candidate) -> tuple:
 
 def select_model(
     problem,
-    folds: int = 5,
+    folds: int | None = None,
     seed: int = 0,
     priors: list[float] | tuple[float, ...] | None = None,
     models: tuple[str, ...] = ("base-tool", "offsets", "full"),
@@ -104,25 +124,25 @@ def select_model(
     starts: dict[str, np.ndarray] | None = None,
     terms: tuple[str, ...] | str = (),
 ) -> Selection:
-    """Choose the candidate with the smallest cross-validated held-out position RMS: the simplest
-    within one standard error of the best (paired over the held-out poses).
+    """Choose the candidate with the least held-out RMS (:mod:`.folds`; the simplest of exact ties).
 
     The geometric candidates come first. With ``terms="auto"`` (the problem's term candidates,
     :mod:`calib.model.jointterms`, added as one more parameter block by
     :meth:`calib.identification.problem.AssembledProblem.with_terms`), the complete model on its prior path (and
     the chosen geometric model, if a reduced one) is then scored again with each set of terms
-    (compliance, harmonics, both) on the same folds; terms are kept only when they pass the tests
+    (compliance, harmonics, both) on the same poses; terms are kept only when they pass the tests
     of :mod:`calib.identification.selection.terms` (determined as what they are, held-out poses predicted better than by
     the best geometric candidate by more than :data:`TERMS_SE` standard errors, no more variance
-    added over the robot's joint ranges than the error removed), and then the simplest of those
-    within one standard error of the best of them. A tuple of kinds is added to every candidate
-    instead (the user asked for those terms).
+    added over the robot's joint ranges than the error removed), and then the best of those. A tuple
+    of kinds is added to every candidate instead (the user asked for those terms).
 
     Args:
         problem: a built :class:`calib.IdentificationProblem`.
-        folds: K (reduced to the number of distinct poses if larger); at least 2. Duplicated poses
-            stay in one fold (:meth:`calib.data.measurements.Measurements.duplicate_groups`).
-        seed: seed of the fold partition.
+        folds: None (default): leave each session out when the data hold several sessions, else
+            generalised cross-validation; K: K-fold cross-validation (reduced to the number of distinct
+            poses if larger; at least 2; duplicated poses stay in one fold,
+            :meth:`calib.data.measurements.Measurements.duplicate_groups`).
+        seed: seed of the K-fold partition.
         priors: lambda values tried for ``full`` (default :data:`PRIORS`).
         models: candidate models.
         rows: the poses to use (default all; e.g. the training part of a split).
@@ -135,9 +155,10 @@ def select_model(
         DataError: fewer than 2 folds, or every candidate failed.
     """
     rows_ = problem.all_rows if rows is None else np.asarray(rows)
-    folds = min(folds, len(np.unique(problem.measurements.duplicate_groups()[rows_])))
-    if folds < 2:
-        raise DataError(f"cross-validation needs at least 2 folds, got {folds}")
+    if folds is not None:
+        folds = min(folds, len(np.unique(problem.measurements.duplicate_groups()[rows_])))
+        if folds < 2:
+            raise DataError(f"cross-validation needs at least 2 folds, got {folds}")
     priors = PRIORS if priors is None else tuple(priors)
     cands = [(m, 0.0) for m in models if m != "full"]
     if "full" in models:
@@ -148,39 +169,48 @@ def select_model(
                             extra_columns=problem.term_columns(forced), fold_data=fd, linear=True)
     for c in scored:
         c.terms = forced
-    chosen = _one_standard_error(scored)
+    chosen = _best(scored)
     owner = problem
     ext = None
-    if terms == "auto" and problem.term_candidates:  # the terms decided where the complete fit stands
+    # the terms decided where the complete fit stands; not beside a geometry that predicts held-out poses
+    # to round-off (nothing more is significant there)
+    if terms == "auto" and problem.term_candidates and chosen.scored_rms > ROUND_OFF:
         ext = problem.with_terms(problem.term_candidates, at=(starts or {}).get("full"))
     if ext is not None:
         with_terms, better = choose_terms(problem, ext, scored, chosen, priors, full_columns, rows_, fd, starts)
         scored += with_terms
         if better:
-            chosen, owner = _one_standard_error(better), ext
+            chosen, owner = _best(better), ext
     x = chosen.scoring.x
     for c in scored:
         c.release()
-    return Selection(chosen.model, chosen.prior, folds, seed, scored, x, terms=chosen.terms, problem=owner)
+    return Selection(chosen.model, chosen.prior, len(fd.parts), seed, scored, x, terms=chosen.terms, problem=owner,
+                     scoring=fd.kind, scored_by=_scored_by(fd, problem))
 
 
-def _one_standard_error(scored: list[Candidate]) -> Candidate:
-    """The simplest candidate (:func:`_simplicity`) whose held-out squared errors exceed the best's
-    by at most one standard error of their paired difference.
+def _scored_by(fd, problem) -> str:
+    """How the candidates were scored, in words: the hold-out and what was compared."""
+    what = "the whitened pose error" if problem.has_rotation else "the 3-D position error"
+    return f"{fd.describe()}, {what}"
+
+
+def _best(scored: list[Candidate]) -> Candidate:
+    """The candidate with the least held-out RMS (:attr:`Candidate.scored_rms`; of exact ties the
+    simplest, :func:`_simplicity`); every candidate's ``cv_position_se`` is set to the standard error
+    of its paired difference to it.
+
+    Judged on both kinds of campaign (the module docstring), the least held-out error did better than
+    the simplest candidate within one standard error of it, which on FIGAROH's TIAGo sessions chose
+    priors that predicted other days 5-10 % worse, and on the UR10 camera folds 2 %.
 
     Raises:
         DataError: every candidate failed.
     """
-    best = min(scored, key=lambda c: c.cv_position_rms)
-    if not np.isfinite(best.cv_position_rms):
+    best = min(sorted(scored, key=_simplicity), key=lambda c: c.scored_rms)
+    if not np.isfinite(best.scored_rms):
         raise DataError("every candidate model failed in cross-validation; check the data")
-    for c in sorted(scored, key=_simplicity):
-        if not np.isfinite(c.cv_position_rms):
-            continue
-        diff = c.scoring.sq - best.scoring.sq
-        c.cv_position_se = float(np.std(diff) / np.sqrt(len(diff)))
-        if np.mean(diff) <= c.cv_position_se:
-            return c
+    for c in scored:
+        if np.isfinite(c.scored_rms):
+            diff = c.scoring.sq - best.scoring.sq
+            c.cv_position_se = float(np.std(diff) / np.sqrt(len(diff)))
     return best
-
-

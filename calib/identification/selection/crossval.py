@@ -11,7 +11,10 @@ import numpy as np
 from ..._util.progress import progress
 from ...exceptions import CalibError
 from ..solver import prior_scale
-from .folds import Folds
+from .folds import GCV, Folds
+
+#: The least ``1 - h`` generalised cross-validation divides by (a fit with as many parameters as rows).
+MIN_GCV_DENOMINATOR = 1e-3
 
 
 @dataclass
@@ -19,7 +22,10 @@ class Scoring:
     """What scoring kept of a candidate for the choice (:mod:`calib.identification.selection.choice`,
     :mod:`.terms`), dropped once the choice is made (:meth:`Candidate.release`)."""
 
-    #: per held-out pose, its squared position error [m^2] (the paired rule)
+    #: per held-out pose, what the choice scores [m^2] (the paired rule): its squared position error, or
+    #: for pose data its whitened squared pose error (position rows plus the rotation rows as the fit weighs
+    #: them, in metres of position noise: scored by position alone, reduced models that tie in position but
+    #: are 40 % worse in rotation won on 4 of FIGAROH's 5 UR10 camera folds)
     sq: np.ndarray
     #: the candidate's full-data solution (full vector), None when its fit failed
     x: np.ndarray | None
@@ -42,6 +48,8 @@ class Candidate:
     cv_position_se: float | None = None  # std error of the mean paired difference to the best [m^2]
     #: the joint-space terms (calib.model.jointterms) the candidate adds to its model
     terms: tuple[str, ...] = ()
+    #: pose data: the held-out RMS of the whitened pose error [m of position noise], what the choice scores
+    cv_pose_rms: float | None = None
     #: what scoring kept for the choice (not part of the result)
     scoring: Scoring | None = field(default=None, repr=False, compare=False)
 
@@ -49,6 +57,12 @@ class Candidate:
         """The candidate's row of the cross-validation table (``result.json``): every field but
         :attr:`scoring`."""
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "scoring"}
+
+    @property
+    def scored_rms(self) -> float:
+        """The held-out RMS the choice compares [m]: :attr:`cv_pose_rms` for pose data, else
+        :attr:`cv_position_rms` (inf when the candidate failed)."""
+        return self.cv_position_rms if self.cv_pose_rms is None else self.cv_pose_rms
 
     def release(self) -> None:
         """Drop what scoring kept for the choice (per-pose errors, solution, its linearisation)."""
@@ -143,30 +157,60 @@ def _linearise_at(problem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray, fd
 
 def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r: np.ndarray, lin: tuple,
            fd: Folds, terms: tuple[str, ...] = ()) -> Candidate:
-    """A candidate's held-out errors: per fold the Gauss-Newton step from its full-data solution
-    ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda D^2 (x -
-    x0))``, and the held-out residual ``r_te + J_te d`` (module docstring)."""
+    """A candidate's held-out errors (:mod:`.folds`): with generalised cross-validation, every pose's
+    residual at the candidate's full-data solution ``x`` inflated by ``1 / (1 - h)^2`` (``h`` the
+    mean leverage, ``tr((J^T J + lambda D^2)^-1 J^T J) / m``); with folds, per fold the Gauss-Newton
+    step from ``x`` on the training rows, ``d = -(J_tr^T J_tr + lambda D^2)^-1 (J_tr^T r_tr + lambda
+    D^2 (x - x0))``, and the held-out residual ``r_te + J_te d`` (leaving a session out, then with
+    the held-out session's own frame fitted on its own rows)."""
     G, _, _, J, folds_ = lin
     D2 = prior * prior_scale(problem, cols) ** 2
-    g = J.T @ r + D2 * (x - problem.x0)[cols]
     n = sum(len(t) for t in fd.parts)  # the folds partition the poses
     sq_pos = np.empty(n)
     sq_rot = np.empty(n) if problem.has_rotation else None
-    for test, te, (G_te, J_te) in zip(fd.parts, fd.tests, folds_, strict=True):
-        # the fold's training Gram matrix and gradient: the whole ones less the test rows'
-        J_te = J[te] if J_te is None else J_te
-        r_te = r[te]
-        d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
-        pos, rot = problem.errors_from_residual(r_te + J_te @ d, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
+    sq = np.empty(n)  # pose data: the whitened pose error, position and weighted rotation rows
+    if fd.kind == GCV:
+        h = float(np.trace(np.linalg.lstsq(G + np.diag(D2), G, rcond=None)[0])) / max(len(r), 1)
+        poses = fd.owner >= 0  # the global rows (known distances) belong to no pose
+        pieces = [(fd.parts[0], poses, r[poses] / max(1.0 - h, MIN_GCV_DENOMINATOR))]
+    else:
+        g = J.T @ r + D2 * (x - problem.x0)[cols]
+        at = {int(c): k for k, c in enumerate(cols)}
+        pieces = []
+        for f, (test, te, (G_te, J_te)) in enumerate(zip(fd.parts, fd.tests, folds_, strict=True)):
+            # the fold's training Gram matrix and gradient: the whole ones less the test rows'
+            J_te = J[te] if J_te is None else J_te
+            r_te = r[te]
+            d, *_ = np.linalg.lstsq(G - G_te + np.diag(D2), -(g - J_te.T @ r_te), rcond=None)
+            r_fold = r_te + J_te @ d
+            own = [at[int(c)] for c in (fd.own[f] if fd.own else ()) if int(c) in at]
+            if own:  # the held-out session's instrument frame (and tool), fitted on its own poses
+                step, *_ = np.linalg.lstsq(J_te[:, own], -r_fold, rcond=None)
+                r_fold = r_fold + J_te[:, own] @ step
+            pieces.append((test, te, r_fold))
+    for test, te, r_fold in pieces:
+        pos, rot = problem.errors_from_residual(r_fold, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
                                                 fd.weights[te])
         sq_pos[test] = pos**2
+        sq[test] = pos**2
         if sq_rot is not None:
             sq_rot[test] = rot**2
+            sq[test] += whitened_rotation_sq(r_fold, fd.owner[te], fd.is_rot[te], test)
     cand = Candidate(model, float(prior), float(np.sqrt(np.mean(sq_pos))),
-                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0, terms=tuple(terms))
+                     None if sq_rot is None else float(np.sqrt(np.mean(sq_rot))), 0, terms=tuple(terms),
+                     cv_pose_rms=None if sq_rot is None else float(np.sqrt(np.mean(sq))))
     # the fit's linearisation, for its covariance sigma^2 (G + D^2)^-1 (calib.identification.selection.terms)
-    cand.scoring = Scoring(sq_pos, x, cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1))
+    cand.scoring = Scoring(sq, x, cols, G + np.diag(D2), float(r @ r) / max(len(r) - len(cols), 1))
     return cand
+
+
+def whitened_rotation_sq(r: np.ndarray, owner: np.ndarray, is_rot: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Per pose of ``poses`` (positions in the rows ``owner`` refers to), the sum of its rotation rows
+    of ``r`` squared, as the fit weighs them (``w log3(R_pred R_meas^T)``, in m^2 of position noise)."""
+    poses = np.asarray(poses)
+    order = np.argsort(poses, kind="stable")
+    at = order[np.searchsorted(poses[order], owner[is_rot])]
+    return np.bincount(at, weights=r[is_rot] ** 2, minlength=len(poses))
 
 
 def complete_linearisation(problem, x_full: np.ndarray, rows: np.ndarray, cols: np.ndarray, fd: Folds) -> tuple | None:

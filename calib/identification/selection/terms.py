@@ -54,7 +54,7 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
         ``(scored, kept)``.
     """
     scored = _score_terms(ext, chosen, priors, full_columns, rows, fd, extended(starts, ext))
-    best = min(geometric, key=lambda c: c.cv_position_rms)
+    best = min(geometric, key=lambda c: c.scored_rms)
     better = _beat_geometry(scored, best)
     if not better:
         return scored, []
