@@ -86,19 +86,13 @@ import calib
 from calib.model.sampling import sample_joints
 from calib.robot import known_robots
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scenarios import TIAGO_HELD_OUT, TIAGO_JOINTS, TIAGO_TRAIN, tiago_urdf  # noqa: E402  (the shared TIAGo data)
+
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"  # holds ur10-camera/ and tiago-mocap/
 UR10_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
                "wrist_3_joint"]
-TIAGO_JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
-TIAGO_TRAIN = "qualisys_2021-11-30_static_postures.csv"
-#: FIGAROH's held-out sessions: validation, then its two confirmation sessions
-TIAGO_HELD_OUT = {"11-26": "qualisys_2021-11-26_static_postures.csv",
-                  "11-30 14:03": "qualisys_2021-11-30-1403_static_postures.csv",
-                  "11-30 15:04": "qualisys_2021-11-30-1504_static_postures.csv"}
-#: where example-robot-data's tiago_no_hand.urdf differs from FIGAROH's tiago_48_schunk.urdf on the chain
-TIAGO_48_ORIGINS = (('xyz="0.125 0.0165 -0.031"', 'xyz="0.125 0.0195 -0.031"'),  # arm_2_joint
-                    ('xyz="0.0895 0.0 0.0015"', 'xyz="0.0895 0.0 -0.0015"'))  # arm_3_joint
 NOISE = 2e-4  # [m] simulated campaigns
 HELD_OUT = 500  # simulated held-out poses
 
@@ -196,18 +190,6 @@ def ur10_case(data: Path, tmp: Path, kind: str = "pose", k: int = 5, seed: int =
              f"{k} folds of FIGAROH's protocol")
     return Case("ur10-camera", title, "example", data / "ur10_robot.urdf", "wrist_3_link", "wrist_3_joint", pose,
                 0.02, ("full_params",), folds, whole)
-
-
-def tiago_urdf(tmp: Path) -> Path:
-    """example-robot-data's tiago_no_hand.urdf with the chain of FIGAROH's tiago_48_schunk.urdf."""
-    text = known_robots()["tiago_no_hand"].read_text()
-    for old, new in TIAGO_48_ORIGINS:
-        if text.count(old) != 1:
-            raise RuntimeError(f"tiago_no_hand.urdf: expected one {old}; another example-robot-data version?")
-        text = text.replace(old, new)
-    path = tmp / "tiago_48_chain.urdf"
-    path.write_text(text)
-    return path
 
 
 def tiago_case(data: Path, tmp: Path) -> Case:

@@ -92,8 +92,9 @@ class Calibration:
     """A calibrated robot loaded back from an output folder.
 
     Attributes:
-        robot: the calibrated robot, its tool the ``measured_point`` link.
-        instrument_T_base: the identified instrument <- base transform.
+        robot: the calibrated robot (``calibrated.urdf``), its tool the ``measured_point`` link.
+        instrument_T_base: the identified instrument <- base transform that goes with :attr:`robot`
+            (with joint-space terms the model's own frame is :attr:`terms_instrument_T_base`).
         result: the identification result (``result.json``).
         nominal_path: the nominal URDF: the folder's ``nominal.urdf`` (written since calib 0.1),
             else ``result.json``'s ``urdf_path`` when that file exists, else None.
@@ -172,6 +173,12 @@ class Calibration:
                             "the calibration folder), which is missing")
         return robot_from_xml(calibrated_urdf(nominal, self.result, self.result.values), tool=self.robot.tool)
 
+    @property
+    def terms_instrument_T_base(self) -> pin.SE3:
+        """The instrument <- base transform of :attr:`terms_robot` (the model with its joint-space
+        terms); :attr:`instrument_T_base` without terms."""
+        return self.result.instrument_T_base_se3(terms=True) if self.result.joint_terms else self.instrument_T_base
+
     def positions(self, joint_names, q: np.ndarray, session: str | int | None = None,
                   payload=None, terms: bool = True) -> np.ndarray:
         """Predicted measured point in the instrument frame (N x 3) [m] at joint values q; with
@@ -224,9 +231,9 @@ class Calibration:
         session's point in the frame of that marker's link of ``calibrated.urdf``, and the rotation
         of its measured frame relative to the URDF's (pose data). None: the URDF's own."""
         if session is None:
-            return self.result.instrument_T_base_se3(urdf=True) if urdf else self.instrument_T_base, None, None
+            return self.instrument_T_base if urdf else self.terms_instrument_T_base, None, None
         entry = self.result.session(session)
-        T = self.result.instrument_T_base_se3(session, urdf=urdf)
+        T = self.result.instrument_T_base_se3(session, terms=not urdf)
         if "tool_offset" not in entry or entry is self.result.sessions[0]:  # the first: the URDF's tool
             return T, None, None
         r, name = self.result, entry["name"]
@@ -307,7 +314,7 @@ def identified_evaluator(robot: Robot, result: CalibrationResult, urdf: bool = F
     ev = KinematicEvaluator(robot, lay.tool_rotation, lay.n_markers, (), lay.sessions, lay.tool_per_session)
     x = (result.urdf_values if urdf else result.values).copy()
     x[lay.base_slice()] = 0.0
-    ev.set_parameters(x, result.instrument_T_base_se3())
+    ev.set_parameters(x, result.instrument_T_base_se3(terms=not urdf))
     return ev
 
 

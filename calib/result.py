@@ -84,6 +84,7 @@ class CalibrationResult:
     tool: str
     joint_names: list[str]
     components: str
+    #: the instrument <- base transform (4 x 4) that goes with ``calibrated.urdf``, to publish beside it
     instrument_T_base: np.ndarray
     parameters: list[ParameterEstimate]
     rms_before: float
@@ -132,9 +133,10 @@ class CalibrationResult:
     #: chi-square per degree of freedom of the weighted residual, when the noise is stated (the
     #: data's std columns, or ``position_sigma``): ~1 when the stated noise and the model are right
     chi2_per_dof: float | None = None
-    #: data with sessions: ``[{"name", "instrument_T_base" (4 x 4), "n_poses", "rms_before",
-    #: "rms_after" [m], and with ``tool_per_session`` "tool_offset" (x, y, z) [m]}]`` in the order of
-    #: the parameter layout; the first session's transform is ``instrument_T_base``, its tool ``tool.*``
+    #: data with sessions: ``[{"name", "instrument_T_base" (4 x 4, the one that goes with
+    #: ``calibrated.urdf``), "n_poses", "rms_before", "rms_after" [m], with ``tool_per_session``
+    #: "tool_offset" (x, y, z) [m], and with joint-space terms "instrument_T_base_with_terms"}]`` in the
+    #: order of the parameter layout; the first session's transform is ``instrument_T_base``, its tool ``tool.*``
     sessions: list[dict] | None = None
     #: every session had its own tool parameters (``tool@<session>.*``)
     tool_per_session: bool = False
@@ -153,8 +155,10 @@ class CalibrationResult:
     #: the terms), and its RMS residual on the campaign [m] (``rms_after`` is the model's with terms)
     urdf_geometry: list[float] | None = None
     rms_after_urdf: float | None = None
-    #: with joint terms, the instrument <- base transform that goes with ``calibrated.urdf`` alone (4 x 4)
-    urdf_instrument_T_base: list | None = None
+    #: with joint terms, the instrument <- base transform of the model with its terms (4 x 4): what
+    #: :meth:`calib.Calibration.positions` predicts in with the terms, *not* the frame of ``calibrated.urdf``
+    #: (:attr:`instrument_T_base`); None without terms (the two are one)
+    instrument_T_base_with_terms: list | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -183,23 +187,20 @@ class CalibrationResult:
     def tool_offset(self) -> np.ndarray:
         return np.array([self.parameter(f"tool.{c}").value for c in "xyz"])
 
-    def instrument_T_base_se3(self, session: str | int | None = None, urdf: bool = False) -> pin.SE3:
-        """The instrument <- base transform (of ``session``, by name, with sessions; default the first).
-        With ``urdf`` and joint-space terms, the one that goes with ``calibrated.urdf`` alone (its
-        twist ``urdf_geometry`` around the same registration: the transforms differ as the geometries do).
+    def instrument_T_base_se3(self, session: str | int | None = None, terms: bool = False) -> pin.SE3:
+        """The instrument <- base transform of ``calibrated.urdf`` (of ``session``, by name; default the
+        first); with ``terms``, the model's with its joint-space terms (the same without terms).
 
         Raises:
             UnknownSessionError: no such session (a ``KeyError`` too).
         """
-        T = self.instrument_T_base if session is None else np.asarray(self.session(session)["instrument_T_base"])
-        M = pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
-        if not urdf or self.urdf_geometry is None:
-            return M
-        prefix = "base" if session is None or self.sessions is None or str(session) == self.sessions[0]["name"] \
-            else f"base@{session}"
-        at = [k for k, p in enumerate(self.parameters) if p.name.split(".")[0] == prefix]
-        x, u = self.values[at], np.array(self.urdf_geometry)[at]
-        return M * pin.exp6(x).inverse() * pin.exp6(u)
+        entry = None if session is None else self.session(session)
+        T = self.instrument_T_base if entry is None else entry["instrument_T_base"]
+        if terms:
+            own = self.instrument_T_base_with_terms if entry is None else entry.get("instrument_T_base_with_terms")
+            T = T if own is None else own
+        T = np.asarray(T, dtype=float)
+        return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
 
     def session(self, name: str | int) -> dict:
         """The entry of :attr:`sessions` named ``name`` (compared as text).
@@ -234,6 +235,8 @@ class CalibrationResult:
         d = dict(d)
         if d.pop("schema", None) != SCHEMA:
             raise ValueError(f"not a {SCHEMA} document")
+        if "urdf_instrument_T_base" in d:
+            d = _named_frames(d)
         try:
             T = np.array(d["instrument_T_base"], dtype=float)
         except (TypeError, ValueError):
@@ -264,9 +267,14 @@ class CalibrationResult:
                                                          for s in sessions):
                 raise ValueError("sessions must be a list of {name, instrument_T_base, ...} objects or null")
             for s in sessions:
-                T = np.array(s.get("instrument_T_base"), dtype=float)
-                if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                    raise ValueError(f"session {s['name']!r}: instrument_T_base must be a finite 4 x 4 array")
+                for key in ("instrument_T_base",) + (("instrument_T_base_with_terms",)
+                                                      if s.get("instrument_T_base_with_terms") is not None else ()):
+                    T = np.array(s.get(key), dtype=float)
+                    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                        raise ValueError(f"session {s['name']!r}: {key} must be a finite 4 x 4 array")
+        own = d.get("instrument_T_base_with_terms")
+        if own is not None and (np.shape(own) != (4, 4) or not np.all(np.isfinite(np.asarray(own, dtype=float)))):
+            raise ValueError("instrument_T_base_with_terms must be a finite 4 x 4 array or null")
         r = cls(**d)
         r._check_fields()
         return r
@@ -351,6 +359,41 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _named_frames(d: dict) -> dict:
+    """A result.json of calib 0.2.0 or before with joint-space terms, whose ``instrument_T_base`` was the
+    model's own frame and ``urdf_instrument_T_base`` the one of ``calibrated.urdf``, in today's names:
+    ``instrument_T_base`` the URDF's, ``instrument_T_base_with_terms`` the model's (every session's
+    likewise: the URDF's ``M exp6(x)^-1 exp6(u)``, M the model's, x and u the session's instrument twist
+    in the model and in ``urdf_geometry``).
+
+    Raises:
+        ValueError: the fields are not what calib wrote.
+    """
+    d = dict(d)
+    urdf = d.pop("urdf_instrument_T_base")
+    if urdf is None:
+        return d
+    try:
+        d["instrument_T_base_with_terms"], d["instrument_T_base"] = d["instrument_T_base"], urdf
+        names = [p["name"] for p in d["parameters"]]
+        values = np.array([p["value"] for p in d["parameters"]], dtype=float)
+        u_all = np.array(d["urdf_geometry"], dtype=float)
+        sessions = []
+        for k, s in enumerate(d.get("sessions") or []):
+            s = dict(s)
+            prefix = "base" if k == 0 else f"base@{s['name']}"
+            at = [i for i, n in enumerate(names) if n.split(".")[0] == prefix]
+            T = np.asarray(s["instrument_T_base"], dtype=float)
+            M = pin.SE3(T[:3, :3].copy(), T[:3, 3].copy()) * pin.exp6(values[at]).inverse() * pin.exp6(u_all[at])
+            s["instrument_T_base_with_terms"], s["instrument_T_base"] = s["instrument_T_base"], M.homogeneous.tolist()
+            sessions.append(s)
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        raise ValueError(f"urdf_instrument_T_base: the joint-space terms' fields are not calib's ({e})") from None
+    if sessions:
+        d["sessions"] = sessions
+    return d
 
 
 def _check_joint_terms(terms, payloads, gravity) -> None:

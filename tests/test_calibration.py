@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pinocchio as pin
 import pytest
 import yourdfpy
-from conftest import SCARA_TEXT, held_out_joints, identified_positions
+from conftest import SCARA_TEXT, benchmark, held_out_joints, identified_positions
 
 import calib
 from calib.calibration import MEASURED_LINK
@@ -188,3 +189,86 @@ def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, trut
     assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(data), "--out",
                  str(tmp_path / "rep")]) == 0
     assert (tmp_path / "cal" / "nominal.urdf").read_text() == SCARA_TEXT
+
+
+# -- the instrument frame beside calibrated.urdf --------------------------------------------------------------------
+def _real_split(name, tmp_path):
+    """(robot, training, held-out) of a shipped real data set where the default keeps joint-space terms:
+    1 200 rows of the UR10 laser-tracker series (seeded 70/30), or FIGAROH's TIAGo session of 2021-11-30
+    15:44 fitted and its three other sessions held out (marker 1, the base-fixed mocap frame)."""
+    if name == "tracker":
+        robot, meas = benchmark("laser_tracker").load("position")
+        rng = np.random.default_rng(0)
+        meas = meas.subset(np.sort(rng.choice(len(meas), 1200, replace=False)))
+        perm = rng.permutation(len(meas))
+        return robot, meas.subset(np.sort(perm[:840])), meas.subset(np.sort(perm[840:]))
+    robot, sessions = benchmark("scenarios").tiago_sessions(tmp_path)
+    train, *others = sessions.values()
+    test = calib.Measurements(q=np.vstack([m.q for m in others]), joint_names=train.joint_names,
+                              position=np.vstack([m.points for m in others]))
+    return robot, train, test
+
+
+@pytest.mark.parametrize("name", ["tracker", "tiago"])
+def test_instrument_frame_beside_the_urdf_predicts_as_a_geometric_calibration(name, tmp_path):
+    """With joint-space terms kept, calibrated.urdf holds a refitted geometry with its own instrument
+    frame: result.json's instrument_T_base is that one, so that calibrated.urdf + instrument_T_base
+    (what a ROS user publishes) predicts held-out poses within 5 % of the --terms none calibration's,
+    where calibrated.urdf with the model's own frame (instrument_T_base_with_terms, which earlier
+    versions called instrument_T_base) misses by far more. Checked through the files, read by
+    Pinocchio alone."""
+    robot, train, test = _real_split(name, tmp_path)
+    result = calib.identify(robot, train, model="auto")
+    geometric = calib.identify(robot, train, model="auto", terms="none")
+    assert result.joint_terms and result.instrument_T_base_with_terms is not None  # the case in question
+    folder = calib.save_calibration(tmp_path / "cal", robot, result)
+    d = json.loads((folder / "result.json").read_text())
+    model = pin.buildModelFromUrdf(str(folder / "calibrated.urdf"))
+    data, fid = model.createData(), model.getFrameId(MEASURED_LINK)
+
+    def urdf_with(T):  # the measured point of calibrated.urdf seen from the instrument T (4 x 4)
+        M = pin.SE3(np.asarray(T)[:3, :3], np.asarray(T)[:3, 3])
+        names = [model.names[j] for j in range(1, model.njoints)]
+        out = []
+        for qi in test.q:
+            q = pin.neutral(model)
+            for k, n in enumerate(test.joint_names):
+                q[model.joints[names.index(n) + 1].idx_q] = qi[k]
+            pin.framesForwardKinematics(model, data, q)
+            out.append(M.act(data.oMf[fid].translation))
+        return np.array(out)
+
+    def rms(p):
+        return float(np.sqrt(np.mean(np.sum((p - test.points) ** 2, axis=1))))
+
+    urdf = urdf_with(d["instrument_T_base"])
+    np.testing.assert_allclose(urdf, calib.load_calibration(folder).positions(test.joint_names, test.q, terms=False),
+                               rtol=0, atol=1e-9)
+    reference = rms(calib.Calibration.of(robot, geometric).positions(test.joint_names, test.q))
+    assert rms(urdf) <= 1.05 * reference, (rms(urdf), reference)
+    assert rms(urdf_with(d["instrument_T_base_with_terms"])) > 1.5 * rms(urdf)
+
+
+def test_result_json_of_calib_0_2_names_its_frames_as_today(tmp_path):
+    """A result.json written before the frames were renamed (instrument_T_base the model's own,
+    urdf_instrument_T_base the URDF's, every session's frame the model's) loads with today's names:
+    the same transforms, each session's URDF frame from its instrument twists."""
+    ur10 = calib.load_robot(robot="ur10")
+    meas = calib.simulate(ur10, 80, noise=2e-5, seed=4, compliance={"shoulder_lift_joint": 2e-5, "elbow_joint": 2e-5},
+                          payload_range=(0.0, 5.0), payload=1.0)
+    meas = dataclasses.replace(meas, session=np.arange(len(meas)) % 2)
+    result = calib.identify(ur10, meas, model="full", terms="compliance")
+    assert result.joint_terms and len(result.sessions) == 2
+    new = result.to_dict()
+    old = json.loads(json.dumps(new))
+    old["instrument_T_base"], old["urdf_instrument_T_base"] = new["instrument_T_base_with_terms"], new["instrument_T_base"]
+    del old["instrument_T_base_with_terms"]
+    for s in old["sessions"]:
+        s["instrument_T_base"] = s.pop("instrument_T_base_with_terms")
+    again = calib.CalibrationResult.from_dict(old)
+    for session in (None, *[s["name"] for s in new["sessions"]]):
+        for terms in (False, True):
+            np.testing.assert_allclose(again.instrument_T_base_se3(session, terms=terms).homogeneous,
+                                       result.instrument_T_base_se3(session, terms=terms).homogeneous, rtol=0, atol=1e-12)
+    # the two frames differ (the test would not see a swap otherwise)
+    assert np.abs(result.instrument_T_base - np.asarray(result.instrument_T_base_with_terms)).max() > 1e-6

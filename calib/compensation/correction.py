@@ -255,7 +255,7 @@ def session_to_first(calibration: Calibration, targets: np.ndarray, session: str
     if r.tool_per_session and entry is not r.sessions[0]:
         raise DataError(f"session {session!s} has its own tool offset: compensating its targets is not supported; "
                         f"give targets in session {r.sessions[0]['name']}'s frame (the URDF's tool)")
-    T = r.instrument_T_base_se3() * r.instrument_T_base_se3(session).inverse()
+    T = r.instrument_T_base_se3(terms=True) * r.instrument_T_base_se3(session, terms=True).inverse()
     p = np.atleast_2d(np.asarray(targets, dtype=float))
     if p.ndim != 2 or p.shape[1] != 3:
         raise DataError(f"targets must be N x 3 positions [m], got shape {p.shape}")

@@ -175,7 +175,7 @@ class PointIK:
             from ..model.jointterms import GRAVITY, Deflector
 
             deflect = Deflector(calibration.torque_model, r.joint_terms, payload, r.gravity or GRAVITY)
-        return cls(robot.model, robot.tool_frame_id, calibration.instrument_T_base,
+        return cls(robot.model, robot.tool_frame_id, calibration.terms_instrument_T_base,
                    joint_names or ik_names(robot), components, hold, robot.mimics, deflect)
 
     @classmethod
@@ -432,5 +432,5 @@ def nominal_evaluator(calibration: Calibration, nominal: Robot) -> KinematicEval
     ev = KinematicEvaluator(nominal)
     x = np.zeros(ev.layout.size)
     x[ev.layout.tool_slice()] = calibration.result.tool_offset()
-    ev.set_parameters(x, calibration.instrument_T_base)
+    ev.set_parameters(x, calibration.terms_instrument_T_base)  # the frame the compensation's model is in
     return ev

@@ -90,7 +90,9 @@ def result(problem, s: Solved) -> CalibrationResult:
         joint_ranges={str(n): [float(c.min()), float(c.max())]
                       for n, c in zip(meas.joint_names, np.asarray(meas.q).T, strict=True)},
         components=problem.components,
-        instrument_T_base=(problem.base0 * pin.exp6(x[problem.layout.base_slice()])).homogeneous,
+        # the frame that goes with calibrated.urdf: with joint-space terms, the URDF geometry's own
+        instrument_T_base=(problem.base0 * pin.exp6((x if s.x_urdf is None else s.x_urdf)[
+            problem.layout.base_slice()])).homogeneous,
         parameters=_parameters(problem, s, unc.std, R),
         # over the poses fitted (dropped outliers left out); ``residuals`` keeps every pose
         rms_before=_rms(before_pos[rows]), max_before=float(before_pos[rows].max()),
@@ -107,7 +109,7 @@ def result(problem, s: Solved) -> CalibrationResult:
         correlations=unc.correlations, prediction_std_rms=unc.prediction_std_rms,
         outliers=s.outliers, dropped=s.dropped, model_selection=s.selection,
         identifiability=natural, residuals=after_pos,
-        sessions=_sessions(problem, x, before_pos, after_pos, rows),
+        sessions=_sessions(problem, x, s.x_urdf, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         warnings=_fit_warnings(s.fit),
         **_joint_terms(problem, s, unc.std),
@@ -131,7 +133,7 @@ def _joint_terms(problem, s: Solved, std: dict[int, float]) -> dict:
             "payloads": [{"mass": float(p[0]), "com": [float(v) for v in p[1:]], "poses": int(n)}
                          for p, n in zip(payloads, counts, strict=True)],
             "urdf_geometry": [float(s.x_urdf[i]) for i in geo], "rms_after_urdf": _rms(urdf_pos),
-            "urdf_instrument_T_base": (problem.base0 * pin.exp6(s.x_urdf[lay.base_slice()])).homogeneous.tolist()}
+            "instrument_T_base_with_terms": (problem.base0 * pin.exp6(s.x[lay.base_slice()])).homogeneous.tolist()}
 
 
 def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> list[ParameterEstimate]:
@@ -162,9 +164,11 @@ def _fit_warnings(fit) -> list[str]:
             "the result is its best point; pass a larger max_nfev to solve() to continue"]
 
 
-def _sessions(problem, x: np.ndarray, before: np.ndarray, after: np.ndarray, rows: np.ndarray) -> list | None:
-    """Per session (data with ``session``): its instrument frame, poses and residuals before and
-    after (over the poses fitted: dropped outliers left out)."""
+def _sessions(problem, x: np.ndarray, x_urdf: np.ndarray | None, before: np.ndarray, after: np.ndarray,
+              rows: np.ndarray) -> list | None:
+    """Per session (data with ``session``): its instrument frame (the one that goes with
+    ``calibrated.urdf``, the URDF geometry ``x_urdf``'s with joint-space terms, and then the model's own
+    too), poses and residuals before and after (over the poses fitted: dropped outliers left out)."""
     lay = problem.layout
     if problem.measurements.session is None:
         return None
@@ -172,9 +176,11 @@ def _sessions(problem, x: np.ndarray, before: np.ndarray, after: np.ndarray, row
     for s, name in enumerate(lay.sessions):
         at = np.zeros(len(problem.all_rows), bool)
         at[rows] = problem.session_index[rows] == s
-        entry = {"name": name, "instrument_T_base": [[float(v) for v in row] for row in
-                                                     problem.session_instrument_T_base(x, s).homogeneous],
+        frame = problem.session_instrument_T_base(x if x_urdf is None else x_urdf, s)
+        entry = {"name": name, "instrument_T_base": frame.homogeneous.tolist(),
                  "n_poses": int(at.sum()), "rms_before": _rms(before[at]), "rms_after": _rms(after[at])}
+        if x_urdf is not None:
+            entry["instrument_T_base_with_terms"] = problem.session_instrument_T_base(x, s).homogeneous.tolist()
         if problem.tool_per_session:
             entry["tool_offset"] = [float(v) for v in x[lay.session_tool(s)[:3]]]
         out.append(entry)

@@ -170,7 +170,7 @@ class Geometry:
             except KeyError:
                 raise DataError(f"{source} is not a calibration of this robot: it has no parameter {name!r} "
                                 f"(chain {', '.join(robot.chain_names)})") from None
-        return cls(x, result.instrument_T_base_se3(), source)
+        return cls(x, result.instrument_T_base_se3(terms=True), source)  # the frame of the model's values
 
     @classmethod
     def from_calibration(cls, robot: Robot, calibration: Calibration, source: str) -> Geometry:

@@ -85,7 +85,7 @@ def plot_workspace(d: ReportData) -> bytes:
         # (an axis not measured takes the calibrated model's value: the instrument holds none there)
         before, measured, after = before.copy(), np.where(d.mask, measured, after), after.copy()
         for name, at in d.sessions:
-            T = d.calibration.result.instrument_T_base_se3(name).inverse()
+            T = d.calibration.result.instrument_T_base_se3(name, terms=True).inverse()  # the frame "after" is in
             for a in (before, measured, after):
                 a[at] = a[at] @ T.rotation.T + T.translation
         frame = "robot base frame"
