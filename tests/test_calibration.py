@@ -261,7 +261,8 @@ def test_result_json_of_calib_0_2_names_its_frames_as_today(tmp_path):
     assert result.joint_terms and len(result.sessions) == 2
     new = result.to_dict()
     old = json.loads(json.dumps(new))
-    old["instrument_T_base"], old["urdf_instrument_T_base"] = new["instrument_T_base_with_terms"], new["instrument_T_base"]
+    old["instrument_T_base"] = new["instrument_T_base_with_terms"]
+    old["urdf_instrument_T_base"] = new["instrument_T_base"]
     del old["instrument_T_base_with_terms"]
     for s in old["sessions"]:
         s["instrument_T_base"] = s.pop("instrument_T_base_with_terms")
@@ -269,6 +270,7 @@ def test_result_json_of_calib_0_2_names_its_frames_as_today(tmp_path):
     for session in (None, *[s["name"] for s in new["sessions"]]):
         for terms in (False, True):
             np.testing.assert_allclose(again.instrument_T_base_se3(session, terms=terms).homogeneous,
-                                       result.instrument_T_base_se3(session, terms=terms).homogeneous, rtol=0, atol=1e-12)
+                                       result.instrument_T_base_se3(session, terms=terms).homogeneous,
+                                       rtol=0, atol=1e-12)
     # the two frames differ (the test would not see a swap otherwise)
     assert np.abs(result.instrument_T_base - np.asarray(result.instrument_T_base_with_terms)).max() > 1e-6
