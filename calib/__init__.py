@@ -64,6 +64,8 @@ _LAZY = {
     "robot_from_xml": "robot",
     "simulate": "simulation",
     "summary": "report",
+    "Verification": "verification",
+    "verify": "verification",
 }
 
 
@@ -114,6 +116,7 @@ __all__ = [
     "UnknownRobotError",
     "UnknownSessionError",
     "URDFError",
+    "Verification",
     "build_problem",
     "calibrated_urdf",
     "compensate",
@@ -129,4 +132,5 @@ __all__ = [
     "save_measurements",
     "simulate",
     "summary",
+    "verify",
 ]

@@ -111,6 +111,9 @@ class CalibrationResult:
     angular_noise_estimate: float | None = None
     correlations: list[dict] = field(default_factory=list)
     prediction_std_rms: float | None = None
+    #: the fitted parameters' covariance ``{"parameters": [names], "matrix": n x n}`` (m, rad, rad/(N m); the
+    #: fixed points' left out): what predicts the uncertainty at other poses (``calib verify``)
+    covariance: dict | None = None
     outliers: list[int] = field(default_factory=list)
     dropped: list[int] = field(default_factory=list)
     model_selection: dict | None = None
@@ -261,20 +264,7 @@ class CalibrationResult:
         if not isinstance(weak, list) or not all(isinstance(w, dict) for w in weak):
             raise ValueError("weak_directions must be a list of objects")
         d["weak_directions"] = [WeakDirection(**w) for w in weak]
-        sessions = d.get("sessions")
-        if sessions is not None:
-            if not isinstance(sessions, list) or not all(isinstance(s, dict) and isinstance(s.get("name"), str)
-                                                         for s in sessions):
-                raise ValueError("sessions must be a list of {name, instrument_T_base, ...} objects or null")
-            for s in sessions:
-                for key in ("instrument_T_base",) + (("instrument_T_base_with_terms",)
-                                                      if s.get("instrument_T_base_with_terms") is not None else ()):
-                    T = np.array(s.get(key), dtype=float)
-                    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-                        raise ValueError(f"session {s['name']!r}: {key} must be a finite 4 x 4 array")
-        own = d.get("instrument_T_base_with_terms")
-        if own is not None and (np.shape(own) != (4, 4) or not np.all(np.isfinite(np.asarray(own, dtype=float)))):
-            raise ValueError("instrument_T_base_with_terms must be a finite 4 x 4 array or null")
+        _check_frames(d)
         r = cls(**d)
         r._check_fields()
         return r
@@ -330,6 +320,7 @@ class CalibrationResult:
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
                 raise ValueError(f"{name} must be a list of integers")
+        _check_covariance(self.covariance)
         for name in ("model_selection", "identifiability"):
             v = getattr(self, name)
             if v is not None and not isinstance(v, dict):
@@ -359,6 +350,36 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _check_frames(d: dict) -> None:
+    """Types of the sessions and of the instrument frames of a hand-edited result.json.
+
+    Raises:
+        ValueError: naming the field.
+    """
+    sessions = d.get("sessions")
+    if sessions is not None:
+        if not isinstance(sessions, list) or not all(isinstance(s, dict) and isinstance(s.get("name"), str)
+                                                     for s in sessions):
+            raise ValueError("sessions must be a list of {name, instrument_T_base, ...} objects or null")
+        for s in sessions:
+            for key in ("instrument_T_base",) + (("instrument_T_base_with_terms",)
+                                                  if s.get("instrument_T_base_with_terms") is not None else ()):
+                T = np.array(s.get(key), dtype=float)
+                if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                    raise ValueError(f"session {s['name']!r}: {key} must be a finite 4 x 4 array")
+    own = d.get("instrument_T_base_with_terms")
+    if own is not None and (np.shape(own) != (4, 4) or not np.all(np.isfinite(np.asarray(own, dtype=float)))):
+        raise ValueError("instrument_T_base_with_terms must be a finite 4 x 4 array or null")
+
+
+def _check_covariance(cov) -> None:
+    """Raises: ValueError: ``covariance`` is not ``{parameters, matrix}`` of matching, finite sizes."""
+    if cov is not None and not (isinstance(cov, dict) and isinstance(cov.get("parameters"), list)
+                                and np.shape(cov.get("matrix")) == (len(cov["parameters"]),) * 2
+                                and np.all(np.isfinite(np.asarray(cov["matrix"], dtype=float)))):
+        raise ValueError("covariance must be {parameters: [names], matrix: n x n finite numbers} or null")
 
 
 def _named_frames(d: dict) -> dict:

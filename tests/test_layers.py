@@ -14,7 +14,7 @@ import calib
 PACKAGE = Path(calib.__file__).parent
 #: the first-level parts, each importing only from those before it (README, "Layout")
 LAYERS = ["exceptions", "_util", "robot", "model", "data", "result", "simulation", "calibration", "identification",
-          "compensation", "ros", "planning", "report", "cli"]
+          "verification", "compensation", "ros", "planning", "report", "cli"]
 #: the earlier flat layout's paths, kept for users only
 DEPRECATED = {"measurements", "export", "plan"}
 

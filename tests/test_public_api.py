@@ -22,7 +22,7 @@ TOP_LEVEL = {
     "UnknownJointError", "UnknownRobotError", "UnknownSessionError", "build_problem", "calibrated_urdf",
     "compensate", "identify", "known_robots", "load_calibration", "load_measurements", "load_robot",
     "plan_poses", "predict_accuracy", "robot_from_xml", "save_calibration", "save_measurements", "simulate",
-    "summary",
+    "summary", "Verification", "verify",
 }
 #: each subpackage's ``__all__``
 SUBPACKAGES = {
@@ -31,6 +31,7 @@ SUBPACKAGES = {
     "calib.data": {"Measurements", "load_measurements", "save_measurements"},
     "calib.identification": {"IdentificationProblem", "build_problem", "identify", "identify_checked"},
     "calib.identification.selection": {"Selection", "select_model"},
+    "calib.verification": {"Verification", "verify"},
     "calib.compensation": {"CompensationResult", "compensate"},
     "calib.planning": {"Accuracy", "Constraints", "Plan", "plan_poses", "predict_accuracy"},
     "calib.ros": {"export_calibration"},
@@ -58,6 +59,8 @@ INTERNAL_MODULES = {
     "calib.identification.solver", "calib.identification.start", "calib.identification.weights",
     "calib.identification.selection.choice", "calib.identification.selection.crossval",
     "calib.identification.selection.folds", "calib.identification.selection.terms",
+    "calib.verification.check", "calib.verification.files", "calib.verification.plot",
+    "calib.verification.prediction", "calib.verification.suspects", "calib.verification.text",
     "calib.compensation.correction", "calib.compensation.files", "calib.compensation.ik",
     "calib.compensation.ikbatch",
     "calib.ros.formats", "calib.ros.urkinematics", "calib.ros.yamltext",
@@ -71,7 +74,7 @@ INTERNAL_MODULES = {
 
 
 def test_top_level_names_are_pinned_and_resolve():
-    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 41
+    assert set(calib.__all__) == TOP_LEVEL and len(calib.__all__) == len(TOP_LEVEL) == 43
     for name in TOP_LEVEL:
         assert getattr(calib, name) is not None, name
     assert set(dir(calib)) >= TOP_LEVEL

@@ -209,6 +209,26 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_verify(args) -> int:
+    """``calib verify``: exit 0 when the calibration holds, 1 when it changed (as ``diff``), 2 on bad input."""
+    from .._util.output import check_output_path
+    from ..calibration import load_calibration
+    from ..verification.check import verify
+    from ..verification.files import read_check, write_verification
+    from ..verification.text import verification_summary
+
+    cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
+    check_output_path(args.out, [args.calibration, args.data, args.columns, cal.result.urdf_path, cal.nominal_path],
+                      force=args.force, folder=True)
+    meas = read_check(cal, args.data, args.units, args.angles, reading_options(args))
+    note_ignored(meas)
+    v = verify(cal, meas, same_instrument=args.same_instrument, payload=args.payload)
+    write_verification(args.out, v, str(args.calibration), force=args.force)
+    print(verification_summary(v, f"{args.calibration}/"))
+    print(f"wrote {args.out}/verify.json, {args.out}/verify.csv and {args.out}/verify.svg")
+    return 0 if v.holds else 1
+
+
 def _plan_geometry(args, robot):
     """Where ``calib plan`` takes its Jacobians (``--calibration``, else the identified geometry of
     a ``--measured`` campaign with measured positions, else None: the nominal one), and the chain

@@ -169,6 +169,24 @@ _PLAN = [
     (("--force",), dict(action="store_true", help="replace existing output files")),
 ]
 
+_VERIFY = [
+    (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
+    (("--data",), dict(required=True, help="the check campaign, measured later (.npz or .csv: position, pose or "
+                       "marker data of the calibration's kind; a session column: every session its own instrument "
+                       "frame)")),
+    (("--out",), dict(required=True, help="output folder (verify.json, verify.csv, verify.svg)")),
+    (("--same-instrument",), dict(action="store_true", help="the check was measured from the calibration's "
+                                  "instrument frame (not moved since): keep it instead of fitting it")),
+    (("--payload",), dict(type=t.payload, help="a calibration with compliance: what the tool carries, M [kg] or "
+                          "M,x,y,z [m] (default: the data's payload columns, else none)")),
+    (("--units",), dict(choices=["m", "mm"], help="CSV positions and prismatic joints (default: as identify read its "
+                        "data, from result.json)")),
+    (("--angles",), dict(choices=["rad", "deg"],
+                         help="CSV orientation angles and revolute joints (default: as identify read its data)")),
+    (READING, "as identify read its data"),
+    _FORCE,
+]
+
 _DEMO = [
     (("--out",), dict(default="calib-demo", help="output folder (default calib-demo)")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
@@ -197,6 +215,8 @@ COMMANDS: dict[str, tuple[str, str, list]] = {
     "compensate": ("corrected joint commands for targets, by IK on the calibrated model", "cmd_compensate",
                    _COMPENSATE),
     "report": ("plots and a self-contained HTML report of a calibration on a campaign", "cmd_report", _REPORT),
+    "verify": ("whether a calibration still holds on a check campaign measured later (exit 0 holds, 1 changed)",
+               "cmd_verify", _VERIFY),
     "plan": ("choose the poses to measure (for the accuracy over targets, or D-optimal) and predict the accuracy",
              "cmd_plan", _PLAN),
     "demo": ("the main job on the shipped SCARA: simulate the seed campaign, identify, compensate, report, into one "

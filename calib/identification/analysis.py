@@ -129,6 +129,8 @@ class Uncertainty:
     weak: list[WeakDirection] = field(default_factory=list)
     correlations: list[dict] = field(default_factory=list)
     prediction_std_rms: float = 0.0
+    #: the fitted parameters' covariance (n x n, natural units: m, rad, rad/(N m)), None when nothing is fitted
+    covariance: np.ndarray | None = None
 
 
 def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior: float,
@@ -167,8 +169,9 @@ def uncertainty(problem, J: np.ndarray, r: np.ndarray, fitted: np.ndarray, prior
         top = np.argsort(-np.abs(v))[:4]
         comps = {lay.names[fitted[t]]: float(v[t]) for t in top if abs(v[t]) > 0.1}
         weak.append(WeakDirection(float(rel), float(sigma / S[i]), comps))
+    root = sigma * s_id[:, None] * np.where(np.isfinite(V_S), V_S, 0.0)  # covariance = root root^T
     return Uncertainty(sigma, dict(zip(fitted.tolist(), std.tolist(), strict=True)), cond, chi2, weak, correlations,
-                       _prediction_std(problem, A, V_S, rows, sigma))
+                       _prediction_std(problem, A, V_S, rows, sigma), root @ root.T)
 
 
 def _prediction_std(problem, A, V_S, rows, sigma) -> float:

@@ -107,6 +107,7 @@ def result(problem, s: Solved) -> CalibrationResult:
         rotation_rms_after=None if after_rot is None else _rms(after_rot[rows]),
         angular_noise_estimate=None if w is None else unc.noise / w,
         correlations=unc.correlations, prediction_std_rms=unc.prediction_std_rms,
+        covariance=_covariance(problem, cols, unc.covariance),
         outliers=s.outliers, dropped=s.dropped, model_selection=s.selection,
         identifiability=natural, residuals=after_pos,
         sessions=_sessions(problem, x, s.x_urdf, before_pos, after_pos, rows),
@@ -153,6 +154,16 @@ def _parameters(problem, s: Solved, std: dict[int, float], R: np.ndarray) -> lis
         for i, name in enumerate(lay.names)
         if lay.group[i] != "points" and i not in terms
     ]
+
+
+def _covariance(problem, cols: np.ndarray, cov: np.ndarray | None) -> dict | None:
+    """The fitted parameters' covariance without the fixed points' (what predicting other poses needs:
+    ``calib verify``'s expected error), ``{"parameters": [names], "matrix": [[...]]}`` in natural units."""
+    if cov is None:
+        return None
+    keep = [k for k, c in enumerate(cols) if problem.layout.group[int(c)] != "points"]
+    return {"parameters": [problem.layout.names[int(cols[k])] for k in keep],
+            "matrix": [[float(v) for v in cov[k, keep]] for k in keep]}
 
 
 def _fit_warnings(fit) -> list[str]:

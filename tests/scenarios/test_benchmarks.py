@@ -80,3 +80,10 @@ def test_figaroh_is_driven_on_a_small_campaign(tmp_path):
     assert bench._rms(mine.held_out) < 5 * bench.NOISE
     per_call = bench.cost_calls(case, tmp_path, rounds=1, calls=1)
     assert per_call["examples"] > 0 and per_call["earlier"] > 0
+
+
+def test_verify_benchmark_runs_small(capsys):
+    """benchmarks/verify.py on one seed: the calibration holds without the drift, and the drift is named."""
+    assert benchmark("verify").main(["--seeds", "1", "--runs", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "no drift: 1 of 1 hold" in out and "the drifted joint's zero offset first 1 of 1" in out
