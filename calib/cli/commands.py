@@ -354,6 +354,8 @@ def cmd_export(args) -> int:
     for note in done.notes:
         print(f"note: {note}", file=sys.stderr)
     print(f"wrote {args.out}: {done.what}")
+    for line in done.commands:
+        print(line)
     return 0
 
 

@@ -195,12 +195,15 @@ _DEMO = [
 
 _EXPORT = [
     (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
-    (("--format",), dict(required=True, choices=["ur-kinematics", "urdf", "joint-origins"],
+    (("--format",), dict(required=True, choices=["ur-kinematics", "urdf", "joint-origins", "static-transform"],
                          help="ur-kinematics: ur_description's kinematics parameters file (kinematics_params:=FILE) "
                               "of a calibration made on a URDF expanded from its ur.urdf.xacro; urdf: the "
                               "calibrated URDF; joint-origins: YAML of every calibrated joint's corrected origin "
-                              "(xyz, rpy)")),
-    (("--out",), dict(required=True, help="output file (.yaml, or .urdf for --format urdf)")),
+                              "(xyz, rpy); static-transform: a ROS 2 launch file (.launch.py) of tf2_ros's "
+                              "static_transform_publisher with the instrument frame beside calibrated.urdf (and "
+                              "its ros2 run line)")),
+    (("--out",), dict(required=True, help="output file (.yaml; .urdf for --format urdf; .launch.py for "
+                      "static-transform)")),
     (("--hash",), dict(help="ur-kinematics: the robot's own calibration hash (calib_<digits>: the 'hash' of the file "
                        "ur_calibration extracted from it), which UR's driver checks; default: the calibrated URDF's "
                        "kinematics/hash parameter, else one matching no robot")),

@@ -7,7 +7,11 @@ origins ``origin_j' = origin_j exp6(x_j)`` as identify wrote them, at full preci
   calibration made on a URDF expanded from its ``ur.urdf.xacro``;
 - ``urdf``: the calibrated URDF itself, for ``robot_description`` (robot_state_publisher, MoveIt);
 - ``joint-origins``: every calibrated joint's corrected origin, ``<joint>: {parent, child, xyz, rpy}``
-  (xyz [m], rpy [rad], URDF convention, in the parent link's frame), for a xacro of one's own.
+  (xyz [m], rpy [rad], URDF convention, in the parent link's frame), for a xacro of one's own;
+- ``static-transform``: the instrument frame beside ``calibrated.urdf`` for tf, as a ROS 2 launch file
+  (``.launch.py``) of ``tf2_ros``'s ``static_transform_publisher`` holding the equivalent ``ros2 run``
+  line: the instrument's pose in the URDF's root link, ``result.json``'s ``instrument_T_base`` inverted
+  (one transform per session, ``instrument_<session>``).
 
 What a file cannot hold is said in :attr:`Export.notes`, not dropped: the measured point (in
 ``result.json`` and the calibrated URDF's ``measured_point`` link) is in neither YAML file; a
@@ -19,13 +23,16 @@ a file calib did not write.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..exceptions import ExportError
 
 #: ``--format`` -> the output file suffixes accepted for it.
-FORMATS = {"ur-kinematics": (".yaml", ".yml"), "urdf": (".urdf", ".xml"), "joint-origins": (".yaml", ".yml")}
+FORMATS = {"ur-kinematics": (".yaml", ".yml"), "urdf": (".urdf", ".xml"), "joint-origins": (".yaml", ".yml"),
+           "static-transform": (".py",)}
+#: The tf frame of the instrument (with sessions, ``instrument_<session>``).
+INSTRUMENT_FRAME = "instrument"
 
 
 @dataclass(frozen=True)
@@ -41,6 +48,8 @@ class Export:
     path: Path
     what: str
     notes: list[str]
+    #: commands the file stands for, to print (``static-transform``: its ``ros2 run`` lines)
+    commands: list[str] = field(default_factory=list)
 
 
 def _header(fmt: str, directory: Path) -> list[str]:
@@ -105,6 +114,62 @@ def _joint_origins(cal, directory: Path) -> tuple[str, str]:
     return "\n".join(lines) + "\n", what
 
 
+def static_transform_arguments(cal) -> list[tuple[str, list[str]]]:
+    """Per session of the calibration (one without sessions), its tf child frame and the arguments of
+    ``static_transform_publisher``: ``--x --y --z`` [m] and ``--qx --qy --qz --qw`` (Eigen's order, scalar
+    last) of the instrument in the URDF's root link, ``base_T_instrument = instrument_T_base^-1`` with
+    ``instrument_T_base`` the frame of ``calibrated.urdf``, 17 significant digits; ``--frame-id`` the root
+    link, ``--child-frame-id`` the instrument."""
+    import pinocchio as pin
+
+    r = cal.result
+    names = [s["name"] for s in r.sessions or []] or [None]
+    root = _root_link(cal.robot.urdf_xml)
+    out = []
+    for name in names:
+        M = r.instrument_T_base_se3(name).inverse()  # base_T_instrument: the instrument in the base frame
+        values = [*M.translation, *pin.Quaternion(M.rotation).coeffs()]
+        child = INSTRUMENT_FRAME if len(names) == 1 else f"{INSTRUMENT_FRAME}_{_frame_name(name)}"
+        args = [a for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), values, strict=True)
+                for a in (f"--{k}", f"{float(v):.17g}")]
+        out.append((child, [*args, "--frame-id", root, "--child-frame-id", child]))
+    return out
+
+
+def _root_link(urdf_xml: str) -> str:
+    """The URDF's root link: the one no joint has as its child."""
+    root = ET.fromstring(urdf_xml)
+    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}
+    return next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
+
+
+def _frame_name(session: str) -> str:
+    """A session's name as a tf frame id: letters, digits and ``_``."""
+    return "".join(c if c.isalnum() or c == "_" else "_" for c in str(session))
+
+
+def _static_transform(cal, directory: Path) -> tuple[str, str, list[str]]:
+    frames = static_transform_arguments(cal)
+    lines = [f"# {h}" for h in _header("static-transform", directory) + [
+        "The instrument frame beside calibrated.urdf, for tf: the instrument's pose in the URDF's root link",
+        "(result.json's instrument_T_base inverted; x y z [m], quaternion qx qy qz qw). As one command:"]]
+    lines += [f"#   ros2 run tf2_ros static_transform_publisher {' '.join(args)}" for _, args in frames]
+    lines += ["# As a launch file: ros2 launch <this file>, or include it in yours. See calib's docs/ros.md.",
+              "from launch import LaunchDescription", "from launch_ros.actions import Node", "", "",
+              "def generate_launch_description():", "    return LaunchDescription(["]
+    for child, args in frames:
+        lines += [f'        Node(package="tf2_ros", executable="static_transform_publisher", name="calib_{child}",',
+                  f"             arguments={args!r}),"]
+    lines += ["    ])"]
+    what = (f"a ROS 2 launch file of tf2_ros's static_transform_publisher: {len(frames)} instrument frame(s) in "
+            f"{frames[0][1][-3]} ({', '.join(c for c, _ in frames)})")
+    notes = []
+    if cal.result.joint_terms:
+        notes.append("the transform is the one that goes with calibrated.urdf (result.json's instrument_T_base), not "
+                     "the model's own with its joint-space terms (instrument_T_base_with_terms)")
+    return "\n".join(lines) + "\n", what, notes
+
+
 def _urdf(cal) -> tuple[str, str]:
     from .. import __version__
     from .._util.output import XML_MARK
@@ -123,8 +188,10 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
 
     Args:
         directory: a folder written by ``calib identify`` (:func:`calib.load_calibration`).
-        fmt: ``"ur-kinematics"``, ``"urdf"`` or ``"joint-origins"`` (see the module docstring).
-        out: the output file (``.yaml``/``.yml``, or ``.urdf``/``.xml`` for ``urdf``).
+        fmt: ``"ur-kinematics"``, ``"urdf"``, ``"joint-origins"`` or ``"static-transform"`` (see the module
+            docstring).
+        out: the output file (``.yaml``/``.yml``, ``.urdf``/``.xml`` for ``urdf``, ``.py`` (``x.launch.py``)
+            for ``static-transform``).
         force: replace an existing ``out`` that calib wrote.
         robot_hash: ``ur-kinematics`` only: the robot's own calibration hash (``calib_`` and digits).
 
@@ -153,12 +220,14 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         text, what, notes = _ur_kinematics(cal, directory, Path(out), robot_hash)
     elif fmt == "joint-origins":
         text, what = _joint_origins(cal, directory)
+    elif fmt == "static-transform":
+        text, what, notes = _static_transform(cal, directory)
     else:
         text, what = _urdf(cal)
-    if fmt != "urdf":
+    if fmt in ("ur-kinematics", "joint-origins"):
         notes.append(_tool_note(cal, directory, fmt))
     r = cal.result
-    if r.joint_terms:  # no URDF or YAML of joint origins holds joint-space terms
+    if r.joint_terms and fmt != "static-transform":  # no URDF or YAML of joint origins holds joint-space terms
         alone = "" if r.rms_after_urdf is None else (f", {1e3 * r.rms_after_urdf:.3f} mm RMS on the campaign against "
                                                      f"{1e3 * r.rms_after:.3f} mm with the terms")
         notes.append(f"the calibration's {len(r.joint_terms)} joint-space term(s) are not in a {fmt} file: it gives "
@@ -167,4 +236,6 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
     check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)  # nominal: an input
     signed = sign_text(text)  # the mark holds a digest of the rest: a user's edited copy is not calib's
     write_file(out, lambda tmp: tmp.write_text(signed, encoding="utf-8"), force=force)
-    return Export(path=Path(out), what=what, notes=notes)
+    commands = [f"ros2 run tf2_ros static_transform_publisher {' '.join(args)}"
+                for _, args in static_transform_arguments(cal)] if fmt == "static-transform" else []
+    return Export(path=Path(out), what=what, notes=notes, commands=commands)

@@ -215,3 +215,70 @@ def test_instrument_frame_for_tf(ur5_cal, capsys):
         assert np.abs(R @ p + t - p_base).max() <= 1e-9
     T = np.array(json.loads((folder / "result.json").read_text())["instrument_T_base"])
     assert np.linalg.norm(T[:3, 3]) > 0.5  # not vacuous: the instrument is away from the base
+
+
+def _launch_nodes(path) -> list[dict]:
+    """The Nodes of a ROS 2 Python launch file, run with stand-ins for ``launch`` and ``launch_ros``."""
+    import sys
+    import types
+
+    nodes = []
+    launch = types.ModuleType("launch")
+    launch.LaunchDescription = lambda actions: list(actions)
+    actions = types.ModuleType("launch_ros.actions")
+    actions.Node = lambda **kw: nodes.append(kw) or kw
+    saved = {k: sys.modules.get(k) for k in ("launch", "launch_ros", "launch_ros.actions")}
+    sys.modules.update({"launch": launch, "launch_ros": types.ModuleType("launch_ros"), "launch_ros.actions": actions})
+    try:
+        scope = {}
+        exec(compile(path.read_text(), str(path), "exec"), scope)
+        assert len(scope["generate_launch_description"]()) == len(nodes)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+    return nodes
+
+
+def test_static_transform_publishes_the_frame_beside_calibrated_urdf(tmp_path, capsys):
+    """--format static-transform: a launch file of static_transform_publisher (one per session) and its
+    ros2 run line, whose transform maps the instrument points calib predicts with calibrated.urdf alone
+    to the URDF's measured point in its root link, with joint-space terms kept (the URDF's own frame,
+    not the model's); scipy's scalar-last quaternion reads the rotation independently of Pinocchio."""
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+
+    ur10 = calib.load_robot(robot="ur10")
+    meas = calib.simulate(ur10, 80, noise=2e-5, seed=4, compliance={"shoulder_lift_joint": 2e-5, "elbow_joint": 2e-5},
+                          payload_range=(0.0, 5.0), payload=1.0)
+    meas = dataclasses.replace(meas, session=np.where(np.arange(len(meas)) % 2, "tue", "mon"))
+    result = calib.identify(ur10, meas, model="full", terms="compliance")
+    folder = calib.save_calibration(tmp_path / "cal", ur10, result)
+    out = tmp_path / "tf.launch.py"
+    assert run_export(folder, "static-transform", out) == 0
+    printed = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("ros2 run")]
+    nodes = _launch_nodes(out)
+    assert [n["executable"] for n in nodes] == ["static_transform_publisher"] * 2 and len(printed) == 2
+    cal = calib.load_calibration(folder)
+    qv = held_out_joints(ur10, 10, 23)
+    model, data = cal.robot.model, cal.robot.model.createData()
+    base = []
+    for qi in cal.robot.configurations(ur10.chain_names, qv):
+        pin.forwardKinematics(model, data, qi)
+        base.append(pin.updateFramePlacement(model, data, cal.robot.tool_frame_id).translation)
+    for node, words, session in zip(nodes, printed, ("mon", "tue"), strict=True):
+        assert words[4:] == node["arguments"]
+        args = dict(zip(node["arguments"][::2], node["arguments"][1::2], strict=True))
+        assert (args["--frame-id"], args["--child-frame-id"]) == ("world", f"instrument_{session}")
+        t = np.array([float(args[f"--{k}"]) for k in "xyz"])
+        R = Rotation.from_quat([float(args[f"--{k}"]) for k in ("qx", "qy", "qz", "qw")]).as_matrix()
+        p = cal.positions(ur10.chain_names, qv, session=session, terms=False)
+        assert np.abs(p @ R.T + t - np.array(base)).max() <= 1e-9
+        wrong = result.instrument_T_base_se3(session, terms=True)  # the model's frame misses by more
+        assert np.abs(np.array([wrong.actInv(pi) for pi in p]) - np.array(base)).max() > 1e-5
+    assert out.read_text().startswith("# written by calib")
+    refused(capsys, ["export", "--calibration", str(folder), "--format", "static-transform", "--out",
+                     str(tmp_path / "tf.yaml")], "writes a .py file")
