@@ -41,7 +41,7 @@ def load(kind: str) -> tuple[calib.Robot, calib.Measurements]:
     return robot, meas
 
 
-def split_errors(robot, meas, train, test, folds: int = 5) -> dict[str, tuple]:
+def split_errors(robot, meas, train, test, folds: int | None = None) -> dict[str, tuple]:
     """Held-out (position RMS [m], rotation RMS [rad] or None) per method for one split: every fit
     uses only the ``train`` poses; a refused fit scores (nan, nan)."""
     tr, te = meas.subset(train), meas.subset(test)

@@ -274,17 +274,18 @@ def calib_fit(case: Case, fold: Fold, model: str) -> tuple[float, object]:
 
 
 def calib_score(case: Case, fold: Fold, result, seconds: float) -> Fit:
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d:  # the calibration as its folder gives it back (nominal.urdf read there)
         calib.save_calibration(Path(d) / "cal", case.robot, result)
         cal = calib.load_calibration(Path(d) / "cal")
 
-    def predict(poses: Poses):
-        p, R = cal.measure(poses.joint_names, poses.q)
-        return p[:, 0], R
+        def predict(poses: Poses):
+            p, R = cal.measure(poses.joint_names, poses.q)
+            return p[:, 0], R
 
-    train, _ = _errors(predict, fold.train)
-    held, rot = _errors(predict, fold.held_out)
+        train, _ = _errors(predict, fold.train)
+        held, rot = _errors(predict, fold.held_out)
     chosen = f"{result.model}" + (f", prior {result.prior:g}" if result.model == "full" and result.prior else "")
+    chosen += "".join(f" + {t}" for t in (result.model_selection or {}).get("terms", []))
     n = sum(1 for p in result.parameters if p.identifiable and p.free)  # what the chosen model solved for
     return Fit(seconds, int(result.nfev), _rms(train), held, rot, n, chosen)
 

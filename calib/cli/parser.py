@@ -32,8 +32,8 @@ _IDENTIFY = [
                                    "frame")),
     (("--strict",), dict(action="store_true", help="refuse joint values outside the URDF limits (default: warn)")),
     (("--model",), dict(choices=["auto", "full", "offsets", "base-tool"], default="auto",
-                        help="error model: auto (default: chosen by 5-fold cross-validation), full, offsets, "
-                             "base-tool")),
+                        help="error model: auto (default: chosen on held-out poses: generalised cross-validation, "
+                             "or each session left out), full, offsets, base-tool")),
     (("--prior",), dict(type=t.nonneg_float, help="prior strength lambda on the joint errors, (noise / prior std)^2 "
                         "(default: chosen with --model auto, 0 otherwise)")),
     (("--terms",), dict(type=t.terms, help="joint-space error terms beside the geometry: compliance, harmonics, "

@@ -136,7 +136,7 @@ class _Objective:
 
     def __init__(self, problem, cols: np.ndarray, prior: float, rows: np.ndarray, x_start: np.ndarray) -> None:
         self.problem, self.cols, self.rows, self.x_start = problem, cols, rows, x_start
-        scale = prior_scale(problem, cols)
+        scale = prior_scale(problem, cols) if prior > 0 else np.zeros(len(cols))  # no prior: no prior rows
         self.joint = np.flatnonzero(scale)
         self.D = scale[self.joint]
         self.sq = np.sqrt(prior) if prior > 0 else 0.0
@@ -262,18 +262,17 @@ def prior_scale(problem, cols: np.ndarray) -> np.ndarray:
     the tool and the fixed points, which the prior leaves free (the blocks with
     :attr:`calib.model.layout.ParameterBlock.prior`)."""
     lay = problem.layout
-    cols = np.asarray(cols, int)
-    joint = lay.prior_mask[cols]
-    arm = lever_arms(problem)
-    owner = np.zeros(len(cols), int)
-    for k in range(lay.n_joints):
-        sl = lay.joint_slice(k)
-        owner[(cols >= sl.start) & (cols < sl.stop)] = k
-    D = np.where(joint, np.where(lay.is_rotation[cols], arm[owner] if len(arm) else 0.0, 1.0), 0.0)
-    terms = np.isin(cols, lay.terms_indices())
-    if terms.any():
-        D[terms] = 1.0 / problem.col_scale[cols[terms]]
-    return D
+    D = problem.prior_scales
+    if D is None or len(D) != lay.size:  # once per layout (a problem with joint-space terms has its own)
+        arm = lever_arms(problem)
+        owner = np.zeros(lay.size, int)
+        for k in range(lay.n_joints):
+            owner[lay.joint_slice(k)] = k
+        D = np.where(lay.prior_mask, np.where(lay.is_rotation, arm[owner] if len(arm) else 0.0, 1.0), 0.0)
+        terms = lay.terms_indices()
+        D[terms] = 1.0 / problem.col_scale[terms]
+        problem.prior_scales = D
+    return D[np.asarray(cols, int)]
 
 
 def lever_arms(problem) -> np.ndarray:

@@ -13,7 +13,9 @@ def _fmt(value: float, unit: str) -> tuple[str, str]:
 
 
 def _model_line(result: CalibrationResult) -> str:
-    how = "chosen by cross-validation" if result.model_selection else "as requested"
+    sel = result.model_selection
+    how = "as requested" if not sel else f"chosen on held-out poses: {sel['scored_by']}" if sel.get("scored_by") else \
+        "chosen by cross-validation"
     prior = f", prior {result.prior:g}" if result.prior else ""
     loss = f", loss {result.loss}" if result.loss != "linear" else ""
     kinds = sorted({"compliance" if t["term"] == "compliance" else "harmonics" for t in result.joint_terms})

@@ -251,3 +251,72 @@ def test_dropped_gross_outlier_does_not_fail_the_sanity_check(ur5):
     result = identify_checked(ur5, calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=pos),
                               model="full", drop_outliers=True)
     assert result.dropped == [5] and result.rms_after < 1e-4 and result.residuals[5] > 0.2
+
+
+def test_generalised_cross_validation_is_leave_one_out_at_the_mean_leverage(ur5):
+    """The default's score (generalised cross-validation) against an independent leave-one-out: every
+    pose left out in turn (folds = the poses, each fold's fit refitted from the complete fit: exact for
+    the linearised problem). On a random campaign the two agree within 10 % for every candidate, and
+    both put the same candidates first."""
+    meas = calib.simulate(ur5, 40, noise=2e-4, seed=8)
+    problem = calib.build_problem(ur5, meas)
+    gcv = select_model(problem)
+    loo = select_model(problem, folds=len(meas))
+    assert (gcv.scoring, loo.scoring, loo.folds) == ("gcv", "kfold", 40)
+    a = {(c.model, c.prior): c.cv_position_rms for c in gcv.candidates}
+    b = {(c.model, c.prior): c.cv_position_rms for c in loo.candidates}
+    for key in a:
+        assert a[key] == pytest.approx(b[key], rel=0.1), key
+    assert sorted(a, key=a.get)[:3] == sorted(b, key=b.get)[:3]
+
+
+def _days(robot, seed: int, narrow: int | None = None):
+    """Three sessions and a fourth, new day of a UR10 whose elbow zero offset changes by 1 mrad (std)
+    from day to day, each day its own instrument frame, 40 poses each, 50 um noise; with ``narrow``,
+    that session's joints within 0.2 rad of their mean."""
+    from calib.model.evaluator import KinematicEvaluator
+    from calib.model.sampling import sample_joints
+    from calib.simulation import random_instrument
+
+    rng = np.random.default_rng(seed)
+    lay = calib.ParameterLayout.for_robot(robot)
+    x = random_errors(robot, rng)
+    x[lay.tool_slice()] = [0.02, -0.03, 0.1]
+    ev = KinematicEvaluator(robot)
+    days = []
+    for s in range(4):
+        xs = x.copy()
+        xs[lay.joint_slice(2).start + 4] += 1e-3 * rng.standard_normal()  # the elbow's own axis: y
+        qv = sample_joints(robot, 40, rng)
+        if narrow == s:
+            qv = qv.mean(axis=0) + 0.2 * (qv - qv.mean(axis=0)) / np.pi
+        ev.set_parameters(xs, random_instrument(rng))
+        p = ev.positions(robot.configurations(robot.chain_names, qv))
+        days.append((qv, p + 5e-5 * rng.standard_normal((40, 3))))
+    train = calib.Measurements(q=np.vstack([q for q, _ in days[:3]]), joint_names=robot.chain_names,
+                               position=np.vstack([p for _, p in days[:3]]), session=np.repeat(["a", "b", "c"], 40))
+    return train, calib.Measurements(q=days[3][0], joint_names=robot.chain_names, position=days[3][1])
+
+
+@pytest.mark.parametrize("narrow", [None, 1])
+def test_sessions_are_left_out_and_their_change_is_in_the_promise(narrow):
+    """Data of three sessions of a robot whose elbow offset changes from day to day (one session narrow):
+    the choice leaves each session out; on a fourth day the calibration predicts within 20 % of the best
+    candidate there (an oracle: every candidate scored on the new day itself), and calib verify holds
+    there, the model error measured across sessions (at least half the day-to-day change's effect,
+    about 0.4 mm at the point) in what the calibration promised."""
+    ur10 = calib.load_robot(robot="ur10", tool="tool0")
+    train, new = _days(ur10, 2, narrow)
+    problem = calib.build_problem(ur10, train, model="auto", terms="none")
+    result = problem.solve()
+    assert result.model_selection["scoring"] == "sessions"
+    assert "leaving each of the 3 sessions out" in result.model_selection["scored_by"]
+
+    def on_new_day(res):
+        return calib.verify(calib.Calibration.of(ur10, res), new)
+
+    oracle = min(on_new_day(problem.solve(model=m, prior=p)).rms
+                 for m, p in [("base-tool", 0), ("offsets", 0)] + [("full", p) for p in (0, 1e-2, 1e-1, 1, 10, 100)])
+    v = on_new_day(result)
+    assert v.rms <= 1.2 * oracle, (v.rms, oracle)
+    assert v.verdict == "holds" and v.expected.model_error > 2e-4

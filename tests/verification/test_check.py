@@ -167,3 +167,21 @@ def test_bad_checks_are_refused_with_the_reason(ur10, calibrated, tmp_path):
         calib.verify(cal, calib.Measurements(q=check.q, joint_names=check.joint_names, pose=T))
     with pytest.raises(DataError, match="at least 3"):
         calib.verify(cal, check.subset(np.arange(2)))
+
+
+def test_same_instrument_needs_the_session_of_a_calibration_of_several(ur10, calibrated, tmp_path):
+    x, _ = calibrated
+    meas = calib.simulate(ur10, 60, errors=x, noise=NOISE, seed=51)
+    meas = dataclasses.replace(meas, session=np.repeat(["mon", "tue"], 30))
+    result = calib.identify(ur10, meas, model="full")
+    cal = calib.Calibration.of(ur10, result)
+    check = calib.simulate(ur10, 20, errors=x, noise=NOISE, seed=52)  # from the calibration's (first) frame
+    with pytest.raises(DataError, match="give the check a session column naming the one it was measured from"):
+        calib.verify(cal, check, same_instrument=True)
+    v = calib.verify(cal, dataclasses.replace(check, session=np.repeat(["mon"], 20)), same_instrument=True)
+    assert v.verdict == "holds" and not v.instrument_fitted
+    folder = calib.save_calibration(tmp_path / "cal", ur10, result)
+    (folder / "nominal.urdf").unlink()
+    cal = dataclasses.replace(calib.load_calibration(folder), nominal_path=None)  # and result.json's urdf_path gone
+    with pytest.raises(calib.InputFileError, match="nominal URDF"):
+        calib.verify(cal, check)

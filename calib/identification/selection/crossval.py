@@ -170,7 +170,7 @@ def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r
     sq_rot = np.empty(n) if problem.has_rotation else None
     sq = np.empty(n)  # pose data: the whitened pose error, position and weighted rotation rows
     if fd.kind == GCV:
-        h = float(np.trace(np.linalg.lstsq(G + np.diag(D2), G, rcond=None)[0])) / max(len(r), 1)
+        h = float(np.trace(_solve(G + np.diag(D2), G))) / max(len(r), 1)
         poses = fd.owner >= 0  # the global rows (known distances) belong to no pose
         pieces = [(fd.parts[0], poses, r[poses] / max(1.0 - h, MIN_GCV_DENOMINATOR))]
     else:
@@ -249,10 +249,19 @@ def _prior_step(problem, x: np.ndarray, cols: np.ndarray, prior: float, gram: tu
     and ``J^T r`` there, over the free columns ``cols``)."""
     G, g = gram
     D2 = prior * prior_scale(problem, cols) ** 2
-    d, *_ = np.linalg.lstsq(G + np.diag(D2), -(g + D2 * (x - problem.x0)[cols]), rcond=None)
+    d = _solve(G + np.diag(D2), -(g + D2 * (x - problem.x0)[cols]))
     out = x.copy()
     out[cols] += d
     return out
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A^-1 b`` for a symmetric positive (semi-)definite A: Cholesky, else (singular) least squares."""
+    try:
+        c = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.linalg.solve(c.T, np.linalg.solve(c, b))
 
 
 def _failed(model: str, prior: float, folds: int, n: int) -> Candidate:

@@ -1,0 +1,216 @@
+"""A calibration used on other days, and within one small session, judged side by side (issue 25).
+
+Across days (the calibration fitted on one session, scored on others, no re-registration: each data
+set's instrument frame is fixed between its sessions):
+
+- ``tiago``: FIGAROH's TIAGo mocap sessions (``data/tiago-mocap``), each of the four as training, the
+  three others held out; marker 1 (FIGAROH's), and the four markers the file holds (scored on marker 1);
+  FIGAROH 1.0.2 ``full_params`` beside it where installed (``pip install -e ".[bench]"``), run as
+  ``benchmarks/vs_figaroh.py`` runs it;
+- ``tracker``: the laser-tracker series A split by day: fitted on 14-16 July 2020 (8 129 rows), scored
+  on 17-18 July (3 782 rows), position rows;
+- ``camera``: the UR10 camera pose data in FIGAROH's 5 folds (``benchmarks/vs_figaroh.py``), position
+  and rotation.
+
+Within one small session, beside them (the same rule judged on both): ``benchmarks/realdata.py``'s
+16-pose splits (position and pose data) and ``benchmarks/narrow.py``'s TALOS campaigns.
+
+For every case: the default (``calib identify``'s settings), ``--model full`` and ``--terms none`` (the
+default without joint-space terms), held-out RMS [mm] (and [mrad]); ``urdf+T``: ``calibrated.urdf`` with
+``result.json``'s ``instrument_T_base`` (what a ROS user publishes) against the ``--terms none``
+calibration's (goal: within 5 %).
+
+    python benchmarks/across_days.py [--cases tiago,tracker,camera,small] [--no-figaroh]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import calib
+from calib.model.so3 import rotation_errors
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import narrow  # noqa: E402
+import realdata  # noqa: E402
+import vs_figaroh  # noqa: E402
+from laser_tracker import COLUMNS, DATA  # noqa: E402
+from scenarios import TIAGO_JOINTS, tiago_sessions  # noqa: E402
+
+#: FIGAROH 1.0.2 full_params on the TIAGo sessions (each as training, marker 1), measured with
+#: benchmarks/vs_figaroh.py's driver; the goals are 1.05 x each and the mean
+FIGAROH_TIAGO = {"11-30 15:44": 2.80, "11-26": 2.33, "11-30 14:03": 2.15, "11-30 15:04": 3.24}
+FIGAROH_CAMERA = (3.98, 7.06)  # [mm], [mrad]
+
+
+def _rms(e) -> float:
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+def held_out(robot, result, test, terms: bool = True) -> tuple[float, float | None]:
+    """Held-out RMS of the 3-D error [m] (and for pose data of the rotation angle [rad]) of a
+    calibration, with its terms (``Calibration.measure``) or calibrated.urdf + instrument_T_base alone."""
+    p, R = calib.Calibration.of(robot, result).measure(test.joint_names, test.q, terms=terms)
+    pos = _rms(np.linalg.norm(p[:, 0] - test.points, axis=1))
+    if R is None or test.pose is None:
+        return pos, None
+    return pos, _rms(np.linalg.norm(rotation_errors(R, test.pose[:, :3, :3]), axis=1))
+
+
+def fit_all(robot, train) -> dict[str, calib.CalibrationResult]:
+    return {"default": calib.identify(robot, train, model="auto"),
+            "full": calib.identify(robot, train, model="full"),
+            "terms none": calib.identify(robot, train, model="auto", terms="none")}
+
+
+def chosen(result) -> str:
+    sel = result.model_selection or {}
+    return (result.model + (f" {result.prior:g}" if result.model == "full" else "")
+            + "".join(f" +{t}" for t in sel.get("terms", [])))
+
+
+def tiago(tmp: Path, figaroh: bool) -> None:
+    print("TIAGo mocap, each session fitted, the three others held out (no re-registration), held-out RMS [mm]")
+    robot, one = tiago_sessions(tmp, markers=1)
+    _, four = tiago_sessions(tmp, markers=4)
+    fig = _figaroh_tiago(tmp, one) if figaroh else {}
+    rows = []
+    print(f"  {'training session':16s} {'default m1':>11s} {'full m1':>8s} {'4 markers':>10s} {'FIGAROH':>8s} "
+          f"{'goal':>6s} {'urdf+T':>7s} {'terms none':>10s}  chosen (marker 1 | 4 markers)")
+    for label in one:
+        test = [m for k, m in one.items() if k != label]
+        test = calib.Measurements(q=np.vstack([m.q for m in test]), joint_names=test[0].joint_names,
+                                  position=np.vstack([m.points for m in test]))
+        r = fit_all(robot, one[label])
+        r4 = calib.identify(robot, four[label], model="auto")
+        d, f, m4 = (held_out(robot, x, test)[0] for x in (r["default"], r["full"], r4))
+        urdf, none = held_out(robot, r["default"], test, terms=False)[0], held_out(robot, r["terms none"], test)[0]
+        figure = fig.get(label, FIGAROH_TIAGO[label] / 1e3)
+        rows.append((d, m4, figure))
+        print(f"  {label:16s} {1e3 * d:11.2f} {1e3 * f:8.2f} {1e3 * m4:10.2f} {1e3 * figure:8.2f} "
+              f"{1.05 * FIGAROH_TIAGO[label]:6.2f} {1e3 * urdf:7.2f} {1e3 * none:10.2f}  {chosen(r['default'])} | "
+              f"{chosen(r4)}")
+    d, m4, fg = (np.mean([x[k] for x in rows]) for k in range(3))
+    goal = np.mean(list(FIGAROH_TIAGO.values()))
+    print(f"  {'mean':16s} {1e3 * d:11.2f} {'':8s} {1e3 * m4:10.2f} {1e3 * fg:8.2f} {goal:6.2f}   (goals: every "
+          f"session <= 1.05 x FIGAROH, the mean <= {goal:.2f} mm, 4 markers at least as good as marker 1)")
+    print(f"  ({'FIGAROH run here' if fig else 'FIGAROH figures measured with benchmarks/vs_figaroh.py'})")
+
+
+def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
+    """FIGAROH full_params on each TIAGo session (marker 1), held out on the three others [m]."""
+    if vs_figaroh.FIGAROH_ERROR:
+        print(f"  FIGAROH: {vs_figaroh.FIGAROH_ERROR}")
+        return {}
+    import pinocchio as pin
+
+    urdf = vs_figaroh.tiago_urdf(tmp)
+    model = pin.buildModelFromUrdf(str(urdf))
+    out = {}
+    cols = ["x1", "y1", "z1", *TIAGO_JOINTS]
+    for label, meas in sessions.items():
+        rows = [[repr(float(v)) for v in (*meas.points[i], *meas.q[i])] for i in range(len(meas))]
+        path = vs_figaroh._write_rows(tmp / f"tiago_{len(out)}.csv", cols, rows)
+        others = [m for k, m in sessions.items() if k != label]
+        held = vs_figaroh.Poses(list(meas.joint_names), np.vstack([m.q for m in others]),
+                                np.vstack([m.points for m in others]))
+        fold = vs_figaroh.Fold(label, path, vs_figaroh.Poses(list(meas.joint_names), meas.q, meas.points), held)
+        case = vs_figaroh.Case("tiago-mocap", label, "example", urdf, "wrist_ft_tool_link", "arm_7_joint", False, 0.05,
+                               ("full_params",), [fold], path)
+        config = vs_figaroh.figaroh_config(case, path, "full_params", tmp / f"tiago_{len(out)}.yaml")
+        seconds, cal = vs_figaroh.figaroh_fit(case, fold, "full_params", config, model)
+        out[label] = _rms(vs_figaroh.figaroh_score(case, fold, cal, model, seconds).held_out)
+    return out
+
+
+def tracker(tmp: Path) -> None:
+    robot = calib.load_robot(robot="ur10", tool="tool0")
+    lines = DATA.read_text(encoding="utf-8").splitlines()
+    parts = []
+    for days in (("20200714", "20200715", "20200716"), ("20200717", "20200718")):
+        (tmp / "part.csv").write_text("\n".join([lines[0], *[ln for ln in lines[1:] if ln[:8] in days]]) + "\n",
+                                      encoding="utf-8")
+        m = calib.load_measurements(tmp / "part.csv", robot=robot, units="mm", angles="deg", joint_angles="rad",
+                                    euler="XYZ", columns=COLUMNS)
+        parts.append(calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points))
+    train, test = parts
+    t = time.perf_counter()
+    r = fit_all(robot, train)
+    seconds = time.perf_counter() - t
+    bt = calib.identify(robot, train, model="base-tool")
+    print(f"\nlaser tracker series A by day: fitted 14-16 July ({len(train)} rows), held out 17-18 July ({len(test)}), "
+          f"the same tracker frame; held-out RMS [mm] ({seconds:.1f} s for the three fits)")
+    for name, res in [*r.items(), ("base-tool", bt)]:
+        print(f"  {name:12s} {1e3 * held_out(robot, res, test)[0]:.4f}  ({chosen(res)})")
+    print(f"  urdf+T       {1e3 * held_out(robot, r['default'], test, terms=False)[0]:.4f}  (calibrated.urdf + "
+          "instrument_T_base of the default)")
+
+
+def camera() -> None:
+    robot, meas = realdata.load("pose")
+    parts = np.array_split(np.random.default_rng(0).permutation(len(meas)), 5)
+    e = {k: ([], []) for k in ("default", "full", "terms none", "urdf+T")}
+    for i, held in enumerate(parts):
+        train = meas.subset(np.sort(np.concatenate([p for k, p in enumerate(parts) if k != i])))
+        test = meas.subset(np.sort(held))
+        r = fit_all(robot, train)
+        for name, res in r.items():
+            pos, rot = held_out(robot, res, test)
+            e[name][0].append(pos * np.sqrt(len(test)))
+            e[name][1].append(rot * np.sqrt(len(test)))
+        pos, rot = held_out(robot, r["default"], test, terms=False)
+        e["urdf+T"][0].append(pos * np.sqrt(len(test)))
+        e["urdf+T"][1].append(rot * np.sqrt(len(test)))
+    print(f"\nUR10 camera pose data, FIGAROH's 5 folds, pooled held-out RMS (goal <= {FIGAROH_CAMERA[0]} mm and "
+          f"<= {FIGAROH_CAMERA[1]} mrad, FIGAROH full_params)")
+    for name, (pos, rot) in e.items():
+        n = len(meas)
+        print(f"  {name:12s} {1e3 * np.sqrt(np.sum(np.square(pos)) / n):.3f} mm  "
+              f"{1e3 * np.sqrt(np.sum(np.square(rot)) / n):.3f} mrad")
+
+
+def small() -> None:
+    print("\nwithin one small session (benchmarks/realdata.py's 20 splits of 16 poses; benchmarks/narrow.py), "
+          "held-out RMS [mm], mean over splits")
+    for kind in ("position", "pose"):
+        robot, meas = realdata.load(kind)
+        rng = np.random.default_rng(0)
+        auto, rot = [], []
+        for _ in range(20):
+            perm = rng.permutation(len(meas))
+            out = realdata.split_errors(robot, meas, np.sort(perm[:16]), np.sort(perm[16:]))
+            auto.append(out["auto"][0])
+            rot.append(out["auto"][1])
+        extra = "" if rot[0] is None else f", orientation {1e3 * _rms(rot):.3f} mrad"
+        se = 1e3 * np.std(auto) / np.sqrt(20)
+        print(f"  realdata {kind:8s} default {1e3 * np.mean(auto):.3f} +- {se:.3f}{extra}")
+    d = [narrow.run_seed(s)["default"] for s in range(5)]
+    print(f"  narrow TALOS      default {1e3 * np.mean(d):.3f} (5 seeds: {' '.join(f'{1e3 * v:.3f}' for v in d)})")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="tiago,tracker,camera,small")
+    ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
+    args = ap.parse_args(argv)
+    cases = set(args.cases.split(","))
+    with tempfile.TemporaryDirectory() as d:
+        if "tiago" in cases:
+            tiago(Path(d), not args.no_figaroh)
+        if "tracker" in cases:
+            tracker(Path(d))
+    if "camera" in cases:
+        camera()
+    if "small" in cases:
+        small()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
