@@ -39,7 +39,6 @@ from calib.model.so3 import rotation_errors
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import narrow  # noqa: E402
 import realdata  # noqa: E402
-import vs_figaroh  # noqa: E402
 from laser_tracker import COLUMNS, DATA  # noqa: E402
 from scenarios import TIAGO_JOINTS, tiago_sessions  # noqa: E402
 
@@ -105,6 +104,8 @@ def tiago(tmp: Path, figaroh: bool) -> None:
 
 def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
     """FIGAROH full_params on each TIAGo session (marker 1), held out on the three others [m]."""
+    import vs_figaroh  # imports FIGAROH (seconds): only when it runs
+
     if vs_figaroh.FIGAROH_ERROR:
         print(f"  FIGAROH: {vs_figaroh.FIGAROH_ERROR}")
         return {}
@@ -152,11 +153,13 @@ def tracker(tmp: Path) -> None:
           "instrument_T_base of the default)")
 
 
-def camera() -> None:
+def camera(folds: int = 5) -> None:
+    """The UR10 camera pose data in FIGAROH's 5 folds (the first ``folds`` of them)."""
     robot, meas = realdata.load("pose")
     parts = np.array_split(np.random.default_rng(0).permutation(len(meas)), 5)
     e = {k: ([], []) for k in ("default", "full", "terms none", "urdf+T")}
-    for i, held in enumerate(parts):
+    n = sum(len(p) for p in parts[:folds])
+    for i, held in enumerate(parts[:folds]):
         train = meas.subset(np.sort(np.concatenate([p for k, p in enumerate(parts) if k != i])))
         test = meas.subset(np.sort(held))
         r = fit_all(robot, train)
@@ -167,10 +170,9 @@ def camera() -> None:
         pos, rot = held_out(robot, r["default"], test, terms=False)
         e["urdf+T"][0].append(pos * np.sqrt(len(test)))
         e["urdf+T"][1].append(rot * np.sqrt(len(test)))
-    print(f"\nUR10 camera pose data, FIGAROH's 5 folds, pooled held-out RMS (goal <= {FIGAROH_CAMERA[0]} mm and "
-          f"<= {FIGAROH_CAMERA[1]} mrad, FIGAROH full_params)")
+    print(f"\nUR10 camera pose data, FIGAROH's 5 folds{'' if folds == 5 else f' (the first {folds})'}, pooled held-out "
+          f"RMS (goal <= {FIGAROH_CAMERA[0]} mm and <= {FIGAROH_CAMERA[1]} mrad, FIGAROH full_params)")
     for name, (pos, rot) in e.items():
-        n = len(meas)
         print(f"  {name:12s} {1e3 * np.sqrt(np.sum(np.square(pos)) / n):.3f} mm  "
               f"{1e3 * np.sqrt(np.sum(np.square(rot)) / n):.3f} mrad")
 
@@ -198,6 +200,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="tiago,tracker,camera,small")
     ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
+    ap.add_argument("--folds", type=int, default=5, help="camera: the first FOLDS of FIGAROH's 5 folds")
     args = ap.parse_args(argv)
     cases = set(args.cases.split(","))
     with tempfile.TemporaryDirectory() as d:
@@ -206,7 +209,7 @@ def main(argv=None) -> int:
         if "tracker" in cases:
             tracker(Path(d))
     if "camera" in cases:
-        camera()
+        camera(args.folds)
     if "small" in cases:
         small()
     return 0

@@ -87,3 +87,10 @@ def test_verify_benchmark_runs_small(capsys):
     assert benchmark("verify").main(["--seeds", "1", "--runs", "0"]) == 0
     out = capsys.readouterr().out
     assert "no drift: 1 of 1 hold" in out and "the drifted joint's zero offset first 1 of 1" in out
+
+
+def test_across_days_benchmark_runs_small(capsys):
+    """benchmarks/across_days.py on one of the UR10 camera folds (the quickest of its cases)."""
+    assert benchmark("across_days").main(["--cases", "camera", "--folds", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "FIGAROH's 5 folds" in out and "urdf+T" in out
