@@ -215,7 +215,7 @@ def test_instrument_frame_beside_the_urdf_predicts_as_a_geometric_calibration(na
     frame: result.json's instrument_T_base is that one, so that calibrated.urdf + instrument_T_base
     (what a ROS user publishes) predicts held-out poses within 5 % of the --terms none calibration's,
     where calibrated.urdf with the model's own frame (instrument_T_base_with_terms, which earlier
-    versions called instrument_T_base) misses by far more. Checked through the files, read by
+    versions called instrument_T_base) misses by more (10 % on these 1 200 tracker rows, 70 % on TIAGo). Checked through the files, read by
     Pinocchio alone."""
     robot, train, test = _real_split(name, tmp_path)
     result = calib.identify(robot, train, model="auto")
@@ -246,7 +246,9 @@ def test_instrument_frame_beside_the_urdf_predicts_as_a_geometric_calibration(na
                                rtol=0, atol=1e-9)
     reference = rms(calib.Calibration.of(robot, geometric).positions(test.joint_names, test.q))
     assert rms(urdf) <= 1.05 * reference, (rms(urdf), reference)
-    assert rms(urdf_with(d["instrument_T_base_with_terms"])) > 1.5 * rms(urdf)
+    # not vacuous: the model's own frame is another one, and beside the URDF it misses by more
+    assert np.linalg.norm(np.subtract(d["instrument_T_base_with_terms"], d["instrument_T_base"])[:3, 3]) > 1e-4
+    assert rms(urdf_with(d["instrument_T_base_with_terms"])) > 1.05 * rms(urdf)
 
 
 def test_result_json_of_calib_0_2_names_its_frames_as_today(tmp_path):

@@ -50,7 +50,10 @@ def test_cli_identifies_the_csv_with_pose_data(tmp_path, capsys):
               if (c["model"], c["prior"]) == (d["model"], d["prior"])][0]
     assert d["model_selection"]["scoring"] == "gcv" and "whitened pose error" in d["model_selection"]["scored_by"]
     geometric = [c for c in d["model_selection"]["candidates"] if c["cv_pose_rms"] and not c["terms"]]
-    assert chosen["cv_pose_rms"] == min(c["cv_pose_rms"] for c in geometric)  # the least held-out pose error
+    least = min(c["cv_pose_rms"] for c in geometric)
+    assert chosen["cv_pose_rms"] <= 1.01 * least  # within 1 % of the least held-out pose error: the simplest
+    assert not [c for c in geometric if c["cv_pose_rms"] <= 1.01 * least and c["model"] == "full"
+                and c["prior"] > chosen["prior"]]
 
 
 def test_benchmark_runs(capsys):

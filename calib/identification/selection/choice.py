@@ -9,8 +9,8 @@ rotations weighed by its lever arm to the measured point, :func:`calib.identific
 Each candidate is scored on poses it did not fit (:mod:`.folds`): by generalised cross-validation on
 one session, by leaving each session out on several (how the calibration predicts another day), or by
 K-fold cross-validation when asked; position data by the 3-D position error, pose data by the whitened
-pose error (position and rotation rows as the fit weighs them). The candidate with the least held-out
-RMS wins.
+pose error (position and rotation rows as the fit weighs them). The simplest candidate within
+:data:`TIE` (1 %) of the least held-out RMS wins.
 
 Cost: about one fit, not K x candidates. Each candidate is fitted once on all the poses (the prior
 path: one Gauss-Newton step with the prior from the unregularised complete fit); generalised
@@ -44,6 +44,10 @@ from .terms import choose_terms
 
 #: The lambda grid searched for ``full`` (0 = unregularised); lambda = (noise / prior std)^2.
 PRIORS = (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
+#: Candidates whose held-out RMS is within this fraction of the least are ties: the simplest of them
+#: wins (a stronger prior, a reduced model: what extrapolates more safely). No benchmark resolves
+#: differences below it (their standard errors are 2-4 %).
+TIE = 0.01
 
 
 @dataclass
@@ -124,7 +128,7 @@ def select_model(
     starts: dict[str, np.ndarray] | None = None,
     terms: tuple[str, ...] | str = (),
 ) -> Selection:
-    """Choose the candidate with the least held-out RMS (:mod:`.folds`; the simplest of exact ties).
+    """Choose the simplest candidate within :data:`TIE` of the least held-out RMS (:mod:`.folds`).
 
     The geometric candidates come first. With ``terms="auto"`` (the problem's term candidates,
     :mod:`calib.model.jointterms`, added as one more parameter block by
@@ -195,22 +199,25 @@ def _scored_by(fd, problem) -> str:
 
 
 def _best(scored: list[Candidate]) -> Candidate:
-    """The candidate with the least held-out RMS (:attr:`Candidate.scored_rms`; of exact ties the
-    simplest, :func:`_simplicity`); every candidate's ``cv_position_se`` is set to the standard error
-    of its paired difference to it.
+    """The simplest candidate (:func:`_simplicity`) whose held-out RMS (:attr:`Candidate.scored_rms`) is
+    within :data:`TIE` of the least; every candidate's ``cv_position_se`` is set to the standard error
+    of its paired difference to the least.
 
-    Judged on both kinds of campaign (the module docstring), the least held-out error did better than
-    the simplest candidate within one standard error of it, which on FIGAROH's TIAGo sessions chose
-    priors that predicted other days 5-10 % worse, and on the UR10 camera folds 2 %.
+    Judged on both kinds of campaign (the module docstring): the simplest candidate within one standard
+    error of the least chose priors that predicted FIGAROH's TIAGo sessions on other days 5-10 % worse,
+    and the UR10 camera folds 2 %; the least alone, where candidates tie (a flat stretch of the prior
+    path, scores equal to 4 digits), took the weakest prior, which extrapolates worst: on the laser-tracker
+    series trained on one workspace cube and used in the seven others, 24 % worse than the strongest of the
+    tied priors.
 
     Raises:
         DataError: every candidate failed.
     """
-    best = min(sorted(scored, key=_simplicity), key=lambda c: c.scored_rms)
-    if not np.isfinite(best.scored_rms):
+    least = min(scored, key=lambda c: c.scored_rms)
+    if not np.isfinite(least.scored_rms):
         raise DataError("every candidate model failed in cross-validation; check the data")
     for c in scored:
         if np.isfinite(c.scored_rms):
-            diff = c.scoring.sq - best.scoring.sq
+            diff = c.scoring.sq - least.scoring.sq
             c.cv_position_se = float(np.std(diff) / np.sqrt(len(diff)))
-    return best
+    return min((c for c in scored if c.scored_rms <= (1 + TIE) * least.scored_rms), key=_simplicity)
