@@ -215,7 +215,8 @@ def test_instrument_frame_beside_the_urdf_predicts_as_a_geometric_calibration(na
     frame: result.json's instrument_T_base is that one, so that calibrated.urdf + instrument_T_base
     (what a ROS user publishes) predicts held-out poses within 5 % of the --terms none calibration's,
     where calibrated.urdf with the model's own frame (instrument_T_base_with_terms, which earlier
-    versions called instrument_T_base) misses by more (10 % on these 1 200 tracker rows, 70 % on TIAGo). Checked through the files, read by
+    versions called instrument_T_base) misses by more (10 % on these 1 200 tracker rows, 70 % on
+    TIAGo). Checked through the files, read by
     Pinocchio alone."""
     robot, train, test = _real_split(name, tmp_path)
     result = calib.identify(robot, train, model="auto")
