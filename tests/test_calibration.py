@@ -216,8 +216,7 @@ def test_instrument_frame_beside_the_urdf_predicts_as_a_geometric_calibration(na
     (what a ROS user publishes) predicts held-out poses within 5 % of the --terms none calibration's,
     where calibrated.urdf with the model's own frame (instrument_T_base_with_terms, which earlier
     versions called instrument_T_base) misses by more (10 % on these 1 200 tracker rows, 70 % on
-    TIAGo). Checked through the files, read by
-    Pinocchio alone."""
+    TIAGo). Checked through the files, read by Pinocchio alone."""
     robot, train, test = _real_split(name, tmp_path)
     result = calib.identify(robot, train, model="auto")
     geometric = calib.identify(robot, train, model="auto", terms="none")
