@@ -12,8 +12,8 @@ frame; reported, pooled over the held-out placements and the splits:
   held-out placement;
 
 for the nominal model (URDF, ball at ``ball_link``), ``base-tool`` (nominal joints; ball offset and
-fixed points fitted), ``full`` (the complete model) and the default (``--model auto``: 5-fold
-cross-validation on the training placements only). Every fit is ``calib.build_problem(robot,
+fixed points fitted), ``full`` (the complete model) and the default (``--model auto``: the model
+choice on the training placements only). Every fit is ``calib.build_problem(robot,
 train).solve(model=...)``.
 
     python benchmarks/ball_socket.py [--splits N] [--train K] [--distance-weight W] [--small]

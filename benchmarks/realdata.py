@@ -7,7 +7,7 @@ Random 70/30 splits of data/ur10-camera/calibration.csv: fit on 70 %, RMS on the
   registration of the instrument on the training poses (the camera frame's offset on the flange
   is unknown to the nominal model, hence its large error);
 - base-tool: the nominal joints, instrument frame and tool fitted;
-- full (unregularised), and the automatic choice (5-fold cross-validation on the training part
+- full (unregularised), and the automatic choice (the default model choice on the training part
   only: no peeking at the held-out 30 %).
 
 Every fit is the whole pipeline of ``calib identify`` on the training poses alone (registration,

@@ -144,8 +144,7 @@ class AssembledProblem:
         self.reduced_columns: dict[str, np.ndarray] = {}
         #: the last fit (calib.identification.solver.Fit), by :meth:`fit`
         self.last_fit = None
-        #: per chain joint, the prior's lever arm [m], and per parameter the prior's D
-        #: (calib.identification.solver.lever_arms, prior_scale), computed on first use
+        #: the prior's lever arms [m] per joint and D per parameter (solver.lever_arms, prior_scale), on first use
         self.lever_arms: np.ndarray | None = None
         self.prior_scales: np.ndarray | None = None
         self.position_sigma = self.angular_sigma = None
