@@ -86,19 +86,13 @@ import calib
 from calib.model.sampling import sample_joints
 from calib.robot import known_robots
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scenarios import TIAGO_HELD_OUT, TIAGO_JOINTS, TIAGO_TRAIN, tiago_urdf  # noqa: E402  (the shared TIAGo data)
+
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"  # holds ur10-camera/ and tiago-mocap/
 UR10_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
                "wrist_3_joint"]
-TIAGO_JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
-TIAGO_TRAIN = "qualisys_2021-11-30_static_postures.csv"
-#: FIGAROH's held-out sessions: validation, then its two confirmation sessions
-TIAGO_HELD_OUT = {"11-26": "qualisys_2021-11-26_static_postures.csv",
-                  "11-30 14:03": "qualisys_2021-11-30-1403_static_postures.csv",
-                  "11-30 15:04": "qualisys_2021-11-30-1504_static_postures.csv"}
-#: where example-robot-data's tiago_no_hand.urdf differs from FIGAROH's tiago_48_schunk.urdf on the chain
-TIAGO_48_ORIGINS = (('xyz="0.125 0.0165 -0.031"', 'xyz="0.125 0.0195 -0.031"'),  # arm_2_joint
-                    ('xyz="0.0895 0.0 0.0015"', 'xyz="0.0895 0.0 -0.0015"'))  # arm_3_joint
 NOISE = 2e-4  # [m] simulated campaigns
 HELD_OUT = 500  # simulated held-out poses
 
@@ -198,18 +192,6 @@ def ur10_case(data: Path, tmp: Path, kind: str = "pose", k: int = 5, seed: int =
                 0.02, ("full_params",), folds, whole)
 
 
-def tiago_urdf(tmp: Path) -> Path:
-    """example-robot-data's tiago_no_hand.urdf with the chain of FIGAROH's tiago_48_schunk.urdf."""
-    text = known_robots()["tiago_no_hand"].read_text()
-    for old, new in TIAGO_48_ORIGINS:
-        if text.count(old) != 1:
-            raise RuntimeError(f"tiago_no_hand.urdf: expected one {old}; another example-robot-data version?")
-        text = text.replace(old, new)
-    path = tmp / "tiago_48_chain.urdf"
-    path.write_text(text)
-    return path
-
-
 def tiago_case(data: Path, tmp: Path) -> Case:
     """FIGAROH's TIAGo mocap example: one session fitted, its three other sessions held out."""
     cols = ["x1", "y1", "z1", *TIAGO_JOINTS]  # marker 1 and the joints, values as in the files
@@ -292,17 +274,18 @@ def calib_fit(case: Case, fold: Fold, model: str) -> tuple[float, object]:
 
 
 def calib_score(case: Case, fold: Fold, result, seconds: float) -> Fit:
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d:  # the calibration as its folder gives it back (nominal.urdf read there)
         calib.save_calibration(Path(d) / "cal", case.robot, result)
         cal = calib.load_calibration(Path(d) / "cal")
 
-    def predict(poses: Poses):
-        p, R = cal.measure(poses.joint_names, poses.q)
-        return p[:, 0], R
+        def predict(poses: Poses):
+            p, R = cal.measure(poses.joint_names, poses.q)
+            return p[:, 0], R
 
-    train, _ = _errors(predict, fold.train)
-    held, rot = _errors(predict, fold.held_out)
+        train, _ = _errors(predict, fold.train)
+        held, rot = _errors(predict, fold.held_out)
     chosen = f"{result.model}" + (f", prior {result.prior:g}" if result.model == "full" and result.prior else "")
+    chosen += "".join(f" + {t}" for t in (result.model_selection or {}).get("terms", []))
     n = sum(1 for p in result.parameters if p.identifiable and p.free)  # what the chosen model solved for
     return Fit(seconds, int(result.nfev), _rms(train), held, rot, n, chosen)
 

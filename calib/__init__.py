@@ -65,6 +65,8 @@ _LAZY = {
     "robot_from_xml": "robot",
     "simulate": "simulation",
     "summary": "report",
+    "Verification": "verification",
+    "verify": "verification",
 }
 
 
@@ -115,6 +117,7 @@ __all__ = [
     "UnknownRobotError",
     "UnknownSessionError",
     "URDFError",
+    "Verification",
     "build_problem",
     "calibrated_urdf",
     "compensate",
@@ -131,4 +134,5 @@ __all__ = [
     "save_measurements",
     "simulate",
     "summary",
+    "verify",
 ]

@@ -46,8 +46,8 @@ _IDENTIFY = [
                                    "frame")),
     (("--strict",), dict(action="store_true", help="refuse joint values outside the URDF limits (default: warn)")),
     (("--model",), dict(choices=["auto", "full", "offsets", "base-tool"], default="auto",
-                        help="error model: auto (default: chosen by 5-fold cross-validation), full, offsets, "
-                             "base-tool")),
+                        help="error model: auto (default: chosen on held-out poses: generalised cross-validation, "
+                             "or each session left out), full, offsets, base-tool")),
     (("--prior",), dict(type=t.nonneg_float, help="prior strength lambda on the joint errors, (noise / prior std)^2 "
                         "(default: chosen with --model auto, 0 otherwise)")),
     (("--terms",), dict(type=t.terms, help="joint-space error terms beside the geometry: compliance, harmonics, "
@@ -207,6 +207,24 @@ _PLAN = [
     (("--force",), dict(action="store_true", help="replace existing output files")),
 ]
 
+_VERIFY = [
+    (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
+    (("--data",), dict(required=True, help="the check campaign, measured later (.npz or .csv: position, pose or "
+                       "marker data of the calibration's kind; a session column: every session its own instrument "
+                       "frame)")),
+    (("--out",), dict(required=True, help="output folder (verify.json, verify.csv, verify.svg)")),
+    (("--same-instrument",), dict(action="store_true", help="the check was measured from the calibration's "
+                                  "instrument frame (not moved since): keep it instead of fitting it")),
+    (("--payload",), dict(type=t.payload, help="a calibration with compliance: what the tool carries, M [kg] or "
+                          "M,x,y,z [m] (default: the data's payload columns, else none)")),
+    (("--units",), dict(choices=["m", "mm"], help="CSV positions and prismatic joints (default: as identify read its "
+                        "data, from result.json)")),
+    (("--angles",), dict(choices=["rad", "deg"],
+                         help="CSV orientation angles and revolute joints (default: as identify read its data)")),
+    (READING, "as identify read its data"),
+    _FORCE,
+]
+
 _DEMO = [
     (("--out",), dict(default="calib-demo", help="output folder (default calib-demo)")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
@@ -215,12 +233,15 @@ _DEMO = [
 
 _EXPORT = [
     (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
-    (("--format",), dict(required=True, choices=["ur-kinematics", "urdf", "joint-origins"],
+    (("--format",), dict(required=True, choices=["ur-kinematics", "urdf", "joint-origins", "static-transform"],
                          help="ur-kinematics: ur_description's kinematics parameters file (kinematics_params:=FILE) "
                               "of a calibration made on a URDF expanded from its ur.urdf.xacro; urdf: the "
                               "calibrated URDF; joint-origins: YAML of every calibrated joint's corrected origin "
-                              "(xyz, rpy)")),
-    (("--out",), dict(required=True, help="output file (.yaml, or .urdf for --format urdf)")),
+                              "(xyz, rpy); static-transform: a ROS 2 launch file (.launch.py) of tf2_ros's "
+                              "static_transform_publisher with the instrument frame beside calibrated.urdf (and "
+                              "its ros2 run line)")),
+    (("--out",), dict(required=True, help="output file (.yaml; .urdf for --format urdf; .launch.py for "
+                      "static-transform)")),
     (("--hash",), dict(help="ur-kinematics: the robot's own calibration hash (calib_<digits>: the 'hash' of the file "
                        "ur_calibration extracted from it), which UR's driver checks; default: the calibrated URDF's "
                        "kinematics/hash parameter, else one matching no robot")),
@@ -238,6 +259,8 @@ COMMANDS: dict[str, tuple[str, str, list]] = {
     "compensate": ("corrected joint commands for targets, by IK on the calibrated model", "cmd_compensate",
                    _COMPENSATE),
     "report": ("plots and a self-contained HTML report of a calibration on a campaign", "cmd_report", _REPORT),
+    "verify": ("whether a calibration still holds on a check campaign measured later (exit 0 holds, 1 changed)",
+               "cmd_verify", _VERIFY),
     "plan": ("choose the poses to measure (for the accuracy over targets, or D-optimal) and predict the accuracy",
              "cmd_plan", _PLAN),
     "demo": ("the main job on the shipped SCARA: simulate the seed campaign, identify, compensate, report, into one "

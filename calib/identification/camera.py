@@ -91,11 +91,13 @@ def _block_covariance(cov: dict, idx: np.ndarray) -> np.ndarray:
 def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | None, before: np.ndarray,
                    after: np.ndarray, outliers: list[int], x_urdf: np.ndarray | None = None) -> dict:
     """``result.camera`` (module docstring): frames with their std, intrinsics, per-image errors [px].
-    With joint-space terms (``x_urdf``: the geometry calibrated.urdf holds), eye to hand, also
-    ``base_T_camera_urdf``: the camera frame that goes with calibrated.urdf alone."""
+    The frames are those that go with ``calibrated.urdf`` (as ``instrument_T_base`` is): with joint-space
+    terms, of the geometry it holds (``x_urdf``), the model's own then under ``*_with_terms``
+    (``base_T_camera_with_terms``, ``tool_T_camera_with_terms``); their std are the model's."""
     lay, corners = problem.layout, problem.corners
-    T_IB = problem.base0 * pin.exp6(x[lay.base_slice()])
-    xt, rt = x[lay.tool_slice()], x[lay.tool_rotation_slice()]
+    g = x if x_urdf is None else x_urdf  # the geometry of calibrated.urdf
+    T_IB = problem.base0 * pin.exp6(g[lay.base_slice()])
+    xt, rt = g[lay.tool_slice()], g[lay.tool_rotation_slice()]
     tool_T_frame = pin.SE3(pin.exp3(rt), xt)
     cov = {"columns": np.zeros(0, int), "matrix": np.zeros((0, 0))} if covariance is None else covariance
     root = problem.robot.model.frames[1].name if problem.robot.model.nframes > 1 else "base"
@@ -109,7 +111,7 @@ def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | 
         out["base_T_camera"] = {**_pose(base_T_camera), "std_xyz": pos, "std_rotation": rot}
         out["tool_T_board"] = _pose(tool_T_frame)
         if x_urdf is not None:
-            out["base_T_camera_urdf"] = _pose((problem.base0 * pin.exp6(x_urdf[lay.base_slice()])).inverse())
+            out["base_T_camera_with_terms"] = _pose((problem.base0 * pin.exp6(x[lay.base_slice()])).inverse())
     else:
         idx = np.concatenate([np.arange(lay.tool_slice().start, lay.tool_slice().stop),
                               np.arange(lay.tool_rotation_slice().start, lay.tool_rotation_slice().stop)])
@@ -119,6 +121,9 @@ def camera_section(problem, x: np.ndarray, rows: np.ndarray, covariance: dict | 
         pos, rot = _std(_block_covariance(cov, idx), A)
         out["tool_T_camera"] = {**_pose(tool_T_frame), "std_xyz": pos, "std_rotation": rot}
         out["base_T_board"] = _pose(T_IB.inverse())
+        if x_urdf is not None:
+            out["tool_T_camera_with_terms"] = _pose(pin.SE3(pin.exp3(x[lay.tool_rotation_slice()]),
+                                                            x[lay.tool_slice()]))
     cam_idx = lay.camera_indices()
     given = corners.camera.intrinsics
     camera = corners.camera.with_intrinsics(np.concatenate([x[cam_idx], given[len(cam_idx):]]))

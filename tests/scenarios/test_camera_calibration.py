@@ -108,6 +108,15 @@ def test_eye_to_hand_predicts_the_board_and_compensates(rendered, tmp_path, ur5,
     assert {"report.html", "reprojection.png", "corners.png", "parameters.png"} <= {
         p.name for p in (tmp_path / "rep").iterdir()}
     assert "image_0" in (tmp_path / "rep" / "report.html").read_text()
+    # the camera for tf: its optical frame in the base frame, result.json's base_T_camera
+    assert main(["export", "--calibration", str(out), "--format", "static-transform", "--out",
+                 str(tmp_path / "camera.launch.py")]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.lstrip().startswith("ros2 run")]
+    args = line.split()
+    value = {a[2:]: float(args[k + 1]) for k, a in enumerate(args[:-4]) if a.startswith("--")}
+    assert args[-4:] == ["--frame-id", "world", "--child-frame-id", "camera_optical_frame"]
+    M = pin.XYZQUATToSE3(np.array([value[k] for k in ("x", "y", "z", "qx", "qy", "qz", "qw")]))
+    np.testing.assert_allclose(M.homogeneous, cam["base_T_camera"]["matrix"], atol=1e-12)
 
 
 def test_eye_in_hand_urdf_carries_the_camera(rendered, tmp_path, ur5):
