@@ -341,7 +341,7 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
     """
     from ._util.output import check_output_path, write_folder
 
-    check_output_path(out, [robot.urdf_path], force=force, folder=True)  # never over the URDF read
+    check_output_path(out, [robot.urdf_path], force=force, folder=True, kind="calibration")  # never over the URDF read
     text = calibrated_urdf(robot, result)
     err = check_round_trip(robot, result, text)
     if err > 1e-9:
@@ -352,4 +352,4 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
         (tmp / NOMINAL_URDF).write_text(robot.urdf_xml, encoding="utf-8")
         result.save(tmp / "result.json")
 
-    return write_folder(out, write, force=force)
+    return write_folder(out, write, force=force, kind="calibration")

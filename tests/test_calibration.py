@@ -167,8 +167,8 @@ def test_outputs_get_ordinary_permissions(tmp_path):
 
     old = os.umask(0o022)
     try:
-        folder = write_folder(tmp_path / "out", lambda d: (d / "a.txt").write_text("x"))
-        file = write_file(tmp_path / "f.npz", lambda p: p.write_bytes(b"x"))
+        folder = write_folder(tmp_path / "out", lambda d: (d / "a.txt").write_text("x"), kind="report")
+        file = write_file(tmp_path / "f.npz", lambda p: p.write_bytes(b"x"), kind="campaign")
     finally:
         os.umask(old)
     assert folder.stat().st_mode & 0o777 == 0o755

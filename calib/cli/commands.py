@@ -21,7 +21,7 @@ def cmd_simulate(args) -> int:
         from ..exceptions import OutputError
 
         raise OutputError(args.out, "names a folder; simulate writes one file: give a file name (.npz, or .csv)")
-    check_output_path(args.out, [robot_file(args), args.joints], force=args.force)
+    check_output_path(args.out, [robot_file(args), args.joints], force=args.force, kind="campaign")
     if args.joints and (args.poses is not None or args.grid is not None):
         raise DataError("--joints gives the configurations: leave out --poses and --grid")
     robot = load_robot_of(args)
@@ -58,7 +58,8 @@ def cmd_identify(args) -> int:
     from ..identification.checked import identify_checked
     from ..report.text import summary
 
-    check_output_path(args.out, [args.data, args.columns, robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, args.columns, robot_file(args)], force=args.force, folder=True,
+                      kind="calibration")
     robot = load_robot_of(args)
     reading = {"units": args.units, "angles": args.angles, **reading_options(args)}
     with stage(f"reading {args.data}"):
@@ -99,7 +100,8 @@ def cmd_fleet(args) -> int:
     from .fleet import SUMMARY, campaign_files, identify_fleet, table
 
     files = campaign_files(args.data)
-    check_output_path(args.out, [args.data, *files, args.columns, robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, *files, args.columns, robot_file(args)], force=args.force, folder=True,
+                      kind="fleet")
     robot = load_robot_of(args)  # refuse a bad URDF or tool once, before any work
     source = {"urdf": args.urdf, "tool": robot.tool} if args.urdf else {"robot": args.robot, "tool": robot.tool}
     options = {"units": args.units, "angles": args.angles, **reading_options(args), **identify_options(args)}
@@ -120,7 +122,7 @@ def cmd_sockets(args) -> int:
     from ..exceptions import DataError
     from ..identification.diagnosis import MAX_DISTANCE_REACH
 
-    check_output_path(args.out, [robot_file(args)], force=args.force)
+    check_output_path(args.out, [robot_file(args)], force=args.force, kind="campaign")
     robot = load_robot_of(args)
     if args.distance is not None and args.distance > MAX_DISTANCE_REACH * robot.reach:
         raise DataError(f"--distance {args.distance:g} m is more than twice the robot's reach ({robot.reach:.3g} m): "
@@ -147,7 +149,7 @@ def cmd_compensate(args) -> int:
                           "give a .npz name")
     inputs = [args.calibration, args.targets, args.nominal_joints, args.urdf]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
-    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force)
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, kind="commands")
     nominal = cal.nominal(args.urdf)
     if args.nominal_joints:
         if nominal is None:
@@ -189,7 +191,8 @@ def cmd_report(args) -> int:
 
     inputs = [args.calibration, args.data, args.urdf, args.columns]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
-    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True,
+                      kind="report")
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
                      units=args.units, angles=args.angles, reading=reading_options(args), other_urdf=args.other_urdf)
     note_ignored(d.measurements)
@@ -282,10 +285,12 @@ def cmd_plan(args) -> int:
 
     if Path(args.out).suffix.lower() == ".csv":  # it wrote an npz under the .csv name
         raise OutputError(args.out, "plan writes an .npz (q, joint_names, the prediction); give a .npz name")
+    if args.map and Path(args.map).suffix.lower() != ".png":  # it wrote PNG bytes under any name
+        raise OutputError(args.map, "--map writes a PNG image; give a .png name")
     inputs = [robot_file(args), args.measured, args.targets, args.calibration]
-    check_output_path(args.out, inputs, force=args.force)
+    check_output_path(args.out, inputs, force=args.force, kind="plan")
     if args.map:
-        check_output_path(args.map, [*inputs, args.out], force=args.force)
+        check_output_path(args.map, [*inputs, args.out], force=args.force, kind="map")
     if args.box is not None and args.box.shape != (6,):
         raise DataError(f"--box needs 6 values xmin,ymin,zmin,xmax,ymax,zmax [m], got {args.box.size}")
     if args.min_distance and args.instrument is None:
@@ -308,12 +313,12 @@ def cmd_plan(args) -> int:
                       target_source=f"from {args.targets}" if args.targets else "", seed=args.seed)
     print(plan.report(robot))
     if args.map:
-        from .._util.output import write_file
+        from .._util.output import png_mark, write_file
         from ..report.page import plot_accuracy_map
 
         png = plot_accuracy_map(plan.accuracy, f"{robot.name}: predicted error over the targets, {len(plan.q)} "
                                 "planned poses", poses=plan.pose_points, label="planned poses")
-        write_file(args.map, lambda tmp: tmp.write_bytes(png), force=args.force)
+        write_file(args.map, lambda tmp: tmp.write_bytes(png_mark(png, kind="map")), force=args.force, kind="map")
     plan.save(args.out, force=args.force)
     print(f"wrote {args.out}" + (f" and {args.map}" if args.map else ""))
     return 0

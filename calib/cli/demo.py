@@ -55,7 +55,7 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
     from ..robot import load_robot
     from ..simulation import simulate
 
-    check_replaceable(out, force, folder=True)
+    check_replaceable(out, force, folder=True, kind="demo")
     robot = load_robot(robot="scara")
     meas = simulate(robot, 36, errors="seed", grid=(6, 6, 1), noise=NOISE, seed=seed)
     result = identify_checked(robot, meas)
@@ -70,7 +70,7 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
         targets = nominal_targets(cal, robot, robot.chain_names, qv)
         arrays = {"position": targets, "q": qv, "joint_names": np.array(robot.chain_names)}
         with open(tmp / "targets.npz", "wb") as f:
-            np.savez(f, **arrays, **npz_mark(arrays))
+            np.savez(f, **arrays, **npz_mark(arrays, kind="targets"))
         res = compensate(cal, targets, q_seed=qv, joint_names=robot.chain_names, nominal=robot)
         res.save(tmp / "commands.npz")
         lines.append(f"compensated {len(res)} targets: {int(np.sum(res.converged))} reached, largest residual "
@@ -82,7 +82,7 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
         elif report:
             lines.append('report: left out (it needs matplotlib: pip install -e ".[plot]")')
 
-    write_folder(out, write, force=force)
+    write_folder(out, write, force=force, kind="demo")
     o = Path(out)
     head = [
         f"simulated the seed SCARA campaign (Table 2 errors, 6 x 6 grid, noise {NOISE * 1e6:g} um), identified it: "

@@ -137,7 +137,7 @@ def identify_fleet(robot_source: dict, folder: str | Path, out: str | Path, opti
             for r in rows:
                 w.writerow(asdict(r))
 
-    write_folder(out, write, force=force)
+    write_folder(out, write, force=force, kind="fleet")
     return rows
 
 

@@ -97,9 +97,9 @@ class CompensationResult:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays, **npz_mark(arrays))
+                np.savez(f, **arrays, **npz_mark(arrays, kind="commands"))
 
-        return write_file(path, write, force=force)
+        return write_file(path, write, force=force, kind="commands")
 
 
 def load_joint_targets(path: str | Path, require_q: bool = False):

@@ -58,4 +58,4 @@ def csv_text(meas: Measurements) -> str:
         if meas.payload is not None:
             row += [repr(float(v)) for v in meas.payload[i]]
         w.writerow(row)
-    return csv_mark_line(out.getvalue()) + out.getvalue()
+    return csv_mark_line(out.getvalue(), kind="campaign") + out.getvalue()

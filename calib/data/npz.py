@@ -176,7 +176,7 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         from .csvwrite import csv_text
 
         text = csv_text(meas)
-        write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
+        write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force, kind="campaign")
         return
     arrays: dict[str, np.ndarray] = {"q": meas.q, "joint_names": np.array(meas.joint_names, dtype=str)}
     if meas.position is not None:
@@ -195,6 +195,6 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays, **npz_mark(arrays))
+            np.savez(f, **arrays, **npz_mark(arrays, kind="campaign"))
 
-    write_file(path, write, force=force)
+    write_file(path, write, force=force, kind="campaign")

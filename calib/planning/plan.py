@@ -168,9 +168,9 @@ class Plan:
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays, **npz_mark(arrays))  # marked: a later --force may replace it
+                np.savez(f, **arrays, **npz_mark(arrays, kind="plan"))  # marked: a later --force may replace it
 
-        write_file(path, write, force=force)
+        write_file(path, write, force=force, kind="plan")
 
 
 def _um(v: float) -> str:

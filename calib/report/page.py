@@ -382,14 +382,12 @@ def write_report(
         OutputExistsError: ``out`` exists and ``force`` is False (checked before any work).
         CalibError: matplotlib missing, inputs invalid (see :func:`compute`).
     """
-    from .._util.output import check_replaceable
-
-    check_replaceable(out, force, folder=True)
-    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading, other_urdf=other_urdf)
     from .._util.output import check_output_path
 
+    check_output_path(out, [calibration_dir, data_path, urdf], force=force, folder=True, kind="report")  # before work
+    d = compute(calibration_dir, data_path, urdf, units=units, angles=angles, reading=reading, other_urdf=other_urdf)
     inputs = [calibration_dir, data_path, urdf, d.calibration.nominal_path, d.calibration.result.urdf_path]
-    check_output_path(out, inputs, force=force, folder=True)  # never over an input
+    check_output_path(out, inputs, force=force, folder=True, kind="report")  # never over an input
     _figure()  # fail early, before any folder is created, when matplotlib is missing
 
     def write(tmp: Path) -> None:
@@ -399,5 +397,5 @@ def write_report(
             (tmp / f"{name}.png").write_bytes(pngs[name])
         (tmp / "report.html").write_text(render_html(d, pngs), encoding="utf-8")
 
-    write_folder(out, write, force=force)
+    write_folder(out, write, force=force, kind="report")
     return d

@@ -164,7 +164,8 @@ def export_calibration(directory: str | Path, fmt: str, out: str | Path, *, forc
         notes.append(f"the calibration's {len(r.joint_terms)} joint-space term(s) are not in a {fmt} file: it gives "
                      f"the geometric robot of calibrated.urdf, the closest to the model with the terms{alone} "
                      f"(the terms stay in {directory}/result.json)")
-    check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force)  # nominal: an input
-    signed = sign_text(text)  # the mark holds a digest of the rest: a user's edited copy is not calib's
-    write_file(out, lambda tmp: tmp.write_text(signed, encoding="utf-8"), force=force)
+    # the nominal URDF is an input too
+    check_output_path(out, [directory, cal.result.urdf_path, cal.nominal_path], force=force, kind=fmt)
+    signed = sign_text(text, kind=fmt)  # the mark holds a digest of the rest: a user's edited copy is not calib's
+    write_file(out, lambda tmp: tmp.write_text(signed, encoding="utf-8"), force=force, kind=fmt)
     return Export(path=Path(out), what=what, notes=notes)

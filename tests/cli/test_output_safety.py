@@ -24,7 +24,7 @@ from calib.exceptions import OutputError
 def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
     out = tmp_path / "out"
     if existing:  # an output calib wrote (with its manifest): --force may replace it
-        write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+        write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"), kind="report")
         previous = snapshot(out)
 
     def write(tmp):
@@ -32,7 +32,7 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
         raise exc
 
     with pytest.raises(type(exc)):
-        write_folder(out, write, force=True)
+        write_folder(out, write, force=True, kind="report")
     assert sorted(p.name for p in tmp_path.iterdir()) == (["out"] if existing else [])
     if existing:
         assert snapshot(out) == previous and (out / "old.txt").read_text() == "previous"
@@ -41,7 +41,7 @@ def test_write_folder_failure_leaves_nothing(exc, existing, tmp_path):
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_write_file_failure_leaves_nothing(exc, tmp_path):
     out = tmp_path / "m.npz"
-    np.savez(out, **calib._util.output.npz_mark())  # an npz calib wrote: --force may replace it
+    np.savez(out, **calib._util.output.npz_mark(kind="campaign"))  # an npz calib wrote: --force may replace it
     previous = out.read_bytes()
 
     def write(tmp):
@@ -49,13 +49,13 @@ def test_write_file_failure_leaves_nothing(exc, tmp_path):
         raise exc
 
     with pytest.raises(type(exc)):
-        write_file(out, write, force=True)
+        write_file(out, write, force=True, kind="campaign")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"] and out.read_bytes() == previous
 
 
 def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypatch):
     out = tmp_path / "out"
-    write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"))
+    write_folder(out, lambda tmp: (tmp / "old.txt").write_text("previous"), kind="report")
     previous = snapshot(out)
     real = Path.rename
 
@@ -66,7 +66,7 @@ def test_write_folder_final_rename_failure_restores_previous(tmp_path, monkeypat
 
     monkeypatch.setattr(Path, "rename", rename)
     with pytest.raises(calib.CalibError, match="No space left"):
-        write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True)
+        write_folder(out, lambda tmp: (tmp / "new.txt").write_text("new"), force=True, kind="report")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     assert snapshot(out) == previous
 
@@ -126,7 +126,7 @@ def test_output_symlink_or_folderrefused(tmp_path, capsys):
     (tmp_path / "d").mkdir()
     refused(capsys, ["simulate", "--robot", "scara", "--out", str(tmp_path / "d"), "--force"], "is a folder")
     with pytest.raises(OutputError):
-        write_folder(link, lambda tmp: None, force=True)
+        write_folder(link, lambda tmp: None, force=True, kind="report")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "link"] and not any((tmp_path / "d").iterdir())
 
 
@@ -144,7 +144,7 @@ def test_existing_output_refused_before_solving(tmp_path, capsys, monkeypatch, t
 def test_write_file_into_missing_folder(tmp_path):
     """write_file into a folder that does not exist fails cleanly."""
     with pytest.raises(calib.CalibError, match="does not exist"):
-        write_file(tmp_path / "no" / "m.npz", lambda tmp: None)
+        write_file(tmp_path / "no" / "m.npz", lambda tmp: None, kind="campaign")
     assert not os.path.exists(tmp_path / "no")
 
 
@@ -189,7 +189,7 @@ def test_force_never_deletes_a_folder_calib_did_not_write(tmp_path, capsys, trut
     before = snapshot(tmp_path)
     refused(capsys, [*argv, "--out", str(plain), "--force"], "is a file, not a folder")
     with pytest.raises(OutputError, match="is a file"):
-        write_folder(plain, lambda tmp: None, force=True)
+        write_folder(plain, lambda tmp: None, force=True, kind="calibration")
     assert snapshot(tmp_path) == before and plain.is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no hidden .old copies
 
@@ -200,7 +200,7 @@ def test_force_never_replaces_a_file_calib_did_not_write(tmp_path, capsys):
     before = mine.read_bytes()
     refused(capsys, ["simulate", "--robot", "scara", "--out", str(mine), "--force"], "not written by calib")
     with pytest.raises(OutputError, match="not written by calib"):
-        write_file(mine, lambda tmp: tmp.write_bytes(b"x"), force=True)
+        write_file(mine, lambda tmp: tmp.write_bytes(b"x"), force=True, kind="campaign")
     assert mine.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
 
 
@@ -326,3 +326,73 @@ def test_an_edited_copy_of_an_exported_urdf_is_the_users(tmp_path, capsys, scara
     out.write_text(out.read_text().replace("<robot", "<!-- my tweak --><robot", 1))
     capsys.readouterr()
     refused(capsys, [*argv, "--force"], "does not match its content")
+
+
+def test_force_never_replaces_an_edited_file_of_a_calib_folder(tmp_path, capsys, truth):
+    """Round 3, item 1: the manifest listed names only, so `identify --force` replaced a hand-edited
+    calibrated.urdf (meshes added) and `demo --force` the user's own campaign saved as
+    d4/scara_meas.npz; every listed file now has its digest, and a mismatch is refused, naming it."""
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    out = tmp_path / "mycal"
+    argv = ["identify", "--robot", "scara", "--data", str(data), "--model", "full", "--out", str(out)]
+    assert main(argv) == 0 and main([*argv, "--force"]) == 0  # calib's own, unchanged: replaced
+    for name, edit in (("calibrated.urdf", lambda t: t.replace("</robot>", "<!-- my gripper --></robot>")),
+                       ("result.json", lambda t: t.replace('"robot"', '"robot" ', 1))):
+        original = (out / name).read_text()
+        (out / name).write_text(edit(original))
+        before = snapshot(tmp_path)
+        capsys.readouterr()
+        refused(capsys, [*argv, "--force"], name, "changed since calib wrote it", "whatever --force")
+        assert snapshot(tmp_path) == before
+        (out / name).write_text(original)
+    demo = tmp_path / "d4"
+    from calib.cli.demo import run_demo
+
+    run_demo(demo, report=False)
+    calib.save_measurements(demo / "mine.npz", truth[0])  # the user's campaign, saved over the demo's
+    (demo / "mine.npz").replace(demo / "scara_meas.npz")
+    before = snapshot(tmp_path)
+    refused(capsys, ["demo", "--out", str(demo), "--force"], "scara_meas.npz", "changed since calib wrote it")
+    assert snapshot(tmp_path) == before
+
+
+def test_force_replaces_an_output_only_by_one_of_its_kind(tmp_path, capsys, truth):
+    """Round 3, item 2: `report --out calB --force` deleted the calibration calB and wrote a report
+    there; `simulate --out myplan.npz --force` overwrote a plan with a campaign."""
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, truth[0])
+    calA, calB = tmp_path / "calA", tmp_path / "calB"
+    for cal in (calA, calB):
+        assert main(["identify", "--robot", "scara", "--data", str(data), "--model", "full", "--out", str(cal)]) == 0
+    plan = tmp_path / "myplan.npz"
+    assert main(["plan", "--robot", "scara", "--poses", "6", "--noise", "1e-5", "--candidates", "200",
+                 "--workspace", "100", "--out", str(plan)]) == 0
+    capsys.readouterr()
+    before = snapshot(tmp_path)
+    refused(capsys, ["report", "--calibration", str(calA), "--data", str(data), "--out", str(calB), "--force"],
+            "is a calibration (calib identify), not a report (calib report)", "whatever --force")
+    refused(capsys, ["simulate", "--robot", "scara", "--poses", "8", "--out", str(plan), "--force"],
+            "is a plan (calib plan), not a campaign")
+    refused(capsys, ["plan", "--robot", "scara", "--poses", "6", "--noise", "1e-5", "--out", str(data), "--force"],
+            "is a campaign (calib simulate, calib sockets), not a plan")
+    refused(capsys, ["identify", "--robot", "scara", "--data", str(data), "--out", str(plan), "--force"],
+            "is a file, not a folder")
+    assert snapshot(tmp_path) == before
+
+
+def test_plan_map_is_replaced_by_force_and_named_png(tmp_path, capsys):
+    """Round 3, item 14: `plan --map plan.png --force` could not replace its own PNG (PNGs carried
+    no mark), and `--map m.jpg` wrote PNG bytes under a JPEG name."""
+    pytest.importorskip("matplotlib")
+    argv = ["plan", "--robot", "scara", "--poses", "6", "--noise", "1e-5", "--candidates", "200", "--workspace",
+            "100", "--out", str(tmp_path / "p.npz"), "--map", str(tmp_path / "plan.png")]
+    assert main(argv) == 0
+    png = (tmp_path / "plan.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and b"tEXtcalib\x00calib" in png
+    assert main([*argv, "--force", "--seed", "2"]) == 0  # its own map, unchanged: replaced
+    (tmp_path / "plan.png").write_bytes((tmp_path / "plan.png").read_bytes().replace(b"IEND", b"IEND", 1)[:-1] + b"x")
+    capsys.readouterr()
+    refused(capsys, [*argv, "--force"], "plan.png", "does not match its content")
+    refused(capsys, [*argv[:-1], str(tmp_path / "m.jpg")], "--map writes a PNG image; give a .png name")
+    assert not (tmp_path / "m.jpg").exists()
