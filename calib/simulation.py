@@ -129,7 +129,7 @@ def simulate(robot: Robot, n_poses: int = 50, *, errors: str | np.ndarray = "ran
     rng = np.random.default_rng(seed)
     x, T = _geometric_truth(robot, errors, rng, instrument_T_base, rotation_error)
     qv = sample_joints(robot, n_poses, rng, grid, span=joint_span) if joints is None else _checked_joints(robot, joints)
-    load = _payloads(payload, payload_range, len(qv), rng)
+    load = _payloads(robot, payload, payload_range, len(qv), rng)
     Q = robot.configurations(robot.chain_names, qv + transmission * np.sin(2 * qv))
     truth = {}
     if compliance or harmonics:
@@ -166,7 +166,7 @@ def _geometric_truth(robot: Robot, errors, rng: np.random.Generator, instrument_
     raise DataError(f"errors must be 'seed' or 'random', got {errors!r}")
 
 
-def _payloads(payload, payload_range, n: int, rng: np.random.Generator) -> np.ndarray:
+def _payloads(robot: Robot, payload, payload_range, n: int, rng: np.random.Generator) -> np.ndarray:
     """N x 4 payloads (module :mod:`calib.model.jointterms`): given, or masses drawn in ``payload_range``.
 
     Raises:
@@ -174,12 +174,13 @@ def _payloads(payload, payload_range, n: int, rng: np.random.Generator) -> np.nd
     """
     from .model.jointterms import check_payload
 
-    load = check_payload(payload, n)
+    load = check_payload(payload, n, robot)
     if payload_range is not None:
         lo, hi = (float(v) for v in payload_range)
         if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
             raise DataError(f"payload range must be 0 <= lo <= hi [kg], got {lo}, {hi}")
         load[:, 0] = rng.uniform(lo, hi, n)
+        check_payload(load, n, robot)
     return load
 
 
@@ -191,10 +192,10 @@ def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, l
     Raises:
         DataError: an unknown joint or term.
     """
-    from .model.jointterms import GRAVITY, HARMONICS, KINDS, JointTerms
+    from .model.jointterms import GRAVITY, HARMONICS, KINDS, JointTerms, check_gravity
 
     kinds = tuple(k for k, on in (("compliance", bool(compliance)), (HARMONICS, harmonics is not None)) if on)
-    terms = JointTerms.for_campaign(robot, Q, kinds, load, GRAVITY if gravity is None else gravity)
+    terms = JointTerms.for_campaign(robot, Q, kinds, load, GRAVITY if gravity is None else check_gravity(gravity, True))
     names = [f"{terms.joint_names[k]}.{t}" for k, t in zip(terms.joint, terms.term, strict=True)]
     given = {f"{j}.compliance": v for j, v in compliance.items()}
     if isinstance(harmonics, dict):
@@ -204,6 +205,7 @@ def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, l
         raise DataError(f"no joint-space term {unknown[0]!r} on this robot (revolute, non-mimic chain joints; "
                         f"terms {', '.join(t for k in KINDS.values() for t in k)})")
     theta = np.array([given.get(n, 0.0) for n in names])
+    _check_compliance(robot, terms, names, theta, load)
     if harmonics is not None and not isinstance(harmonics, dict):
         amp = float(harmonics)
         if not (np.isfinite(amp) and amp >= 0):
@@ -212,6 +214,33 @@ def _turned_by_terms(robot: Robot, Q: np.ndarray, compliance: dict, harmonics, l
         theta[h] = amp * rng.standard_normal(int(h.sum()))
     Q = terms.shift(Q, terms.deflections(theta, np.arange(len(Q))))
     return Q, {"true_terms": theta, "true_term_names": np.array(names, dtype=str)}
+
+
+#: A simulated compliance that turns its joint by more than this [rad] under its load is not a joint's.
+MAX_DEFLECTION = 0.1
+
+
+def _check_compliance(robot: Robot, terms, names: list[str], theta: np.ndarray, load: np.ndarray) -> None:
+    """Refuse a simulated compliance with no effect (no gravity torque on its joint over the poses) or
+    an absurd one (a deflection beyond :data:`MAX_DEFLECTION`).
+
+    Raises:
+        DataError: naming the joint.
+    """
+    from .model.jointterms import no_torque_reason
+
+    for i, (name, t) in enumerate(zip(names, terms.term, strict=True)):
+        if t != "compliance" or theta[i] == 0:
+            continue
+        joint = name.rsplit(".", 1)[0]
+        torque = np.abs(terms.phi[:, i])
+        if not np.any(torque > 0):
+            raise DataError(f"the compliance of {joint} has no effect: {no_torque_reason(robot, load)}")
+        turn = float(abs(theta[i]) * torque.max())
+        if turn > MAX_DEFLECTION:
+            raise DataError(f"the compliance {theta[i]:g} rad/(N m) of {joint} turns it by up to {turn:.3g} rad under "
+                            f"its load ({torque.max():.4g} N m): no joint is that soft (1e-6 .. 1e-4 rad/(N m) are "
+                            "typical); give rad/(N m)")
 
 
 def simulate_fixed_points(

@@ -24,6 +24,9 @@ def cmd_simulate(args) -> int:
     check_output_path(args.out, [robot_file(args), args.joints], force=args.force, kind="campaign")
     if args.joints and (args.poses is not None or args.grid is not None):
         raise DataError("--joints gives the configurations: leave out --poses and --grid")
+    from ..model.jointterms import check_gravity, gravity_warnings
+
+    gravity = None if args.gravity is None else check_gravity(args.gravity, args.any_gravity)
     robot = load_robot_of(args)
     joints = None
     if args.joints:
@@ -37,12 +40,31 @@ def cmd_simulate(args) -> int:
     meas = simulate(robot, 50 if args.poses is None else args.poses, errors=args.errors, noise=args.noise,
                     seed=args.seed, grid=args.grid, joints=joints, compliance=args.compliance,
                     harmonics=args.harmonics, payload=args.payload, payload_range=args.payload_range,
-                    gravity=args.gravity)
+                    gravity=gravity)
     save_measurements(args.out, meas, force=args.force)
+    for w in gravity_warnings(gravity):
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {args.out}: {len(meas)} poses of {robot.name} (tool {robot.tool})"
           + (f" at the configurations of {args.joints}" if args.joints else "")
-          + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
+          + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}" + _terms_summary(args))
     return 0
+
+
+def _terms_summary(args) -> str:
+    """What ``calib simulate``'s joint-space truth was: compliance, harmonics, payload, gravity."""
+    parts = []
+    if args.compliance:
+        parts.append("compliance " + ", ".join(f"{j} {v:g}" for j, v in args.compliance.items()) + " rad/(N m)")
+    if args.harmonics is not None:
+        parts.append(f"harmonics of amplitude {args.harmonics:g} rad")
+    if args.payload is not None or args.payload_range is not None:
+        lo, hi = args.payload_range or (args.payload[0], args.payload[0])
+        mass = f"{lo:g}" if lo == hi else f"{lo:g} .. {hi:g}"
+        com = ", ".join(f"{v:g}" for v in (args.payload[1:] if args.payload is not None else (0, 0, 0)))
+        parts.append(f"payload {mass} kg at ({com}) m")
+    if args.gravity is not None:
+        parts.append("gravity " + ",".join(f"{v:g}" for v in args.gravity) + " m/s^2")
+    return "".join(f", {p}" for p in parts)
 
 
 def cmd_identify(args) -> int:
@@ -91,7 +113,7 @@ def identify_options(args) -> dict:
             "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
             "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
             "tool_per_session": args.tool_per_session, "terms": args.terms, "payload": args.payload,
-            "gravity": args.gravity}
+            "gravity": args.gravity, "any_gravity": args.any_gravity}
 
 
 def cmd_fleet(args) -> int:

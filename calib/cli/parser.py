@@ -44,6 +44,8 @@ _IDENTIFY = [
                           "none")),
     (("--gravity",), dict(type=t.gravity, help="gravity in the robot base frame, gx,gy,gz [m/s^2] (default 0,0,-9.81; "
                           "a wall or ceiling mount says otherwise)")),
+    (("--any-gravity",), dict(action="store_true", help="accept a --gravity whose length is not the Earth's 9.81 m/s^2 "
+                              "(a test rig, a centrifuge)")),
     (("--loss",), dict(choices=["linear", "soft_l1", "huber"], default="linear",
                        help="least-squares loss (robust: soft_l1, huber; default linear)")),
     (("--drop-outliers",), dict(action="store_true", help="refit without the poses flagged as outliers (> 4 robust "
@@ -92,6 +94,8 @@ _SIMULATE = [
                                      "--payload)")),
     (("--gravity",), dict(type=t.gravity, help="gravity in the robot base frame, gx,gy,gz [m/s^2] (default "
                           "0,0,-9.81)")),
+    (("--any-gravity",), dict(action="store_true", help="accept a --gravity whose length is not the Earth's "
+                              "9.81 m/s^2")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
     (("--out",), dict(required=True, help="output .npz file")),
     (("--force",), dict(action="store_true", help="replace an existing output file")),

@@ -15,7 +15,7 @@ from ..data.measurements import Measurements
 from ..exceptions import DataError
 from ..model import jointterms
 from ..model.evaluator import KinematicEvaluator
-from ..model.jointterms import JointTerms, check_payload
+from ..model.jointterms import JointTerms, check_payload, no_torque_reason
 from . import weights
 from .kinematics import CampaignKinematics
 from .residuals import DistanceRows, FixedPointRows, MarkerRows, RotationRows
@@ -28,16 +28,13 @@ def add_terms(problem, kinds: tuple[str, ...], payload, gravity, forced: bool) -
     Raises:
         DataError: a compliance asked for on a URDF without inertias (no gravity torque).
     """
-    meas = problem.measurements
-    given = getattr(meas, "payload", None)  # the campaign's own payloads
-    problem.payload = check_payload(given if payload is None else payload, len(meas))
-    problem.gravity = np.array(jointterms.GRAVITY if gravity is None else gravity, dtype=float)
+    problem.payload, problem.gravity = terms_loads(problem.robot, problem.measurements, payload, gravity)
     terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity,
                                     covered=not forced)
     if jointterms.COMPLIANCE in kinds and not np.any(np.abs(terms.phi[:, terms.of_kinds([jointterms.COMPLIANCE])])
                                                     > 1e-9):
         if forced:
-            raise DataError("compliance needs gravity torques, and the URDF's links have no mass (no <inertial>)")
+            raise DataError(f"compliance needs gravity torques, and {no_torque_reason(problem.robot, problem.payload)}")
         kinds = tuple(k for k in kinds if k != jointterms.COMPLIANCE)
         terms = JointTerms.for_campaign(problem.robot, problem.Q, kinds, problem.payload, problem.gravity,
                                         covered=not forced)
@@ -50,6 +47,23 @@ def add_terms(problem, kinds: tuple[str, ...], payload, gravity, forced: bool) -
     problem.layout = problem.evaluator.layout
     problem.kinematics = CampaignKinematics(problem.evaluator, problem.Q, problem.session_index,
                                             problem.tool_per_session)
+
+
+def terms_loads(robot, meas: Measurements, payload, gravity) -> tuple[np.ndarray, np.ndarray]:
+    """The payload per pose (N x 4) and the gravity [m/s^2] the joint-space terms are computed with:
+    ``payload`` or the campaign's own (``meas.payload``), ``gravity`` or the default.
+
+    Raises:
+        DataError: both a ``payload`` and the campaign's own (one would silently replace the other),
+            a payload no robot carries (:func:`calib.model.jointterms.check_carried`), a gravity that is
+            not 3 finite numbers.
+    """
+    given = meas.payload  # the campaign's own payloads
+    if payload is not None and given is not None:
+        raise DataError("the data hold a payload per pose (their payload array or columns) and a payload is given "
+                        "too (--payload), which would replace them; leave out one of the two")
+    loads = check_payload(given if payload is None else payload, len(meas), robot)
+    return loads, jointterms.check_gravity(jointterms.GRAVITY if gravity is None else gravity, any_gravity=True)
 
 
 def assemble(problem, robot, meas: Measurements, sessions, distance_weight, position_sigma) -> None:

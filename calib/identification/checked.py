@@ -121,6 +121,20 @@ def check_result(robot: Robot, result: CalibrationResult) -> list[str]:
     return result_warnings(robot, result, MAX_RMS_FRACTION * robot.reach)
 
 
+def terms_notes(problem, result: CalibrationResult, options: dict) -> list[str]:
+    """Notes on the joint-space terms: a payload given to a model that has no compliance (it changes
+    nothing)."""
+    from ..model.jointterms import COMPLIANCE, parse_kinds
+
+    terms = options.get("terms")
+    tried = options.get("model", "full") == "auto" and terms is None
+    asked = COMPLIANCE in parse_kinds(terms) if terms is not None else False
+    if options.get("payload") is not None and not tried and not asked:
+        return ["the payload given changes nothing: the model has no compliance (--terms compliance, or --model "
+                "auto, to have one)"]
+    return []
+
+
 def identify_checked(
     robot: Robot,
     meas: Measurements,
@@ -130,10 +144,14 @@ def identify_checked(
     components: str = "xyz",
     fix_base: bool = False,
     tool_offset: Sequence[float] | np.ndarray | None = None,
+    any_gravity: bool = False,
     **options,
 ) -> CalibrationResult:
     """:func:`calib.identify` with :func:`check_campaign`, :func:`check_problem` and
     :func:`check_result` around it.
+
+    A ``gravity`` option must be the Earth's (:func:`calib.model.jointterms.check_gravity`) unless
+    ``any_gravity``.
 
     ``warn`` receives, once the result has passed the checks, each warning (``"warning: ..."``) and
     note (``"note: ..."``), one line each. Each stage that lasts is logged on stderr when it is not
@@ -144,11 +162,14 @@ def identify_checked(
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
     from .._util.progress import stage
+    from ..model.jointterms import check_gravity, gravity_warnings
     from .diagnosis import check_frames, check_scale, likely_causes
     from .pipeline import build_problem
 
     with stage(f"checking {len(meas)} poses"):
         warnings = check_campaign(robot, meas, components=components, strict=strict)
+        if options.get("gravity") is not None:
+            warnings += gravity_warnings(check_gravity(options["gravity"], any_gravity))
         check_frames(robot, meas, fix_base=fix_base, components=components, tool_offset=tool_offset)
         check_scale(robot, meas, components=components, tool_offset=tool_offset)
     try:
@@ -160,6 +181,7 @@ def identify_checked(
         with stage("identification (model selection and fit)"):
             result = problem.solve()
         warnings += check_result(robot, result)
+        notes += [f"note: {n}" for n in terms_notes(problem, result, options)]
     except (DataError, IdentificationError) as e:
         if type(e) not in (DataError, IdentificationError):
             raise

@@ -34,6 +34,7 @@ import pinocchio as pin
 
 from ..data.measurements import Measurements
 from ..exceptions import DataError, IdentificationError
+from ..model.jointterms import term_warnings
 from ..model.parametrisation import parse_components
 from ..model.registration import kabsch
 from ..result import CalibrationResult
@@ -94,7 +95,7 @@ def result_warnings(robot: Robot, result: CalibrationResult, rms_limit: float) -
             raise IdentificationError(text + f" (refused above {ROTATION_RMS_MAX:g} rad)")
         warnings.append(text)
     joint = _joint_warning(robot, result)
-    return warnings + ([joint] if joint else [])
+    return warnings + ([joint] if joint else []) + term_warnings(result.joint_terms, result.gravity)
 
 
 def _residual_warnings(result: CalibrationResult, rms_limit: float) -> list[str]:

@@ -50,7 +50,7 @@ from ..model.parametrisation import parse_components
 from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
-from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .assembly import add_terms, assemble, check_fixed_point_options, session_names, terms_loads, with_terms
 from .residuals import POSITION, ROTATION
 from .solver import LOSSES
 from .solver import fit as _fit
@@ -164,6 +164,7 @@ class AssembledProblem:
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
         self.terms_options = (payload, gravity)
+        terms_loads(robot, measurements, payload, gravity)  # refused now rather than after the geometric fits
         if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start
             add_terms(self, parse_kinds(terms), payload, gravity, forced=True)
         if tool_offset is not None:

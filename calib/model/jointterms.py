@@ -6,9 +6,12 @@ The link angle of a revolute (or continuous) joint i of the chain is its measure
 
 with the features
 
-- ``compliance``: phi = tau_i, the gravity torque on joint i [N m] of the URDF's inertias plus the
-  payload carried by the tool link, from Pinocchio (``computeGeneralizedGravity``) at the measured
-  configuration; theta in rad/(N m) (a joint and its gearbox deflecting under load);
+- ``compliance``: phi = -g_i(q) [N m], g(q) Pinocchio's generalized gravity
+  (``computeGeneralizedGravity``: the torque the motors apply to *hold* the arm) of the URDF's
+  inertias plus the payload carried by the tool link, at the measured configuration; theta in
+  rad/(N m) (a joint and its gearbox deflecting under load). A joint deflects the way gravity pulls
+  it, against its holding torque: dq_i = -C_i g_i(q), so that a physical compliance C_i is positive
+  (a stretched UR10 at q = 0 *sags* under a payload);
 - ``sin1, cos1, sin2, cos2`` (the ``harmonics``): phi = sin(k q_i), cos(k q_i), k = 1, 2; theta in rad
   (gear and encoder eccentricity).
 
@@ -77,26 +80,128 @@ def parse_kinds(terms) -> tuple[str, ...]:
     return tuple(k for k in KINDS if k in names)
 
 
-def check_payload(payload, n: int) -> np.ndarray:
+def check_payload(payload, n: int, robot=None) -> np.ndarray:
     """The payload as N x 4 (mass [kg], x, y, z [m]) from None (no payload), a mass, a 4-vector or an
-    N x 4 array.
+    N x 4 array; with ``robot``, one it can carry (:func:`check_carried`).
 
     Raises:
-        DataError: wrong shape, not finite, or a negative mass.
+        DataError: wrong shape, not finite (naming the pose), a negative mass, or (with ``robot``)
+            what no robot carries.
     """
     if payload is None:
         return np.zeros((n, 4))
-    a = np.atleast_1d(np.asarray(payload, dtype=float))
+    try:
+        a = np.atleast_1d(np.asarray(payload, dtype=float))
+    except (TypeError, ValueError):
+        raise DataError(f"payload must be numbers (a mass [kg], (mass, x, y, z) or N x 4), got {payload!r:.60}") \
+            from None
     if a.shape == (1,):
         a = np.array([a[0], 0.0, 0.0, 0.0])
     if a.shape == (4,):
         a = np.tile(a, (n, 1))
-    if a.shape != (n, 4) or not np.all(np.isfinite(a)):
+    if a.shape != (n, 4):
         raise DataError(f"payload must be a mass [kg], (mass, x, y, z) or N x 4 finite numbers (N = {n}), "
                         f"got shape {np.shape(payload)}")
+    if not np.all(np.isfinite(a)):
+        row = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise DataError(f"payload contains NaN or inf (at pose {row + 1}, index {row}: {a[row].tolist()})")
     if np.any(a[:, 0] < 0):
         raise DataError("payload mass must be >= 0 kg")
+    if robot is not None:
+        check_carried(robot, a)
     return a
+
+
+#: No robot arm carries more than its own mass (a UR10 of 33 kg: 10 kg; a 4.7 t KUKA titan: 1.3 t),
+#: nor more than this [kg] whatever its URDF says (the heaviest payloads of industrial arms: 2.3 t).
+MAX_PAYLOAD = 2500.0
+#: A URDF whose links weigh less than this [kg] in all has placeholder inertias: its mass is no bound.
+MIN_URDF_MASS = 1.0
+#: Earth's gravity [m/s^2] and how far from it a gravity vector may be without ``any_gravity``
+#: (9.78 at the equator, 9.83 at the poles).
+STANDARD_GRAVITY, GRAVITY_TOLERANCE = 9.81, 0.1
+
+
+def urdf_mass(robot) -> float:
+    """The mass [kg] of the robot's links in its URDF (0 without ``<inertial>``)."""
+    return float(sum(i.mass for i in robot.model.inertias))
+
+
+def check_carried(robot, payload: np.ndarray) -> None:
+    """Refuse a payload (N x 4) no robot carries: a mass beyond the robot's own (its URDF's links,
+    when they weigh at least :data:`MIN_URDF_MASS`) or :data:`MAX_PAYLOAD`, a centre of mass farther
+    from the tool link's origin than the robot's reach (grams for kilograms, millimetres for metres).
+
+    Raises:
+        DataError: naming the largest mass or the farthest centre of mass.
+    """
+    mass = float(payload[:, 0].max(initial=0.0))
+    own = urdf_mass(robot)
+    bound, what = (own, f"the robot's own mass in its URDF ({own:.4g} kg)") if own >= MIN_URDF_MASS else (
+        MAX_PAYLOAD, f"{MAX_PAYLOAD:g} kg, more than any robot arm carries")
+    if mass > bound:
+        raise DataError(f"payload mass {mass:.6g} kg is more than {what}: no robot arm carries that; grams given for "
+                        "kilograms? give the payload in kg")
+    far = float(np.linalg.norm(payload[:, 1:], axis=1).max(initial=0.0))
+    if far > robot.reach:
+        raise DataError(f"payload centre of mass {far:.6g} m from the tool link's origin, more than the robot's reach "
+                        f"({robot.reach:.3g} m); millimetres given for metres? give it in m, in the tool link's frame")
+
+
+def check_gravity(gravity, any_gravity: bool = False) -> np.ndarray:
+    """The gravity vector [m/s^2] in the robot base frame, three finite numbers whose length is the
+    Earth's (:data:`STANDARD_GRAVITY` within :data:`GRAVITY_TOLERANCE`) unless ``any_gravity`` (a
+    test rig, a centrifuge, another planet).
+
+    Raises:
+        DataError: not 3 finite numbers, zero, or (without ``any_gravity``) not the Earth's.
+    """
+    g = np.asarray(gravity, dtype=float)
+    if g.shape != (3,) or not np.all(np.isfinite(g)) or not np.linalg.norm(g) > 0:
+        raise DataError(f"gravity must be 3 finite numbers gx, gy, gz [m/s^2], not all zero, got {gravity!r:.60}")
+    norm = float(np.linalg.norm(g))
+    if not any_gravity and abs(norm - STANDARD_GRAVITY) > GRAVITY_TOLERANCE:
+        raise DataError(f"gravity {','.join(f'{v:g}' for v in g)} is {norm:.4g} m/s^2 long, not the Earth's "
+                        f"{STANDARD_GRAVITY:g} m/s^2: given in g? give m/s^2 (e.g. 0,0,-9.81), or --any-gravity "
+                        "(any_gravity=True) for another")
+    return g
+
+
+def gravity_warnings(gravity) -> list[str]:
+    """A warning when ``gravity`` points up the URDF base frame's z (its z component positive): a
+    robot hanging from a ceiling, or a sign slip of 0,0,-9.81."""
+    if gravity is None or not np.asarray(gravity, float)[2] > 0:
+        return []
+    g = ",".join(f"{v:g}" for v in np.asarray(gravity, float))
+    return [f"the gravity {g} m/s^2 points up the URDF base frame's z axis: a robot hanging from a ceiling? for a "
+            "robot standing on the floor it is 0,0,-9.81 (--gravity), and a wrong sign flips every compliance"]
+
+
+def no_torque_reason(robot, payload: np.ndarray) -> str:
+    """Why a campaign's gravity torques on the revolute joints are all zero: a URDF without mass and
+    no payload, or (with mass) axes along gravity."""
+    if urdf_mass(robot) == 0 and not np.any(payload[:, 0] > 0):
+        return "the URDF's links have no mass (no <inertial>) and the tool carries no payload"
+    return "the gravity torque on every revolute joint is zero over these poses (their axes are along gravity: a " \
+        "SCARA's vertical joints)"
+
+
+#: A compliance this many std below zero is unphysical (a joint rising under its load).
+NEGATIVE_COMPLIANCE_STD = 3.0
+
+
+def term_warnings(joint_terms: list[dict], gravity) -> list[str]:
+    """A warning for each compliance significantly negative (below -:data:`NEGATIVE_COMPLIANCE_STD`
+    std): the joint would rise under its load, what no joint does; the gravity's direction or sign?"""
+    out = []
+    for t in joint_terms:
+        std = t.get("std")
+        if t["term"] == "compliance" and std and t["value"] < -NEGATIVE_COMPLIANCE_STD * std:
+            g = ",".join(f"{v:g}" for v in (gravity or GRAVITY))
+            out.append(f"the compliance of {t['joint']} is {t['value']:.3g} rad/(N m), {-t['value'] / std:.0f} std "
+                       f"below zero: that joint would rise under its load; is the gravity direction or its sign right "
+                       f"(gravity {g} m/s^2 in the URDF base frame, --gravity)?")
+    return out
 
 
 def gravity_torques(robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
@@ -171,7 +276,7 @@ class JointTerms:
                         continue
                     joint.append(k)
                     term.append(t)
-                    phi.append(torques[:, k] if t == "compliance" else
+                    phi.append(-torques[:, k] if t == "compliance" else
                                (np.sin if t.startswith("sin") else np.cos)(int(t[-1]) * angles[:, k]))
         return cls(tuple(kinds), np.array(joint, int), tuple(term),
                    np.column_stack(phi) if phi else np.zeros((len(Q), 0)),

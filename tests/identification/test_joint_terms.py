@@ -293,3 +293,50 @@ def test_report_with_terms_agrees_with_identify(ur10, tmp_path, capsys):
     assert "calibrated.urdf alone" in capsys.readouterr().out
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "joint-space terms" in page and "elbow_joint.compliance" in page
+
+
+def test_flipped_gravity_gives_a_negative_compliance_and_both_warn(ur10):
+    """Round 3, item 3: `--gravity 0,0,9.81` flipped every compliance without a word. The default
+    gravity recovers the positive simulated ones; the flipped one warns twice (the gravity up the
+    base z, the compliance significantly negative), each kept in result.json's warnings."""
+    from calib.identification.checked import identify_checked
+
+    meas = _compliant_campaign(ur10, seed=2, n=120)
+    kept = [w for w in identify_checked(ur10, meas, model="full", terms="compliance").warnings
+            if "gravity" in w or "below zero" in w]
+    assert kept == []
+    res = identify_checked(ur10, meas, model="full", terms="compliance", gravity=(0.0, 0.0, 9.81))
+    got = {t["joint"]: t["value"] for t in res.joint_terms}
+    assert all(got[j] < 0 for j in COMPLIANCE)
+    assert any("points up the URDF base frame's z axis" in w for w in res.warnings)
+    negative = [w for w in res.warnings if "std below zero" in w and "gravity direction or its sign" in w]
+    assert {"shoulder_lift_joint", "elbow_joint"} <= {w.split()[3] for w in negative} <= set(COMPLIANCE)
+
+
+def test_payload_and_gravity_no_robot_has_are_refused(ur10, tmp_path, capsys):
+    """Round 3, item 8: a payload in grams, x 1e6 or of 1e9 kg, a centre of mass 100 m away, a
+    gravity in g, and --payload over the data's own payloads (it replaced them silently) are refused
+    before any fit; a Moon gravity with --any-gravity, and legitimate ones, are not."""
+    from conftest import refused
+
+    from calib.identification.checked import identify_checked
+
+    meas = calib.simulate(ur10, 40, noise=NOISE, seed=3)
+    for payload, what in ((5000.0, "more than the robot's own mass in its URDF (32.7 kg)"), (1e9, "grams"),
+                          ([5.0, 0.0, 0.0, 100.0], "centre of mass 100 m")):
+        with pytest.raises(calib.DataError, match=what.replace("(", r"\(").replace(")", r"\)")):
+            calib.build_problem(ur10, meas, terms="compliance", payload=payload)
+    with pytest.raises(calib.DataError, match="leave out one of the two"):
+        calib.build_problem(ur10, _compliant_campaign(ur10, seed=0, n=40), payload=5.0)
+    with pytest.raises(calib.DataError, match="not the Earth's 9.81 m/s"):
+        identify_checked(ur10, meas, gravity=(0, 0, -1.0))
+    identify_checked(ur10, meas, model="full", terms="compliance", payload=10.0, gravity=(0, 0, -1.62),
+                     any_gravity=True)
+    data = tmp_path / "m.npz"
+    calib.save_measurements(data, meas)
+    base = ["identify", "--robot", "ur10", "--tool", "tool0", "--data", str(data), "--out", str(tmp_path / "o")]
+    refused(capsys, [*base, "--payload", "5000"], "payload mass 5000 kg", "grams given for kilograms")
+    refused(capsys, [*base, "--gravity", "0,0,-1"], "is 1 m/s^2 long", "given in g?")
+    refused(capsys, ["simulate", "--robot", "ur10", "--tool", "tool0", "--payload", "1e9", "--out",
+                     str(tmp_path / "s.npz")], "no robot arm carries that")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "s.npz").exists()
