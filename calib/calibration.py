@@ -10,6 +10,7 @@ on the tool link (for pose data, with the measured frame's rotation; further mar
 
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cached_property
@@ -18,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import CalibError, DataError, InputFileError, URDFError
+from .exceptions import CalibError, CalibWarning, DataError, InputFileError, URDFError
 from .model.evaluator import KinematicEvaluator
-from .model.jointterms import GRAVITY, deflections_at, shift_joints
+from .model.jointterms import GRAVITY, deflections_at, extrapolation, shift_joints
 from .model.layout import ParameterLayout
 from .result import CalibrationResult
 from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
@@ -154,6 +155,19 @@ class Calibration:
         g = self.result.gravity or GRAVITY
         return deflections_at(self.torque_model, self.result.joint_terms, joint_names, q, payload, g)
 
+    def extrapolation(self, joint_names, q: np.ndarray, payload=None) -> list[str]:
+        """Where the joint-space terms would predict at joint values q carrying ``payload`` beyond
+        what the campaign covered (:func:`calib.model.jointterms.extrapolation`): a warning line, or
+        none (none for a purely geometric calibration).
+
+        Raises:
+            DataError: the terms' prediction there is more than 10 times as uncertain as the
+                calibration's noise.
+        """
+        if not self.result.joint_terms:
+            return []
+        return extrapolation(self.torque_model, self.robot, self.result, joint_names, q, payload)
+
     @cached_property
     def terms_robot(self) -> Robot:
         """With joint-space terms, the robot of the identified model's own geometry (``result``'s
@@ -180,11 +194,14 @@ class Calibration:
         With joint-space terms (``result.joint_terms``) the joints are turned by their deflections
         at ``payload`` (:meth:`deflections`; left out, the payload is zero); ``terms=False`` predicts
         with ``calibrated.urdf`` alone (in its own instrument frame), what a URDF reader gets.
+        Terms used beyond what the campaign covered (:meth:`extrapolation`) give a
+        :class:`calib.exceptions.CalibWarning`.
 
         Raises:
             UnknownSessionError: no such session (a ``KeyError`` too).
             DataError: a session with its own tool, and the robot's tool is not one of the
-                ``measured_point`` links (the session's points are known only there).
+                ``measured_point`` links (the session's points are known only there); terms
+                extrapolated beyond what the calibration can predict (:meth:`extrapolation`).
         """
         T, offsets, _ = self._session_frame(session, urdf=not terms)
         if offsets is not None:  # the session's own point of the marker the robot's tool is
@@ -205,6 +222,8 @@ class Calibration:
         model, data = robot.model, robot.model.createData()
         Q = robot.configurations(joint_names, np.atleast_2d(q))
         if terms and self.result.joint_terms:
+            for line in self.extrapolation(joint_names, q, payload):
+                warnings.warn(line, CalibWarning, stacklevel=3)
             Q = shift_joints(robot, Q, self.deflections(joint_names, q, payload))
         p = np.empty((Q.shape[0], len(fids), 3))
         R = np.empty((Q.shape[0], 3, 3))

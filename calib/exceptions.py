@@ -129,3 +129,9 @@ class ExportError(CalibError):
     """A calibration cannot be exported in the format asked for (``calib export``): a robot the
     format cannot describe (a kinematics file of ur_description for a robot that is not its UR arm),
     or an option that does not apply."""
+
+
+class CalibWarning(UserWarning):
+    """A result that may be wrong without calib being sure (the Python API's form of the command
+    line's ``warning: ...`` lines): a calibration's joint-space terms used beyond what its campaign
+    covered, for instance (:meth:`calib.Calibration.extrapolation`)."""

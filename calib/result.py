@@ -142,7 +142,8 @@ class CalibrationResult:
     #: stderr as ``warning: ...``): the campaign's checks and the solver's
     warnings: list[str] = field(default_factory=list)
     #: joint-space error terms of the model (calib.model.jointterms): ``[{"joint", "term", "value", "std",
-    #: "unit"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]); empty: purely geometric
+    #: "unit", "range"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]; ``range`` [low, high]
+    #: of the term's feature over the campaign, N m of -g(q) for a compliance); empty: purely geometric
     joint_terms: list[dict] = field(default_factory=list)
     #: with joint terms: the campaign's payloads ``[{"mass" [kg], "com" [m, tool link frame], "poses"}]``
     #: and the gravity vector [m/s^2] in the robot base frame the compliance's torques were computed with
@@ -369,6 +370,11 @@ def _check_joint_terms(terms, payloads, gravity) -> None:
         v = t.get("value")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             raise ValueError(f"joint_terms: {t['joint']}.{t['term']} value must be a finite number, got {v!r}")
+        r = t.get("range")
+        numbers = isinstance(r, list) and len(r) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in r)
+        if r is not None and not (numbers and r[0] <= r[1]):
+            raise ValueError(f"joint_terms: {t['joint']}.{t['term']} range must be [low, high] finite numbers")
     if not isinstance(payloads, list) or not all(isinstance(p, dict) and len(p.get("com", [])) == 3 for p in payloads):
         raise ValueError("payloads must be a list of {mass, com, poses} objects")
     if gravity is not None and (not isinstance(gravity, list) or len(gravity) != 3

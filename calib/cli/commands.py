@@ -163,7 +163,7 @@ def cmd_compensate(args) -> int:
     from .._util.output import check_output_path
     from ..calibration import load_calibration
     from ..compensation.correction import compensate, nominal_targets
-    from ..compensation.files import load_joint_targets, load_target_payload
+    from ..compensation.files import load_joint_targets
     from ..exceptions import DataError, InputFileError, OutputError
 
     if Path(args.out).suffix.lower() == ".csv":
@@ -188,13 +188,12 @@ def cmd_compensate(args) -> int:
                             "own instrument frame: say which one the targets are in, --session NAME")
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
-    payload = args.payload if args.payload is not None or args.nominal_joints else load_target_payload(args.targets)
-    if payload is not None and not cal.result.joint_terms:
-        print("note: --payload / the targets' payload change nothing: the calibration has no compliance (no "
-              "joint-space terms)", file=sys.stderr)
+    payload = _compensation_payload(args, cal)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
                      tol=args.tol, max_iter=args.max_iter, components=args.components,
                      session=None if args.nominal_joints else args.session, payload=payload)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
@@ -202,6 +201,33 @@ def cmd_compensate(args) -> int:
     res.save(args.out, force=args.force)
     print(f"wrote {args.out}: {len(res)} commands for {', '.join(res.joint_names)}")
     return 0
+
+
+def _compensation_payload(args, cal):
+    """The payload of ``calib compensate``: ``--payload``, else the targets' (or nominal joints')
+    ``payload`` array or columns; what it changes said.
+
+    Raises:
+        DataError: both ``--payload`` and a payload in the file.
+    """
+    from ..compensation.files import load_target_payload
+    from ..exceptions import DataError
+    from ..model.jointterms import COMPLIANCE
+
+    source = args.nominal_joints or args.targets
+    given, misnamed = load_target_payload(source)
+    if misnamed:
+        print(f"warning: {source}: ignored array(s) {', '.join(misnamed)}: the payload is read from the array "
+              "'payload' (N x 4: mass [kg], centre of mass x, y, z [m] in the tool link's frame)", file=sys.stderr)
+    if args.payload is not None and given is not None:
+        raise DataError(f"{source} holds a payload per target and --payload is given too, which would replace it; "
+                        "leave out one of the two")
+    payload = args.payload if args.payload is not None else given
+    if payload is not None and not any(t["term"] == COMPLIANCE for t in cal.result.joint_terms):
+        has = "joint-space terms without a compliance" if cal.result.joint_terms else "no joint-space terms"
+        print(f"note: --payload / the targets' payload change nothing: the calibration has no compliance ({has})",
+              file=sys.stderr)
+    return payload
 
 
 def cmd_report(args) -> int:
@@ -218,6 +244,8 @@ def cmd_report(args) -> int:
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
                      units=args.units, angles=args.angles, reading=reading_options(args), other_urdf=args.other_urdf)
     note_ignored(d.measurements)
+    for w in d.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     nb, na = d.pose_norm(d.error_before), d.pose_norm(d.error_after)  # per pose, as identify reports
     points = (f" ({len(d.measured)} points, {d.n_markers} markers; per pose the RMS over its markers)"
               if d.n_markers > 1 else "")

@@ -13,15 +13,27 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Sequence
 
 from .._util.output import Terminated
-from ..exceptions import CalibError
+from ..exceptions import CalibError, CalibWarning
 from .parser import build_parser
 
 
 def _terminate(signum, frame):
     raise Terminated
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A :class:`calib.exceptions.CalibWarning` as one line ``warning: ...`` on stderr; others as Python shows them."""
+    if issubclass(category, CalibWarning):
+        print(f"warning: {' '.join(str(message).splitlines())}", file=sys.stderr)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
 
 
 def _value_options(parser: argparse.ArgumentParser) -> set[str]:
@@ -62,7 +74,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate)  # clean up like Ctrl-C
     try:
-        return args.func(args)
+        with warnings.catch_warnings():  # the API's CalibWarning is the command line's "warning: ..." line
+            warnings.simplefilter("always", CalibWarning)
+            warnings.showwarning = _show_warning
+            return args.func(args)
     except CalibError as e:
         from ..exceptions import OutputExistsError
 

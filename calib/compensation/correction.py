@@ -103,8 +103,10 @@ def compensate(
         A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
 
     Raises:
-        DataError: targets, seeds or payload malformed, joint names not matching the robot, or a
-            session with its own tool (each session's point differs: not supported).
+        DataError: targets, seeds or payload malformed, joint names not matching the robot, a
+            session with its own tool (each session's point differs: not supported), or joint-space
+            terms used so far beyond their campaign that their prediction is not determined
+            (:meth:`calib.Calibration.extrapolation`; not as far: ``warnings`` of the result).
         UnknownSessionError: ``session`` is not one of the calibration's.
     """
     if session is not None:
@@ -134,9 +136,11 @@ def compensate(
         out = solve.batches(targets, seeds, restarts=not given, label="compensating targets")
         if trajectory:
             out = solve.mend_jumps(targets, seeds, out)
+    # the commands' joint values and payloads, against what the calibration's terms were fitted on
+    notes = tuple(calibration.extrapolation(names, out[0], loads))
     return CompensationResult(q=out[0], joint_names=names, target=targets, converged=out[1], residual=out[2],
                               iterations=out[3], at_limit=out[4], seed=out[5], tolerance=float(accept),
-                              tolerance_source=source)
+                              tolerance_source=source, warnings=notes)
 
 
 def _tolerances(calibration: Calibration, tol: float | None) -> tuple[float, float, str]:

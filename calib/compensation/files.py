@@ -31,6 +31,8 @@ class CompensationResult:
             random restarts).
         tolerance: the convergence tolerance [m].
         tolerance_source: how it was chosen (e.g. ``"the calibration's noise estimate"``).
+        warnings: what may make the commands wrong (one line each): the calibration's joint-space
+            terms used beyond what its campaign covered (:meth:`calib.Calibration.extrapolation`).
     """
 
     q: np.ndarray
@@ -43,6 +45,7 @@ class CompensationResult:
     seed: np.ndarray
     tolerance: float
     tolerance_source: str = "given"
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("q", "target", "converged", "residual", "iterations", "at_limit", "seed"):
@@ -155,16 +158,27 @@ def load_joint_targets(path: str | Path, require_q: bool = False):
     return q, names, pos
 
 
-def load_target_payload(path: str | Path) -> np.ndarray | None:
-    """The ``payload`` array (N x 4: mass [kg], centre of mass [m] in the tool link's frame) of a
-    targets ``.npz``, or None (a CSV, or no such array).
+def load_target_payload(path: str | Path) -> tuple[np.ndarray | None, list[str]]:
+    """The payload (N x 4: mass [kg], centre of mass [m] in the tool link's frame) of a targets or
+    nominal-trajectory file (the ``.npz`` array ``payload``, the CSV columns ``payload_mass ..
+    payload_z``), or None; and the arrays of an ``.npz`` that look like a payload misnamed
+    (``payloads``, ``payload_mass``, ``mass``: they are not read).
 
     Raises:
         InputFileError: unreadable.
     """
     if Path(path).suffix.lower() == ".csv":
-        return None
-    return read_npz(path).get("payload")
+        from .._util.files import MAX_DATA_BYTES, regular_file
+        from ..data.tables import load_table
+
+        return load_table(regular_file(Path(path), MAX_DATA_BYTES)).get("payload"), []
+    arrays = read_npz(path)
+    misnamed = sorted(k for k in arrays if k != "payload" and ("payload" in k.lower() or k.lower() in MASS_NAMES))
+    return arrays.get("payload"), misnamed
+
+
+#: Array names that look like a payload's mass (``load_target_payload``).
+MASS_NAMES = ("mass", "masses", "load", "loads", "com")
 
 
 def _joint_values(q, joint_names, n_rows: int | None) -> np.ndarray:

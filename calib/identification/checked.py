@@ -121,18 +121,41 @@ def check_result(robot: Robot, result: CalibrationResult) -> list[str]:
     return result_warnings(robot, result, MAX_RMS_FRACTION * robot.reach)
 
 
-def terms_notes(problem, result: CalibrationResult, options: dict) -> list[str]:
-    """Notes on the joint-space terms: a payload given to a model that has no compliance (it changes
-    nothing)."""
-    from ..model.jointterms import COMPLIANCE, parse_kinds
+def terms_notes(problem, result: CalibrationResult, options: dict) -> tuple[list[str], list[str]]:
+    """Notes and warnings on the joint-space terms (:mod:`calib.model.jointterms`): with the default
+    (``model="auto"``, no ``terms``), which terms were not tried and why (the campaign does not cover
+    their feature); forced terms the campaign does not cover (they extrapolate over the rest of the
+    joint ranges: a warning); a payload given to a model that never has a compliance."""
+    from ..model.jointterms import COMPLIANCE, KINDS, JointTerms, no_torque_reason, not_covered, parse_kinds
+    from .assembly import terms_loads
 
     terms = options.get("terms")
     tried = options.get("model", "full") == "auto" and terms is None
-    asked = COMPLIANCE in parse_kinds(terms) if terms is not None else False
-    if options.get("payload") is not None and not tried and not asked:
-        return ["the payload given changes nothing: the model has no compliance (--terms compliance, or --model "
-                "auto, to have one)"]
-    return []
+    kinds = tuple(KINDS) if tried else parse_kinds(terms) if terms is not None else ()
+    notes, warnings = [], []
+    if options.get("payload") is not None and COMPLIANCE not in kinds:
+        notes.append("the payload given changes nothing: the model has no compliance (--terms compliance, or --model "
+                     "auto, to have one)")
+    if not kinds:
+        return notes, warnings
+    loads, gravity = terms_loads(problem.robot, problem.measurements, options.get("payload"), options.get("gravity"))
+    cover = JointTerms.for_campaign(problem.robot, problem.Q, kinds, loads, gravity, covered=True)
+    every = JointTerms.for_campaign(problem.robot, problem.Q, kinds, loads, gravity)
+    idle = COMPLIANCE in kinds and not np.any(every.phi[:, every.of_kinds([COMPLIANCE])])
+    if tried:
+        why = [not_covered(cover.skipped)] if cover.skipped else []
+        if idle:
+            why.append(f"compliance ({no_torque_reason(problem.robot, loads)})")
+        if why:
+            notes.append(f"joint-space terms not tried: {'; '.join(why)}")
+    else:
+        fitted = {(t["joint"], t["term"]) for t in result.joint_terms}
+        out = [s for s in cover.skipped if (s[0], s[1]) in fitted]
+        if out:
+            warnings.append(f"forced joint-space terms the campaign does not cover: {not_covered(out)}; fitted where "
+                            "their feature barely varies, they extrapolate over the rest of the joint ranges (the "
+                            "default, --model auto without --terms, tries only the covered ones)")
+    return notes, warnings
 
 
 def identify_checked(
@@ -181,7 +204,9 @@ def identify_checked(
         with stage("identification (model selection and fit)"):
             result = problem.solve()
         warnings += check_result(robot, result)
-        notes += [f"note: {n}" for n in terms_notes(problem, result, options)]
+        more_notes, more_warnings = terms_notes(problem, result, options)
+        notes += [f"note: {n}" for n in more_notes]
+        warnings += more_warnings
     except (DataError, IdentificationError) as e:
         if type(e) not in (DataError, IdentificationError):
             raise

@@ -122,8 +122,13 @@ def _joint_terms(problem, s: Solved, std: dict[int, float]) -> dict:
     terms = [i for i in lay.terms_indices() if i in set(s.cols.tolist())]
     if not terms:
         return {}
+    # each term's feature over the poses fitted (N m of -g(q), or sin / cos): where it was not
+    # extrapolated (calib.model.jointterms.extrapolation)
+    at = {int(c): k for k, c in enumerate(lay.terms_indices())}
+    phi = problem.terms.phi[s.rows]
     out = [{"joint": lay.group[i], "term": lay.names[i].split(".")[-1], "value": float(s.x[i]),
-            "std": None if i not in std else float(std[i]), "unit": lay.units[i]} for i in terms]
+            "std": None if i not in std else float(std[i]), "unit": lay.units[i],
+            "range": [float(phi[:, at[i]].min()), float(phi[:, at[i]].max())]} for i in terms]
     payloads, counts = np.unique(problem.payload, axis=0, return_counts=True)
     geo = [i for i in range(lay.size) if lay.group[i] != "points" and i not in set(lay.terms_indices().tolist())]
     urdf_pos = problem.errors(s.x_urdf)[0][s.rows]

@@ -45,6 +45,10 @@ ROUND_OFF = 1e-9
 #: A compliance is a candidate only where the campaign's torques span at least this fraction of the
 #: joint's torque range over the joint limits (:meth:`JointTerms.for_campaign`, ``covered``).
 TORQUE_COVERAGE = 0.5
+#: A harmonic of order k is a candidate where the campaign's range of its joint spans its period
+#: 2 pi / k, or this fraction of the joint's own range when that is shorter (a joint limited to +-pi:
+#: random poses within the limits shrunk by 5 % span 90 % of it).
+HARMONIC_COVERAGE = 0.8
 #: Configurations within the limits that give a joint's torque range over them (seeded).
 WORKSPACE_POSES = 256
 
@@ -246,14 +250,19 @@ class JointTerms:
     axis: np.ndarray
     q_index: list[tuple[int, int]]
     joint_names: tuple[str, ...]
+    #: with ``covered``: per term left out, ``(joint name, term, what the campaign spans, what it needs)``
+    #: (radians of the joint's range for a harmonic, a fraction of the torque range for a compliance)
+    skipped: tuple[tuple[str, str, float, float], ...] = ()
 
     @classmethod
     def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
                      gravity=GRAVITY, covered: bool = False) -> JointTerms:
         """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic
-        follower. With ``covered``, only the terms whose feature the campaign covers: a joint's
-        harmonic of order k where the campaign's range of that joint spans its period 2 pi / k
-        (over less it is not told from the joint's geometry and a polynomial in the angle), its
+        follower. With ``covered``, only the terms whose feature the campaign covers (the others
+        in ``skipped``): a joint's harmonic of order k where the campaign's range of that joint spans
+        its period 2 pi / k or, for a joint whose limits are closer than that,
+        :data:`HARMONIC_COVERAGE` of its own range (over less it is not told from the joint's
+        geometry and a polynomial in the angle, and is used where it was not fitted), its
         compliance where the campaign's gravity torques span :data:`TORQUE_COVERAGE` of their range
         over the joint limits (:func:`workspace_configurations`, carrying the campaign's payloads):
         beyond that, a term fitted on the campaign predicts by extrapolation."""
@@ -264,15 +273,21 @@ class JointTerms:
         if torques is not None:  # a torque that is zero but for round-off (a vertical axis) is zero
             torques[np.abs(torques) <= ROUND_OFF * max(np.abs(torques).max(initial=0.0), 1e-300)] = 0.0
         spans = _torque_spans(robot, payload, gravity) if covered and torques is not None else None
-        joint, term, phi = [], [], []
+        needs = _harmonic_spans(robot) if covered else None
+        joint, term, phi, skipped = [], [], [], []
         for k, j in enumerate(robot.chain):
             if j.kind == "prismatic" or j.name in robot.mimics:
                 continue
             for kind in kinds:
                 for t in KINDS[kind]:
-                    if covered and t != "compliance" and np.ptp(angles[:, k]) < 2 * np.pi / int(t[-1]) - 1e-9:
-                        continue
+                    if needs is not None and t != "compliance":
+                        need = min(2 * np.pi / int(t[-1]), needs[k])
+                        if np.ptp(angles[:, k]) < need - 1e-9:
+                            skipped.append((j.name, t, float(np.ptp(angles[:, k])), float(need)))
+                            continue
                     if spans is not None and t == "compliance" and np.ptp(torques[:, k]) < TORQUE_COVERAGE * spans[k]:
+                        if spans[k] > ROUND_OFF * spans.max():  # not said of a vertical axis: no torque anywhere
+                            skipped.append((j.name, t, float(np.ptp(torques[:, k]) / spans[k]), TORQUE_COVERAGE))
                         continue
                     joint.append(k)
                     term.append(t)
@@ -280,7 +295,7 @@ class JointTerms:
                                (np.sin if t.startswith("sin") else np.cos)(int(t[-1]) * angles[:, k]))
         return cls(tuple(kinds), np.array(joint, int), tuple(term),
                    np.column_stack(phi) if phi else np.zeros((len(Q), 0)),
-                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names))
+                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names), tuple(skipped))
 
     def at(self, robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
         """The features (len(Q) x T) of these terms at other configurations ``Q`` of ``robot``,
@@ -343,6 +358,32 @@ def deflections_at(robot, joint_terms: list[dict], joint_names, q: np.ndarray, p
     return terms.deflections(theta, np.arange(len(q)))
 
 
+def _harmonic_spans(robot) -> np.ndarray:
+    """Per chain joint, :data:`HARMONIC_COVERAGE` of its range [rad] within its limits
+    (:func:`calib.model.sampling.joint_box`), infinite for a continuous joint (it turns for ever)."""
+    from .sampling import joint_box
+
+    lo, hi = joint_box(robot)
+    return np.array([np.inf if j.kind == "continuous" else HARMONIC_COVERAGE * (b - a)
+                     for j, a, b in zip(robot.chain, lo, hi, strict=True)])
+
+
+def not_covered(skipped) -> str:
+    """The terms ``skipped`` (:attr:`JointTerms.skipped`) and why, grouped: what ``calib identify``
+    says in one line of the terms it did not try."""
+    names = {"sin1": "harmonics of q", "cos1": "harmonics of q", "sin2": "harmonics of 2q", "cos2": "harmonics of 2q",
+             "compliance": "compliance"}
+    groups: dict[str, list[str]] = {}
+    for joint, t, _, _ in skipped:
+        if joint not in groups.setdefault(names[t], []):
+            groups[names[t]].append(joint)
+    why = {"harmonics of q": "the campaign spans less than their period, or 80 % of the joint's own range",
+           "compliance": f"the campaign's torques span less than {TORQUE_COVERAGE:.0%} of their range over the "
+                         "joint limits"}
+    why["harmonics of 2q"] = why["harmonics of q"]
+    return "; ".join(f"{k} of {', '.join(js)} ({why[k]})" for k, js in groups.items())
+
+
 def _torque_spans(robot, payload: np.ndarray, gravity) -> np.ndarray:
     """Per chain joint, the range of its gravity torque [N m] over the joint limits
     (:func:`workspace_configurations`), each configuration carrying a payload of the campaign's."""
@@ -385,3 +426,93 @@ class Deflector:
         theta = np.array([self.value.get((terms.joint_names[k], t), 0.0) for k, t in zip(terms.joint, terms.term,
                                                                                          strict=True)])
         return terms.shift(Q, terms.deflections(theta, np.arange(len(Q))))
+
+
+#: A term's feature beyond its campaign's range (``result.joint_terms[...]["range"]``) by more than
+#: this fraction of that range is used by extrapolation (:func:`extrapolation`).
+EXTRAPOLATION_MARGIN = 0.05
+#: Refused where the predicted std of the point from extrapolated terms exceeds this many times the
+#: calibration's noise estimate.
+EXTRAPOLATION_REFUSAL = 10.0
+
+
+def extrapolation(torque_robot, robot, result, joint_names, q, payload=None) -> list[str]:
+    """Where a calibration's joint-space terms are used beyond what its campaign covered: a term
+    whose feature at joint values ``q`` carrying ``payload`` (a payload or a joint range the
+    campaign did not have) lies outside its range over the campaign by more than
+    :data:`EXTRAPOLATION_MARGIN` of it.
+
+    There the term predicts by extrapolation, with a std of the point of about its coefficient's
+    std times how far its feature is beyond that range times the joint's lever arm (the norm of its
+    column of the point's position Jacobian): inside the range the data fixed the deflection; a
+    constant part of it is held by the geometry anyway.
+
+    Args:
+        torque_robot: the nominal robot whose inertias give the torques (``Calibration.torque_model``).
+        robot: the calibrated robot (its tool the measured point), for the lever arms.
+        result: the calibration's :class:`calib.result.CalibrationResult` (its ``joint_terms`` with
+            their ``range``; a ``result.json`` without it is judged by its payload masses alone).
+
+    Returns:
+        One warning line, or none.
+
+    Raises:
+        DataError: where that std exceeds :data:`EXTRAPOLATION_REFUSAL` times the calibration's noise.
+    """
+    terms = result.joint_terms
+    if not terms:
+        return []
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    loads = check_payload(payload, len(q))
+    Q = torque_robot.configurations(joint_names, q)
+    kinds = tuple(k for k, names in KINDS.items() if any(t["term"] in names for t in terms))
+    every = JointTerms.for_campaign(torque_robot, Q, kinds, loads, result.gravity or GRAVITY)
+    where = {(every.joint_names[k], t): i for i, (k, t) in enumerate(zip(every.joint.tolist(), every.term,
+                                                                           strict=True))}
+    excess = np.zeros((len(q), len(terms)))
+    for i, t in enumerate(terms):
+        lo, hi = t.get("range") or (-np.inf, np.inf)
+        margin = EXTRAPOLATION_MARGIN * (hi - lo) if np.isfinite(hi - lo) else 0.0
+        phi = every.phi[:, where[(t["joint"], t["term"])]]
+        excess[:, i] = np.maximum(np.maximum(lo - margin - phi, phi - hi - margin), 0.0)
+    masses = [p["mass"] for p in result.payloads]
+    heavier = bool(masses) and any(t.get("range") is None for t in terms) and (
+        loads[:, 0].max() > max(masses) * (1 + EXTRAPOLATION_MARGIN) + 1e-9 or loads[:, 0].min() < min(masses) * (
+            1 - EXTRAPOLATION_MARGIN) - 1e-9)
+    out = np.flatnonzero(np.any(excess > 0, axis=1))
+    if not len(out) and not heavier:
+        return []
+    std = _extrapolated_std(robot, joint_names, q[out], terms, excess[out]) if len(out) else np.zeros(0)
+    names = [f"{terms[i]['joint']}.{terms[i]['term']}" for i in np.flatnonzero(np.any(excess > 0, axis=0))]
+    what = (f"the calibration's joint-space terms are used beyond what its campaign covered at {len(out)} of {len(q)} "
+            f"pose(s) ({', '.join(names[:4]) + (' ...' if len(names) > 4 else '') or 'its compliance'}: a payload "
+            f"of {_kg(loads[:, 0])} where the campaign carried {_kg(np.array(masses)) if masses else 'none'}, or joint "
+            "values it did not have)")
+    worst = float(std.max(initial=0.0))
+    noise = float(result.noise_estimate)
+    if np.isfinite(noise) and worst > EXTRAPOLATION_REFUSAL * noise:
+        raise DataError(f"{what}: their prediction there has a std up to {1e3 * worst:.3g} mm, more than "
+                        f"{EXTRAPOLATION_REFUSAL:g} times the calibration's noise ({1e3 * noise:.3g} mm): the campaign "
+                        "did not determine them there; calibrate with such payloads and poses, or without the terms "
+                        "(--terms none)")
+    return [f"{what}: predicted by extrapolation (std up to {1e6 * worst:.3g} um there)"]
+
+
+def _kg(m: np.ndarray) -> str:
+    lo, hi = float(m.min()), float(m.max())
+    return f"{lo:g} kg" if lo == hi else f"{lo:g} .. {hi:g} kg"
+
+
+def _extrapolated_std(robot, joint_names, q: np.ndarray, terms: list[dict], excess: np.ndarray) -> np.ndarray:
+    """Per pose, the std [m] of the point from the terms used beyond their range (:func:`extrapolation`):
+    the root sum of squares of std x excess x lever arm."""
+    model, data = robot.model, robot.model.createData()
+    Q = robot.configurations(joint_names, q)
+    col = {j.name: model.idx_vs[j.joint_id] for j in robot.chain}
+    sd = np.array([float(t.get("std") or 0.0) for t in terms])
+    out = np.empty(len(q))
+    for n, qn in enumerate(Q):
+        J = pin.computeFrameJacobian(model, data, qn, robot.tool_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        lever = np.array([np.linalg.norm(J[:, col[t["joint"]]]) if t["joint"] in col else 0.0 for t in terms])
+        out[n] = float(np.sqrt(np.sum((sd * excess[n] * lever) ** 2)))
+    return out

@@ -11,6 +11,7 @@ and predicted in its own instrument frame.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from ..calibration import Calibration, load_calibration, result_layout
 from ..data.checks import check_campaign
 from ..data.measurements import Measurements
 from ..data.npz import load_measurements
-from ..exceptions import DataError, InputFileError
+from ..exceptions import CalibWarning, DataError, InputFileError
 from ..identification.diagnosis import check_scale
 from ..model.evaluator import KinematicEvaluator
 from ..model.parametrisation import parse_components
@@ -60,6 +61,7 @@ class ReportData:
         urdf_alone: with joint-space terms, M x 3 points of ``calibrated.urdf`` alone (in its own
             instrument frame: what a URDF reader gets), else None. ``after`` includes the terms at
             the campaign's payloads.
+        warnings: what may make "after" wrong (:func:`report_warnings`), one line each.
     """
 
     calibration: Calibration
@@ -75,6 +77,7 @@ class ReportData:
     rotation_after: np.ndarray | None = None
     nominal: Robot | None = None
     urdf_alone: np.ndarray | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def error_before(self) -> np.ndarray:
@@ -168,6 +171,7 @@ def compute(
         raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
                         f"made from {result.measurement} data with {result.n_markers} marker(s)")
     sessions = _session_labels(result, meas, data_path)
+    notes = report_warnings(cal, meas, data_path)
     markers = np.asarray(meas.markers, dtype=float)
     seen = ~np.isnan(markers).any(axis=2)
     before, after, R_before, R_after, alone = _predict(cal, nominal, meas, sessions, markers, seen)
@@ -179,7 +183,29 @@ def compute(
     pose_index, marker = np.nonzero(seen)
     return ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
                       after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
-                      rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen])
+                      rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen],
+                      warnings=notes)
+
+
+def report_warnings(cal: Calibration, meas: Measurements, data_path) -> tuple[str, ...]:
+    """What may make the report's "after" wrong: data without the payload column of a calibration
+    whose compliance was fitted carrying payloads (predicted at none), the terms used beyond their
+    campaign (:meth:`calib.Calibration.extrapolation`, which refuses where they are undetermined).
+
+    Raises:
+        DataError: see :meth:`calib.Calibration.extrapolation`.
+    """
+    r = cal.result
+    out = []
+    carried = [p["mass"] for p in r.payloads if p["mass"] > 0]
+    if meas.payload is None and carried and any(t["term"] == "compliance" for t in r.joint_terms):
+        out.append(f"{data_path} has no payload column, but the calibration's compliance was fitted carrying "
+                   f"{min(carried):g} .. {max(carried):g} kg: every pose is predicted carrying none; give the data "
+                   "their payload (npz payload, CSV payload_mass, payload_x, payload_y, payload_z)")
+    load = np.zeros((len(meas), 4)) if meas.payload is None else meas.payload
+    if meas.kind != "fixed-point":
+        out += cal.extrapolation(meas.joint_names, meas.q, load)
+    return tuple(out)
 
 
 def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading, other_urdf=False):
@@ -278,7 +304,9 @@ def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, mar
         for s in progress(range(0, len(at), CHUNK), label="evaluating poses"):
             rows = at[s : s + CHUNK]
             before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
-            after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name, payload=load[rows])
+            with warnings.catch_warnings():  # said once, by compute (report_warnings)
+                warnings.simplefilter("ignore", CalibWarning)
+                after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name, payload=load[rows])
             if alone is not None:
                 alone[rows] = cal.measure(meas.joint_names, meas.q[rows], session=name, terms=False)[0]
             if lay.tool_rotation:

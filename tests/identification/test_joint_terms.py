@@ -5,6 +5,7 @@ predicts with them (the calibration, the compensation, the URDF alone)."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -119,9 +120,9 @@ def test_geometric_truth_keeps_no_term(name, seed):
 
 def test_candidates_only_where_the_campaign_covers_the_feature(ur10):
     """The default's term candidates: a harmonic of order k only where the campaign's range of the
-    joint spans 2 pi / k, a compliance only where the campaign's torques span half their range over
-    the joint limits (both computed here independently of calib's term list); forced terms keep
-    every one."""
+    joint spans 2 pi / k (or 80 % of the joint's range when shorter: the elbow's +-pi), a compliance
+    only where the campaign's torques span half their range over the joint limits (both computed
+    here independently of calib's term list); forced terms keep every one."""
     q = sample_joints(ur10, 80, np.random.default_rng(5))
     q[:, 1] = np.random.default_rng(6).uniform(-1.8, -1.4, 80)  # shoulder lift over 0.4 rad
     q[:, 3] = np.random.default_rng(7).uniform(-1.0, 1.5, 80)  # wrist 1 over 2.5 rad: pi > 2.5
@@ -136,8 +137,9 @@ def test_candidates_only_where_the_campaign_covers_the_feature(ur10):
     tau_w = gravity_torques(ur10, ur10.configurations(ur10.chain_names, q_w), np.zeros((2000, 4)))
     for k in range(6):
         span = np.ptp(q[:, k])
-        for t in ("sin1", "cos1", "sin2", "cos2"):
-            assert ((k, t) in names) == (span >= 2 * np.pi / int(t[-1])), (k, t, span)
+        for t in ("sin1", "cos1", "sin2", "cos2"):  # the period, or 80 % of a shorter joint range
+            need = min(2 * np.pi / int(t[-1]), 0.8 * (hi[k] - lo[k]))
+            assert ((k, t) in names) == (span >= need), (k, t, span)
         if np.ptp(tau_w[:, k]) == 0:  # a vertical axis: no torque anywhere (the gauge holds it)
             continue
         ratio = np.ptp(tau[:, k]) / np.ptp(tau_w[:, k])
@@ -208,7 +210,8 @@ def test_compliance_truth_keeps_compliance_and_predicts_another_payload(ur10, tm
     def rms(p):
         return float(np.sqrt(np.mean(np.sum((p - test.position) ** 2, axis=1))))
 
-    assert rms(cal.positions(test.joint_names, test.q, payload=8.0)) < 25e-6
+    with pytest.warns(calib.exceptions.CalibWarning, match="8 kg where the campaign carried 0 .. 5 kg"):
+        assert rms(cal.positions(test.joint_names, test.q, payload=8.0)) < 25e-6
     assert rms(cal_geo.positions(test.joint_names, test.q)) > 300e-6
     # the URDF alone (in its own instrument frame) against the geometric calibration, unloaded
     unloaded = calib.simulate(ur10, noise=0.0, seed=0, compliance=COMPLIANCE, joints=qt)
@@ -222,8 +225,10 @@ def test_compliance_truth_keeps_compliance_and_predicts_another_payload(ur10, tm
     # held in memory (Calibration.of), the calibration predicts as the folder loaded back
     mem = calib.Calibration.of(ur10, res)
     for kw in ({"payload": 8.0}, {"terms": False}):
-        np.testing.assert_allclose(mem.positions(test.joint_names, test.q, **kw),
-                                   cal.positions(test.joint_names, test.q, **kw), rtol=0, atol=1e-12)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", calib.exceptions.CalibWarning)  # 8 kg: said above
+            np.testing.assert_allclose(mem.positions(test.joint_names, test.q, **kw),
+                                       cal.positions(test.joint_names, test.q, **kw), rtol=0, atol=1e-12)
 
 
 def test_compensation_at_a_payload_lands_the_loaded_tool(ur10, tmp_path):
@@ -340,3 +345,57 @@ def test_payload_and_gravity_no_robot_has_are_refused(ur10, tmp_path, capsys):
     refused(capsys, ["simulate", "--robot", "ur10", "--tool", "tool0", "--payload", "1e9", "--out",
                      str(tmp_path / "s.npz")], "no robot arm carries that")
     assert not (tmp_path / "o").exists() and not (tmp_path / "s.npz").exists()
+
+
+def _tiago(tmp_path, session: str):
+    """The TIAGo of FIGAROH's example (tools/vs_figaroh.py builds its URDF) and one shipped session."""
+    from conftest import ROOT, benchmark
+
+    vf = benchmark("vs_figaroh")
+    case = vf.tiago_case(ROOT / "data" / "tiago-mocap", tmp_path)
+    return case.robot, calib.load_measurements(ROOT / "data" / "tiago-mocap" / session, robot=case.robot)
+
+
+def test_the_default_keeps_no_undetermined_compliance(tmp_path):
+    """Round 3, item 5: on a shipped TIAGo session (63 postures, 4 markers, 0 kg) the default kept
+    arm_5's compliance 0.016 +- 0.027 and arm_7's -15 +- 26 rad/(N m). A term kept is now at least 2
+    std from zero (test 4 of calib.identification.selection.terms)."""
+    robot, meas = _tiago(tmp_path, "qualisys_2021-11-30-1403_static_postures.csv")
+    res = calib.identify(robot, meas, model="auto")
+    assert all(abs(t["value"]) >= 2 * t["std"] for t in res.joint_terms), res.joint_terms
+    assert not {"arm_5_joint", "arm_7_joint"} & {t["joint"] for t in res.joint_terms if t["term"] == "compliance"}
+
+
+def test_a_first_harmonic_is_kept_on_a_joint_limited_to_pi(ur10):
+    """Round 3, item 10: the coverage rule asked a campaign to span 2 pi whatever the joint's limits,
+    so the UR10 elbow's (+-pi) first harmonic was never a candidate. Now judged against the joint's
+    own range: kept, and the held-out error against the simulated truth is the noise's."""
+    h = {"elbow_joint.sin1": 4e-4, "elbow_joint.cos1": -3e-4}
+    meas = calib.simulate(ur10, 150, noise=NOISE, seed=4, harmonics=h)
+    res = calib.identify(ur10, meas, model="auto")
+    got = {f"{t['joint']}.{t['term']}": t for t in res.joint_terms}
+    for name, value in h.items():
+        assert abs(got[name]["value"] - value) <= 3 * got[name]["std"], (name, got.get(name))
+    qt = sample_joints(ur10, 200, np.random.default_rng(9))
+    test = calib.simulate(ur10, noise=0.0, seed=4, harmonics=h, joints=qt)
+    e = calib.Calibration.of(ur10, res).positions(test.joint_names, test.q) - test.position
+    assert np.sqrt(np.mean(np.sum(e**2, axis=1))) < NOISE
+
+
+def test_the_terms_not_tried_are_said_and_forced_ones_uncovered_warn(ur10, capsys, tmp_path):
+    """Round 3, items 10 and 9: one line says which terms the default did not try and why; forced
+    terms the campaign does not cover (a +-0.2 rad campaign: they doubled the whole-workspace error)
+    warn, and the warning is kept in result.json."""
+    from calib.identification.checked import identify_checked
+
+    meas = calib.simulate(ur10, 60, noise=NOISE, seed=5, joint_span=0.2)
+    lines = []
+    identify_checked(ur10, meas, model="auto", warn=lines.append)
+    (note,) = [w for w in lines if w.startswith("note: joint-space terms not tried")]
+    assert "harmonics of q of shoulder_pan_joint" in note and "less than their period" in note
+    assert "compliance of shoulder_lift_joint" in note and "span less than 50% of their range" in note
+    res = identify_checked(ur10, meas, model="full", terms="harmonics")
+    (w,) = [w for w in res.warnings if w.startswith("forced joint-space terms the campaign does not cover")]
+    assert "harmonics of 2q of shoulder_pan_joint" in w and "extrapolate over the rest of the joint ranges" in w
+    covered = identify_checked(ur10, calib.simulate(ur10, 200, noise=NOISE, seed=5), model="full", terms="harmonics")
+    assert not [w for w in covered.warnings if "does not cover" in w]

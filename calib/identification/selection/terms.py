@@ -1,10 +1,12 @@
 """Which joint-space terms (:mod:`calib.model.jointterms`) the data support: the terms stage of the model
 selection (:func:`calib.identification.selection.choice.select_model`, ``terms="auto"``).
 
-A term is kept only when it passes three tests, each against what geometry alone gives:
+A term is kept only when it passes four tests, the first three against what geometry alone gives:
 
 1. *The campaign covers its feature.* A harmonic of order k of a joint is a candidate only where
-   the campaign's range of that joint spans its period 2 pi / k, a compliance only where the
+   the campaign's range of that joint spans its period 2 pi / k (or, for a joint whose limits are
+   closer than that, 80 % of its own range: a first harmonic of a joint limited to +-pi), a
+   compliance only where the
    campaign's gravity torques on the joint span half their range over the joint limits
    (:meth:`calib.model.jointterms.JointTerms.for_campaign`, ``covered``): over less a harmonic is not
    told from the joint's geometry and a polynomial in its angle, and either predicts the rest of
@@ -22,6 +24,13 @@ A term is kept only when it passes three tests, each against what geometry alone
    ``sigma^2 (J^T J + lambda D^2)^-1``, against the geometric candidate of the same model and
    prior, at :data:`calib.model.jointterms.WORKSPACE_POSES` seeded configurations within the limits
    carrying the campaign's payloads) must stay below the held-out squared error they remove.
+4. *It is determined.* A compliance whose value in a candidate that passed is below
+   :data:`DETERMINED_STD` std (a harmonic: its sine and its cosine both below), is undetermined: it is
+   taken out and the sets are scored again without it (on a TIAGo mocap session, a wrist compliance
+   178 +- 66 rad/(N m) turned the wrist by degrees at a payload the campaign never carried).
+
+The first test's line: ``calib identify`` says which terms were not tried and why
+(:func:`calib.model.jointterms.not_covered`).
 """
 
 from __future__ import annotations
@@ -35,12 +44,18 @@ from .folds import Folds
 #: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
 #: than this many standard errors (test 2).
 TERMS_SE = 2.0
+#: A term kept must be this many std from zero (test 4).
+DETERMINED_STD = 2.0
+#: Rounds of "take the undetermined terms out, score again" (test 4).
+MAX_PRUNING_ROUNDS = 3
 
 
 def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns,
                  rows: np.ndarray, fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
     """The candidates with each set of the terms ``ext`` holds, and those of them that pass tests 2
-    and 3 (module docstring) against the scored geometric candidates ``geometric``.
+    to 4 (module docstring) against the scored geometric candidates ``geometric``. A term that test
+    4 finds undetermined is taken out of ``ext`` (its ``identifiable_terms``) and the sets are
+    scored again without it.
 
     Args:
         problem: the geometric problem; ``ext`` the same with its term candidates
@@ -53,6 +68,18 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     Returns:
         ``(scored, kept)``.
     """
+    for _ in range(MAX_PRUNING_ROUNDS):
+        scored, kept = _tests(problem, ext, geometric, chosen, priors, full_columns, rows, fd, starts)
+        drop = undetermined_terms(ext, kept)
+        if not drop:
+            return scored, kept
+        ext.identifiable_terms = np.array([i for i in ext.identifiable_terms if int(i) not in drop], int)
+    return scored, []
+
+
+def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns, rows: np.ndarray,
+           fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
+    """The candidates with each set of ``ext``'s terms, scored, and those that pass tests 2 and 3."""
     scored = _score_terms(ext, chosen, priors, full_columns, rows, fd, extended(starts, ext))
     best = min(geometric, key=lambda c: c.cv_position_rms)
     better = _beat_geometry(scored, best)
@@ -72,6 +99,35 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
         if added < float(np.mean(best.scoring.sq - c.scoring.sq)):
             kept.append(c)
     return scored, kept
+
+
+def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
+    """Test 4: the columns (indices into x) of ``ext``'s terms that the best of ``candidates`` (least
+    held-out error) of each set of terms fits below :data:`DETERMINED_STD` of its std
+    (``sigma^2 (J^T J + lambda D^2)^-1``): a compliance alone, the sine and cosine of one joint's
+    harmonic of one order together (either of them above keeps both: they are its amplitude and
+    phase)."""
+    columns = ext.layout.terms_indices()
+    best: dict[tuple, Candidate] = {}
+    for c in candidates:
+        if c.terms not in best or c.cv_position_rms < best[c.terms].cv_position_rms:
+            best[c.terms] = c
+    out: set[int] = set()
+    for c in best.values():
+        sc = c.scoring
+        std = np.sqrt(np.maximum(np.diag(sc.sigma2 * np.linalg.pinv(sc.gram, hermitian=True)), 0.0))
+        where = {int(col): k for k, col in enumerate(sc.cols)}
+        groups: dict[tuple, list[tuple[int, float]]] = {}
+        for i, col in enumerate(columns.tolist()):
+            if col not in where:
+                continue
+            t = ext.terms.term[i]
+            z = abs(float(sc.x[col])) / max(float(std[where[col]]), 1e-300)
+            groups.setdefault((int(ext.terms.joint[i]), t if t == "compliance" else t[-1]), []).append((col, z))
+        for members in groups.values():
+            if max(z for _, z in members) < DETERMINED_STD:
+                out |= {col for col, _ in members}
+    return out
 
 
 def extended(starts: dict | None, ext) -> dict | None:
