@@ -262,6 +262,11 @@ def cmd_report(args) -> int:
     return 0
 
 
+#: ``plan --measured``: a campaign whose fit leaves a noise estimate beyond this many times ``--noise``
+#: is not fitted by the model (the Cramér-Rao prediction assumes it is).
+MISFIT = 3.0
+
+
 def _plan_geometry(args, robot):
     """Where ``calib plan`` takes its Jacobians (``--calibration``, else the identified geometry of
     a ``--measured`` campaign with measured positions, else None: the nominal one), and the chain
@@ -298,6 +303,12 @@ def _plan_geometry(args, robot):
                   "at the nominal geometry", file=sys.stderr)
             why = "could not be identified"
         else:
+            if result.noise_estimate > MISFIT * args.noise:
+                print(f"warning: the identified model misses {args.measured} by {length(result.rms_after)} RMS (noise "
+                      f"estimate {length(result.noise_estimate)}), more than {MISFIT:g} times --noise "
+                      f"{length(args.noise)}: the model does not fit these data (unmodelled errors, outliers, or a "
+                      "larger noise), and the predicted accuracy, which assumes it does, is optimistic; give the "
+                      "noise the campaign shows, or find what the model misses", file=sys.stderr)
             return Geometry.from_result(robot, result, f"the identified geometry of {args.measured} (calib identify "
                                         f"--model full: {len(meas)} poses, RMS after "
                                         f"{length(result.rms_after)})"), measured

@@ -81,3 +81,51 @@ def test_compensate_uses_the_targets_session(tmp_path, capsys, ur5):
     res = np.load(tmp_path / "c.npz")
     # the measured joints put the calibrated point on the targets: compensation finds them again
     assert res["converged"].all() and np.abs(res["q"] - meas.q[at]).max() < 1e-3
+
+
+@pytest.fixture(scope="module")
+def compliant(tmp_path_factory):
+    """A UR10 calibration with compliance (simulated 0 .. 5 kg) and one with harmonics alone."""
+    ur10 = calib.load_robot(robot="ur10", tool="tool0")
+    d = tmp_path_factory.mktemp("terms")
+    meas = calib.simulate(ur10, 100, noise=2e-5, seed=3, compliance={"shoulder_lift_joint": 5e-6,
+                                                                     "elbow_joint": 8e-6}, payload_range=(0.0, 5.0))
+    calib.save_calibration(d / "cal", ur10, calib.identify(ur10, meas, model="full", terms="compliance"))
+    calib.save_calibration(d / "harm", ur10, calib.identify(ur10, meas, model="full", terms="harmonics"))
+    calib.save_measurements(d / "m.npz", meas)
+    return ur10, meas, d
+
+
+def test_compensate_reads_every_payload_and_says_what_it_ignores(compliant, tmp_path, capsys):
+    """Round 3, items 9 and 16: `--nominal-joints` ignored its file's payload array; a misspelt one
+    (`payloads`, `payload_mass`: a 408 um miss instead of 7.5) was ignored silently; `--payload` on a
+    harmonics-only calibration said nothing; payload columns of a targets CSV were "unknown joint names"."""
+    ur10, meas, d = compliant
+    q = meas.q[:4]
+    cal = calib.load_calibration(d / "cal")
+    expected = calib.compensate(cal, calib.compensation.correction.nominal_targets(cal, ur10, meas.joint_names, q),
+                                q_seed=q, joint_names=meas.joint_names, trajectory=True, payload=3.0).q
+    names = np.array(meas.joint_names)
+    np.savez(tmp_path / "traj.npz", q=q, joint_names=names, payload=np.tile([3.0, 0, 0, 0], (4, 1)))
+    argv = ["compensate", "--calibration", str(d / "cal"), "--out", str(tmp_path / "c.npz")]
+    assert main([*argv, "--nominal-joints", str(tmp_path / "traj.npz")]) == 0
+    np.testing.assert_allclose(np.load(tmp_path / "c.npz")["q"], expected, rtol=0, atol=1e-9)
+    refused(capsys, [*argv, "--nominal-joints", str(tmp_path / "traj.npz"), "--payload", "3", "--force"],
+            "holds a payload per target and --payload is given too")
+    for key in ("payloads", "payload_mass"):
+        np.savez(tmp_path / "t.npz", position=meas.position[:4], q=q, joint_names=names, **{key: np.full(4, 3.0)})
+        assert main([*argv, "--targets", str(tmp_path / "t.npz"), "--force"]) == 0
+        assert f"warning: {tmp_path / 't.npz'}: ignored array(s) {key}: the payload is read from the array " \
+               "'payload'" in capsys.readouterr().err
+    assert main(["compensate", "--calibration", str(d / "harm"), "--targets", str(tmp_path / "t.npz"), "--payload",
+                 "3", "--out", str(tmp_path / "h.npz")]) == 0
+    assert "change nothing: the calibration has no compliance (joint-space terms without a compliance)" in \
+        capsys.readouterr().err
+    csv = tmp_path / "t.csv"
+    rows = [",".join(repr(float(v)) for v in (*meas.position[i], *q[i], 3.0, 0, 0, 0)) for i in range(4)]
+    csv.write_text(",".join(["x", "y", "z", *names, "payload_mass", "payload_x", "payload_y", "payload_z"]) + "\n"
+                   + "\n".join(rows) + "\n")
+    assert main([*argv, "--targets", str(csv), "--force"]) == 0
+    targets_q = np.load(tmp_path / "c.npz")["q"]
+    np.testing.assert_allclose(targets_q, calib.compensate(cal, meas.position[:4], q_seed=q, joint_names=names,
+                                                           payload=3.0).q, rtol=0, atol=1e-9)

@@ -254,3 +254,18 @@ def test_benchmark_runs_small():
         assert int(fail) == 0 and int(row[2]) > 0  # every campaign identified; poses needed found
         assert 0 < float(spread) < 0.5
     assert "plan time" in r.stdout and "workspace / D-optimal" in r.stdout
+
+
+def test_plan_measured_says_when_the_model_does_not_fit(tmp_path, capsys):
+    """Round 3, item 9: `plan --measured` predicted micrometres for a campaign its model misses by
+    hundreds (the Cramér-Rao prediction assumes the model fits): a warning says so; a campaign
+    that fits at the stated noise gets none."""
+    ur5 = calib.load_robot(robot="ur5")
+    argv = ["plan", "--robot", "ur5", "--poses", "5", "--candidates", "300", "--workspace", "100", "--noise", "2e-5",
+            "--out", str(tmp_path / "p.npz"), "--force", "--measured"]
+    for transmission, warned in ((0.0, False), (2e-3, True)):
+        meas = calib.simulate(ur5, 40, noise=2e-5, seed=3, transmission=transmission)
+        calib.save_measurements(tmp_path / "m.npz", meas, force=True)
+        assert main([*argv, str(tmp_path / "m.npz")]) == 0
+        err = capsys.readouterr().err
+        assert ("the model does not fit these data" in err and "is optimistic" in err) == warned, err

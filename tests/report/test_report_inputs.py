@@ -12,6 +12,7 @@ from conftest import campaign_csv, copy_calibration, pose_campaign, refused, sav
 
 import calib
 import calib._util.files
+import calib.report.page
 from calib.cli.entry import main
 
 
@@ -168,3 +169,21 @@ def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5, mo
     refused(capsys, ["report", "--calibration", str(cal), "--data", str(tmp_path / "m.csv"), "--out",
                      str(tmp_path / "r4")], "metres read as millimetres", "--units mm")
     assert not (tmp_path / "r1").exists() and not (tmp_path / "r4").exists()
+
+
+def test_report_on_data_without_their_payload_says_so(tmp_path, capsys, monkeypatch):
+    """Round 3, item 9: `calib report` of a calibration with compliance (fitted at 0 .. 5 kg) on the
+    same data without their payload column predicted every pose unloaded (141.7 um instead of 35.3)
+    without a word: a warning line now; with the payload, none."""
+    _no_plots(monkeypatch)
+    ur10 = calib.load_robot(robot="ur10", tool="tool0")
+    meas = calib.simulate(ur10, 80, noise=2e-5, seed=3, compliance={"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6},
+                          payload_range=(0.0, 5.0))
+    calib.save_calibration(tmp_path / "cal", ur10, calib.identify(ur10, meas, model="full", terms="compliance"))
+    calib.save_measurements(tmp_path / "with.npz", meas)
+    save_npz(tmp_path / "without.npz", meas.q, meas.position, names=meas.joint_names)
+    for name, warned in (("with", False), ("without", True)):
+        assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(tmp_path / f"{name}.npz"),
+                     "--out", str(tmp_path / f"rep_{name}")]) == 0
+        err = capsys.readouterr().err
+        assert ("has no payload column, but the calibration's compliance was fitted carrying" in err) == warned, err
