@@ -122,12 +122,7 @@ def compensate(
         ranges = calibration.result.joint_ranges
         hold = [n for n in names if n in ranges and ranges[n][1] - ranges[n][0] <= 1e-12]
     hold = tuple(hold)
-    from ..model.jointterms import check_payload
-
-    loads = check_payload(payload, n)
-    distinct, which = np.unique(loads, axis=0, return_inverse=True)
-    which = np.ravel(which)
-    iks = [PointIK.for_calibration(calibration, names, components, hold, payload=p) for p in distinct]
+    loads, iks, which = _payload_iks(calibration, names, components, hold, payload, n)
     solve = _Solve(iks, which, tol, max_iter, accept)
     seeds, given = _seeds(calibration, iks[0], targets, q_seed, names, nominal, trajectory, components, hold, solve)
     if trajectory and not given:
@@ -141,6 +136,20 @@ def compensate(
     return CompensationResult(q=out[0], joint_names=names, target=targets, converged=out[1], residual=out[2],
                               iterations=out[3], at_limit=out[4], seed=out[5], tolerance=float(accept),
                               tolerance_source=source, warnings=notes)
+
+
+def _payload_iks(calibration: Calibration, names, components, hold, payload, n: int) -> tuple:
+    """The payload per target (N x 4), one :class:`PointIK` per distinct payload, and each target's.
+
+    Raises:
+        DataError: a payload malformed, or one no robot carries.
+    """
+    from ..model.jointterms import check_payload
+
+    loads = check_payload(payload, n, calibration.torque_model if calibration.result.joint_terms else None)
+    distinct, which = np.unique(loads, axis=0, return_inverse=True)
+    iks = [PointIK.for_calibration(calibration, names, components, hold, payload=p) for p in distinct]
+    return loads, iks, np.ravel(which)
 
 
 def _tolerances(calibration: Calibration, tol: float | None) -> tuple[float, float, str]:

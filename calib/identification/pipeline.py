@@ -1,7 +1,8 @@
 """Identification: the pipeline from a built problem to a result.
 
-    problem -> complete fit (gauge, weakly determined, undetermined) -> [outliers] -> [model
-    selection] -> final fit -> analysis -> result
+    problem -> complete fit (gauge, weakly determined, undetermined) -> [model selection] -> final
+    fit -> outliers of the final model -> [without them: complete fit, model selection, final fit]
+    -> analysis -> result
 
 Each step has its own module with a small contract: the problem and its gauge (:mod:`.problem`), the
 solver (:mod:`.solver`), model selection (:mod:`.selection`), the analysis at the solution
@@ -28,6 +29,8 @@ the one the convention names, deterministic, not the solver's path.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -148,10 +151,11 @@ def solve(
         prior: strength lambda >= 0 of the prior on the joint errors (:func:`calib.identification.solver.fit`).
         loss: ``"linear"``, ``"soft_l1"`` or ``"huber"``; robust losses use
             ``f_scale = 2 sigma``, sigma the robust (MAD) noise estimate of a linear fit.
-        drop_outliers: leave out the poses flagged as outliers before the model is chosen and
-            fitted (else they are only reported).
+        drop_outliers: leave out the poses flagged as outliers, then choose and fit the model
+            again without them (else they are only reported).
         outlier_threshold: a pose is an outlier when one of its residual rows exceeds this
-            many robust sigmas of a robust fit of the complete model.
+            many robust sigmas of a robust fit of the final model (the one chosen, with its
+            joint-space terms, fitted on every pose).
 
     Raises:
         IdentificationError: the solver produced non-finite values, or joint errors significantly
@@ -167,18 +171,48 @@ def solve(
     rows = problem.all_rows
     n_eval0 = problem.n_evaluations
 
-    # 1. the complete model on every pose: its free parameters, and the outliers of a robust fit
+    # 1. the complete model on every pose: its free parameters
     full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     if problem.reestimate_rotation_weight(x_full, full_cols, rows):  # pose data: noises from a better fit
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
-    outliers = _outliers(problem, x_full, full_cols, rows, outlier_threshold)
+    # 2. the model, the prior and the joint-space terms, and the final fit
+    f = _choose_and_fit(problem, model, prior, loss, rows, full_cols, x_full, x_bt, max_nfev)
+    # 3. the outliers of a robust fit of that final model (its joint-space terms fit what the
+    # geometry alone leaves at the heaviest payloads): reported, or left out and steps 1-2 again
+    outliers = _outliers(f.problem, f.x, f.cols, rows, outlier_threshold)
     dropped: list[int] = []
     if drop_outliers and outliers:
         rows = _drop(problem, rows, outliers, full_cols)
         dropped = list(outliers)
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
+        f = _choose_and_fit(problem, model, prior, loss, rows, full_cols, x_full, x_bt, max_nfev)
+    problem, terms = f.problem, f.terms
+    x_urdf = urdf_geometry(problem, f.x, f.cols, rows, start=f.x_full) if len(problem.term_columns(terms)) else None
+    return outcome.result(problem, outcome.Solved(f.x, f.cols, full_cols, freed, f.prior, f.model, loss, rows, f.fit,
+                                                  outliers, dropped, f.selection, problem.n_evaluations - n_eval0,
+                                                  x_urdf))
 
-    # 2. the model, the prior and the joint-space terms
+
+@dataclass
+class _Final:
+    """The chosen model (:func:`_choose_and_fit`) and its fit."""
+
+    problem: IdentificationProblem  # with the chosen joint-space terms, if any
+    model: str
+    prior: float
+    terms: tuple[str, ...]
+    selection: dict | None
+    x: np.ndarray
+    cols: np.ndarray
+    fit: object
+    x_full: np.ndarray  # the complete geometric fit, in ``problem``'s layout
+
+
+def _choose_and_fit(problem: IdentificationProblem, model: str, prior: float | None, loss: str, rows: np.ndarray,
+                    full_cols: np.ndarray, x_full: np.ndarray, x_bt: np.ndarray, max_nfev: int | None) -> _Final:
+    """The model, the prior and the joint-space terms (cross-validated with ``model="auto"``), then
+    the final fit on ``rows``, warm-started from the cross-validation's fit of the chosen candidate."""
+    o = problem.options
     selection, start = None, None
     terms = () if o["terms"] == "auto" or problem.terms is None else o["terms"]
     if model == "auto":
@@ -191,8 +225,6 @@ def solve(
         if sel.problem is not problem:  # the chosen model has joint-space terms: its problem is the larger one
             problem, x_full, x_bt = sel.problem, _padded(x_full, sel.problem), _padded(x_bt, sel.problem)
     prior = 0.0 if prior is None else float(prior)
-
-    # 3. the final fit, warm-started (from the cross-validation's fit of the chosen candidate)
     cols = np.concatenate([full_cols if model == "full" else problem.model_columns(model),
                            problem.term_columns(terms)])
     if start is None:
@@ -201,10 +233,7 @@ def solve(
     if loss != "linear":
         f_scale = 2 * analysis.robust_sigma(problem, x, rows)
         x = problem.fit(cols, prior, rows, start=x, loss=loss, f_scale=f_scale, max_nfev=max_nfev)
-    fit = problem.last_fit
-    x_urdf = urdf_geometry(problem, x, cols, rows, start=x_full) if len(problem.term_columns(terms)) else None
-    return outcome.result(problem, outcome.Solved(x, cols, full_cols, freed, prior, model, loss, rows, fit, outliers,
-                                                  dropped, selection, problem.n_evaluations - n_eval0, x_urdf))
+    return _Final(problem, model, prior, terms, selection, x, cols, problem.last_fit, x_full)
 
 
 def _padded(x: np.ndarray, problem) -> np.ndarray:
@@ -265,15 +294,16 @@ def _check_options(problem: IdentificationProblem, model: str, prior: float | No
         raise DataError(f"prior must be a finite number >= 0, got {prior}")
 
 
-def _outliers(problem: IdentificationProblem, x_full: np.ndarray, cols: np.ndarray, rows: np.ndarray,
+def _outliers(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray,
               threshold: float) -> list[int]:
-    """The poses a robust fit of the complete model (soft_l1, linearised at the complete fit
-    ``x_full``: :func:`calib.identification.solver.fit_linearised`) leaves beyond ``threshold`` robust sigmas."""
-    sigma = analysis.robust_sigma(problem, x_full, rows)
+    """The poses a robust fit of the final model (its free parameters ``cols``, joint-space terms
+    included; soft_l1, linearised at its fit ``x``: :func:`calib.identification.solver.fit_linearised`)
+    leaves beyond ``threshold`` robust sigmas."""
+    sigma = analysis.robust_sigma(problem, x, rows)
     try:
-        x_rob = fit_linearised(problem, x_full, cols, rows, "soft_l1", 2 * sigma, tol=max(0.01 * sigma, 1e-9))
+        x_rob = fit_linearised(problem, x, cols, rows, "soft_l1", 2 * sigma, tol=max(0.01 * sigma, 1e-9))
     except IdentificationError:
-        x_rob = x_full
+        x_rob = x
     return analysis.outliers(problem, x_rob, rows, analysis.robust_sigma(problem, x_rob, rows), threshold)
 
 

@@ -399,3 +399,18 @@ def test_the_terms_not_tried_are_said_and_forced_ones_uncovered_warn(ur10, capsy
     assert "harmonics of 2q of shoulder_pan_joint" in w and "extrapolate over the rest of the joint ranges" in w
     covered = identify_checked(ur10, calib.simulate(ur10, 200, noise=NOISE, seed=5), model="full", terms="harmonics")
     assert not [w for w in covered.warnings if "does not cover" in w]
+
+
+def test_outliers_are_judged_against_the_final_model(ur10):
+    """Round 3, item 4: with compliance kept, a clean simulated UR10 (20 um noise, 0 .. 5 kg, largest
+    final residual near 3 sigma) had 18 "outliers": its heaviest poses, judged against the geometric
+    model, which --drop-outliers then threw away. Judged against the final model: none, and a real
+    one (a pose moved by 1 mm) is still flagged and dropped alone."""
+    meas = calib.simulate(ur10, 300, noise=NOISE, seed=0, compliance=COMPLIANCE, payload_range=(0.0, 5.0))
+    res = calib.identify(ur10, meas, model="auto")
+    assert res.joint_terms and res.outliers == [] and float(np.max(res.residuals)) < 4 * NOISE
+    position = meas.position.copy()
+    position[7] += [1e-3, 0.0, 0.0]
+    bad = calib.Measurements(q=meas.q, joint_names=meas.joint_names, position=position, payload=meas.payload)
+    res = calib.identify(ur10, bad, model="auto", drop_outliers=True)
+    assert res.outliers == [7] and res.dropped == [7] and res.joint_terms
