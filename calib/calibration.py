@@ -24,7 +24,7 @@ from .model.evaluator import KinematicEvaluator
 from .model.jointterms import GRAVITY, deflections_at, extrapolation, shift_joints
 from .model.layout import ParameterLayout
 from .result import CalibrationResult
-from .robot import Robot, check_urdf_text, read_urdf_text, robot_from_xml
+from .robot import Robot, check_urdf_text, origin_se3, origins_gap, read_urdf_text, robot_from_xml
 
 MEASURED_LINK = "measured_point"
 #: The nominal URDF, saved into every calibration folder so that it is self-contained.
@@ -115,24 +115,34 @@ class Calibration:
 
         Raises:
             URDFError: as :func:`calibrated_urdf`.
+            DataError: ``robot``'s chain is not the one ``result`` was identified on
+                (:func:`check_nominal`: a UR5 given a UR10's result).
         """
+        check_nominal(robot, result, f"the robot {robot.name!r} given")
         text = calibrated_urdf(robot, result)
         return cls(robot=robot_from_xml(text, tool=MEASURED_LINK), instrument_T_base=result.instrument_T_base_se3(),
                    result=result, nominal_robot=robot)
 
-    def nominal(self, urdf: str | Path | None = None) -> Robot | None:
+    def nominal(self, urdf: str | Path | None = None, checked: bool = True) -> Robot | None:
         """The nominal robot (tool as calibrated) from ``urdf`` or :attr:`nominal_path` (or the one
-        :meth:`of` was given), or None.
+        :meth:`of` was given), or None; ``checked``: its chain must be the one the calibration was
+        made on (:func:`check_nominal`).
 
         Raises:
             InputFileError, URDFError, UnknownFrameError: the nominal URDF cannot be used.
+            DataError: its chain differs from what ``result.json`` records (an edited nominal URDF).
         """
         from .robot import load_robot
 
         if urdf is None and self.nominal_path is None and self.nominal_robot is not None:
             return self.nominal_robot
         path = urdf or self.nominal_path
-        return None if path is None else load_robot(path, tool=self.result.tool)
+        if path is None:
+            return None
+        robot = load_robot(path, tool=self.result.tool)
+        if checked:
+            check_nominal(robot, self.result, f"the nominal URDF {path}")
+        return robot
 
     @cached_property
     def torque_model(self) -> Robot:
@@ -303,11 +313,75 @@ def load_calibration(directory: str | Path) -> Calibration:
         raise InputFileError(directory / "result.json", f"its parameters do not match calibrated.urdf's chain "
                              f"({len(names)} given, {len(expected)} expected; first difference: {missing[:1]}); "
                              "not the pair calib wrote")
+    check_calibrated(robot, result, directory / "calibrated.urdf")
     nominal = directory / NOMINAL_URDF
     if not nominal.is_file():
         nominal = Path(result.urdf_path) if result.urdf_path and Path(result.urdf_path).is_file() else None
     return Calibration(robot=robot, instrument_T_base=result.instrument_T_base_se3(), result=result,
                        nominal_path=nominal)
+
+
+#: A chain whose joint origins or tool frame differ from what a calibration recorded by more than
+#: this [m] (rotations times the reach) is another robot's (a re-exported URDF's round-off passes).
+ORIGINS_TOL = 1e-6
+
+
+def _worst_gap(expected: dict, got: dict, reach: float) -> tuple[float, str]:
+    """The largest :func:`calib.robot.origins_gap` between two ``{name: placement}`` and its name."""
+    return max(((origins_gap(expected[n], got[n], reach), n) for n in expected), default=(0.0, ""))
+
+
+def check_nominal(robot: Robot, result: CalibrationResult, what: str) -> None:
+    """Refuse ``robot`` as the nominal robot of ``result`` when its chain (joint names, origins, tool
+    frame) is not the one ``result.nominal_origins`` records (a ``result.json`` written before it:
+    not checked).
+
+    Raises:
+        DataError: naming ``what``, the joint (or the tool) and how far it is off.
+    """
+    o = result.nominal_origins
+    if o is None:
+        return
+    if list(o["joints"]) != robot.chain_names:
+        raise DataError(f"{what} is not the robot this calibration was made on: its chain is "
+                        f"{', '.join(robot.chain_names)}, the calibration's {', '.join(o['joints'])}")
+    mine = robot.chain_origins()
+    expected = {**{n: origin_se3(v) for n, v in o["joints"].items()}, "tool": origin_se3(o["tool"])}
+    got = {**{n: origin_se3(v) for n, v in mine["joints"].items()}, "tool": origin_se3(mine["tool"])}
+    gap, name = _worst_gap(expected, got, robot.reach)
+    if gap > ORIGINS_TOL:
+        where = f"the tool frame {result.tool!r}" if name == "tool" else f"joint {name!r}'s origin"
+        raise DataError(f"{what} is not the URDF this calibration was made on: {where} differs by {1e3 * gap:.4g} mm "
+                        "(rotations times the reach) from what its result.json records (nominal_origins); give the "
+                        "nominal URDF it was made on, or calibrate this one")
+
+
+def check_calibrated(robot: Robot, result: CalibrationResult, path: Path) -> None:
+    """Refuse a ``calibrated.urdf`` (loaded as ``robot``, its tool the measured point) whose chain is
+    not the nominal one ``result`` records corrected by ``result``'s geometry (an origin edited by
+    hand; meshes, links or a gripper added elsewhere are the user's and pass).
+
+    Raises:
+        InputFileError: naming the joint (or the measured point) and how far it is off.
+    """
+    o = result.nominal_origins
+    if o is None or list(o["joints"]) != robot.chain_names:
+        return
+    lay = result_layout(robot, result)
+    x = result.urdf_values
+    R = pin.exp3(x[lay.tool_rotation_slice()]) if lay.tool_rotation else np.eye(3)
+    expected = {n: origin_se3(o["joints"][n]) * pin.exp6(x[lay.joint_slice(k)]) for k, n in
+                enumerate(robot.chain_names)}
+    expected[MEASURED_LINK] = origin_se3(o["tool"]) * pin.SE3(R, x[lay.marker_slice(0)])
+    m = robot.model
+    got = {j.name: m.jointPlacements[j.joint_id] for j in robot.chain}
+    got[MEASURED_LINK] = m.frames[robot.tool_frame_id].placement
+    gap, name = _worst_gap(expected, got, robot.reach)
+    if gap > ORIGINS_TOL:
+        where = "the measured point" if name == MEASURED_LINK else f"joint {name!r}'s origin"
+        raise InputFileError(path, f"{where} differs by {1e3 * gap:.4g} mm (rotations times the reach) from the "
+                             "calibration in result.json: edited by hand? calib uses the pair it wrote (meshes and "
+                             "links added elsewhere are fine); identify again, or restore the file")
 
 
 def result_layout(robot: Robot, result: CalibrationResult) -> ParameterLayout:

@@ -156,6 +156,9 @@ class CalibrationResult:
     rms_after_urdf: float | None = None
     #: with joint terms, the instrument <- base transform that goes with ``calibrated.urdf`` alone (4 x 4)
     urdf_instrument_T_base: list | None = None
+    #: the nominal URDF's chain as the calibration was made on it (:meth:`calib.robot.Robot.chain_origins`):
+    #: a nominal URDF, a ``calibrated.urdf`` or a robot given later is checked against it
+    nominal_origins: dict | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -319,6 +322,11 @@ class CalibrationResult:
         if self.urdf_geometry is not None and (len(self.urdf_geometry) != len(self.parameters) or not all(
                 isinstance(v, (int, float)) and np.isfinite(v) for v in self.urdf_geometry)):
             raise ValueError("urdf_geometry must be one finite number per parameter, or null")
+        o = self.nominal_origins
+        if o is not None and not (isinstance(o, dict) and isinstance(o.get("joints"), dict) and all(
+                _six(v) for v in [*o["joints"].values(), o.get("tool")])):
+            raise ValueError("nominal_origins must be {joints: {name: [x, y, z, roll, pitch, yaw]}, tool: [...]} or "
+                             "null")
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
@@ -352,6 +360,12 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _six(v) -> bool:
+    """``v`` is six finite numbers."""
+    return isinstance(v, list) and len(v) == 6 and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
 
 
 def _check_joint_terms(terms, payloads, gravity) -> None:

@@ -233,6 +233,19 @@ class Robot:
             value(m)
         return out
 
+    def chain_origins(self) -> dict:
+        """The chain's kinematics as its URDF gives it: ``{"joints": {name: [x, y, z, roll, pitch,
+        yaw]}, "tool": [...]}`` [m, rad], each chain joint's placement in its parent joint's frame
+        (the fixed joints before it merged: Pinocchio's ``jointPlacements``) and the tool frame's in
+        its joint's (what ``result.json`` records of the nominal URDF, :func:`origins_gap`)."""
+
+        def six(M: pin.SE3) -> list[float]:
+            return [float(v) for v in (*M.translation, *pin.rpy.matrixToRpy(M.rotation))]
+
+        m = self.model
+        return {"joints": {j.name: six(m.jointPlacements[j.joint_id]) for j in self.chain},
+                "tool": six(m.frames[self.tool_frame_id].placement)}
+
     def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits (rad or m) of the named joints, +-pi for continuous joints."""
         lo, hi = [], []
@@ -246,6 +259,18 @@ class Robot:
                 lo.append(float(self.model.lowerPositionLimit[idx]))
                 hi.append(float(self.model.upperPositionLimit[idx]))
         return np.array(lo), np.array(hi)
+
+
+def origin_se3(six) -> pin.SE3:
+    """The placement of ``[x, y, z, roll, pitch, yaw]`` [m, rad] (:meth:`Robot.chain_origins`)."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*np.asarray(six[3:], float)), np.asarray(six[:3], float))
+
+
+def origins_gap(a: pin.SE3, b: pin.SE3, reach: float) -> float:
+    """How far apart two placements are [m]: the larger of their translation's and their rotation
+    angle's times ``reach``."""
+    d = pin.log6(a.inverse() * b)
+    return max(float(np.linalg.norm(d.linear)), float(np.linalg.norm(d.angular)) * reach)
 
 
 def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:

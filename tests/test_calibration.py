@@ -188,3 +188,58 @@ def test_api_calibration_from_urdf_text_is_self_contained(tmp_path, capsys, trut
     assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(data), "--out",
                  str(tmp_path / "rep")]) == 0
     assert (tmp_path / "cal" / "nominal.urdf").read_text() == SCARA_TEXT
+
+
+def test_a_calibration_refuses_a_nominal_or_calibrated_urdf_edited_since(tmp_path, capsys):
+    """Round 3, item 6: with nominal.urdf missing, a terms calibration rebuilt its predictions from
+    result.json's urdf_path, so lengthening a link there by 10 mm moved them by 10 mm and the
+    commands by 100 mrad; a hand-edited calibrated.urdf was exported and compensated with; and
+    Calibration.of(ur5, ur10_result) predicted. result.json now records the nominal chain
+    (nominal_origins): each is refused naming the joint; meshes added to calibrated.urdf pass."""
+    from conftest import refused
+
+    ur10 = calib.load_robot(robot="ur10", tool="tool0")
+    urdf = tmp_path / "ur10.urdf"
+    urdf.write_text(ur10.urdf_xml)
+    ur10 = calib.load_robot(urdf, tool="tool0")
+    meas = calib.simulate(ur10, 80, noise=2e-5, seed=3, compliance={"elbow_joint": 8e-6}, payload_range=(0.0, 5.0))
+    res = calib.identify(ur10, meas, model="full", terms="compliance")
+    assert list(res.nominal_origins["joints"]) == ur10.chain_names
+    with pytest.raises(calib.DataError, match="robot 'ur5' given is not the URDF this calibration was made on"):
+        calib.Calibration.of(calib.load_robot(robot="ur5"), res)
+    cal = tmp_path / "cal"
+    calib.save_calibration(cal, ur10, res)
+    (cal / "nominal.urdf").unlink()  # predictions now rebuilt from urdf_path, which the user edits
+    text = urdf.read_text()
+    i = text.index('<joint name="elbow_joint"')
+    j = text.index("</joint>", i)
+    urdf.write_text(text[:i] + text[i:j].replace('xyz="0.0 -0.1719 0.612"', 'xyz="0.0 -0.1719 0.622"') + text[j:])
+    assert urdf.read_text() != text
+    loaded = calib.load_calibration(cal)
+    with pytest.raises(calib.DataError, match=r"joint 'elbow_joint''s origin differs by 10 mm"):
+        loaded.positions(meas.joint_names, meas.q[:3], payload=1.0)
+    np.savez(tmp_path / "t.npz", position=meas.position[:3], q=meas.q[:3], joint_names=np.array(meas.joint_names))
+    refused(capsys, ["compensate", "--calibration", str(cal), "--targets", str(tmp_path / "t.npz"), "--out",
+                     str(tmp_path / "c.npz")], "is not the URDF this calibration was made on")
+    urdf.write_text(text)
+    for ok in (True, False):  # a gripper link added; an origin moved
+        folder = tmp_path / f"copy_{ok}"
+        folder.mkdir()
+        for f in cal.iterdir():
+            (folder / f.name).write_bytes(f.read_bytes())
+        body = (folder / "calibrated.urdf").read_text()
+        if ok:
+            body = body.replace("</robot>", '<link name="my_gripper"><visual><geometry><box size="0.1 0.1 0.1"/>'
+                                '</geometry></visual></link><joint name="gripper" type="fixed"><parent link="tool0"/>'
+                                '<child link="my_gripper"/></joint></robot>')
+        else:  # wrist_2's origin x moved by 5 mm
+            k = body.index('xyz="', body.index('<joint name="wrist_2_joint"')) + len('xyz="')
+            x = body[k:].split()[0]
+            body = body[:k] + repr(float(x) + 0.005) + body[k + len(x):]
+        (folder / "calibrated.urdf").write_text(body)
+        if ok:
+            calib.load_calibration(folder).positions(meas.joint_names, meas.q[:3], payload=1.0)
+        else:
+            with pytest.raises(calib.InputFileError, match=r"joint 'wrist_2_joint''s origin differs by 5 mm .* edited "
+                                                           "by hand"):
+                calib.load_calibration(folder)

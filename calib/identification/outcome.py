@@ -110,6 +110,7 @@ def result(problem, s: Solved) -> CalibrationResult:
         sessions=_sessions(problem, x, before_pos, after_pos, rows),
         tool_per_session=problem.tool_per_session,
         warnings=_fit_warnings(s.fit),
+        nominal_origins=problem.robot.chain_origins(),
         **_joint_terms(problem, s, unc.std),
         **fixed,
     )

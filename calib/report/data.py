@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._util.progress import progress
-from ..calibration import Calibration, load_calibration, result_layout
+from ..calibration import Calibration, check_nominal, load_calibration, result_layout
 from ..data.checks import check_campaign
 from ..data.measurements import Measurements
 from ..data.npz import load_measurements
@@ -216,7 +216,7 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
         DataError: the nominal URDF does not match the calibration's parameters.
     """
     result = cal.result
-    nominal = cal.nominal(urdf)
+    nominal = cal.nominal(urdf, checked=False)  # checked below, with --other-urdf in mind
     if nominal is None:
         raise InputFileError(result.urdf_path or Path(calibration_dir) / "result.json",
                              "nominal URDF not found; pass --urdf")
@@ -233,6 +233,8 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
                         "parameters (different joints or tool); wrong --urdf?")
     if urdf is not None and not other_urdf:
         _same_nominal(cal, nominal, urdf)
+    if not other_urdf:
+        check_nominal(nominal, result, f"the nominal URDF {urdf or cal.nominal_path}")
     # the checks identify makes (degrees, millimetres), and the points' scale against the nominal model's
     check_campaign(nominal, meas, components=result.components)
     try:

@@ -175,9 +175,21 @@ def test_measured_point_is_said_not_dropped(calibrated, tmp_path, capsys):
     assert len(notes) == 1 and "result.json" in notes[0] and "measured_point" in notes[0], notes
 
 
-def test_a_changed_macro_joint_is_refused(calibrated, tmp_path, capsys):
-    """A calibrated URDF whose flange -> tool0 joint is not the macro's: the xacro would place tool0
-    elsewhere, so no kinematics file can say it; refused, nothing written, the input untouched."""
+def test_a_changed_macro_joint_is_refused(calibrated, expand, tmp_path, capsys):
+    """A calibration of a URDF whose flange -> tool0 joint is not the macro's: the xacro would place
+    tool0 elsewhere, so no kinematics file can say it; refused, nothing written, the input untouched.
+    The same joint edited by hand in calibrated.urdf is refused as not the pair calib wrote."""
+    text = expand("ur10")
+    i = text.index('<joint name="flange-tool0"')
+    j = text.index("</joint>", i)
+    (tmp_path / "ur.urdf").write_text(text[:i] + text[i:j].replace('xyz="0 0 0"', 'xyz="0 0 0.1"') + text[j:])
+    robot = calib.load_robot(tmp_path / "ur.urdf", tool="tool0")
+    folder = calib.save_calibration(tmp_path / "cal", robot, calib.identify(robot, calib.simulate(robot, 30, seed=1),
+                                                                           model="full"))
+    before = snapshot(tmp_path)
+    refused(capsys, ["export", "--calibration", str(folder), "--format", "ur-kinematics", "--out",
+                     str(tmp_path / "k.yaml")], "fixed joint 'flange-tool0'", "tool0 elsewhere")
+    assert snapshot(tmp_path) == before
     folder, _ = calibrated("ur10")
     copy = tmp_path / "edited"
     shutil.copytree(folder, copy)
@@ -186,10 +198,8 @@ def test_a_changed_macro_joint_is_refused(calibrated, tmp_path, capsys):
     i = text.index('<joint name="flange-tool0"')
     j = text.index("</joint>", i)
     urdf.write_text(text[:i] + text[i:j].replace('xyz="0 0 0"', 'xyz="0 0 0.1"') + text[j:])
-    before = snapshot(tmp_path)
     refused(capsys, ["export", "--calibration", str(copy), "--format", "ur-kinematics", "--out",
-                     str(tmp_path / "k.yaml")], "fixed joint 'flange-tool0'", "tool0 elsewhere")
-    assert snapshot(tmp_path) == before
+                     str(tmp_path / "k.yaml")], "the measured point differs by 100 mm", "edited by hand?")
 
 
 def docs_block(language: str, needle: str) -> str:
