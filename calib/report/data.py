@@ -12,7 +12,7 @@ and predicted in its own instrument frame.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -181,10 +181,46 @@ def compute(
         rot_b = np.linalg.norm(rotation_errors(R_before, R_meas), axis=1)
         rot_a = np.linalg.norm(rotation_errors(R_after, R_meas), axis=1)
     pose_index, marker = np.nonzero(seen)
-    return ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
-                      after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
-                      rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen],
-                      warnings=notes)
+    d = ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
+                   after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
+                   rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen],
+                   warnings=notes)
+    used = {**result.data_options, **{k: v for k, v in (("units", units), ("angles", angles)) if v is not None},
+            **{k: v for k, v in (reading or {}).items() if v is not None}}
+    misfit = _check_fit(d, data_path, used)
+    return d if misfit is None else replace(d, warnings=(*notes, misfit))
+
+
+def _check_fit(d: ReportData, data_path, used: dict) -> str | None:
+    """identify's check of the result on the report's data: a calibrated model that misses them by
+    more than :data:`calib.identification.checked.MAX_RMS_FRACTION` of the reach (RMS) does not
+    explain them. Refused when the data suggest why (radians read as degrees, a joint's sign, ...:
+    :func:`calib.identification.diagnosis.likely_causes`), else a warning (another robot or tool?).
+
+    Raises:
+        DataError: naming the misfit and its likely causes.
+    """
+    from ..identification.checked import MAX_RMS_FRACTION
+    from ..identification.diagnosis import likely_causes
+
+    nominal, r = d.nominal, d.calibration.result
+    after = rms(d.pose_norm(d.error_after))
+    limit = MAX_RMS_FRACTION * nominal.reach
+    if not after > limit:
+        return None
+    what = (f"the calibrated model misses {data_path} by {1e3 * after:.4g} mm RMS, more than {1e3 * limit:.3g} mm (1 % "
+            f"of the reach; on its own campaign {1e3 * r.rms_after:.4g} mm)")
+    causes = likely_causes(nominal, d.measurements, components=r.components, tool_offset=r.tool_offset())
+    if causes:
+        raise DataError(f"{what}: {'; '.join(causes)} (read with {_reading(used)}; give --units, --angles or "
+                        "--joint-angles as the data are written)")
+    return f"{what}: another robot, tool or instrument set-up, or the data's units?"
+
+
+def _reading(options: dict) -> str:
+    """The unit options a campaign was read with, as the command line gives them."""
+    return ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items()
+                     if k in ("units", "angles", "joint_angles"))
 
 
 def report_warnings(cal: Calibration, meas: Measurements, data_path) -> tuple[str, ...]:

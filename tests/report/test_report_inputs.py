@@ -187,3 +187,22 @@ def test_report_on_data_without_their_payload_says_so(tmp_path, capsys, monkeypa
                      "--out", str(tmp_path / f"rep_{name}")]) == 0
         err = capsys.readouterr().err
         assert ("has no payload column, but the calibration's compliance was fitted carrying" in err) == warned, err
+
+
+def test_report_checks_the_units_it_reads_as_identify_does(tmp_path, capsys, monkeypatch):
+    """Round 3, item 7: `calib report --angles deg` on the shipped camera data (radians) printed
+    "before 295 mm, after 1.458 m", exit 0: the report now runs identify's check of the result on
+    what it read, and names the likely cause; read as identify read them, no warning."""
+    from conftest import ROOT
+
+    _no_plots(monkeypatch)
+    cam = ROOT / "data" / "ur10-camera"
+    assert main(["identify", "--urdf", str(cam / "ur10_robot.urdf"), "--tool", "wrist_3_link", "--data",
+                 str(cam / "calibration.csv"), "--out", str(tmp_path / "cal")]) == 0
+    capsys.readouterr()
+    argv = ["report", "--calibration", str(tmp_path / "cal"), "--data", str(cam / "calibration.csv"), "--out"]
+    assert main([*argv, str(tmp_path / "rep")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    refused(capsys, [*argv, str(tmp_path / "deg"), "--angles", "deg"], "the calibrated model misses",
+            "1 % of the reach", "radians read as degrees", "read with --units m, --angles deg")
+    assert not (tmp_path / "deg").exists()
