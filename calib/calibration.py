@@ -228,9 +228,13 @@ class Calibration:
         terms at ``payload`` unless not ``terms``), seen from the instrument ``T``: their points (N x
         len(fids) x 3; with ``offsets``, each frame's point there) and the first one's rotation
         (times ``R_off`` if given)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if not np.all(np.isfinite(q)):
+            i = int(np.argwhere(~np.isfinite(q))[0][0])
+            raise DataError(f"joint values contain NaN or inf (row {i + 1}, index {i})")
         robot = self.terms_robot if terms else self.robot
         model, data = robot.model, robot.model.createData()
-        Q = robot.configurations(joint_names, np.atleast_2d(q))
+        Q = robot.configurations(joint_names, q)
         if terms and self.result.joint_terms:
             for line in self.extrapolation(joint_names, q, payload):
                 warnings.warn(line, CalibWarning, stacklevel=3)
@@ -431,10 +435,12 @@ def save_calibration(out: str | Path, robot: Robot, result: CalibrationResult, f
         OutputExistsError: ``out`` exists and ``force`` is False.
         OutputError: ``out`` holds the robot's URDF file, or calib did not write it.
         URDFError: the exported URDF does not reproduce the identified model.
+        DataError: ``robot`` is not the robot ``result`` was identified on (:func:`check_nominal`).
     """
     from ._util.output import check_output_path, write_folder
 
     check_output_path(out, [robot.urdf_path], force=force, folder=True, kind="calibration")  # never over the URDF read
+    check_nominal(robot, result, f"the robot {robot.name!r} given")
     text = calibrated_urdf(robot, result)
     err = check_round_trip(robot, result, text)
     if err > 1e-9:

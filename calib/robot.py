@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
+from .exceptions import DataError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
 
 #: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
@@ -197,9 +197,13 @@ class Robot:
 
         Raises:
             UnknownJointError: a name is not a moving joint of the model, or is repeated.
+            DataError: ``values`` is not N x len(joint_names).
         """
         values = np.asarray(values, dtype=float)
         names = self.check_joint_names(joint_names)
+        if values.ndim != 2 or values.shape[1] != len(names):
+            raise DataError(f"joint values must be N x {len(names)} (one column per joint name: {', '.join(names)}), "
+                            f"got shape {values.shape}")
         model = self.model
         qs = np.tile(pin.neutral(model), (values.shape[0], 1))
         given = {n: values[:, col] for col, n in enumerate(names)}

@@ -195,6 +195,9 @@ def predict_accuracy(
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if q.shape[1] != len(robot.chain):
         raise DataError(f"q needs {len(robot.chain)} columns ({', '.join(robot.chain_names)}), got {q.shape[1]}")
+    if not np.all(np.isfinite(q)):
+        i = int(np.argwhere(~np.isfinite(q))[0][0])
+        raise DataError(f"q contains NaN or inf (pose {i + 1}, index {i})")
     wq = (sample_configurations(robot, int(workspace), constraints, seed + 1, tool_offset)
           if np.ndim(workspace) == 0 else np.atleast_2d(np.asarray(workspace, dtype=float)))
     model = DesignModel(robot, np.vstack([wq, q]), components=components, fix_base=fix_base,

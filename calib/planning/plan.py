@@ -264,7 +264,7 @@ def plan_poses(
     if constraints.restricts:
         regions["region"] = _sample(robot, workspace if np.ndim(workspace) == 0 else len(wq), constraints,
                                     seed + 1, tool_offset)
-    old = np.zeros((0, len(robot.chain))) if measured is None else np.atleast_2d(np.asarray(measured, float))
+    old = np.zeros((0, len(robot.chain))) if measured is None else _measured(robot, measured)
     d = _Design(robot, DesignModel(robot, np.vstack([*_distinct(regions, wq), old, cq[:BASIS_CANDIDATES]]),
                                    components=components, fix_base=fix_base, geometry=geometry, seed=seed),
                 cq, old, regions, wq, n_poses, noise)
@@ -322,7 +322,26 @@ def _targets(robot: Robot, geometry: Geometry, constraints: Constraints, targets
     if tq.ndim != 2 or tq.shape[1] != len(robot.chain) or len(tq) == 0:
         raise DataError(f"targets need {len(robot.chain)} columns ({', '.join(robot.chain_names)}) and a row, "
                         f"got shape {tq.shape}")
+    if not np.all(np.isfinite(tq)):
+        i = int(np.argwhere(~np.isfinite(tq))[0][0])
+        raise DataError(f"targets contain NaN or inf (target {i + 1}, index {i})")
     return check_limits(robot, tq, "target")
+
+
+def _measured(robot: Robot, measured) -> np.ndarray:
+    """The chain configurations already measured, N x n_chain finite numbers.
+
+    Raises:
+        DataError: another shape, NaN or inf.
+    """
+    q = np.atleast_2d(np.asarray(measured, dtype=float))
+    if q.ndim != 2 or q.shape[1] != len(robot.chain):
+        raise DataError(f"measured needs {len(robot.chain)} columns ({', '.join(robot.chain_names)}), got shape "
+                        f"{q.shape}")
+    if not np.all(np.isfinite(q)):
+        i = int(np.argwhere(~np.isfinite(q))[0][0])
+        raise DataError(f"measured contains NaN or inf (pose {i + 1}, index {i})")
+    return q
 
 
 def _distinct(regions: dict[str, np.ndarray], wq: np.ndarray) -> list[np.ndarray]:

@@ -211,6 +211,9 @@ def configurations_from_positions(robot: Robot, geometry: Geometry, positions: n
         DataError: targets that no seed reaches within the joint limits (the first named).
     """
     positions = np.atleast_2d(np.asarray(positions, dtype=float))
+    if positions.ndim != 2 or positions.shape[1] != 3 or not np.all(np.isfinite(positions)):
+        raise DataError(f"target positions must be N x 3 finite numbers [m], got shape {positions.shape}"
+                        + ("" if positions.ndim != 2 or positions.shape[1] != 3 else " with NaN or inf"))
     ev = KinematicEvaluator(robot)
     ev.set_parameters(geometry.parameters, pin.SE3.Identity())
     names = [n for n in robot.chain_names if n not in robot.mimics]

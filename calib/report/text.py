@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._util.text import length
+from ..exceptions import ArgumentError
 from ..result import CalibrationResult
 
 
@@ -46,6 +47,9 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     among those "determined only in combination" (the natural order's absorbed ones), never both.
     Lengths are written in the unit their magnitude reads best in (:func:`length`).
     """
+    if not isinstance(result, CalibrationResult):
+        raise ArgumentError(f"summary(result) needs a calib.CalibrationResult (calib.identify(...), or "
+                            f"calib.load_calibration(folder).result), got {type(result).__name__} {result!r:.60}")
     lines = _overview(result)
     lines += ["", f"{'parameter':32s} {'value':>10s} {'std':>10s} unit"]
     rows = _parameter_rows(result)
