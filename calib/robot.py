@@ -19,8 +19,12 @@ import pinocchio as pin
 
 from .exceptions import DataError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
 
-#: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
+#: Folder of the URDFs shipped with calib: ``robots/`` of the source tree (a clone, an editable
+#: install: ``--urdf robots/scara.urdf``). A wheel installs the same files as data into
+#: ``<prefix>/share/calib/robots`` (:data:`SHARED_ROBOTS`, found through the installed distribution).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+#: Where a wheel's data files put the shipped robots, under its install prefix (pyproject's data-files).
+SHARED_ROBOTS = ("share", "calib", "robots")
 
 #: Robots known by name: shipped ones and example-robot-data's, with their default tool link.
 #: Values are (file name, default tool link or None for "the unique tip").
@@ -66,6 +70,31 @@ def _example_robot_data_urdfs() -> dict[str, Path]:
     return found
 
 
+def shipped_robots_dir() -> Path:
+    """The folder of the URDFs shipped with calib: :data:`ROBOTS_DIR` in a source tree, else where
+    the installed wheel put them (:data:`SHARED_ROBOTS` under its prefix), else :data:`ROBOTS_DIR`."""
+    if (ROBOTS_DIR / _KNOWN_ROBOTS["scara"][0]).is_file():
+        return ROBOTS_DIR
+    return _installed_robots_dir() or ROBOTS_DIR
+
+
+@functools.cache
+def _installed_robots_dir() -> Path | None:
+    """The shipped robots' folder of the installed calib distribution (its RECORD lists the wheel's
+    data files as ``../../../share/calib/robots/scara.urdf``), or None."""
+    try:
+        dist = importlib.metadata.distribution("calib")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    for f in dist.files or []:
+        parts = Path(str(f)).parts
+        if parts[-1].endswith(".urdf") and tuple(parts[-4:-1]) == SHARED_ROBOTS:
+            found = Path(dist.locate_file(f)).resolve().parent
+            if found.is_dir():
+                return found
+    return None
+
+
 def known_robots() -> dict[str, Path]:
     """Robots that ``--robot NAME`` accepts, mapped to their URDF path.
 
@@ -74,11 +103,12 @@ def known_robots() -> dict[str, Path]:
     """
     erd = _example_robot_data_urdfs()
     robots: dict[str, Path] = {p.stem: p for p in erd.values()}
-    for path in sorted(ROBOTS_DIR.glob("*.urdf")):
+    shipped = shipped_robots_dir()
+    for path in sorted(shipped.glob("*.urdf")):
         robots[path.stem] = path
     for name, (fname, _tool) in _KNOWN_ROBOTS.items():
-        if (ROBOTS_DIR / fname).exists():
-            robots[name] = ROBOTS_DIR / fname
+        if (shipped / fname).exists():
+            robots[name] = shipped / fname
         elif fname in erd:
             robots[name] = erd[fname]
     return robots

@@ -98,3 +98,39 @@ def test_yourdfpy_is_a_test_dependency_only():
     code = "import sys, calib, calib.cli, calib.report, calib.calibration; print('yourdfpy' in sys.modules)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "False"
+
+
+def test_a_wheel_install_has_the_shipped_scara(tmp_path):
+    """Round 3, item 12: a wheel install (`pip install .`, not editable) shipped no robots/scara.urdf,
+    so `calib demo` said "unknown robot 'scara'". The wheel now carries robots/*.urdf as data
+    (<prefix>/share/calib/robots, one file in the source tree); installed alone into a prefix and run
+    from elsewhere, calib finds the SCARA there (.ci/run runs calib demo from a fresh venv)."""
+    import shutil
+    import subprocess
+    import sys
+    import sysconfig
+
+    from conftest import ROOT
+
+    src = tmp_path / "src"  # what the wheel is built from, copied: no build/ left in the source tree
+    for name in ("calib", "robots"):
+        shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
+    subprocess.run([*pip, "wheel", "--no-deps", "-w", str(tmp_path / "dist"), str(src)], check=True, timeout=300,
+                   capture_output=True)
+    (wheel,) = (tmp_path / "dist").glob("calib-*.whl")
+    subprocess.run([*pip, "install", "--no-deps", "--no-compile", "--prefix", str(tmp_path / "prefix"), str(wheel)],
+                   check=True, timeout=300, capture_output=True)
+    site = sysconfig.get_path("purelib", vars={"base": str(tmp_path / "prefix"), "platbase": str(tmp_path / "prefix")})
+    code = ("import calib, calib.robot; from calib.cli import main; print(calib.__file__); "
+            "print(calib.robot.known_robots()['scara']); "
+            "raise SystemExit(main(['simulate', '--robot', 'scara', '--grid', '3x3x1', '--out', 'm.npz']))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": site, "PATH": "/usr/bin:/bin"},
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    where, scara = r.stdout.splitlines()[:2]
+    assert Path(where).is_relative_to(tmp_path / "prefix"), where  # the wheel's calib, not the source tree's
+    assert Path(scara) == tmp_path / "prefix" / "share" / "calib" / "robots" / "scara.urdf"
+    assert (tmp_path / "m.npz").is_file()

@@ -80,7 +80,8 @@ def run_demo(out: str | Path = "calib-demo", *, force: bool = False, seed: int =
 
             write_report(tmp / "report", tmp / "calibration", tmp / "scara_meas.npz")
         elif report:
-            lines.append('report: left out (it needs matplotlib: pip install -e ".[plot]")')
+            lines.append('report: left out (it needs matplotlib, the plot extra: pip install "calib[plot]", or -e '
+                         '".[plot]" in a clone)')
 
     write_folder(out, write, force=force, kind="demo")
     o = Path(out)
