@@ -231,6 +231,8 @@ def _compensation_payload(args, cal):
 
 
 def cmd_report(args) -> int:
+    from pathlib import Path
+
     import numpy as np
 
     from .._util.output import check_output_path
@@ -258,7 +260,8 @@ def cmd_report(args) -> int:
         nu = d.pose_norm(d.urdf_alone - d.measured)
         print(f"with its {len(cal.result.joint_terms)} joint-space terms; calibrated.urdf alone: error RMS "
               f"{length(np.sqrt(np.mean(nu**2)))}")
-    print(f"wrote {args.out}/report.html and {', '.join(f'{n}.png' for n in PLOTS)}")
+    drawn = [f"{n}.png" for n in PLOTS if (Path(args.out) / f"{n}.png").is_file()]
+    print(f"wrote {args.out}/report.html and {', '.join(drawn)}")
     return 0
 
 

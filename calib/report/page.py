@@ -7,8 +7,12 @@
 - ``histogram.png``: distribution of the per-point error before / after;
 - ``parameters.png``: the identified joint errors with +-1 sigma [mm, mrad];
 - ``accuracy.png``: the predicted error (Cramér-Rao, :mod:`calib.planning.plan`) of a campaign at these
-  poses with the calibration's noise estimate, over the joint box they span (point data only);
-- ``report.html``: the summary tables with the PNGs embedded (base64), one file to send around.
+  poses with the calibration's noise estimate, over the joint box they span (position data of one
+  marker in one instrument frame; for other data no file is written and the page says why);
+- ``report.html``: the summary, the chosen model and its cross-validation table, the warnings
+  (``result.json``'s and the report's own), the outliers, the parameters (in ``calibrated.urdf``'s
+  parametrisation, the one ``parameters.png`` draws), the joint-space terms with the campaign's
+  payloads, and the PNGs embedded (base64): one file to send around.
 
 Errors are predicted minus measured, in the instrument frame [m]. "before" is computed exactly as
 the identification does: the nominal model with the initial tool offset, registered to the data by
@@ -37,6 +41,7 @@ from .._util.progress import progress
 from .._util.text import length
 from ..exceptions import CalibError, DataError
 from .data import ReportData, compute, rms
+from .text import model_line, payloads_line
 
 PLOTS = ("workspace", "errors", "histogram", "parameters", "accuracy")
 AXES = "xyz"
@@ -211,17 +216,29 @@ def plot_accuracy_map(accuracy, title: str, poses: np.ndarray | None = None, lab
     return _png(fig)
 
 
-def plot_accuracy(d: ReportData) -> bytes:
+def accuracy_left_out(d: ReportData) -> str | None:
+    """Why the report has no ``accuracy.png`` (the Cramér-Rao map is of position data with one marker
+    and one instrument frame), or None."""
+    r = d.calibration.result
+    if d.nominal is None or r.measurement != "position" or r.n_markers != 1:
+        return (f"the predicted-accuracy map is of the position of one point; this calibration is of "
+                f"{r.measurement} data with {r.n_markers} marker(s)")
+    if r.sessions and len(r.sessions) > 1:
+        return "the predicted-accuracy map is in one instrument frame; this calibration has one per session"
+    return None
+
+
+def plot_accuracy(d: ReportData) -> bytes | str:
     """Predicted error of a campaign at the reported poses with the calibration's noise estimate,
-    over the joint box those poses span (:func:`calib.planning.accuracy.predict_accuracy`)."""
+    over the joint box those poses span (:func:`calib.planning.accuracy.predict_accuracy`); where
+    the map does not apply or cannot be computed, why (text): no file rather than a blank one."""
     from ..planning.accuracy import predict_accuracy
     from ..planning.design import Constraints, tool_points
 
     r = d.calibration.result
-    if d.nominal is None or r.measurement != "position" or r.n_markers != 1:
-        return _note("accuracy map: point data only")
-    if r.sessions and len(r.sessions) > 1:
-        return _note("accuracy map: one instrument frame only (this calibration has one per session)")
+    why = accuracy_left_out(d)
+    if why:
+        return why
     names = list(d.measurements.joint_names)
     qv = np.column_stack([d.measurements.q[:, names.index(n)] if n in names else np.zeros(len(d.measurements))
                           for n in d.nominal.chain_names])
@@ -231,16 +248,9 @@ def plot_accuracy(d: ReportData) -> bytes:
                                fix_base=r.fix_base, tool_offset=r.tool_offset(), workspace=1000,
                                constraints=Constraints(home=(lo + hi) / 2, joint_range=(hi - lo) / 2))
     except DataError as e:  # e.g. poses outside the joint limits
-        return _note(f"accuracy map not available: {e}")
+        return f"the predicted-accuracy map is not available for these poses: {e}"
     poses = tool_points(d.nominal, qv, r.tool_offset())
     return plot_accuracy_map(acc, f"{r.robot}: predicted error, {len(qv)} poses", poses=poses)
-
-
-def _note(text: str) -> bytes:
-    fig, ax = _figure()
-    ax[0, 0].text(0.5, 0.5, text, ha="center", va="center", wrap=True, transform=ax[0, 0].transAxes)
-    ax[0, 0].set_axis_off()
-    return _png(fig)
 
 
 _PLOTTERS = {"workspace": plot_workspace, "errors": plot_errors, "histogram": plot_histogram,
@@ -293,6 +303,7 @@ def summary_rows(d: ReportData) -> list[tuple[str, str]]:
         rows.append(("error RMS with the joint-space terms / calibrated.urdf alone",
                      f"{1e3 * rms(pa):.4g} mm / {1e3 * rms(pu):.4g} mm (no URDF field holds the terms)"))
     rows += [
+        ("model", model_line(r)),
         ("identifiable parameters", str(r.n_identifiable)),
         ("condition number", f"{r.condition_number:.3g}"),
         ("noise estimate", length(r.noise_estimate, 3)),
@@ -308,32 +319,71 @@ def _fmt(value: float | None, unit: str) -> str:
     return f"{1e3 * value:+.6g} {'mm' if unit == 'm' else 'mrad'}"
 
 
-def render_html(d: ReportData, pngs: dict[str, bytes]) -> str:
-    """A self-contained HTML page: summary, parameters, the PNGs embedded as base64."""
+def _selection_html(r) -> str:
+    """The cross-validation table of the model choice (``result.model_selection``), or ""."""
+    if not r.model_selection:
+        return ""
+    from ..identification.selection.choice import Selection
+
+    e = html.escape
+    sel = Selection.from_dict(r.model_selection)
+    rows = []
+    for c in sel.candidates:
+        name = (c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
+        rot = "" if c.cv_rotation_rms is None else f"{1e3 * c.cv_rotation_rms:.4g} mrad"
+        chosen = "chosen" if (c.model, c.prior, c.terms) == (sel.model, sel.prior, sel.terms) else ""
+        pos = f"{1e3 * c.cv_position_rms:.4f} mm" if np.isfinite(c.cv_position_rms) else "failed"
+        rows.append(f"<tr><td>{e(name)}</td><td>{pos}</td><td>{rot}</td><td>{chosen}</td></tr>")
+    return (f"<h2>model choice ({sel.folds}-fold cross-validation, held-out RMS)</h2>\n"
+            "<table><tr><th>candidate</th><th>position</th><th>orientation</th><th></th></tr>\n"
+            + "\n".join(rows) + "\n</table>")
+
+
+def _notes_html(d: ReportData, left_out: list[str]) -> str:
+    """The warnings (the calibration's, kept in result.json, and the report's), the outliers and
+    what the page leaves out."""
+    r, e = d.calibration.result, html.escape
+    out = ""
+    warnings = [*r.warnings, *d.warnings]
+    if warnings:
+        out += "<h2>warnings</h2>\n<ul>\n" + "\n".join(f"<li>{e(w)}</li>" for w in warnings) + "\n</ul>\n"
+    if r.outliers:
+        kept = "dropped from the fit" if r.dropped else "kept in the fit (--drop-outliers refits without them)"
+        out += (f"<h2>outliers</h2>\n<p>{len(r.outliers)} pose(s) beyond 4 robust sigma of the final model (indices "
+                f"of the identification campaign), {kept}: {e(', '.join(map(str, r.outliers)))}</p>\n")
+    if left_out:
+        out += "<p>" + "<br>".join(e(x) for x in left_out) + "</p>\n"
+    return out
+
+
+def render_html(d: ReportData, pngs: dict[str, bytes], left_out: list[str] | None = None) -> str:
+    """A self-contained HTML page: summary, model choice, warnings and outliers, parameters, the
+    PNGs embedded as base64 (``left_out``: lines saying which plots were not drawn and why)."""
     r = d.calibration.result
     e = html.escape
     rows = "\n".join(f"<tr><th>{e(k)}</th><td>{v if k == 'instrument_T_base' else e(v)}</td></tr>"
                      for k, v in summary_rows(d))
-    # a parameter is either identified or absorbed: the natural order's answer when there is one
-    natural = {k: v for k, v in ((r.identifiability or {}).get("absorbed_by") or {}).items() if v}
-    if not natural:
-        natural = {p.name: p.absorbed_by for p in r.parameters if not p.identifiable and p.absorbed_by}
+    # one view of what is determined, the one parameters.png draws and calibrated.urdf holds: the
+    # exported parametrisation (the natural order, joint offsets and link lengths first, is the
+    # summary's and result.json's identifiability)
     ident = "\n".join(
         f"<tr><td>{e(p.name)}</td><td>{_fmt(p.value, p.unit)}</td><td>{_fmt(p.std, p.unit)}</td></tr>"
-        for p in r.parameters if p.identifiable and p.name not in natural
+        for p in r.parameters if p.identifiable
     )
     absorbed = "\n".join(
-        f"<tr><td>{e(name)}</td><td>{e(', '.join(f'{k} x{v:+.3g}' for k, v in list(coefs.items())[:4]))}"
-        "</td></tr>"
-        for name, coefs in natural.items()
+        f"<tr><td>{e(p.name)}</td><td>{e(', '.join(f'{k} x{v:+.3g}' for k, v in list(p.absorbed_by.items())[:4]))}"
+        "</td></tr>" if p.absorbed_by else f"<tr><td>{e(p.name)}</td><td>held at its URDF value</td></tr>"
+        for p in r.parameters if not p.identifiable
     )
     terms = "".join(
         f"<tr><td>{e(t['joint'] + '.' + t['term'])}</td><td>{t['value']:+.6g}</td>"
         f"<td>{'' if t['std'] is None else format(t['std'], '.3g')}</td><td>{e(t['unit'])}</td></tr>\n"
         for t in r.joint_terms)
     if terms:
+        g = ",".join(f"{v:g}" for v in (r.gravity or ()))
         terms = ("<h2>joint-space terms (value, std; result.json's joint_terms, not in calibrated.urdf)</h2>\n"
-                 f"<table><tr><th>term</th><th>value</th><th>std</th><th>unit</th></tr>\n{terms}</table>")
+                 f"<table><tr><th>term</th><th>value</th><th>std</th><th>unit</th></tr>\n{terms}</table>\n"
+                 f"<p>{e(payloads_line(r.payloads))}; gravity {e(g)} m/s^2 (URDF base frame)</p>")
     imgs = "\n".join(
         f'<h2>{e(name)}</h2>\n<img alt="{e(name)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
         for name, png in pngs.items()
@@ -350,12 +400,15 @@ calibrated model.</p>
 <table>
 {rows}
 </table>
-<h2>identifiable parameters (value, std)</h2>
+{_selection_html(r)}
+{_notes_html(d, left_out or [])}
+<h2>identifiable parameters (value, std; calibrated.urdf's parametrisation, as parameters.png)</h2>
 <table><tr><th>parameter</th><th>value</th><th>std</th></tr>
 {ident}
 </table>
 {terms}
-<h2>not determined by these measurements (absorbed by)</h2>
+<h2>not determined by the identification campaign (absorbed by; the same parametrisation: the natural
+order, joint offsets and link lengths first, is result.json's identifiability)</h2>
 <table><tr><th>parameter</th><th>absorbed by</th></tr>
 {absorbed}
 </table>
@@ -391,11 +444,15 @@ def write_report(
     _figure()  # fail early, before any folder is created, when matplotlib is missing
 
     def write(tmp: Path) -> None:
-        pngs = {}
+        pngs, left_out = {}, []
         for name in progress(PLOTS, label="plots"):
-            pngs[name] = _PLOTTERS[name](d)
-            (tmp / f"{name}.png").write_bytes(pngs[name])
-        (tmp / "report.html").write_text(render_html(d, pngs), encoding="utf-8")
+            png = _PLOTTERS[name](d)
+            if isinstance(png, str):  # does not apply to these data: no file rather than a blank one
+                left_out.append(f"{name}.png: not drawn: {png}")
+                continue
+            pngs[name] = png
+            (tmp / f"{name}.png").write_bytes(png)
+        (tmp / "report.html").write_text(render_html(d, pngs, left_out), encoding="utf-8")
 
     write_folder(out, write, force=force, kind="report")
     return d

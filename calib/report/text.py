@@ -13,7 +13,8 @@ def _fmt(value: float, unit: str) -> tuple[str, str]:
     return (f"{value * 1e3:+10.4f}", "mm" if unit == "m" else "mrad")
 
 
-def _model_line(result: CalibrationResult) -> str:
+def model_line(result: CalibrationResult) -> str:
+    """The chosen model in one line: model, prior, joint-space terms, loss, how it was chosen, the data."""
     how = "chosen by cross-validation" if result.model_selection else "as requested"
     prior = f", prior {result.prior:g}" if result.prior else ""
     loss = f", loss {result.loss}" if result.loss != "linear" else ""
@@ -34,9 +35,28 @@ def _terms_lines(result: CalibrationResult) -> list[str]:
         std = "-" if t["std"] is None else f"{t['std']:.3g}"
         lines.append(f"{t['joint'] + '.' + t['term']:32s} {t['value']:10.3g} {std:>10s} {t['unit']}")
     if result.payloads:
-        masses = ", ".join(f"{p['mass']:g} kg ({p['poses']} poses)" for p in result.payloads)
-        lines.append(f"payloads of the campaign: {masses}")
+        lines.append(payloads_line(result.payloads))
     return lines
+
+
+#: At most this many distinct payloads are listed one by one (else their range).
+MAX_PAYLOADS_LISTED = 6
+
+
+def payloads_line(payloads: list[dict]) -> str:
+    """``result.payloads`` in one bounded line: each distinct payload with its poses when there are
+    few, else their number and range (a campaign of 300 poses each with its own mass made a line of
+    6661 characters)."""
+    n = sum(int(p["poses"]) for p in payloads)
+    if len(payloads) <= MAX_PAYLOADS_LISTED:
+        return "payloads of the campaign: " + ", ".join(
+            f"{p['mass']:g} kg" + ("" if not any(p["com"]) else " at (" + ", ".join(f"{v:g}" for v in p["com"]) +
+                                   ") m") + f" ({p['poses']} poses)" for p in payloads)
+    masses = [float(p["mass"]) for p in payloads]
+    far = max(float(np.linalg.norm(p["com"])) for p in payloads)
+    com = f", centres of mass up to {far:.3g} m from the tool link" if far > 0 else ""
+    return (f"payloads of the campaign: {len(payloads)} distinct over {n} poses, {min(masses):g} .. {max(masses):g} kg"
+            f"{com} (result.json's payloads lists them)")
 
 
 def summary(result: CalibrationResult, max_rows: int = 40) -> str:
@@ -76,7 +96,7 @@ def _overview(result: CalibrationResult) -> list[str]:
         f"{100 * result.improvement:.2f} % reduction",
         f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
         f"noise estimate {length(result.noise_estimate, 3)}, solver: {result.solver_message}",
-        _model_line(result),
+        model_line(result),
     ]
     if result.rotation_rms_after is not None:
         lines.append(

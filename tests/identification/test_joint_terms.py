@@ -298,6 +298,18 @@ def test_report_with_terms_agrees_with_identify(ur10, tmp_path, capsys):
     assert "calibrated.urdf alone" in capsys.readouterr().out
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "joint-space terms" in page and "elbow_joint.compliance" in page
+    # round 3, item 13: with the campaign's payloads and the gravity
+    assert "payloads of the campaign: 0 kg (60 poses), 5 kg at (0, 0, 0.05) m (60 poses); gravity 0,0,-9.81" in page
+
+
+def test_the_payloads_line_is_bounded(ur10):
+    """Round 3, item 16: a campaign whose 300 poses each carry their own mass printed a payloads line
+    of 6661 characters; beyond 6 distinct payloads it gives their number and range."""
+    meas = calib.simulate(ur10, 300, noise=NOISE, seed=0, compliance=COMPLIANCE, payload_range=(0.0, 5.0))
+    res = calib.identify(ur10, meas, model="full", terms="compliance")
+    (line,) = [x for x in calib.summary(res).splitlines() if x.startswith("payloads of the campaign")]
+    assert len(res.payloads) == 300 and len(line) < 200
+    assert line.startswith("payloads of the campaign: 300 distinct over 300 poses, 0.0")
 
 
 def test_flipped_gravity_gives_a_negative_compliance_and_both_warn(ur10):

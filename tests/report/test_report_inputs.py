@@ -80,6 +80,9 @@ def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
     rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_a < 1e-9 < 1e-3 < rms_b
     page = (rep / "report.html").read_text()
+    # round 3, item 13: no blank accuracy.png placeholder; the page says why it has none
+    assert not (rep / "accuracy.png").exists() and "accuracy.png" not in out
+    assert "accuracy.png: not drawn: the predicted-accuracy map is of the position of one point" in page
     if kind == "pose":
         assert r.rotation_after.max() < 1e-9 < 1e-4 < r.rotation_before.max()
         assert "orientation error RMS before" in out and "orientation error RMS" in page
