@@ -322,11 +322,7 @@ class CalibrationResult:
         if self.urdf_geometry is not None and (len(self.urdf_geometry) != len(self.parameters) or not all(
                 isinstance(v, (int, float)) and np.isfinite(v) for v in self.urdf_geometry)):
             raise ValueError("urdf_geometry must be one finite number per parameter, or null")
-        o = self.nominal_origins
-        if o is not None and not (isinstance(o, dict) and isinstance(o.get("joints"), dict) and all(
-                _six(v) for v in [*o["joints"].values(), o.get("tool")])):
-            raise ValueError("nominal_origins must be {joints: {name: [x, y, z, roll, pitch, yaw]}, tool: [...]} or "
-                             "null")
+        _check_origins(self.nominal_origins)
         for name in ("outliers", "dropped"):
             v = getattr(self, name)
             if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
@@ -360,6 +356,17 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _check_origins(o) -> None:
+    """Types of ``nominal_origins`` (a hand-edited result.json).
+
+    Raises:
+        ValueError: naming the field.
+    """
+    if o is not None and not (isinstance(o, dict) and isinstance(o.get("joints"), dict) and all(
+            _six(v) for v in [*o["joints"].values(), o.get("tool")])):
+        raise ValueError("nominal_origins must be {joints: {name: [x, y, z, roll, pitch, yaw]}, tool: [...]} or null")
 
 
 def _six(v) -> bool:

@@ -105,6 +105,7 @@ def test_a_wheel_install_has_the_shipped_scara(tmp_path):
     so `calib demo` said "unknown robot 'scara'". The wheel now carries robots/*.urdf as data
     (<prefix>/share/calib/robots, one file in the source tree); installed alone into a prefix and run
     from elsewhere, calib finds the SCARA there (.ci/run runs calib demo from a fresh venv)."""
+    import importlib.metadata
     import shutil
     import subprocess
     import sys
@@ -118,11 +119,14 @@ def test_a_wheel_install_has_the_shipped_scara(tmp_path):
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
     pip = [sys.executable, "-m", "pip", "-q", "--disable-pip-version-check"]
+    before = importlib.metadata.distribution("calib").read_text("direct_url.json")
     subprocess.run([*pip, "wheel", "--no-deps", "-w", str(tmp_path / "dist"), str(src)], check=True, timeout=300,
                    capture_output=True)
     (wheel,) = (tmp_path / "dist").glob("calib-*.whl")
-    subprocess.run([*pip, "install", "--no-deps", "--no-compile", "--prefix", str(tmp_path / "prefix"), str(wheel)],
-                   check=True, timeout=300, capture_output=True)
+    # --ignore-installed: into the prefix only, never uninstalling the calib of the running interpreter
+    subprocess.run([*pip, "install", "--no-deps", "--no-compile", "--ignore-installed", "--prefix",
+                    str(tmp_path / "prefix"), str(wheel)], check=True, timeout=300, capture_output=True)
+    assert importlib.metadata.distribution("calib").read_text("direct_url.json") == before  # ours untouched
     site = sysconfig.get_path("purelib", vars={"base": str(tmp_path / "prefix"), "platbase": str(tmp_path / "prefix")})
     code = ("import calib, calib.robot; from calib.cli import main; print(calib.__file__); "
             "print(calib.robot.known_robots()['scara']); "

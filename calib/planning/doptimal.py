@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._util.progress import progress
+
 #: Ridge on the information matrix, relative to the mean eigenvalue of one candidate's block.
 RIDGE = 1e-8
 #: Smallest exchange gain (log det) that counts as an improvement.
@@ -200,7 +202,7 @@ def select(
     if start is not None:
         st.chosen = [int(i) for i in start]
         st.refresh()
-    while len(st.chosen) < n:
+    for _ in progress(range(n - len(st.chosen)), label="D-optimal poses"):
         gain = logdet_i_plus(st.G)
         gain[st.chosen] = -np.inf
         st.add(int(np.argmax(gain)))
@@ -213,7 +215,7 @@ def exchange(st, max_passes: int, threshold) -> None:
     """Up to ``max_passes`` exchange passes over the design ``st`` (a :class:`DesignState` or one
     with the same ``exchange_gains``, ``swap`` and ``refresh``): each chosen candidate is swapped for
     the best other one when that gains more than ``threshold()``; a pass without a swap ends them."""
-    for _ in range(max_passes):
+    for _ in progress(range(max_passes), label="exchange passes (each may end them)"):
         improved = False
         for i in list(st.chosen):
             gain = st.exchange_gains(i)

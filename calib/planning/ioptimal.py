@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._util.progress import progress
 from . import doptimal
 
 #: Smallest relative decrease of phi that counts as an improving swap.
@@ -162,7 +163,7 @@ def select(
     if start is not None:
         st.chosen = [int(i) for i in start]
         st.refresh()
-    while len(st.chosen) < n:
+    for _ in progress(range(n - len(st.chosen)), label="poses for the targets"):
         if st.regular:
             st.add(int(np.argmax(st.add_gains())))
         else:

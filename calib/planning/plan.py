@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .._util.output import npz_mark, write_file
+from .._util.progress import progress, stage
 from ..exceptions import DataError
 from ..robot import Robot
 from . import doptimal, ioptimal
@@ -39,6 +40,8 @@ from .accuracy import SINGULAR_TOL, WORKSPACE, Accuracy, accuracy, check_noise, 
 from .design import Constraints, DesignModel, Geometry, sample_configurations
 from .targets import check_limits, configurations_from_positions
 
+#: Candidates whose Jacobians are computed per progress step.
+JACOBIAN_CHUNK = 5000
 #: Random designs whose median (by RMS over the targets) is reported beside a plan.
 RANDOM_DRAWS = 5
 #: Selection criteria: prediction-optimal over the targets, D-optimal.
@@ -255,32 +258,46 @@ def plan_poses(
     criterion = _criterion(criterion, given, targets is not None and target_positions is not None)
     geometry = geometry or Geometry.nominal(robot, tool_offset)
     constraints = constraints or Constraints()
-    cq = _sample(robot, candidates, constraints, seed, tool_offset)
-    if n_poses > len(cq):
-        raise DataError(f"cannot choose {n_poses} poses from {len(cq)} candidates; ask for more candidates")
-    wq = _sample(robot, workspace, None, seed + 1, tool_offset)
-    tq = _targets(robot, geometry, constraints, targets, target_positions) if given else wq
-    regions = {"targets": tq} | ({"workspace": wq} if given else {})
-    if constraints.restricts:
-        regions["region"] = _sample(robot, workspace if np.ndim(workspace) == 0 else len(wq), constraints,
-                                    seed + 1, tool_offset)
+    with stage("sampling the candidates"):
+        cq = _sample(robot, candidates, constraints, seed, tool_offset)
+        if n_poses > len(cq):
+            raise DataError(f"cannot choose {n_poses} poses from {len(cq)} candidates; ask for more candidates")
+        wq, regions = _regions(robot, geometry, constraints, workspace, targets, target_positions, seed, tool_offset)
+        tq = regions["targets"]
     old = np.zeros((0, len(robot.chain))) if measured is None else _measured(robot, measured)
-    d = _Design(robot, DesignModel(robot, np.vstack([*_distinct(regions, wq), old, cq[:BASIS_CANDIDATES]]),
-                                   components=components, fix_base=fix_base, geometry=geometry, seed=seed),
-                cq, old, regions, wq, n_poses, noise)
-    chosen, d_chosen = ioptimal.choose(d.A, d.A_old, d.B["targets"], n_poses, criterion == "workspace",
-                                       SINGULAR_TOL, max_passes)
-    predictions = {"measured": d.predict(None)} if len(old) else {}
-    predictions["planned"] = d.predict(chosen)
-    std = predictions["planned"]["targets"].point_std
-    if not np.all(np.isfinite(std)):
-        raise _undetermined(robot, f"the {n_poses} planned poses", cq, int(np.sum(~np.isfinite(std))), len(tq))
-    if d_chosen is not None:
-        predictions["D-optimal"] = d.predict(d_chosen)
-    predictions["random"] = d.predict(d.median_random(n_poses, seed + 2))
+    with stage(f"the design model ({len(cq)} candidates)"):
+        d = _Design(robot, DesignModel(robot, np.vstack([*_distinct(regions, wq), old, cq[:BASIS_CANDIDATES]]),
+                                       components=components, fix_base=fix_base, geometry=geometry, seed=seed),
+                    cq, old, regions, wq, n_poses, noise)
+    with stage(f"choosing {n_poses} poses ({criterion} criterion)"):
+        chosen, d_chosen = ioptimal.choose(d.A, d.A_old, d.B["targets"], n_poses, criterion == "workspace",
+                                           SINGULAR_TOL, max_passes)
+    with stage("the predicted accuracy"):
+        predictions = {"measured": d.predict(None)} if len(old) else {}
+        predictions["planned"] = d.predict(chosen)
+        std = predictions["planned"]["targets"].point_std
+        if not np.all(np.isfinite(std)):
+            raise _undetermined(robot, f"the {n_poses} planned poses", cq, int(np.sum(~np.isfinite(std))), len(tq))
+        if d_chosen is not None:
+            predictions["D-optimal"] = d.predict(d_chosen)
+        predictions["random"] = d.predict(d.median_random(n_poses, seed + 2))
     return _plan(robot, d.model, cq, chosen, old, constraints, predictions, regions,
                  _label(len(tq), given, target_positions is not None, target_source), criterion,
                  {"noise": noise, "components": components, "fix_base": fix_base, "seed": seed})
+
+
+def _regions(robot: Robot, geometry, constraints: Constraints, workspace, targets, target_positions, seed: int,
+             tool_offset) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The whole workspace's configurations and the regions predicted over: the targets (the
+    workspace by default), the workspace beside given targets, where poses may be measured."""
+    wq = _sample(robot, workspace, None, seed + 1, tool_offset)
+    given = targets is not None or target_positions is not None
+    tq = _targets(robot, geometry, constraints, targets, target_positions) if given else wq
+    regions = {"targets": tq} | ({"workspace": wq} if given else {})
+    if constraints.restricts:
+        regions["region"] = _sample(robot, workspace if np.ndim(workspace) == 0 else len(wq), constraints, seed + 1,
+                                    tool_offset)
+    return wq, regions
 
 
 def _label(n: int, given: bool, positions: bool, source: str) -> str:
@@ -370,7 +387,11 @@ class _Design:
             by_id[id(v)] = blocks[offset : offset + len(v)]
             offset += len(v)
         self.B = {k: by_id[id(v)] for k, v in regions.items()}
-        self.A, self.A_old = model.blocks(cq), model.blocks(old).reshape(-1, model.r)
+        # the candidates' Jacobians, a chunk per progress step (200 000 candidates: tens of seconds)
+        chunks = range(0, len(cq), JACOBIAN_CHUNK)
+        self.A = np.concatenate([model.blocks(cq[s : s + JACOBIAN_CHUNK])
+                                 for s in progress(chunks, total=len(chunks), label="the candidates' Jacobians")])
+        self.A_old = model.blocks(old).reshape(-1, model.r)
         bad = ~np.isfinite(point_std(np.vstack([self.A.reshape(-1, model.r), self.A_old]), self.B["targets"], 1.0))
         if bad.any():
             raise _undetermined(robot, "the candidates", cq, int(bad.sum()), len(regions["targets"]))

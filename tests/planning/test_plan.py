@@ -269,3 +269,22 @@ def test_plan_measured_says_when_the_model_does_not_fit(tmp_path, capsys):
         assert main([*argv, str(tmp_path / "m.npz")]) == 0
         err = capsys.readouterr().err
         assert ("the model does not fit these data" in err and "is optimistic" in err) == warned, err
+
+
+def test_plan_shows_its_progress(ur5, monkeypatch):
+    """Round 3, item 15: `calib plan` printed nothing for 36 s (200 000 candidates); it draws the
+    same progress as identify: bars on a terminal (the candidates' Jacobians, the greedy steps, the
+    exchange passes), timed stage lines elsewhere."""
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    calib.plan_poses(ur5, 12, 2e-5, candidates=6000, workspace=100)
+    drawn = term.getvalue()
+    for label in ("the candidates' Jacobians [", "D-optimal poses [", "exchange passes"):
+        assert label in drawn, drawn[-500:]
+    assert "the candidates' Jacobians [##############################] 2/2" in drawn
