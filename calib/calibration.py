@@ -300,6 +300,9 @@ def load_calibration(directory: str | Path) -> Calibration:
         InputFileError: the folder or one of its files is missing or invalid.
     """
     directory = Path(directory)
+    if directory.is_file():
+        raise InputFileError(directory, "is a file, not a calibration folder (give the folder calib identify --out "
+                                        "wrote: calibrated.urdf, result.json)")
     if not directory.is_dir():
         raise InputFileError(directory, "no such calibration folder")
     result = CalibrationResult.load(directory / "result.json")

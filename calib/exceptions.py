@@ -78,7 +78,7 @@ class UnknownSessionError(CalibError, KeyError):
         self.name = name
         self.known = list(known)
         super().__init__(f"no session {name!r} in this calibration; pass one of: "
-                         f"{', '.join(map(repr, self.known)) or 'none (it has one instrument frame: session=None)'}")
+                         f"{', '.join(map(repr, self.known)) or 'none: it has one instrument frame (give no session)'}")
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])

@@ -363,8 +363,14 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
     try:
         model = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as e:
+        if "xacro:" in text:
+            raise URDFError(f"{where}: a xacro file, not a URDF (its macros are not expanded): expand it first, xacro "
+                            "FILE > robot.urdf (docs/ros.md)") from e
         raise URDFError(f"{where}: Pinocchio cannot build a model: {' '.join(str(e).split())}") from e
     if model.njoints <= 1:
+        if "xacro" in text:
+            raise URDFError(f"{where}: a xacro file, not a URDF (its macros are not expanded, so it has no moving "
+                            "joints): expand it first, xacro FILE > robot.urdf (docs/ros.md)")
         raise URDFError(f"{where}: the robot has no moving joints; nothing to calibrate")
     links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
 

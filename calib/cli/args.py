@@ -80,6 +80,18 @@ def positive_float(s: str) -> float:
     return v
 
 
+def sigma(s: str) -> float:
+    """argparse type: an instrument's noise [m], at least :data:`calib.data.measurements.MIN_STD`
+    (finer than any instrument measures: a zero placeholder or a unit mistake)."""
+    from ..data.measurements import MIN_STD
+
+    v = positive_float(s)
+    if v < MIN_STD:
+        raise argparse.ArgumentTypeError(f"expected a noise of at least {MIN_STD:g} m (finer than any instrument "
+                                         f"measures: a unit mistake?), got {s!r}")
+    return v
+
+
 def grid(s: str) -> tuple[int, ...]:
     import numpy as np
 

@@ -174,6 +174,9 @@ def cmd_compensate(args) -> int:
     check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, kind="commands")
     nominal = cal.nominal(args.urdf)
     if args.nominal_joints:
+        if args.session is not None:
+            raise DataError("--session applies to --targets: the targets of --nominal-joints are the nominal model's, "
+                            "in the calibration's (first session's) instrument frame; leave --session out")
         if nominal is None:
             raise InputFileError(cal.result.urdf_path or "result.json", "nominal URDF not found; pass --urdf")
         q, names, _ = load_joint_targets(args.nominal_joints, require_q=True)

@@ -33,7 +33,7 @@ class CampaignRow:
 
     campaign: str
     poses: int | None
-    model: str | None
+    model: str | None  #: the model and its joint-space terms: full, full+compliance, offsets+compliance+harmonics
     rms_before: float | None
     rms_after: float | None
     seconds: float
@@ -96,7 +96,8 @@ def identify_campaign(robot_source: dict, data: str | Path, out: str | Path, opt
         save_calibration(out, robot, result)
     except CalibError as e:
         return CampaignRow(name, None, None, None, None, time.perf_counter() - t0, f"error: {e}")
-    return CampaignRow(name, len(meas), result.model, result.rms_before, result.rms_after,
+    kinds = sorted({"compliance" if t["term"] == "compliance" else "harmonics" for t in result.joint_terms})
+    return CampaignRow(name, len(meas), "+".join([result.model, *kinds]), result.rms_before, result.rms_after,
                        time.perf_counter() - t0, "ok", "; ".join(warnings))
 
 

@@ -54,7 +54,7 @@ _IDENTIFY = [
     (("--angles",), dict(choices=["rad", "deg"], default="rad",
                          help="CSV orientation angles and revolute joints (default rad)")),
     (READING, "sniffed, or calib's conventions"),
-    (("--sigma",), dict(type=t.positive_float, help="position noise of the instrument [m]: the result reports the "
+    (("--sigma",), dict(type=t.sigma, help="position noise of the instrument [m]: the result reports the "
                         "chi-square per degree of freedom against it (per-measurement std columns of a CSV weigh "
                         "every row instead)")),
     (("--angular-sigma",), dict(type=t.nonneg_float, help="orientation noise of pose data [rad] (default: "
@@ -97,7 +97,7 @@ _SIMULATE = [
     (("--any-gravity",), dict(action="store_true", help="accept a --gravity whose length is not the Earth's "
                               "9.81 m/s^2")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
-    (("--out",), dict(required=True, help="output .npz file")),
+    (("--out",), dict(required=True, help="output file: .npz (with the truth arrays), or .csv (without them)")),
     (("--force",), dict(action="store_true", help="replace an existing output file")),
 ]
 
@@ -105,7 +105,8 @@ _COMPENSATE = [
     (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
     (EXCLUSIVE, [
         (("--targets",), dict(help="targets (.npz: position N x 3 [m], instrument frame; optional q, joint_names, "
-                              "payload N x 4)")),
+                              "payload N x 4; or .csv: x, y, z, the joints by name, payload_mass, payload_x, "
+                              "payload_y, payload_z)")),
         (("--nominal-joints",), dict(help="nominal joint trajectory (.npz: q, joint_names): make the real robot trace "
                                      "its nominal path")),
     ]),

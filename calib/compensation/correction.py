@@ -115,6 +115,7 @@ def compensate(
     if max_iter < 1:
         raise DataError(f"max_iter must be positive, got {max_iter}")
     targets = _checked_targets(targets)
+    _check_target_scale(calibration, targets)
     n = targets.shape[0]
     names = tuple(joint_names) if joint_names is not None else tuple(ik_names(calibration.robot))
     components = components or calibration.result.components
@@ -179,6 +180,26 @@ def _checked_targets(targets) -> np.ndarray:
         row = int(np.argwhere(~np.isfinite(targets))[0][0])
         raise DataError(f"targets contain NaN or inf (target {row + 1}, index {row})")
     return targets
+
+
+def _check_target_scale(calibration: Calibration, targets: np.ndarray) -> None:
+    """Refuse targets farther from the robot base than identify accepts measured points
+    (:data:`calib.data.checks.MM_FACTOR` times the reach + :data:`calib.data.checks.MM_SLACK`):
+    millimetres given for metres (no target there was "1569 m left").
+
+    Raises:
+        DataError: naming the farthest target and the likely unit.
+    """
+    from ..data.checks import MM_FACTOR, MM_SLACK
+
+    base = calibration.instrument_T_base.translation
+    far = np.linalg.norm(targets - base, axis=1)
+    limit = MM_FACTOR * calibration.robot.reach + MM_SLACK
+    if far.max() > limit:
+        i = int(np.argmax(far))
+        raise DataError(f"target {i} is {far[i]:.4g} m from the robot base, more than {MM_FACTOR:g} x its reach "
+                        f"({calibration.robot.reach:.3g} m): the targets look like millimetres; give them in metres, "
+                        "in the instrument frame")
 
 
 def _seeds(calibration, ik, targets, q_seed, names, nominal, trajectory, components, hold, solve) -> tuple:

@@ -76,7 +76,7 @@ class CompensationResult:
         lines = [f"compensated {n} targets ({tol}): {done}{miss}"]
         for i in self.failed[:limit]:
             why = ", a joint at its limit" if self.at_limit[i] else ""
-            lines.append(f"  target {i}: not reached, {self.residual[i]:.6g} m left{why}")
+            lines.append(f"  target {i}: not reached, {length(self.residual[i], 3)} left{why}")
         if f > limit:
             lines.append(f"  ... and {f - limit} more")
         return "\n".join(lines)

@@ -133,6 +133,9 @@ def terms_notes(problem, result: CalibrationResult, options: dict) -> tuple[list
     tried = options.get("model", "full") == "auto" and terms is None
     kinds = tuple(KINDS) if tried else parse_kinds(terms) if terms is not None else ()
     notes, warnings = [], []
+    if options.get("tool_per_session") and not problem.tool_per_session:
+        notes.append("--tool-per-session changes nothing: the data have one session (no session column or array, or "
+                     "one label)")
     if options.get("payload") is not None and COMPLIANCE not in kinds:
         notes.append("the payload given changes nothing: the model has no compliance (--terms compliance, or --model "
                      "auto, to have one)")
@@ -186,7 +189,7 @@ def identify_checked(
     """
     from .._util.progress import stage
     from ..model.jointterms import check_gravity, gravity_warnings
-    from .diagnosis import check_frames, check_scale, likely_causes
+    from .diagnosis import check_frames, check_scale, likely_causes, orientation_convention
     from .pipeline import build_problem
 
     with stage(f"checking {len(meas)} poses"):
@@ -195,6 +198,8 @@ def identify_checked(
             warnings += gravity_warnings(check_gravity(options["gravity"], any_gravity))
         check_frames(robot, meas, fix_base=fix_base, components=components, tool_offset=tool_offset)
         check_scale(robot, meas, components=components, tool_offset=tool_offset)
+        convention = orientation_convention(robot, meas)
+        warnings += [convention] if convention else []
     try:
         with stage("registration and identifiability"):
             problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,

@@ -243,6 +243,37 @@ def likely_causes(robot: Robot, meas: Measurements, *, components: str = "xyz", 
     return causes
 
 
+#: Pose data whose orientations turn between pairs of poses by angles that differ from the nominal
+#: model's by more than this [rad] and this fraction of those angles (medians) are read in another
+#: convention (the shipped tracker file read as rotation vectors: 0.055 rad, 15 %; as its Euler XYZ
+#: angles: 0.001 rad; the camera data: 0.006 rad of 1.6).
+CONVENTION_GAP, CONVENTION_FRACTION = 0.02, 0.05
+
+
+def orientation_convention(robot: Robot, meas: Measurements) -> str | None:
+    """Pose data whose measured orientations do not turn as the robot does: the angle of the
+    rotation between two poses (pose i and pose i + N/2), which neither the instrument frame nor the
+    measured frame's offset on the tool changes (``R_i^T R_j`` is conjugated by both), differs from
+    the nominal model's by more than :data:`CONVENTION_GAP` and :data:`CONVENTION_FRACTION` of it
+    (medians): their convention is not the one read."""
+    from ..model.evaluator import KinematicEvaluator
+    from ..model.so3 import rotation_errors
+
+    if meas.pose is None or len(meas) < 3:
+        return None
+    ev = KinematicEvaluator(robot, tool_rotation=True)
+    ev.set_parameters(np.zeros(ev.layout.size), pin.SE3.Identity())
+    R_nom = ev.measure(robot.configurations(meas.joint_names, meas.q), jacobian=False)[1]
+    R_meas = np.asarray(meas.pose)[:, :3, :3]
+    j = (np.arange(len(meas)) + len(meas) // 2) % len(meas)
+    turn = [np.linalg.norm(rotation_errors(R, R[j]), axis=1) for R in (R_nom, R_meas)]
+    gap = float(np.median(np.abs(turn[0] - turn[1])))
+    if gap <= max(CONVENTION_GAP, CONVENTION_FRACTION * float(np.median(turn[0]))):
+        return None
+    return (f"the measured orientations do not turn as the robot does (the rotation between two poses differs "
+            f"from the nominal model's by {gap:.3g} rad, median): {_CONVENTION}")
+
+
 def _reused_point_id(robot: Robot, meas: Measurements, tool_offset) -> str | None:
     """A fixed point whose configurations put the nominal point far farther apart than the others'
     (beyond 10 % of the reach and 5 times the median id's spread): one id given to two sockets."""

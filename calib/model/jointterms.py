@@ -76,8 +76,12 @@ def parse_kinds(terms) -> tuple[str, ...]:
     if terms is None:
         return ()
     names = [t.strip() for t in (terms.split(",") if isinstance(terms, str) else terms) if t.strip()]
+    if not names:
+        raise DataError(f"terms must be 'none' or among {', '.join(KINDS)} (comma-separated), got {terms!r}")
     if names == ["none"]:
         return ()
+    if "none" in names:
+        raise DataError(f"terms 'none' cannot go with other kinds, got {terms!r}: give 'none' alone, or the kinds")
     bad = [t for t in names if t not in KINDS]
     if bad:
         raise DataError(f"terms must be 'none' or among {', '.join(KINDS)} (comma-separated), got {bad[0]!r}")

@@ -56,7 +56,7 @@ FIXED = (
 #: A fixed joint of the macro may differ from its value by this much [m, rad] (URDFs write pi to 16 digits).
 FIXED_TOL = 1e-9
 #: What UR's driver computes as a robot's calibration hash (``KinematicsInfo::toHash``).
-HASH_FORM = re.compile(r"calib_[0-9]+\Z")
+HASH_FORM = re.compile(r"calib_[0-9]{1,20}\Z")  # std::hash of the DH parameters: a 64-bit size_t
 #: The ``hash`` written when the robot's is not known: it matches no robot, so UR's driver logs that
 #: the file is not the connected robot's calibration.
 NO_HASH = "none: calib export was not given the robot's --hash"
@@ -170,9 +170,10 @@ def check_hash(robot_hash: str) -> str:
     Raises:
         ExportError: another form (UR's driver would never find it equal to the robot's).
     """
-    if not HASH_FORM.match(robot_hash):
-        raise ExportError(f"--hash {robot_hash!r}: expected a UR robot's calibration hash, calib_ followed by digits "
-                          "(the 'hash' line of the file ur_calibration extracted from the robot)")
+    if not HASH_FORM.match(robot_hash) or int(robot_hash[6:]) >= 2**64:
+        raise ExportError(f"--hash {robot_hash!r}: expected a UR robot's calibration hash, calib_ followed by at most "
+                          "20 digits (a 64-bit std::hash: the 'hash' line of the file ur_calibration extracted from "
+                          "the robot)")
     return robot_hash
 
 

@@ -119,7 +119,7 @@ def test_refusals(case, ur5_cal, scara_cal, tmp_path, capsys):
         "erd-ur5": ("'shoulder_pan_joint' is a revolute joint from 'base_link' to 'shoulder_link'",
                     "'base_link_inertia'", "example-robot-data"),
         "hash-for-urdf": ("--hash applies to --format ur-kinematics",),
-        "bad-hash": ("--hash '12345'", "calib_ followed by digits"),
+        "bad-hash": ("--hash '12345'", "calib_ followed by at most 20 digits"),
         "suffix-yaml": ("--format ur-kinematics writes a .yaml or .yml file",),
         "suffix-urdf": ("--format urdf writes a .urdf or .xml file",),
         "no-folder": ("no such calibration folder",),
