@@ -1,7 +1,8 @@
 """Identification: the pipeline from a built problem to a result.
 
     problem -> complete fit (gauge, weakly determined, undetermined) -> [model selection] -> final
-    fit -> outliers of the final model -> [without them: complete fit, model selection, final fit]
+    fit -> outliers of the complete model with the chosen terms -> [without them: complete fit, model
+    selection, final fit]
     -> analysis -> result
 
 Each step has its own module with a small contract: the problem and its gauge (:mod:`.problem`), the
@@ -154,8 +155,8 @@ def solve(
         drop_outliers: leave out the poses flagged as outliers, then choose and fit the model
             again without them (else they are only reported).
         outlier_threshold: a pose is an outlier when one of its residual rows exceeds this
-            many robust sigmas of a robust fit of the final model (the one chosen, with its
-            joint-space terms, fitted on every pose).
+            many robust sigmas of a robust fit of the complete model with the chosen joint-space
+            terms, on every pose (linearised at the final fit).
 
     Raises:
         IdentificationError: the solver produced non-finite values, or joint errors significantly
@@ -177,9 +178,12 @@ def solve(
         full_cols, x_full, x_bt, freed = complete_fit(problem, rows, max_nfev)
     # 2. the model, the prior and the joint-space terms, and the final fit
     f = _choose_and_fit(problem, model, prior, loss, rows, full_cols, x_full, x_bt, max_nfev)
-    # 3. the outliers of a robust fit of that final model (its joint-space terms fit what the
-    # geometry alone leaves at the heaviest payloads): reported, or left out and steps 1-2 again
-    outliers = _outliers(f.problem, f.x, f.cols, rows, outlier_threshold)
+    # 3. the outliers of a robust fit of the complete model with the chosen joint-space terms (they
+    # fit what the geometry alone leaves at the heaviest payloads; a reduced model chosen for its
+    # prediction leaves systematic residuals that are no pose's fault): reported, or left out and
+    # steps 1-2 again
+    judge = np.concatenate([full_cols, f.problem.term_columns(f.terms)])
+    outliers = _outliers(f.problem, f.x, judge, rows, outlier_threshold)
     dropped: list[int] = []
     if drop_outliers and outliers:
         rows = _drop(problem, rows, outliers, full_cols)
@@ -296,8 +300,8 @@ def _check_options(problem: IdentificationProblem, model: str, prior: float | No
 
 def _outliers(problem: IdentificationProblem, x: np.ndarray, cols: np.ndarray, rows: np.ndarray,
               threshold: float) -> list[int]:
-    """The poses a robust fit of the final model (its free parameters ``cols``, joint-space terms
-    included; soft_l1, linearised at its fit ``x``: :func:`calib.identification.solver.fit_linearised`)
+    """The poses a robust fit of ``cols`` (the complete model with the chosen joint-space terms;
+    soft_l1, linearised at the final fit ``x``: :func:`calib.identification.solver.fit_linearised`)
     leaves beyond ``threshold`` robust sigmas."""
     sigma = analysis.robust_sigma(problem, x, rows)
     try:
