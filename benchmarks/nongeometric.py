@@ -24,7 +24,8 @@ on four kinds of split:
 
 Per kind: the mean held-out RMS, its mean change against the geometric model and the worst split's
 change (positive: worse than geometric), the mean time per fit, and what the default kept. A forced
-model the campaign cannot separate from the geometry is refused (counted, left out of its mean).
+model the campaign cannot separate from the geometry is refused (counted, left out of its mean), as
+is a prediction calib refuses (terms extrapolated to where the campaign does not determine them).
 
 Part 2, simulated payload transfer (UR10 of example-robot-data with its URDF inertias; compliance
 5e-6, 8e-6, 1e-5 rad/(N m) on shoulder lift, elbow and wrist 1; 20 um noise; 300 training poses
@@ -40,6 +41,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +89,16 @@ def splits(meas: calib.Measurements, n_random: int, rng: np.random.Generator) ->
 
 
 def held_out(robot, result, test) -> float:
-    """Held-out position RMS [m] of the calibration's prediction (with its joint-space terms)."""
-    return rms(calib.Calibration.of(robot, result).positions(test.joint_names, test.q), test.points)
+    """Held-out position RMS [m] of the calibration's prediction (with its joint-space terms); NaN
+    where calib refuses to predict (terms extrapolated beyond what the campaign determines:
+    calib.Calibration.extrapolation). Its warnings where terms extrapolate less are what this
+    benchmark measures: not printed."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", calib.exceptions.CalibWarning)
+        try:
+            return rms(calib.Calibration.of(robot, result).positions(test.joint_names, test.q), test.points)
+        except calib.DataError:
+            return float("nan")
 
 
 def kept(result) -> str:
@@ -161,8 +171,10 @@ def payload_transfer(args) -> None:
             e = {}
             for m in ("geometric", "+compliance", "default"):
                 res = calib.identify(robot, train, **MODELS[m])
-                e[m] = rms(calib.Calibration.of(robot, res).positions(test.joint_names, test.q, payload=8.0),
-                           test.position)
+                with warnings.catch_warnings():  # 8 kg, beyond the campaign's 0 .. 5: what is measured here
+                    warnings.simplefilter("ignore", calib.exceptions.CalibWarning)
+                    e[m] = rms(calib.Calibration.of(robot, res).positions(test.joint_names, test.q, payload=8.0),
+                               test.position)
                 if m == "default":
                     choice = kept(res)
             print(f"{label:18s} {seed:4d} {1e6 * e['geometric']:15.1f} {1e6 * e['+compliance']:17.1f} "
