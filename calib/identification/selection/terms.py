@@ -24,9 +24,10 @@ A term is kept only when it passes four tests, the first three against what geom
    ``sigma^2 (J^T J + lambda D^2)^-1``, against the geometric candidate of the same model and
    prior, at :data:`calib.model.jointterms.WORKSPACE_POSES` seeded configurations within the limits
    carrying the campaign's payloads) must stay below the held-out squared error they remove.
-4. *It is determined.* A compliance whose value in a candidate that passed is below
-   :data:`DETERMINED_STD` std (a harmonic: its sine and its cosine both below), is undetermined: it is
-   taken out and the sets are scored again without it (on a TIAGo mocap session, a wrist compliance
+4. *It is determined.* A compliance whose value, in a candidate that passed and that the choice may
+   make (within one standard error of the best), is below :data:`DETERMINED_STD` std (a harmonic: its
+   sine and its cosine both below), is undetermined: it is taken out and the sets are scored again
+   without it, until none of them has one (on a TIAGo mocap session, a wrist compliance
    178 +- 66 rad/(N m) turned the wrist by degrees at a payload the campaign never carried).
 
 The first test's line: ``calib identify`` says which terms were not tried and why
@@ -46,8 +47,6 @@ from .folds import Folds
 TERMS_SE = 2.0
 #: A term kept must be this many std from zero (test 4).
 DETERMINED_STD = 2.0
-#: Rounds of "take the undetermined terms out, score again" (test 4).
-MAX_PRUNING_ROUNDS = 3
 
 
 def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns,
@@ -68,13 +67,12 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     Returns:
         ``(scored, kept)``.
     """
-    for _ in range(MAX_PRUNING_ROUNDS):
+    while True:  # each round takes at least one term out: it ends
         scored, kept = _tests(problem, ext, geometric, chosen, priors, full_columns, rows, fd, starts)
         drop = undetermined_terms(ext, kept)
         if not drop:
             return scored, kept
         ext.identifiable_terms = np.array([i for i in ext.identifiable_terms if int(i) not in drop], int)
-    return scored, []
 
 
 def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns, rows: np.ndarray,
@@ -102,18 +100,22 @@ def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, 
 
 
 def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
-    """Test 4: the columns (indices into x) of ``ext``'s terms that the best of ``candidates`` (least
-    held-out error) of each set of terms fits below :data:`DETERMINED_STD` of its std
-    (``sigma^2 (J^T J + lambda D^2)^-1``): a compliance alone, the sine and cosine of one joint's
-    harmonic of one order together (either of them above keeps both: they are its amplitude and
-    phase)."""
+    """Test 4: the columns (indices into x) of ``ext``'s terms that a candidate the choice may make
+    fits below :data:`DETERMINED_STD` of its std (``sigma^2 (J^T J + lambda D^2)^-1``): a compliance
+    alone, the sine and cosine of one joint's harmonic of one order together (either of them above
+    keeps both: they are its amplitude and phase). The candidates judged are those whose held-out
+    squared errors exceed the best's by at most one standard error of the paired difference (the
+    choice is among them): not the others (a candidate with a strong prior, far worse held out,
+    shrinks a well-determined compliance below 2 std)."""
+    if not candidates:
+        return set()
+    best = min(candidates, key=lambda c: c.cv_position_rms)
     columns = ext.layout.terms_indices()
-    best: dict[tuple, Candidate] = {}
-    for c in candidates:
-        if c.terms not in best or c.cv_position_rms < best[c.terms].cv_position_rms:
-            best[c.terms] = c
     out: set[int] = set()
-    for c in best.values():
+    for c in candidates:
+        diff = c.scoring.sq - best.scoring.sq
+        if np.mean(diff) > np.std(diff) / np.sqrt(len(diff)):
+            continue
         sc = c.scoring
         std = np.sqrt(np.maximum(np.diag(sc.sigma2 * np.linalg.pinv(sc.gram, hermitian=True)), 0.0))
         where = {int(col): k for k, col in enumerate(sc.cols)}
