@@ -37,7 +37,8 @@ def test_report_writes_pngs_and_html(calibrated, tmp_path, capsys):
     stdout, stderr = capsys.readouterr()
     # no progress bar when stderr is not a TTY: at most the timed stage lines of a slow machine
     assert "report.html" in stdout
-    timed = re.compile(r"calib: .*: (running for \d+|done in [\d.]+|running, \d+/\d+ after \d+|done, \d+/\d+ in [\d.]+) s$")
+    timed = re.compile(r"calib: .*: (running for \d+|done in [\d.]+|running, \d+/\d+ after \d+|done, \d+/\d+ in "
+                       r"[\d.]+) s$")
     assert [ln for ln in stderr.splitlines() if not timed.match(ln)] == []
     for name in PLOTS:
         png = (out / f"{name}.png").read_bytes()
