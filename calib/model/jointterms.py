@@ -382,7 +382,7 @@ def not_covered(skipped) -> str:
         if joint not in groups.setdefault(names[t], []):
             groups[names[t]].append(joint)
     why = {"harmonics of q": "the campaign spans less than their period, or 80 % of the joint's own range",
-           "compliance": f"the campaign's torques span less than {TORQUE_COVERAGE:.0%} of their range over the "
+           "compliance": f"the campaign's torques span less than {100 * TORQUE_COVERAGE:.0f} % of their range over the "
                          "joint limits"}
     why["harmonics of 2q"] = why["harmonics of q"]
     return "; ".join(f"{k} of {', '.join(js)} ({why[k]})" for k, js in groups.items())

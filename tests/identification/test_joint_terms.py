@@ -405,7 +405,7 @@ def test_the_terms_not_tried_are_said_and_forced_ones_uncovered_warn(ur10, capsy
     identify_checked(ur10, meas, model="auto", warn=lines.append)
     (note,) = [w for w in lines if w.startswith("note: joint-space terms not tried")]
     assert "harmonics of q of shoulder_pan_joint" in note and "less than their period" in note
-    assert "compliance of shoulder_lift_joint" in note and "span less than 50% of their range" in note
+    assert "compliance of shoulder_lift_joint" in note and "span less than 50 % of their range" in note
     res = identify_checked(ur10, meas, model="full", terms="harmonics")
     (w,) = [w for w in res.warnings if w.startswith("forced joint-space terms the campaign does not cover")]
     assert "harmonics of 2q of shoulder_pan_joint" in w and "extrapolate over the rest of the joint ranges" in w
