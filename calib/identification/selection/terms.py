@@ -25,10 +25,11 @@ A term is kept only when it passes four tests, the first three against what geom
    prior, at :data:`calib.model.jointterms.WORKSPACE_POSES` seeded configurations within the limits
    carrying the campaign's payloads) must stay below the held-out squared error they remove.
 4. *It is determined.* A compliance whose value, in a candidate that passed and that the choice may
-   make (within one standard error of the best), is below :data:`DETERMINED_STD` std (a harmonic: its
-   sine and its cosine both below), is undetermined: it is taken out and the sets are scored again
-   without it, until none of them has one (on a TIAGo mocap session, a wrist compliance
-   178 +- 66 rad/(N m) turned the wrist by degrees at a payload the campaign never carried).
+   make (within one standard error of the best), is below :data:`DETERMINED_STD` std is undetermined:
+   it is taken out and the sets are scored again without it, until none of them has one (on a shipped
+   TIAGo mocap session the default kept wrist compliances of 0.016 +- 0.027 and -15 +- 26 rad/(N m),
+   which turned the wrist by degrees at a payload the campaign never carried). Harmonics are kept or
+   not as a set (:func:`undetermined_terms`).
 
 The first test's line: ``calib identify`` says which terms were not tried and why
 (:func:`calib.model.jointterms.not_covered`).
@@ -52,8 +53,8 @@ DETERMINED_STD = 2.0
 def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns,
                  rows: np.ndarray, fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
     """The candidates with each set of the terms ``ext`` holds, and those of them that pass tests 2
-    to 4 (module docstring) against the scored geometric candidates ``geometric``. A term that test
-    4 finds undetermined is taken out of ``ext`` (its ``identifiable_terms``) and the sets are
+    to 4 (module docstring) against the scored geometric candidates ``geometric``. A compliance that
+    test 4 finds undetermined is taken out of ``ext`` (its ``identifiable_terms``) and the sets are
     scored again without it.
 
     Args:
@@ -100,13 +101,15 @@ def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, 
 
 
 def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
-    """Test 4: the columns (indices into x) of ``ext``'s terms that a candidate the choice may make
-    fits below :data:`DETERMINED_STD` of its std (``sigma^2 (J^T J + lambda D^2)^-1``): a compliance
-    alone, the sine and cosine of one joint's harmonic of one order together (either of them above
-    keeps both: they are its amplitude and phase). The candidates judged are those whose held-out
-    squared errors exceed the best's by at most one standard error of the paired difference (the
-    choice is among them): not the others (a candidate with a strong prior, far worse held out,
-    shrinks a well-determined compliance below 2 std)."""
+    """Test 4: the columns (indices into x) of ``ext``'s compliances that a candidate the choice may
+    make fits below :data:`DETERMINED_STD` of its std (``sigma^2 (J^T J + lambda D^2)^-1``). The
+    candidates judged are those whose held-out squared errors exceed the best's by at most one
+    standard error of the paired difference (the choice is among them): not the others (a candidate
+    with a strong prior, far worse held out, shrinks a well-determined compliance below 2 std).
+
+    Harmonics are not judged one by one: a set of them is kept or not as a whole by tests 2 and 3
+    (taking out the pairs below 2 std and scoring the rest again kept pairs that noise alone had put
+    above: wrist harmonics of 2.3 std on a simulated UR10 with compliance alone)."""
     if not candidates:
         return set()
     best = min(candidates, key=lambda c: c.cv_position_rms)
@@ -119,16 +122,10 @@ def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
         sc = c.scoring
         std = np.sqrt(np.maximum(np.diag(sc.sigma2 * np.linalg.pinv(sc.gram, hermitian=True)), 0.0))
         where = {int(col): k for k, col in enumerate(sc.cols)}
-        groups: dict[tuple, list[tuple[int, float]]] = {}
         for i, col in enumerate(columns.tolist()):
-            if col not in where:
-                continue
-            t = ext.terms.term[i]
-            z = abs(float(sc.x[col])) / max(float(std[where[col]]), 1e-300)
-            groups.setdefault((int(ext.terms.joint[i]), t if t == "compliance" else t[-1]), []).append((col, z))
-        for members in groups.values():
-            if max(z for _, z in members) < DETERMINED_STD:
-                out |= {col for col, _ in members}
+            if col in where and ext.terms.term[i] == "compliance" and \
+                    abs(float(sc.x[col])) < DETERMINED_STD * float(std[where[col]]):
+                out.add(col)
     return out
 
 
