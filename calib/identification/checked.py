@@ -143,8 +143,9 @@ def terms_notes(problem, result: CalibrationResult, options: dict) -> tuple[list
         return notes, warnings
     loads, gravity = terms_loads(problem.robot, problem.measurements, options.get("payload"), options.get("gravity"))
     cover = JointTerms.for_campaign(problem.robot, problem.Q, kinds, loads, gravity, covered=True)
-    every = JointTerms.for_campaign(problem.robot, problem.Q, kinds, loads, gravity)
-    idle = COMPLIANCE in kinds and not np.any(every.phi[:, every.of_kinds([COMPLIANCE])])
+    # no gravity torque anywhere (no mass, vertical axes): no compliance term has one, none was left out
+    idle = COMPLIANCE in kinds and not np.any(cover.phi[:, cover.of_kinds([COMPLIANCE])]) and not any(
+        t == COMPLIANCE for _, t, _, _ in cover.skipped)
     if tried:
         why = [not_covered(cover.skipped)] if cover.skipped else []
         if idle:
