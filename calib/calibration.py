@@ -234,6 +234,9 @@ class Calibration:
             raise DataError(f"joint values contain NaN or inf (row {i + 1}, index {i})")
         robot = self.terms_robot if terms else self.robot
         model, data = robot.model, robot.model.createData()
+        if robot is not self.robot:  # frames by name: a calibrated.urdf with links added (a gripper) numbers them
+            # otherwise than the model the terms turn, which Pinocchio would index out of range (a crash)
+            fids = [model.getFrameId(self.robot.model.frames[f].name, pin.FrameType.BODY) for f in fids]
         Q = robot.configurations(joint_names, q)
         if terms and self.result.joint_terms:
             for line in self.extrapolation(joint_names, q, payload):

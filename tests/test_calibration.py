@@ -237,8 +237,10 @@ def test_a_calibration_refuses_a_nominal_or_calibrated_urdf_edited_since(tmp_pat
             x = body[k:].split()[0]
             body = body[:k] + repr(float(x) + 0.005) + body[k + len(x):]
         (folder / "calibrated.urdf").write_text(body)
-        if ok:
-            calib.load_calibration(folder).positions(meas.joint_names, meas.q[:3], payload=1.0)
+        if ok:  # predicts as the folder calib wrote (its frames are numbered otherwise: they were read out of range)
+            got = calib.load_calibration(folder).positions(meas.joint_names, meas.q[:3], payload=1.0)
+            np.testing.assert_allclose(got, loaded.positions(meas.joint_names, meas.q[:3], payload=1.0), rtol=0,
+                                       atol=1e-12)
         else:
             with pytest.raises(calib.InputFileError, match=r"joint 'wrist_2_joint''s origin differs by 5 mm .* edited "
                                                            "by hand"):
