@@ -78,7 +78,7 @@ class UnknownSessionError(CalibError, KeyError):
         self.name = name
         self.known = list(known)
         super().__init__(f"no session {name!r} in this calibration; pass one of: "
-                         f"{', '.join(map(repr, self.known)) or 'none (it has one instrument frame: session=None)'}")
+                         f"{', '.join(map(repr, self.known)) or 'none: it has one instrument frame (give no session)'}")
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])
@@ -129,3 +129,9 @@ class ExportError(CalibError):
     """A calibration cannot be exported in the format asked for (``calib export``): a robot the
     format cannot describe (a kinematics file of ur_description for a robot that is not its UR arm),
     or an option that does not apply."""
+
+
+class CalibWarning(UserWarning):
+    """A result that may be wrong without calib being sure (the Python API's form of the command
+    line's ``warning: ...`` lines): a calibration's joint-space terms used beyond what its campaign
+    covered, for instance (:meth:`calib.Calibration.extrapolation`)."""

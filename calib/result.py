@@ -147,7 +147,8 @@ class CalibrationResult:
     #: stderr as ``warning: ...``): the campaign's checks and the solver's
     warnings: list[str] = field(default_factory=list)
     #: joint-space error terms of the model (calib.model.jointterms): ``[{"joint", "term", "value", "std",
-    #: "unit"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]); empty: purely geometric
+    #: "unit", "range"}]`` (term ``compliance`` [rad/(N m)], ``sin1 .. cos2`` [rad]; ``range`` [low, high]
+    #: of the term's feature over the campaign, N m of -g(q) for a compliance); empty: purely geometric
     joint_terms: list[dict] = field(default_factory=list)
     #: with joint terms: the campaign's payloads ``[{"mass" [kg], "com" [m, tool link frame], "poses"}]``
     #: and the gravity vector [m/s^2] in the robot base frame the compliance's torques were computed with
@@ -166,6 +167,9 @@ class CalibrationResult:
     #: reprojection RMS [px] overall and per image (calib.identification.camera); ``rms_*`` are then per-image
     #: reprojection RMS [px]
     camera: dict | None = None
+    #: the nominal URDF's chain as the calibration was made on it (:meth:`calib.robot.Robot.chain_origins`):
+    #: a nominal URDF, a ``calibrated.urdf`` or a robot given later is checked against it
+    nominal_origins: dict | None = None
     residuals: np.ndarray | None = None  # per pose, after (N,), not serialised
 
     # -- checks ---------------------------------------------------------------------------------
@@ -272,80 +276,8 @@ class CalibrationResult:
         d["weak_directions"] = [WeakDirection(**w) for w in weak]
         _check_frames(d)
         r = cls(**d)
-        r._check_fields()
+        _check_fields(r)
         return r
-
-    def _check_fields(self) -> None:
-        """Types of the scalar fields a reader relies on (hand-edited result.json)."""
-        def number(name, v, optional=False):
-            if optional and v is None:
-                return
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-
-        for name in ("rms_before", "max_before", "rms_after", "max_after", "condition_number", "noise_estimate",
-                     "prior"):
-            number(name, getattr(self, name))
-        for name in ("rotation_rms_before", "rotation_rms_after", "angular_noise_estimate", "prediction_std_rms",
-                     "rms_after_urdf"):
-            number(name, getattr(self, name), optional=True)
-        for name in ("n_poses", "n_identifiable", "n_markers", "nfev", "solver_status"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ValueError(f"{name} must be an integer, got {v!r}")
-        if self.n_markers < 1:
-            raise ValueError(f"n_markers must be >= 1, got {self.n_markers}")
-        for name in ("robot", "tool", "components", "measurement", "model", "loss", "solver_message"):
-            if not isinstance(getattr(self, name), str):
-                raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
-        if self.measurement not in ("position", "pose", "fixed-point", "corners"):
-            raise ValueError(f"measurement must be 'position', 'pose', 'fixed-point' or 'corners', got "
-                             f"{self.measurement!r}")
-        if self.fixed_points is not None and not (isinstance(self.fixed_points, list) and all(
-                isinstance(p, dict) and len(p.get("xyz", [])) == 3 for p in self.fixed_points)):
-            raise ValueError("fixed_points must be a list of {id, xyz, std} objects or null")
-        if not self.components or set(self.components) - set("xyz"):
-            raise ValueError(f"components must be letters of xyz, got {self.components!r}")
-        if self.urdf_path is not None and not isinstance(self.urdf_path, str):
-            raise ValueError(f"urdf_path must be a string or null, got {self.urdf_path!r}")
-        if not isinstance(self.joint_names, list) or not all(isinstance(n, str) for n in self.joint_names):
-            raise ValueError("joint_names must be a list of strings")
-        from .data.columns import check_reading_options
-        from .exceptions import DataError
-
-        try:
-            check_reading_options(self.data_options)
-        except DataError as e:
-            raise ValueError(f"data_options: {e}") from None
-        if not isinstance(self.warnings, list) or not all(isinstance(w, str) for w in self.warnings):
-            raise ValueError("warnings must be a list of strings")
-        _check_joint_terms(self.joint_terms, self.payloads, self.gravity)
-        if self.urdf_geometry is not None and (len(self.urdf_geometry) != len(self.parameters) or not all(
-                isinstance(v, (int, float)) and np.isfinite(v) for v in self.urdf_geometry)):
-            raise ValueError("urdf_geometry must be one finite number per parameter, or null")
-        for name in ("outliers", "dropped"):
-            v = getattr(self, name)
-            if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
-                raise ValueError(f"{name} must be a list of integers")
-        _check_covariance(self.covariance)
-        for name in ("model_selection", "identifiability"):
-            v = getattr(self, name)
-            if v is not None and not isinstance(v, dict):
-                raise ValueError(f"{name} must be an object or null")
-        if not isinstance(self.joint_ranges, dict) or not all(
-            isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                        for x in v)
-            for v in self.joint_ranges.values()
-        ):
-            raise ValueError("joint_ranges must be an object {joint: [min, max]}")
-        nat = self.identifiability or {}
-        absorbed = nat.get("absorbed_by", {})
-        if not isinstance(absorbed, dict) or not all(
-            isinstance(c, dict) and all(isinstance(v, (int, float)) for v in c.values()) for c in absorbed.values()
-        ):
-            raise ValueError("identifiability.absorbed_by must be an object {name: {name: coefficient}}")
-        if not isinstance(self.correlations, list):
-            raise ValueError("correlations must be a list")
 
     @classmethod
     def load(cls, path: str | Path) -> CalibrationResult:
@@ -357,6 +289,80 @@ class CalibrationResult:
             return cls.from_dict(json.loads(text))
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
             raise InputFileError(path, f"not a calib result.json: {' '.join(str(e).split())}") from e
+
+
+def _check_fields(result: CalibrationResult) -> None:
+    """Types of the scalar fields a reader relies on (hand-edited result.json)."""
+    def number(name, v, optional=False):
+        if optional and v is None:
+            return
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise ValueError(f"{name} must be a finite number, got {v!r}")
+
+    for name in ("rms_before", "max_before", "rms_after", "max_after", "condition_number", "noise_estimate",
+                 "prior"):
+        number(name, getattr(result, name))
+    for name in ("rotation_rms_before", "rotation_rms_after", "angular_noise_estimate", "prediction_std_rms",
+                 "rms_after_urdf"):
+        number(name, getattr(result, name), optional=True)
+    for name in ("n_poses", "n_identifiable", "n_markers", "nfev", "solver_status"):
+        v = getattr(result, name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"{name} must be an integer, got {v!r}")
+    if result.n_markers < 1:
+        raise ValueError(f"n_markers must be >= 1, got {result.n_markers}")
+    for name in ("robot", "tool", "components", "measurement", "model", "loss", "solver_message"):
+        if not isinstance(getattr(result, name), str):
+            raise ValueError(f"{name} must be a string, got {getattr(result, name)!r}")
+    if result.measurement not in ("position", "pose", "fixed-point", "corners"):
+        raise ValueError(f"measurement must be 'position', 'pose', 'fixed-point' or 'corners', got "
+                         f"{result.measurement!r}")
+    if result.fixed_points is not None and not (isinstance(result.fixed_points, list) and all(
+            isinstance(p, dict) and len(p.get("xyz", [])) == 3 for p in result.fixed_points)):
+        raise ValueError("fixed_points must be a list of {id, xyz, std} objects or null")
+    if not result.components or set(result.components) - set("xyz"):
+        raise ValueError(f"components must be letters of xyz, got {result.components!r}")
+    if result.urdf_path is not None and not isinstance(result.urdf_path, str):
+        raise ValueError(f"urdf_path must be a string or null, got {result.urdf_path!r}")
+    if not isinstance(result.joint_names, list) or not all(isinstance(n, str) for n in result.joint_names):
+        raise ValueError("joint_names must be a list of strings")
+    from .data.columns import check_reading_options
+    from .exceptions import DataError
+
+    try:
+        check_reading_options(result.data_options)
+    except DataError as e:
+        raise ValueError(f"data_options: {e}") from None
+    if not isinstance(result.warnings, list) or not all(isinstance(w, str) for w in result.warnings):
+        raise ValueError("warnings must be a list of strings")
+    _check_joint_terms(result.joint_terms, result.payloads, result.gravity)
+    if result.urdf_geometry is not None and (len(result.urdf_geometry) != len(result.parameters) or not all(
+            isinstance(v, (int, float)) and np.isfinite(v) for v in result.urdf_geometry)):
+        raise ValueError("urdf_geometry must be one finite number per parameter, or null")
+    _check_origins(result.nominal_origins)
+    for name in ("outliers", "dropped"):
+        v = getattr(result, name)
+        if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
+            raise ValueError(f"{name} must be a list of integers")
+    _check_covariance(result.covariance)
+    for name in ("model_selection", "identifiability"):
+        v = getattr(result, name)
+        if v is not None and not isinstance(v, dict):
+            raise ValueError(f"{name} must be an object or null")
+    if not isinstance(result.joint_ranges, dict) or not all(
+        isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                    for x in v)
+        for v in result.joint_ranges.values()
+    ):
+        raise ValueError("joint_ranges must be an object {joint: [min, max]}")
+    nat = result.identifiability or {}
+    absorbed = nat.get("absorbed_by", {})
+    if not isinstance(absorbed, dict) or not all(
+        isinstance(c, dict) and all(isinstance(v, (int, float)) for v in c.values()) for c in absorbed.values()
+    ):
+        raise ValueError("identifiability.absorbed_by must be an object {name: {name: coefficient}}")
+    if not isinstance(result.correlations, list):
+        raise ValueError("correlations must be a list")
 
 
 def _check_frames(d: dict) -> None:
@@ -424,6 +430,23 @@ def _named_frames(d: dict) -> dict:
     return d
 
 
+def _check_origins(o) -> None:
+    """Types of ``nominal_origins`` (a hand-edited result.json).
+
+    Raises:
+        ValueError: naming the field.
+    """
+    if o is not None and not (isinstance(o, dict) and isinstance(o.get("joints"), dict) and all(
+            _six(v) for v in [*o["joints"].values(), o.get("tool")])):
+        raise ValueError("nominal_origins must be {joints: {name: [x, y, z, roll, pitch, yaw]}, tool: [...]} or null")
+
+
+def _six(v) -> bool:
+    """``v`` is six finite numbers."""
+    return isinstance(v, list) and len(v) == 6 and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+
+
 def _check_joint_terms(terms, payloads, gravity) -> None:
     """Types of ``joint_terms``, ``payloads`` and ``gravity`` (a hand-edited result.json).
 
@@ -440,6 +463,11 @@ def _check_joint_terms(terms, payloads, gravity) -> None:
         v = t.get("value")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             raise ValueError(f"joint_terms: {t['joint']}.{t['term']} value must be a finite number, got {v!r}")
+        r = t.get("range")
+        numbers = isinstance(r, list) and len(r) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in r)
+        if r is not None and not (numbers and r[0] <= r[1]):
+            raise ValueError(f"joint_terms: {t['joint']}.{t['term']} range must be [low, high] finite numbers")
     if not isinstance(payloads, list) or not all(isinstance(p, dict) and len(p.get("com", [])) == 3 for p in payloads):
         raise ValueError("payloads must be a list of {mass, com, poses} objects")
     if gravity is not None and (not isinstance(gravity, list) or len(gravity) != 3

@@ -17,10 +17,14 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
+from .exceptions import DataError, UnknownFrameError, UnknownJointError, UnknownRobotError, URDFError
 
-#: Folder of the URDFs shipped with calib (``robots/`` of the source tree).
+#: Folder of the URDFs shipped with calib: ``robots/`` of the source tree (a clone, an editable
+#: install: ``--urdf robots/scara.urdf``). A wheel installs the same files as data into
+#: ``<prefix>/share/calib/robots`` (:data:`SHARED_ROBOTS`, found through the installed distribution).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+#: Where a wheel's data files put the shipped robots, under its install prefix (pyproject's data-files).
+SHARED_ROBOTS = ("share", "calib", "robots")
 
 #: Robots known by name: shipped ones and example-robot-data's, with their default tool link.
 #: Values are (file name, default tool link or None for "the unique tip").
@@ -66,6 +70,31 @@ def _example_robot_data_urdfs() -> dict[str, Path]:
     return found
 
 
+def shipped_robots_dir() -> Path:
+    """The folder of the URDFs shipped with calib: :data:`ROBOTS_DIR` in a source tree, else where
+    the installed wheel put them (:data:`SHARED_ROBOTS` under its prefix), else :data:`ROBOTS_DIR`."""
+    if (ROBOTS_DIR / _KNOWN_ROBOTS["scara"][0]).is_file():
+        return ROBOTS_DIR
+    return _installed_robots_dir() or ROBOTS_DIR
+
+
+@functools.cache
+def _installed_robots_dir() -> Path | None:
+    """The shipped robots' folder of the installed calib distribution (its RECORD lists the wheel's
+    data files as ``../../../share/calib/robots/scara.urdf``), or None."""
+    try:
+        dist = importlib.metadata.distribution("calib")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    for f in dist.files or []:
+        parts = Path(str(f)).parts
+        if parts[-1].endswith(".urdf") and tuple(parts[-4:-1]) == SHARED_ROBOTS:
+            found = Path(dist.locate_file(f)).resolve().parent
+            if found.is_dir():
+                return found
+    return None
+
+
 def known_robots() -> dict[str, Path]:
     """Robots that ``--robot NAME`` accepts, mapped to their URDF path.
 
@@ -74,11 +103,12 @@ def known_robots() -> dict[str, Path]:
     """
     erd = _example_robot_data_urdfs()
     robots: dict[str, Path] = {p.stem: p for p in erd.values()}
-    for path in sorted(ROBOTS_DIR.glob("*.urdf")):
+    shipped = shipped_robots_dir()
+    for path in sorted(shipped.glob("*.urdf")):
         robots[path.stem] = path
     for name, (fname, _tool) in _KNOWN_ROBOTS.items():
-        if (ROBOTS_DIR / fname).exists():
-            robots[name] = ROBOTS_DIR / fname
+        if (shipped / fname).exists():
+            robots[name] = shipped / fname
         elif fname in erd:
             robots[name] = erd[fname]
     return robots
@@ -197,9 +227,13 @@ class Robot:
 
         Raises:
             UnknownJointError: a name is not a moving joint of the model, or is repeated.
+            DataError: ``values`` is not N x len(joint_names).
         """
         values = np.asarray(values, dtype=float)
         names = self.check_joint_names(joint_names)
+        if values.ndim != 2 or values.shape[1] != len(names):
+            raise DataError(f"joint values must be N x {len(names)} (one column per joint name: {', '.join(names)}), "
+                            f"got shape {values.shape}")
         model = self.model
         qs = np.tile(pin.neutral(model), (values.shape[0], 1))
         given = {n: values[:, col] for col, n in enumerate(names)}
@@ -233,6 +267,19 @@ class Robot:
             value(m)
         return out
 
+    def chain_origins(self) -> dict:
+        """The chain's kinematics as its URDF gives it: ``{"joints": {name: [x, y, z, roll, pitch,
+        yaw]}, "tool": [...]}`` [m, rad], each chain joint's placement in its parent joint's frame
+        (the fixed joints before it merged: Pinocchio's ``jointPlacements``) and the tool frame's in
+        its joint's (what ``result.json`` records of the nominal URDF, :func:`origins_gap`)."""
+
+        def six(M: pin.SE3) -> list[float]:
+            return [float(v) for v in (*M.translation, *pin.rpy.matrixToRpy(M.rotation))]
+
+        m = self.model
+        return {"joints": {j.name: six(m.jointPlacements[j.joint_id]) for j in self.chain},
+                "tool": six(m.frames[self.tool_frame_id].placement)}
+
     def joint_limits(self, joint_names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits (rad or m) of the named joints, +-pi for continuous joints."""
         lo, hi = [], []
@@ -246,6 +293,18 @@ class Robot:
                 lo.append(float(self.model.lowerPositionLimit[idx]))
                 hi.append(float(self.model.upperPositionLimit[idx]))
         return np.array(lo), np.array(hi)
+
+
+def origin_se3(six) -> pin.SE3:
+    """The placement of ``[x, y, z, roll, pitch, yaw]`` [m, rad] (:meth:`Robot.chain_origins`)."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*np.asarray(six[3:], float)), np.asarray(six[:3], float))
+
+
+def origins_gap(a: pin.SE3, b: pin.SE3, reach: float) -> float:
+    """How far apart two placements are [m]: the larger of their translation's and their rotation
+    angle's times ``reach``."""
+    d = pin.log6(a.inverse() * b)
+    return max(float(np.linalg.norm(d.linear)), float(np.linalg.norm(d.angular)) * reach)
 
 
 def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:
@@ -304,8 +363,14 @@ def robot_from_xml(text: str, *, tool: str | None = None, path: Path | None = No
     try:
         model = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as e:
+        if "xacro:" in text:
+            raise URDFError(f"{where}: a xacro file, not a URDF (its macros are not expanded): expand it first, xacro "
+                            "FILE > robot.urdf (docs/ros.md)") from e
         raise URDFError(f"{where}: Pinocchio cannot build a model: {' '.join(str(e).split())}") from e
     if model.njoints <= 1:
+        if "xacro" in text:
+            raise URDFError(f"{where}: a xacro file, not a URDF (its macros are not expanded, so it has no moving "
+                            "joints): expand it first, xacro FILE > robot.urdf (docs/ros.md)")
         raise URDFError(f"{where}: the robot has no moving joints; nothing to calibrate")
     links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
 

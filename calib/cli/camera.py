@@ -42,7 +42,7 @@ def images(args) -> int:
     from ..data.intrinsics import load_intrinsics
     from ..data.npz import save_measurements
 
-    check_output_path(args.out, [args.images, args.joints, args.intrinsics], force=args.force)
+    check_output_path(args.out, [args.images, args.joints, args.intrinsics], force=args.force, kind="campaign")
     if str(args.out).lower().endswith(".csv"):
         raise DataError(f"{args.out}: a camera campaign is written as .npz")
     board = board_of(args)
@@ -69,7 +69,7 @@ def simulate_images(args) -> int:
                         "--grid and --joints")
     if args.compliance or args.harmonics or args.payload is not None or args.payload_range is not None:
         raise DataError("a camera campaign simulates geometric joint errors only: leave out the joint-space terms")
-    check_output_path(args.images, [robot_file(args), args.camera], force=args.force, folder=True)
+    check_output_path(args.images, [robot_file(args), args.camera], force=args.force, folder=True, kind="images")
     board = board_of(args)
     require_opencv()
     camera = load_intrinsics(check_input_file(args.camera))

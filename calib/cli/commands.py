@@ -32,9 +32,12 @@ def cmd_simulate(args) -> int:
         from ..exceptions import OutputError
 
         raise OutputError(args.out, "names a folder; simulate writes one file: give a file name (.npz, or .csv)")
-    check_output_path(args.out, [robot_file(args), args.joints], force=args.force)
+    check_output_path(args.out, [robot_file(args), args.joints], force=args.force, kind="campaign")
     if args.joints and (args.poses is not None or args.grid is not None):
         raise DataError("--joints gives the configurations: leave out --poses and --grid")
+    from ..model.jointterms import check_gravity, gravity_warnings
+
+    gravity = None if args.gravity is None else check_gravity(args.gravity, args.any_gravity)
     robot = load_robot_of(args)
     joints = None
     if args.joints:
@@ -48,11 +51,13 @@ def cmd_simulate(args) -> int:
     meas = simulate(robot, 50 if args.poses is None else args.poses, errors=args.errors, noise=args.noise,
                     seed=args.seed, grid=args.grid, joints=joints, compliance=args.compliance,
                     harmonics=args.harmonics, payload=args.payload, payload_range=args.payload_range,
-                    gravity=args.gravity)
+                    gravity=gravity)
     save_measurements(args.out, meas, force=args.force)
+    for w in gravity_warnings(gravity):
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {args.out}: {len(meas)} poses of {robot.name} (tool {robot.tool})"
           + (f" at the configurations of {args.joints}" if args.joints else "")
-          + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}")
+          + f", errors {args.errors}, noise {args.noise * 1e6:g} um, seed {args.seed}" + _terms_summary(args))
     return 0
 
 
@@ -60,6 +65,23 @@ def cmd_images(args) -> int:
     from .camera import images
 
     return images(args)
+
+
+def _terms_summary(args) -> str:
+    """What ``calib simulate``'s joint-space truth was: compliance, harmonics, payload, gravity."""
+    parts = []
+    if args.compliance:
+        parts.append("compliance " + ", ".join(f"{j} {v:g}" for j, v in args.compliance.items()) + " rad/(N m)")
+    if args.harmonics is not None:
+        parts.append(f"harmonics of amplitude {args.harmonics:g} rad")
+    if args.payload is not None or args.payload_range is not None:
+        lo, hi = args.payload_range or (args.payload[0], args.payload[0])
+        mass = f"{lo:g}" if lo == hi else f"{lo:g} .. {hi:g}"
+        com = ", ".join(f"{v:g}" for v in (args.payload[1:] if args.payload is not None else (0, 0, 0)))
+        parts.append(f"payload {mass} kg at ({com}) m")
+    if args.gravity is not None:
+        parts.append("gravity " + ",".join(f"{v:g}" for v in args.gravity) + " m/s^2")
+    return "".join(f", {p}" for p in parts)
 
 
 def cmd_identify(args) -> int:
@@ -75,7 +97,8 @@ def cmd_identify(args) -> int:
     from ..identification.checked import identify_checked
     from ..report.text import summary
 
-    check_output_path(args.out, [args.data, args.columns, robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, args.columns, robot_file(args)], force=args.force, folder=True,
+                      kind="calibration")
     robot = load_robot_of(args)
     reading = {"units": args.units, "angles": args.angles, **reading_options(args)}
     with stage(f"reading {args.data}"):
@@ -107,7 +130,7 @@ def identify_options(args) -> dict:
             "tool_offset": args.tool_offset, "model": args.model, "prior": args.prior, "loss": args.loss,
             "drop_outliers": args.drop_outliers, "angular_sigma": args.angular_sigma, "position_sigma": args.sigma,
             "tool_per_session": args.tool_per_session, "terms": args.terms, "payload": args.payload,
-            "gravity": args.gravity,
+            "gravity": args.gravity, "any_gravity": args.any_gravity,
             **({"refine_intrinsics": args.refine_intrinsics} if args.refine_intrinsics else {})}
 
 
@@ -117,7 +140,8 @@ def cmd_fleet(args) -> int:
     from .fleet import SUMMARY, campaign_files, identify_fleet, table
 
     files = campaign_files(args.data)
-    check_output_path(args.out, [args.data, *files, args.columns, robot_file(args)], force=args.force, folder=True)
+    check_output_path(args.out, [args.data, *files, args.columns, robot_file(args)], force=args.force, folder=True,
+                      kind="fleet")
     robot = load_robot_of(args)  # refuse a bad URDF or tool once, before any work
     source = {"urdf": args.urdf, "tool": robot.tool} if args.urdf else {"robot": args.robot, "tool": robot.tool}
     options = {"units": args.units, "angles": args.angles, **reading_options(args), **identify_options(args)}
@@ -138,7 +162,7 @@ def cmd_sockets(args) -> int:
     from ..exceptions import DataError
     from ..identification.diagnosis import MAX_DISTANCE_REACH
 
-    check_output_path(args.out, [robot_file(args)], force=args.force)
+    check_output_path(args.out, [robot_file(args)], force=args.force, kind="campaign")
     robot = load_robot_of(args)
     if args.distance is not None and args.distance > MAX_DISTANCE_REACH * robot.reach:
         raise DataError(f"--distance {args.distance:g} m is more than twice the robot's reach ({robot.reach:.3g} m): "
@@ -157,7 +181,7 @@ def cmd_compensate(args) -> int:
     from .._util.output import check_output_path
     from ..calibration import load_calibration
     from ..compensation.correction import compensate, nominal_targets
-    from ..compensation.files import load_joint_targets, load_target_payload
+    from ..compensation.files import load_joint_targets
     from ..exceptions import DataError, InputFileError, OutputError
 
     if Path(args.out).suffix.lower() == ".csv":
@@ -165,9 +189,12 @@ def cmd_compensate(args) -> int:
                           "give a .npz name")
     inputs = [args.calibration, args.targets, args.nominal_joints, args.urdf]
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
-    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force)
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, kind="commands")
     nominal = cal.nominal(args.urdf)
     if args.nominal_joints:
+        if args.session is not None:
+            raise DataError("--session applies to --targets: the targets of --nominal-joints are the nominal model's, "
+                            "in the calibration's (first session's) instrument frame; leave --session out")
         if nominal is None:
             raise InputFileError(cal.result.urdf_path or "result.json", "nominal URDF not found; pass --urdf")
         q, names, _ = load_joint_targets(args.nominal_joints, require_q=True)
@@ -182,13 +209,12 @@ def cmd_compensate(args) -> int:
                             "own instrument frame: say which one the targets are in, --session NAME")
         if q is None and nominal is None:
             print("note: nominal URDF not found; seeding from the mid-range configuration", file=sys.stderr)
-    payload = args.payload if args.payload is not None or args.nominal_joints else load_target_payload(args.targets)
-    if payload is not None and not cal.result.joint_terms:
-        print("note: --payload / the targets' payload change nothing: the calibration has no compliance (no "
-              "joint-space terms)", file=sys.stderr)
+    payload = _compensation_payload(args, cal)
     res = compensate(cal, targets, q_seed=q, joint_names=names, nominal=nominal, trajectory=trajectory,
                      tol=args.tol, max_iter=args.max_iter, components=args.components,
                      session=None if args.nominal_joints else args.session, payload=payload)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     print(res.report())
     if args.strict and not res.all_converged:
         print(f"error: {len(res.failed)} target(s) not reached (--strict); nothing written", file=sys.stderr)
@@ -198,7 +224,36 @@ def cmd_compensate(args) -> int:
     return 0
 
 
+def _compensation_payload(args, cal):
+    """The payload of ``calib compensate``: ``--payload``, else the targets' (or nominal joints')
+    ``payload`` array or columns; what it changes said.
+
+    Raises:
+        DataError: both ``--payload`` and a payload in the file.
+    """
+    from ..compensation.files import load_target_payload
+    from ..exceptions import DataError
+    from ..model.jointterms import COMPLIANCE
+
+    source = args.nominal_joints or args.targets
+    given, misnamed = load_target_payload(source)
+    if misnamed:
+        print(f"warning: {source}: ignored array(s) {', '.join(misnamed)}: the payload is read from the array "
+              "'payload' (N x 4: mass [kg], centre of mass x, y, z [m] in the tool link's frame)", file=sys.stderr)
+    if args.payload is not None and given is not None:
+        raise DataError(f"{source} holds a payload per target and --payload is given too, which would replace it; "
+                        "leave out one of the two")
+    payload = args.payload if args.payload is not None else given
+    if payload is not None and not any(t["term"] == COMPLIANCE for t in cal.result.joint_terms):
+        has = "joint-space terms without a compliance" if cal.result.joint_terms else "no joint-space terms"
+        print(f"note: --payload / the targets' payload change nothing: the calibration has no compliance ({has})",
+              file=sys.stderr)
+    return payload
+
+
 def cmd_report(args) -> int:
+    from pathlib import Path
+
     import numpy as np
 
     from .._util.output import check_output_path
@@ -211,10 +266,13 @@ def cmd_report(args) -> int:
         from .camera import report
 
         return report(args)
-    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True)
+    check_output_path(args.out, [*inputs, cal.result.urdf_path, cal.nominal_path], force=args.force, folder=True,
+                      kind="report")
     d = write_report(args.out, args.calibration, args.data, urdf=args.urdf, force=args.force,
                      units=args.units, angles=args.angles, reading=reading_options(args), other_urdf=args.other_urdf)
     note_ignored(d.measurements)
+    for w in d.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     nb, na = d.pose_norm(d.error_before), d.pose_norm(d.error_after)  # per pose, as identify reports
     points = (f" ({len(d.measured)} points, {d.n_markers} markers; per pose the RMS over its markers)"
               if d.n_markers > 1 else "")
@@ -227,7 +285,8 @@ def cmd_report(args) -> int:
         nu = d.pose_norm(d.urdf_alone - d.measured)
         print(f"with its {len(cal.result.joint_terms)} joint-space terms; calibrated.urdf alone: error RMS "
               f"{length(np.sqrt(np.mean(nu**2)))}")
-    print(f"wrote {args.out}/report.html and {', '.join(f'{n}.png' for n in PLOTS)}")
+    drawn = [f"{n}.png" for n in PLOTS if (Path(args.out) / f"{n}.png").is_file()]
+    print(f"wrote {args.out}/report.html and {', '.join(drawn)}")
     return 0
 
 
@@ -241,7 +300,7 @@ def cmd_verify(args) -> int:
 
     cal = load_calibration(args.calibration)  # first: its nominal URDF is an input too
     check_output_path(args.out, [args.calibration, args.data, args.columns, cal.result.urdf_path, cal.nominal_path],
-                      force=args.force, folder=True)
+                      force=args.force, folder=True, kind="verification")
     meas = read_check(cal, args.data, args.units, args.angles, reading_options(args))
     note_ignored(meas)
     v = verify(cal, meas, same_instrument=args.same_instrument, payload=args.payload)
@@ -249,6 +308,11 @@ def cmd_verify(args) -> int:
     print(verification_summary(v, f"{args.calibration}/"))
     print(f"wrote {args.out}/verify.json, {args.out}/verify.csv and {args.out}/verify.svg")
     return 0 if v.holds else 1
+
+
+#: ``plan --measured``: a campaign whose fit leaves a noise estimate beyond this many times ``--noise``
+#: is not fitted by the model (the Cramér-Rao prediction assumes it is).
+MISFIT = 3.0
 
 
 def _plan_geometry(args, robot):
@@ -287,6 +351,12 @@ def _plan_geometry(args, robot):
                   "at the nominal geometry", file=sys.stderr)
             why = "could not be identified"
         else:
+            if result.noise_estimate > MISFIT * args.noise:
+                print(f"warning: the identified model misses {args.measured} by {length(result.rms_after)} RMS (noise "
+                      f"estimate {length(result.noise_estimate)}), more than {MISFIT:g} times --noise "
+                      f"{length(args.noise)}: the model does not fit these data (unmodelled errors, outliers, or a "
+                      "larger noise), and the predicted accuracy, which assumes it does, is optimistic; give the "
+                      "noise the campaign shows, or find what the model misses", file=sys.stderr)
             return Geometry.from_result(robot, result, f"the identified geometry of {args.measured} (calib identify "
                                         f"--model full: {len(meas)} poses, RMS after "
                                         f"{length(result.rms_after)})"), measured
@@ -324,10 +394,12 @@ def cmd_plan(args) -> int:
 
     if Path(args.out).suffix.lower() == ".csv":  # it wrote an npz under the .csv name
         raise OutputError(args.out, "plan writes an .npz (q, joint_names, the prediction); give a .npz name")
+    if args.map and Path(args.map).suffix.lower() != ".png":  # it wrote PNG bytes under any name
+        raise OutputError(args.map, "--map writes a PNG image; give a .png name")
     inputs = [robot_file(args), args.measured, args.targets, args.calibration]
-    check_output_path(args.out, inputs, force=args.force)
+    check_output_path(args.out, inputs, force=args.force, kind="plan")
     if args.map:
-        check_output_path(args.map, [*inputs, args.out], force=args.force)
+        check_output_path(args.map, [*inputs, args.out], force=args.force, kind="map")
     if args.box is not None and args.box.shape != (6,):
         raise DataError(f"--box needs 6 values xmin,ymin,zmin,xmax,ymax,zmax [m], got {args.box.size}")
     if args.min_distance and args.instrument is None:
@@ -350,12 +422,12 @@ def cmd_plan(args) -> int:
                       target_source=f"from {args.targets}" if args.targets else "", seed=args.seed)
     print(plan.report(robot))
     if args.map:
-        from .._util.output import write_file
+        from .._util.output import png_mark, write_file
         from ..report.page import plot_accuracy_map
 
         png = plot_accuracy_map(plan.accuracy, f"{robot.name}: predicted error over the targets, {len(plan.q)} "
                                 "planned poses", poses=plan.pose_points, label="planned poses")
-        write_file(args.map, lambda tmp: tmp.write_bytes(png), force=args.force)
+        write_file(args.map, lambda tmp: tmp.write_bytes(png_mark(png, kind="map")), force=args.force, kind="map")
     plan.save(args.out, force=args.force)
     print(f"wrote {args.out}" + (f" and {args.map}" if args.map else ""))
     return 0

@@ -58,6 +58,8 @@ _IDENTIFY = [
                           "none")),
     (("--gravity",), dict(type=t.gravity, help="gravity in the robot base frame, gx,gy,gz [m/s^2] (default 0,0,-9.81; "
                           "a wall or ceiling mount says otherwise)")),
+    (("--any-gravity",), dict(action="store_true", help="accept a --gravity whose length is not the Earth's 9.81 m/s^2 "
+                              "(a test rig, a centrifuge)")),
     (("--loss",), dict(choices=["linear", "soft_l1", "huber"], default="linear",
                        help="least-squares loss (robust: soft_l1, huber; default linear)")),
     (("--drop-outliers",), dict(action="store_true", help="refit without the poses flagged as outliers (> 4 robust "
@@ -66,7 +68,7 @@ _IDENTIFY = [
     (("--angles",), dict(choices=["rad", "deg"], default="rad",
                          help="CSV orientation angles and revolute joints (default rad)")),
     (READING, "sniffed, or calib's conventions"),
-    (("--sigma",), dict(type=t.positive_float, help="position noise of the instrument [m]: the result reports the "
+    (("--sigma",), dict(type=t.sigma, help="position noise of the instrument [m]: the result reports the "
                         "chi-square per degree of freedom against it (per-measurement std columns of a CSV weigh "
                         "every row instead)")),
     (("--angular-sigma",), dict(type=t.nonneg_float, help="orientation noise of pose data [rad] (default: "
@@ -109,8 +111,11 @@ _SIMULATE = [
                                      "--payload)")),
     (("--gravity",), dict(type=t.gravity, help="gravity in the robot base frame, gx,gy,gz [m/s^2] (default "
                           "0,0,-9.81)")),
+    (("--any-gravity",), dict(action="store_true", help="accept a --gravity whose length is not the Earth's "
+                              "9.81 m/s^2")),
     (("--seed",), dict(type=t.nonneg_int, default=0, help="random seed (default 0)")),
-    (("--out",), dict(help="output .npz file (or, with --camera, --images)")),
+    (("--out",), dict(help="output file: .npz (with the truth arrays), or .csv (without them); a camera "
+                      "campaign (--camera) writes --images instead")),
     (("--camera",), dict(help="render a camera campaign: the camera's intrinsics (ROS camera_info or OpenCV YAML); "
                          "with the board's options and --images")),
     *BOARD,
@@ -139,7 +144,8 @@ _COMPENSATE = [
     (("--calibration",), dict(required=True, help="folder written by 'calib identify'")),
     (EXCLUSIVE, [
         (("--targets",), dict(help="targets (.npz: position N x 3 [m], instrument frame; optional q, joint_names, "
-                              "payload N x 4)")),
+                              "payload N x 4; or .csv: x, y, z, the joints by name, payload_mass, payload_x, "
+                              "payload_y, payload_z)")),
         (("--nominal-joints",), dict(help="nominal joint trajectory (.npz: q, joint_names): make the real robot trace "
                                      "its nominal path")),
     ]),

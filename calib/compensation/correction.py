@@ -104,8 +104,10 @@ def compensate(
         A :class:`CompensationResult`; unreachable targets are in it with ``converged = False``.
 
     Raises:
-        DataError: targets, seeds or payload malformed, joint names not matching the robot, or a
-            session with its own tool (each session's point differs: not supported).
+        DataError: targets, seeds or payload malformed, joint names not matching the robot, a
+            session with its own tool (each session's point differs: not supported), or joint-space
+            terms used so far beyond their campaign that their prediction is not determined
+            (:meth:`calib.Calibration.extrapolation`; not as far: ``warnings`` of the result).
         UnknownSessionError: ``session`` is not one of the calibration's.
     """
     if session is not None:
@@ -114,6 +116,7 @@ def compensate(
     if max_iter < 1:
         raise DataError(f"max_iter must be positive, got {max_iter}")
     targets = _checked_targets(targets)
+    _check_target_scale(calibration, targets)
     n = targets.shape[0]
     names = tuple(joint_names) if joint_names is not None else tuple(ik_names(calibration.robot))
     components = components or calibration.result.components
@@ -121,12 +124,7 @@ def compensate(
         ranges = calibration.result.joint_ranges
         hold = [n for n in names if n in ranges and ranges[n][1] - ranges[n][0] <= 1e-12]
     hold = tuple(hold)
-    from ..model.jointterms import check_payload
-
-    loads = check_payload(payload, n)
-    distinct, which = np.unique(loads, axis=0, return_inverse=True)
-    which = np.ravel(which)
-    iks = [PointIK.for_calibration(calibration, names, components, hold, payload=p) for p in distinct]
+    loads, iks, which = _payload_iks(calibration, names, components, hold, payload, n)
     solve = _Solve(iks, which, tol, max_iter, accept)
     seeds, given = _seeds(calibration, iks[0], targets, q_seed, names, nominal, trajectory, components, hold, solve)
     if trajectory and not given:
@@ -135,9 +133,25 @@ def compensate(
         out = solve.batches(targets, seeds, restarts=not given, label="compensating targets")
         if trajectory:
             out = solve.mend_jumps(targets, seeds, out)
+    # the commands' joint values and payloads, against what the calibration's terms were fitted on
+    notes = tuple(calibration.extrapolation(names, out[0], loads))
     return CompensationResult(q=out[0], joint_names=names, target=targets, converged=out[1], residual=out[2],
                               iterations=out[3], at_limit=out[4], seed=out[5], tolerance=float(accept),
-                              tolerance_source=source)
+                              tolerance_source=source, warnings=notes)
+
+
+def _payload_iks(calibration: Calibration, names, components, hold, payload, n: int) -> tuple:
+    """The payload per target (N x 4), one :class:`PointIK` per distinct payload, and each target's.
+
+    Raises:
+        DataError: a payload malformed, or one no robot carries.
+    """
+    from ..model.jointterms import check_payload
+
+    loads = check_payload(payload, n, calibration.torque_model if calibration.result.joint_terms else None)
+    distinct, which = np.unique(loads, axis=0, return_inverse=True)
+    iks = [PointIK.for_calibration(calibration, names, components, hold, payload=p) for p in distinct]
+    return loads, iks, np.ravel(which)
 
 
 def _tolerances(calibration: Calibration, tol: float | None) -> tuple[float, float, str]:
@@ -167,6 +181,26 @@ def _checked_targets(targets) -> np.ndarray:
         row = int(np.argwhere(~np.isfinite(targets))[0][0])
         raise DataError(f"targets contain NaN or inf (target {row + 1}, index {row})")
     return targets
+
+
+def _check_target_scale(calibration: Calibration, targets: np.ndarray) -> None:
+    """Refuse targets farther from the robot base than identify accepts measured points
+    (:data:`calib.data.checks.MM_FACTOR` times the reach + :data:`calib.data.checks.MM_SLACK`):
+    millimetres given for metres (no target there was "1569 m left").
+
+    Raises:
+        DataError: naming the farthest target and the likely unit.
+    """
+    from ..data.checks import MM_FACTOR, MM_SLACK
+
+    base = calibration.instrument_T_base.translation
+    far = np.linalg.norm(targets - base, axis=1)
+    limit = MM_FACTOR * calibration.robot.reach + MM_SLACK
+    if far.max() > limit:
+        i = int(np.argmax(far))
+        raise DataError(f"target {i} is {far[i]:.4g} m from the robot base, more than {MM_FACTOR:g} x its reach "
+                        f"({calibration.robot.reach:.3g} m): the targets look like millimetres; give them in metres, "
+                        "in the instrument frame")
 
 
 def _seeds(calibration, ik, targets, q_seed, names, nominal, trajectory, components, hold, solve) -> tuple:

@@ -26,6 +26,7 @@ from ..model.identifiability import analyse_columns, triangular
 from ..result import WeakDirection
 from .gauge import NOMINAL_TOL
 from .residuals import POSITION, ROTATION
+from .rows import row_weights
 from .solver import MAX_STD_FRACTION, prior_scale
 
 #: At a given geometry only exact dependencies (round-off level) count.
@@ -184,7 +185,7 @@ def _prediction_std(problem, A, V_S, rows, sigma) -> float:
     first = np.concatenate([first[valid], np.zeros(A.shape[0] - int(valid.sum()), bool)])  # global rows
     owner = np.repeat(np.arange(len(rows))[:, None], valid.shape[1], axis=1)[valid]
     # rows of J_i (A^T A)^-1/2, J_i in metres: the weighted rows divided by their weights
-    B = (A[first] / problem.row_weights(rows)[first][:, None]) @ V_S
+    B = (A[first] / row_weights(problem, rows)[first][:, None]) @ V_S
     var = np.bincount(owner[first[: len(owner)]], weights=np.sum(B**2, axis=1), minlength=len(rows))
     return float(sigma * np.sqrt(np.mean(var)))
 

@@ -121,6 +121,47 @@ def check_result(robot: Robot, result: CalibrationResult) -> list[str]:
     return result_warnings(robot, result, MAX_RMS_FRACTION * robot.reach)
 
 
+def terms_notes(problem, result: CalibrationResult, options: dict) -> tuple[list[str], list[str]]:
+    """Notes and warnings on the joint-space terms (:mod:`calib.model.jointterms`): with the default
+    (``model="auto"``, no ``terms``), which terms were not tried and why (the campaign does not cover
+    their feature); forced terms the campaign does not cover (they extrapolate over the rest of the
+    joint ranges: a warning); a payload given to a model that never has a compliance."""
+    from ..model.jointterms import COMPLIANCE, KINDS, JointTerms, no_torque_reason, not_covered, parse_kinds
+    from .assembly import terms_loads
+
+    terms = options.get("terms")
+    tried = options.get("model", "full") == "auto" and terms is None
+    kinds = tuple(KINDS) if tried else parse_kinds(terms) if terms is not None else ()
+    notes, warnings = [], []
+    if options.get("tool_per_session") and not problem.tool_per_session:
+        notes.append("--tool-per-session changes nothing: the data have one session (no session column or array, or "
+                     "one label)")
+    if options.get("payload") is not None and COMPLIANCE not in kinds:
+        notes.append("the payload given changes nothing: the model has no compliance (--terms compliance, or --model "
+                     "auto, to have one)")
+    if not kinds:
+        return notes, warnings
+    loads, gravity = terms_loads(problem.robot, problem.measurements, options.get("payload"), options.get("gravity"))
+    cover = JointTerms.for_campaign(problem.robot, problem.Q, kinds, loads, gravity, covered=True)
+    # no gravity torque anywhere (no mass, vertical axes): no compliance term has one, none was left out
+    idle = COMPLIANCE in kinds and not np.any(cover.phi[:, cover.of_kinds([COMPLIANCE])]) and not any(
+        t == COMPLIANCE for _, t, _, _ in cover.skipped)
+    if tried:
+        why = [not_covered(cover.skipped)] if cover.skipped else []
+        if idle:
+            why.append(f"compliance ({no_torque_reason(problem.robot, loads)})")
+        if why:
+            notes.append(f"joint-space terms not tried: {'; '.join(why)}")
+    else:
+        fitted = {(t["joint"], t["term"]) for t in result.joint_terms}
+        out = [s for s in cover.skipped if (s[0], s[1]) in fitted]
+        if out:
+            warnings.append(f"forced joint-space terms the campaign does not cover: {not_covered(out)}; fitted where "
+                            "their feature barely varies, they extrapolate over the rest of the joint ranges (the "
+                            "default, --model auto without --terms, tries only the covered ones)")
+    return notes, warnings
+
+
 def identify_checked(
     robot: Robot,
     meas: Measurements,
@@ -130,10 +171,14 @@ def identify_checked(
     components: str = "xyz",
     fix_base: bool = False,
     tool_offset: Sequence[float] | np.ndarray | None = None,
+    any_gravity: bool = False,
     **options,
 ) -> CalibrationResult:
     """:func:`calib.identify` with :func:`check_campaign`, :func:`check_problem` and
     :func:`check_result` around it.
+
+    A ``gravity`` option must be the Earth's (:func:`calib.model.jointterms.check_gravity`) unless
+    ``any_gravity``.
 
     ``warn`` receives, once the result has passed the checks, each warning (``"warning: ..."``) and
     note (``"note: ..."``), one line each. Each stage that lasts is logged on stderr when it is not
@@ -144,13 +189,18 @@ def identify_checked(
         CalibError leaves: see the checks, and :class:`calib.IdentificationProblem`.
     """
     from .._util.progress import stage
-    from .diagnosis import check_frames, check_scale, likely_causes
+    from ..model.jointterms import check_gravity, gravity_warnings
+    from .diagnosis import check_frames, check_scale, likely_causes, orientation_convention
     from .pipeline import build_problem
 
     with stage(f"checking {len(meas)} poses"):
         warnings = check_campaign(robot, meas, components=components, strict=strict)
+        if options.get("gravity") is not None:
+            warnings += gravity_warnings(check_gravity(options["gravity"], any_gravity))
         check_frames(robot, meas, fix_base=fix_base, components=components, tool_offset=tool_offset)
         check_scale(robot, meas, components=components, tool_offset=tool_offset)
+        convention = orientation_convention(robot, meas)
+        warnings += [convention] if convention else []
     try:
         with stage("registration and identifiability"):
             problem = build_problem(robot, meas, components=components, fix_base=fix_base, tool_offset=tool_offset,
@@ -160,6 +210,9 @@ def identify_checked(
         with stage("identification (model selection and fit)"):
             result = problem.solve()
         warnings += check_result(robot, result)
+        more_notes, more_warnings = terms_notes(problem, result, options)
+        notes += [f"note: {n}" for n in more_notes]
+        warnings += more_warnings
     except (DataError, IdentificationError) as e:
         if type(e) not in (DataError, IdentificationError):
             raise

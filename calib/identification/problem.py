@@ -50,7 +50,7 @@ from ..model.parametrisation import parse_components
 from ..robot import Robot
 from . import gauge, weights
 from . import rows as rows_
-from .assembly import add_terms, assemble, check_fixed_point_options, session_names, with_terms
+from .assembly import add_terms, assemble, check_fixed_point_options, session_names, terms_loads, with_terms
 from .camera import check_camera_options
 from .corners import PIXEL
 from .handeye import camera_start
@@ -92,7 +92,6 @@ class AssembledProblem:
             unknown model or loss.
         UnknownJointError: the data's joint names do not match the robot.
     """
-
 
     # -- what a problem holds (set by __init__, calib.identification.assembly, .gauge and .weights) --
     # the blocks (assembly): the evaluator whose layout orders x, the configurations, the rows
@@ -175,6 +174,7 @@ class AssembledProblem:
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
         self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
         self.terms_options = (payload, gravity)
+        terms_loads(robot, measurements, payload, gravity)  # refused now rather than after the geometric fits
         if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start
             add_terms(self, parse_kinds(terms), payload, gravity, forced=True)
         if tool_offset is not None:
@@ -353,22 +353,10 @@ class AssembledProblem:
         by_kind = {b.kind: b.errors(x, p, R, rows) for b in self.pose_blocks}
         return by_kind.get(POSITION, by_kind.get(PIXEL)), by_kind.get(ROTATION)  # camera data: per image [px]
 
-    def row_layout(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:func:`calib.identification.rows.row_layout`."""
-        return rows_.row_layout(self, rows)
-
-    def row_weights(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """:func:`calib.identification.rows.row_weights`."""
-        return rows_.row_weights(self, rows)
-
     def rows_by_kind(self, r: np.ndarray, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Split stacked residual rows into (position rows, rotation rows)."""
         rot = rows_.row_layout(self, rows)[2]
         return r[~rot], r[rot]
-
-    def errors_from_residual(self, r, owner, marker, is_rot, poses, weights) -> tuple[np.ndarray, np.ndarray | None]:
-        """:func:`calib.identification.rows.errors_from_residual`."""
-        return rows_.errors_from_residual(self, r, owner, marker, is_rot, poses, weights)
 
     def reestimate_rotation_weight(self, x: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> bool:
         """:func:`calib.identification.weights.reestimate_rotation_weight`."""

@@ -202,7 +202,8 @@ def write_camera_report(out, calibration_dir, data_path, urdf=None, force: bool 
     from .page import _figure, plot_parameters
 
     d = camera_report_data(calibration_dir, data_path, urdf)
-    check_output_path(out, [calibration_dir, data_path, urdf, d.calibration.nominal_path], force=force, folder=True)
+    check_output_path(out, [calibration_dir, data_path, urdf, d.calibration.nominal_path], force=force, folder=True,
+                      kind="report")
     _figure()
 
     def write(tmp) -> None:
@@ -211,5 +212,5 @@ def write_camera_report(out, calibration_dir, data_path, urdf=None, force: bool 
             (tmp / f"{name}.png").write_bytes(png)
         (tmp / "report.html").write_text(camera_html(d, pngs), encoding="utf-8")
 
-    write_folder(out, write, force=force)
+    write_folder(out, write, force=force, kind="report")
     return d

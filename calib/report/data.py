@@ -11,18 +11,19 @@ and predicted in its own instrument frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .._util.progress import progress
-from ..calibration import Calibration, load_calibration, result_layout
+from ..calibration import Calibration, check_nominal, load_calibration, result_layout
 from ..data.checks import check_campaign
 from ..data.measurements import Measurements
 from ..data.npz import load_measurements
-from ..exceptions import DataError, InputFileError
+from ..exceptions import CalibWarning, DataError, InputFileError
 from ..identification.diagnosis import check_scale
 from ..model.evaluator import KinematicEvaluator
 from ..model.parametrisation import parse_components
@@ -60,6 +61,7 @@ class ReportData:
         urdf_alone: with joint-space terms, M x 3 points of ``calibrated.urdf`` alone (in its own
             instrument frame: what a URDF reader gets), else None. ``after`` includes the terms at
             the campaign's payloads.
+        warnings: what may make "after" wrong (:func:`report_warnings`), one line each.
     """
 
     calibration: Calibration
@@ -75,6 +77,7 @@ class ReportData:
     rotation_after: np.ndarray | None = None
     nominal: Robot | None = None
     urdf_alone: np.ndarray | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def error_before(self) -> np.ndarray:
@@ -168,6 +171,7 @@ def compute(
         raise DataError(f"{data_path}: {kind} data with {meas.n_markers} marker(s), but the calibration was "
                         f"made from {result.measurement} data with {result.n_markers} marker(s)")
     sessions = _session_labels(result, meas, data_path)
+    notes = report_warnings(cal, meas, data_path)
     markers = np.asarray(meas.markers, dtype=float)
     seen = ~np.isnan(markers).any(axis=2)
     before, after, R_before, R_after, alone = _predict(cal, nominal, meas, sessions, markers, seen)
@@ -177,9 +181,67 @@ def compute(
         rot_b = np.linalg.norm(rotation_errors(R_before, R_meas), axis=1)
         rot_a = np.linalg.norm(rotation_errors(R_after, R_meas), axis=1)
     pose_index, marker = np.nonzero(seen)
-    return ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
-                      after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
-                      rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen])
+    d = ReportData(cal, meas, str(data_path), parse_components(result.components), markers[seen], before[seen],
+                   after[seen], pose_index=pose_index, marker=marker + 1, rotation_before=rot_b,
+                   rotation_after=rot_a, nominal=nominal, urdf_alone=None if alone is None else alone[seen],
+                   warnings=notes)
+    used = {**result.data_options, **{k: v for k, v in (("units", units), ("angles", angles)) if v is not None},
+            **{k: v for k, v in (reading or {}).items() if v is not None}}
+    misfit = _check_fit(d, data_path, used)
+    return d if misfit is None else replace(d, warnings=(*notes, misfit))
+
+
+def _check_fit(d: ReportData, data_path, used: dict) -> str | None:
+    """identify's check of the result on the report's data: a calibrated model that misses them by
+    more than :data:`calib.identification.checked.MAX_RMS_FRACTION` of the reach (RMS) does not
+    explain them. Refused when the data suggest why (radians read as degrees, a joint's sign, ...:
+    :func:`calib.identification.diagnosis.likely_causes`), else a warning (another robot or tool?).
+
+    Raises:
+        DataError: naming the misfit and its likely causes.
+    """
+    from ..identification.checked import MAX_RMS_FRACTION
+    from ..identification.diagnosis import likely_causes
+
+    nominal, r = d.nominal, d.calibration.result
+    after = rms(d.pose_norm(d.error_after))
+    limit = MAX_RMS_FRACTION * nominal.reach
+    if not after > limit:
+        return None
+    what = (f"the calibrated model misses {data_path} by {1e3 * after:.4g} mm RMS, more than {1e3 * limit:.3g} mm (1 % "
+            f"of the reach; on its own campaign {1e3 * r.rms_after:.4g} mm)")
+    causes = likely_causes(nominal, d.measurements, components=r.components, tool_offset=r.tool_offset())
+    if causes:
+        raise DataError(f"{what}: {'; '.join(causes)} (read with {_reading(used)}; give --units, --angles or "
+                        "--joint-angles as the data are written)")
+    return f"{what}: another robot, tool or instrument set-up, or the data's units?"
+
+
+def _reading(options: dict) -> str:
+    """The unit options a campaign was read with, as the command line gives them."""
+    return ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items()
+                     if k in ("units", "angles", "joint_angles"))
+
+
+def report_warnings(cal: Calibration, meas: Measurements, data_path) -> tuple[str, ...]:
+    """What may make the report's "after" wrong: data without the payload column of a calibration
+    whose compliance was fitted carrying payloads (predicted at none), the terms used beyond their
+    campaign (:meth:`calib.Calibration.extrapolation`, which refuses where they are undetermined).
+
+    Raises:
+        DataError: see :meth:`calib.Calibration.extrapolation`.
+    """
+    r = cal.result
+    out = []
+    carried = [p["mass"] for p in r.payloads if p["mass"] > 0]
+    if meas.payload is None and carried and any(t["term"] == "compliance" for t in r.joint_terms):
+        out.append(f"{data_path} has no payload column, but the calibration's compliance was fitted carrying "
+                   f"{min(carried):g} .. {max(carried):g} kg: every pose is predicted carrying none; give the data "
+                   "their payload (npz payload, CSV payload_mass, payload_x, payload_y, payload_z)")
+    load = np.zeros((len(meas), 4)) if meas.payload is None else meas.payload
+    if meas.kind != "fixed-point":
+        out += cal.extrapolation(meas.joint_names, meas.q, load)
+    return tuple(out)
 
 
 def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units, angles, reading, other_urdf=False):
@@ -190,7 +252,7 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
         DataError: the nominal URDF does not match the calibration's parameters.
     """
     result = cal.result
-    nominal = cal.nominal(urdf)
+    nominal = cal.nominal(urdf, checked=False)  # checked below, with --other-urdf in mind
     if nominal is None:
         raise InputFileError(result.urdf_path or Path(calibration_dir) / "result.json",
                              "nominal URDF not found; pass --urdf")
@@ -207,6 +269,8 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
                         "parameters (different joints or tool); wrong --urdf?")
     if urdf is not None and not other_urdf:
         _same_nominal(cal, nominal, urdf)
+    if not other_urdf:
+        check_nominal(nominal, result, f"the nominal URDF {urdf or cal.nominal_path}")
     # the checks identify makes (degrees, millimetres), and the points' scale against the nominal model's
     check_campaign(nominal, meas, components=result.components)
     try:
@@ -278,7 +342,9 @@ def _predict(cal: Calibration, nominal: Robot, meas: Measurements, sessions, mar
         for s in progress(range(0, len(at), CHUNK), label="evaluating poses"):
             rows = at[s : s + CHUNK]
             before[rows], Rb, _, _ = ev.measure(Q[rows], jacobian=False)
-            after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name, payload=load[rows])
+            with warnings.catch_warnings():  # said once, by compute (report_warnings)
+                warnings.simplefilter("ignore", CalibWarning)
+                after[rows], Ra = cal.measure(meas.joint_names, meas.q[rows], session=name, payload=load[rows])
             if alone is not None:
                 alone[rows] = cal.measure(meas.joint_names, meas.q[rows], session=name, terms=False)[0]
             if lay.tool_rotation:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._util.text import length
+from ..exceptions import ArgumentError
 from ..result import CalibrationResult
 from .camera import camera_lines, pixels
 
@@ -13,7 +14,8 @@ def _fmt(value: float, unit: str) -> tuple[str, str]:
     return (f"{value * 1e3:+10.4f}", "mm" if unit == "m" else "mrad")
 
 
-def _model_line(result: CalibrationResult) -> str:
+def model_line(result: CalibrationResult) -> str:
+    """The chosen model in one line: model, prior, joint-space terms, loss, how it was chosen, the data."""
     sel = result.model_selection
     how = "as requested" if not sel else f"chosen on held-out poses: {sel['scored_by']}" if sel.get("scored_by") else \
         "chosen by cross-validation"
@@ -36,9 +38,28 @@ def _terms_lines(result: CalibrationResult) -> list[str]:
         std = "-" if t["std"] is None else f"{t['std']:.3g}"
         lines.append(f"{t['joint'] + '.' + t['term']:32s} {t['value']:10.3g} {std:>10s} {t['unit']}")
     if result.payloads:
-        masses = ", ".join(f"{p['mass']:g} kg ({p['poses']} poses)" for p in result.payloads)
-        lines.append(f"payloads of the campaign: {masses}")
+        lines.append(payloads_line(result.payloads))
     return lines
+
+
+#: At most this many distinct payloads are listed one by one (else their range).
+MAX_PAYLOADS_LISTED = 6
+
+
+def payloads_line(payloads: list[dict]) -> str:
+    """``result.payloads`` in one bounded line: each distinct payload with its poses when there are
+    few, else their number and range (a campaign of 300 poses each with its own mass made a line of
+    6661 characters)."""
+    n = sum(int(p["poses"]) for p in payloads)
+    if len(payloads) <= MAX_PAYLOADS_LISTED:
+        return "payloads of the campaign: " + ", ".join(
+            f"{p['mass']:g} kg" + ("" if not any(p["com"]) else " at (" + ", ".join(f"{v:g}" for v in p["com"]) +
+                                   ") m") + f" ({p['poses']} poses)" for p in payloads)
+    masses = [float(p["mass"]) for p in payloads]
+    far = max(float(np.linalg.norm(p["com"])) for p in payloads)
+    com = f", centres of mass up to {far:.3g} m from the tool link" if far > 0 else ""
+    return (f"payloads of the campaign: {len(payloads)} distinct over {n} poses, {min(masses):g} .. {max(masses):g} kg"
+            f"{com} (result.json's payloads lists them)")
 
 
 def summary(result: CalibrationResult, max_rows: int = 40) -> str:
@@ -49,6 +70,9 @@ def summary(result: CalibrationResult, max_rows: int = 40) -> str:
     among those "determined only in combination" (the natural order's absorbed ones), never both.
     Lengths are written in the unit their magnitude reads best in (:func:`length`).
     """
+    if not isinstance(result, CalibrationResult):
+        raise ArgumentError(f"summary(result) needs a calib.CalibrationResult (calib.identify(...), or "
+                            f"calib.load_calibration(folder).result), got {type(result).__name__} {result!r:.60}")
     lines = _overview(result)
     lines += ["", f"{'parameter':32s} {'value':>10s} {'std':>10s} unit"]
     rows = _parameter_rows(result)
@@ -80,7 +104,7 @@ def _overview(result: CalibrationResult) -> list[str]:
         f"{result.n_identifiable} identifiable parameters, condition number {result.condition_number:.3g}, "
         f"noise estimate {pixels(result.noise_estimate) if corners else length(result.noise_estimate, 3)}, "
         f"solver: {result.solver_message}",
-        _model_line(result),
+        model_line(result),
     ]
     if result.rotation_rms_after is not None:
         lines.append(

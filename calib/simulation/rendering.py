@@ -317,5 +317,5 @@ def render_campaign(robot: Robot, camera: CameraModel, board: Board, mount: str,
         (tmp / "joints.csv").write_text("\n".join([header, *rows]) + "\n", encoding="utf-8")
         np.savez(tmp / "truth.npz", **truth)
 
-    write_folder(out, write, force=force)
+    write_folder(out, write, force=force, kind="images")
     return truth

@@ -57,11 +57,11 @@ def write_verification(out, v, source: str, force: bool = False) -> Path:
         d = {**v.to_dict(), "calibration": source}
         (tmp / "verify.json").write_text(json.dumps(d, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         body = _table(v)
-        (tmp / "verify.csv").write_text(csv_mark_line(body) + body, encoding="utf-8")
+        (tmp / "verify.csv").write_text(csv_mark_line(body, kind="verification") + body, encoding="utf-8")
         title = f"calib verify: {v.verdict} ({v.n_poses} check poses of {Path(source).name})"
         (tmp / "verify.svg").write_text(verification_svg(v, title), encoding="utf-8")
 
-    return write_folder(out, write, force=force)
+    return write_folder(out, write, force=force, kind="verification")
 
 
 def _table(v) -> str:

@@ -12,6 +12,7 @@ from conftest import campaign_csv, copy_calibration, pose_campaign, refused, sav
 
 import calib
 import calib._util.files
+import calib.report.page
 from calib.cli.entry import main
 
 
@@ -79,6 +80,9 @@ def test_report_handles_pose_and_multi_marker_data(kind, tmp_path, capsys, ur5):
     rms_a = float(np.sqrt(np.mean(r.norm(r.error_after) ** 2)))
     assert rms_a < 1e-9 < 1e-3 < rms_b
     page = (rep / "report.html").read_text()
+    # round 3, item 13: no blank accuracy.png placeholder; the page says why it has none
+    assert not (rep / "accuracy.png").exists() and "accuracy.png" not in out
+    assert "accuracy.png: not drawn: the predicted-accuracy map is of the position of one point" in page
     if kind == "pose":
         assert r.rotation_after.max() < 1e-9 < 1e-4 < r.rotation_before.max()
         assert "orientation error RMS before" in out and "orientation error RMS" in page
@@ -168,3 +172,40 @@ def test_report_refuses_another_robot_and_another_unit(tmp_path, capsys, ur5, mo
     refused(capsys, ["report", "--calibration", str(cal), "--data", str(tmp_path / "m.csv"), "--out",
                      str(tmp_path / "r4")], "metres read as millimetres", "--units mm")
     assert not (tmp_path / "r1").exists() and not (tmp_path / "r4").exists()
+
+
+def test_report_on_data_without_their_payload_says_so(tmp_path, capsys, monkeypatch):
+    """Round 3, item 9: `calib report` of a calibration with compliance (fitted at 0 .. 5 kg) on the
+    same data without their payload column predicted every pose unloaded (141.7 um instead of 35.3)
+    without a word: a warning line now; with the payload, none."""
+    _no_plots(monkeypatch)
+    ur10 = calib.load_robot(robot="ur10", tool="tool0")
+    meas = calib.simulate(ur10, 80, noise=2e-5, seed=3, compliance={"shoulder_lift_joint": 5e-6, "elbow_joint": 8e-6},
+                          payload_range=(0.0, 5.0))
+    calib.save_calibration(tmp_path / "cal", ur10, calib.identify(ur10, meas, model="full", terms="compliance"))
+    calib.save_measurements(tmp_path / "with.npz", meas)
+    save_npz(tmp_path / "without.npz", meas.q, meas.position, names=meas.joint_names)
+    for name, warned in (("with", False), ("without", True)):
+        assert main(["report", "--calibration", str(tmp_path / "cal"), "--data", str(tmp_path / f"{name}.npz"),
+                     "--out", str(tmp_path / f"rep_{name}")]) == 0
+        err = capsys.readouterr().err
+        assert ("has no payload column, but the calibration's compliance was fitted carrying" in err) == warned, err
+
+
+def test_report_checks_the_units_it_reads_as_identify_does(tmp_path, capsys, monkeypatch):
+    """Round 3, item 7: `calib report --angles deg` on the shipped camera data (radians) printed
+    "before 295 mm, after 1.458 m", exit 0: the report now runs identify's check of the result on
+    what it read, and names the likely cause; read as identify read them, no warning."""
+    from conftest import ROOT
+
+    _no_plots(monkeypatch)
+    cam = ROOT / "data" / "ur10-camera"
+    assert main(["identify", "--urdf", str(cam / "ur10_robot.urdf"), "--tool", "wrist_3_link", "--data",
+                 str(cam / "calibration.csv"), "--out", str(tmp_path / "cal")]) == 0
+    capsys.readouterr()
+    argv = ["report", "--calibration", str(tmp_path / "cal"), "--data", str(cam / "calibration.csv"), "--out"]
+    assert main([*argv, str(tmp_path / "rep")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    refused(capsys, [*argv, str(tmp_path / "deg"), "--angles", "deg"], "the calibrated model misses",
+            "1 % of the reach", "radians read as degrees", "read with --units m, --angles deg")
+    assert not (tmp_path / "deg").exists()

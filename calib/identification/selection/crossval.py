@@ -10,6 +10,7 @@ import numpy as np
 
 from ..._util.progress import progress
 from ...exceptions import CalibError
+from ..rows import errors_from_residual
 from ..solver import prior_scale
 from .folds import GCV, Folds
 
@@ -189,7 +190,7 @@ def _score(problem, model: str, prior: float, cols: np.ndarray, x: np.ndarray, r
                 r_fold = r_fold + J_te[:, own] @ step
             pieces.append((test, te, r_fold))
     for test, te, r_fold in pieces:
-        pos, rot = problem.errors_from_residual(r_fold, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
+        pos, rot = errors_from_residual(problem, r_fold, fd.owner[te], fd.marker[te], fd.is_rot[te], test,
                                                 fd.weights[te])
         sq_pos[test] = pos**2
         sq[test] = pos**2

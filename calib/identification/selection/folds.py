@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rows import row_layout, row_weights
+
 
 def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = None,
                  strata: np.ndarray | None = None) -> list[np.ndarray]:
@@ -73,8 +75,8 @@ class Folds:
             self.own = [session_columns(problem, int(s)) for s in sessions]
         else:
             self.parts = [np.arange(len(rows))]
-        self.owner, self.marker, self.is_rot = problem.row_layout(rows)
-        self.weights = problem.row_weights(rows)
+        self.owner, self.marker, self.is_rot = row_layout(problem, rows)
+        self.weights = row_weights(problem, rows)
         # per fold its test rows (generalised cross-validation has no fold: it needs no fold Gram matrix)
         self.tests = [] if self.kind == GCV else [np.isin(self.owner, test) for test in self.parts]
         self.names = [problem.layout.sessions[int(s)] for s in sessions] if self.kind == SESSIONS else []

@@ -1,10 +1,12 @@
 """Which joint-space terms (:mod:`calib.model.jointterms`) the data support: the terms stage of the model
 selection (:func:`calib.identification.selection.choice.select_model`, ``terms="auto"``).
 
-A term is kept only when it passes three tests, each against what geometry alone gives:
+A term is kept only when it passes four tests, the first three against what geometry alone gives:
 
 1. *The campaign covers its feature.* A harmonic of order k of a joint is a candidate only where
-   the campaign's range of that joint spans its period 2 pi / k, a compliance only where the
+   the campaign's range of that joint spans its period 2 pi / k (or, for a joint whose limits are
+   closer than that, 80 % of its own range: a first harmonic of a joint limited to +-pi), a
+   compliance only where the
    campaign's gravity torques on the joint span half their range over the joint limits
    (:meth:`calib.model.jointterms.JointTerms.for_campaign`, ``covered``): over less a harmonic is not
    told from the joint's geometry and a polynomial in its angle, and either predicts the rest of
@@ -22,6 +24,15 @@ A term is kept only when it passes three tests, each against what geometry alone
    ``sigma^2 (J^T J + lambda D^2)^-1``, against the geometric candidate of the same model and
    prior, at :data:`calib.model.jointterms.WORKSPACE_POSES` seeded configurations within the limits
    carrying the campaign's payloads) must stay below the held-out squared error they remove.
+4. *It is determined.* A compliance whose value, in a candidate that passed and that the choice may
+   make (within one standard error of the best), is below :data:`DETERMINED_STD` std is undetermined:
+   it is taken out and the sets are scored again without it, until none of them has one (on a shipped
+   TIAGo mocap session the default kept wrist compliances of 0.016 +- 0.027 and -15 +- 26 rad/(N m),
+   which turned the wrist by degrees at a payload the campaign never carried). Harmonics are kept or
+   not as a set (:func:`undetermined_terms`).
+
+The first test's line: ``calib identify`` says which terms were not tried and why
+(:func:`calib.model.jointterms.not_covered`).
 """
 
 from __future__ import annotations
@@ -35,12 +46,16 @@ from .folds import Folds
 #: Joint-space terms are kept when they predict held-out poses better than geometry alone by more
 #: than this many standard errors (test 2).
 TERMS_SE = 2.0
+#: A term kept must be this many std from zero (test 4).
+DETERMINED_STD = 2.0
 
 
 def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns,
                  rows: np.ndarray, fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
     """The candidates with each set of the terms ``ext`` holds, and those of them that pass tests 2
-    and 3 (module docstring) against the scored geometric candidates ``geometric``.
+    to 4 (module docstring) against the scored geometric candidates ``geometric``. A compliance that
+    test 4 finds undetermined is taken out of ``ext`` (its ``identifiable_terms``) and the sets are
+    scored again without it.
 
     Args:
         problem: the geometric problem; ``ext`` the same with its term candidates
@@ -53,6 +68,17 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     Returns:
         ``(scored, kept)``.
     """
+    while True:  # each round takes at least one term out: it ends
+        scored, kept = _tests(problem, ext, geometric, chosen, priors, full_columns, rows, fd, starts)
+        drop = undetermined_terms(ext, kept)
+        if not drop:
+            return scored, kept
+        ext.identifiable_terms = np.array([i for i in ext.identifiable_terms if int(i) not in drop], int)
+
+
+def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns, rows: np.ndarray,
+           fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
+    """The candidates with each set of ``ext``'s terms, scored, and those that pass tests 2 and 3."""
     scored = _score_terms(ext, chosen, priors, full_columns, rows, fd, extended(starts, ext))
     best = min(geometric, key=lambda c: c.scored_rms)
     better = _beat_geometry(scored, best)
@@ -72,6 +98,35 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
         if added < float(np.mean(best.scoring.sq - c.scoring.sq)):
             kept.append(c)
     return scored, kept
+
+
+def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
+    """Test 4: the columns (indices into x) of ``ext``'s compliances that a candidate the choice may
+    make fits below :data:`DETERMINED_STD` of its std (``sigma^2 (J^T J + lambda D^2)^-1``). The
+    candidates judged are those whose held-out squared errors exceed the best's by at most one
+    standard error of the paired difference (the choice is among them): not the others (a candidate
+    with a strong prior, far worse held out, shrinks a well-determined compliance below 2 std).
+
+    Harmonics are not judged one by one: a set of them is kept or not as a whole by tests 2 and 3
+    (taking out the pairs below 2 std and scoring the rest again kept pairs that noise alone had put
+    above: wrist harmonics of 2.3 std on a simulated UR10 with compliance alone)."""
+    if not candidates:
+        return set()
+    best = min(candidates, key=lambda c: c.scored_rms)
+    columns = ext.layout.terms_indices()
+    out: set[int] = set()
+    for c in candidates:
+        diff = c.scoring.sq - best.scoring.sq
+        if np.mean(diff) > np.std(diff) / np.sqrt(len(diff)):
+            continue
+        sc = c.scoring
+        std = np.sqrt(np.maximum(np.diag(sc.sigma2 * np.linalg.pinv(sc.gram, hermitian=True)), 0.0))
+        where = {int(col): k for k, col in enumerate(sc.cols)}
+        for i, col in enumerate(columns.tolist()):
+            if col in where and ext.terms.term[i] == "compliance" and \
+                    abs(float(sc.x[col])) < DETERMINED_STD * float(std[where[col]]):
+                out.add(col)
+    return out
 
 
 def extended(starts: dict | None, ext) -> dict | None:
