@@ -345,3 +345,32 @@ def predicted_frames(robot, result, q) -> np.ndarray:
     H = np.tile(np.eye(4), (len(q), 1, 1))
     H[:, :3, :3], H[:, :3, 3] = R, p[:, 0]
     return H
+
+
+def sessions_campaign(robot, n, seed, sessions, tools=None, noise=20e-6):
+    """A simulated campaign of the robot with random errors, poses dealt to ``sessions`` in turn,
+    each measured from its own instrument frame (2 m away, arbitrarily rotated) and, with ``tools``,
+    with its own measured point. Returns the data, the true parameters, the sessions' frames and
+    the base-frame evaluator of the truth (first tool)."""
+    rng = np.random.default_rng(seed)
+    x = random_errors(robot, rng)
+    lay = calib.KinematicEvaluator(robot).layout
+    if tools is not None:  # the last joint's errors move into the tool points: keep them out
+        x[lay.joint_slice(lay.n_joints - 1)] = 0.0
+    qv = sample_joints(robot, n, rng)
+    Q = robot.configurations(robot.chain_names, qv)
+    label = np.array([sessions[k % len(sessions)] for k in range(n)])
+    frames = {s: random_instrument(rng) for s in sessions}
+    p = np.empty((n, 3))
+    ev = calib.KinematicEvaluator(robot)
+    for k, s in enumerate(sessions):
+        xs = x.copy()
+        if tools is not None:
+            xs[lay.tool_slice()] = tools[k]
+        ev.set_parameters(xs, frames[s])
+        p[label == s] = ev.positions(Q[label == s])
+    p += noise * rng.standard_normal(p.shape)
+    meas = calib.Measurements(q=qv, joint_names=robot.chain_names, position=p, session=label)
+    truth = calib.KinematicEvaluator(robot)
+    truth.set_parameters(np.where(np.arange(len(x)) < 6, 0.0, x), pin.SE3.Identity())
+    return meas, x, frames, truth

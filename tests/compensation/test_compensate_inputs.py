@@ -66,9 +66,9 @@ def test_compensate_and_plan_read_csv_targets_and_joints(tmp_path, capsys, scara
 
 
 def test_compensate_uses_the_targets_session(tmp_path, capsys, ur5):
-    from test_sessions import _campaign
+    from conftest import sessions_campaign
 
-    meas, _, _, _ = _campaign(ur5, 40, seed=6, sessions=["a", "b"])
+    meas, _, _, _ = sessions_campaign(ur5, 40, seed=6, sessions=["a", "b"])
     cal = tmp_path / "cal"
     calib.save_calibration(cal, ur5, calib.identify(ur5, meas, model="full"))
     at = np.flatnonzero(meas.session == "b")[:4]

@@ -7,8 +7,8 @@ import dataclasses
 import json
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from conftest import sessions_campaign
 
 import calib
 from calib.cli.entry import main
@@ -23,35 +23,6 @@ from calib.simulation.campaigns import random_errors, random_instrument
 NOISE = 20e-6
 
 
-def _campaign(robot, n, seed, sessions, tools=None, noise=NOISE):
-    """A simulated campaign of the robot with random errors, poses dealt to ``sessions`` in turn,
-    each measured from its own instrument frame (2 m away, arbitrarily rotated) and, with ``tools``,
-    with its own measured point. Returns the data, the true parameters, the sessions' frames and
-    the base-frame evaluator of the truth (first tool)."""
-    rng = np.random.default_rng(seed)
-    x = random_errors(robot, rng)
-    lay = calib.KinematicEvaluator(robot).layout
-    if tools is not None:  # the last joint's errors move into the tool points: keep them out
-        x[lay.joint_slice(lay.n_joints - 1)] = 0.0
-    qv = sample_joints(robot, n, rng)
-    Q = robot.configurations(robot.chain_names, qv)
-    label = np.array([sessions[k % len(sessions)] for k in range(n)])
-    frames = {s: random_instrument(rng) for s in sessions}
-    p = np.empty((n, 3))
-    ev = KinematicEvaluator(robot)
-    for k, s in enumerate(sessions):
-        xs = x.copy()
-        if tools is not None:
-            xs[lay.tool_slice()] = tools[k]
-        ev.set_parameters(xs, frames[s])
-        p[label == s] = ev.positions(Q[label == s])
-    p += noise * rng.standard_normal(p.shape)
-    meas = calib.Measurements(q=qv, joint_names=robot.chain_names, position=p, session=label)
-    truth = KinematicEvaluator(robot)
-    truth.set_parameters(np.where(np.arange(len(x)) < 6, 0.0, x), pin.SE3.Identity())
-    return meas, x, frames, truth
-
-
 def _base_positions(cal: calib.Calibration, robot, qv) -> np.ndarray:
     """The exported URDF's measured point in the robot base frame."""
     return np.array([cal.instrument_T_base.actInv(p) for p in cal.positions(robot.chain_names, qv)])
@@ -60,7 +31,7 @@ def _base_positions(cal: calib.Calibration, robot, qv) -> np.ndarray:
 def test_sessions_recover_the_robot_of_one_session(ur5, tmp_path):
     """3 sessions with very different instrument frames give the same robot (the exported URDF's
     predictions in its base frame) as the same poses measured in one session, to noise level."""
-    meas, x_true, frames, truth = _campaign(ur5, 90, seed=5, sessions=["a", "b", "c"])
+    meas, x_true, frames, truth = sessions_campaign(ur5, 90, seed=5, sessions=["a", "b", "c"])
     # the same poses measured from one instrument (the first session's)
     T_a = frames["a"]
     label = meas.session
@@ -104,7 +75,7 @@ def test_tool_per_session_recovers_both_offsets(ur5, tmp_path):
     """2 sessions with different probe mounts: ``tool_per_session`` recovers both tool offsets (and
     without it the shared tool cannot fit both: residual far above the noise)."""
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
-    meas, _, _, _ = _campaign(ur5, 60, seed=8, sessions=[1, 2], tools=tools)
+    meas, _, _, _ = sessions_campaign(ur5, 60, seed=8, sessions=[1, 2], tools=tools)
     path = tmp_path / "m.npz"
     save_measurements(path, meas)
     assert main(["identify", "--robot", "ur5", "--data", str(path), "--out", str(tmp_path / "out"),
@@ -152,7 +123,7 @@ def test_a_session_with_two_poses_is_refused(tmp_path, capsys):
 
 
 def test_sessions_with_a_known_instrument_refused(ur5):
-    meas, *_ = _campaign(ur5, 12, seed=1, sessions=["a", "b"])
+    meas, *_ = sessions_campaign(ur5, 12, seed=1, sessions=["a", "b"])
     with pytest.raises(DataError, match="fix_base and instrument_T_base apply to one session"):
         calib.build_problem(ur5, meas, fix_base=True)
 
@@ -160,7 +131,7 @@ def test_sessions_with_a_known_instrument_refused(ur5):
 def test_session_jacobian_matches_finite_differences(ur5):
     """The session bases' (and tools') columns: finite differences on the manifold (h = 1e-6)."""
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
-    meas, *_ = _campaign(ur5, 20, seed=2, sessions=["a", "b"], tools=tools)
+    meas, *_ = sessions_campaign(ur5, 20, seed=2, sessions=["a", "b"], tools=tools)
     pr = calib.build_problem(ur5, meas, tool_per_session=True)
     x = pr.x0 + 1e-3 * np.random.default_rng(3).standard_normal(len(pr.x0))
     J = pr.full_jacobian(x)
@@ -184,7 +155,7 @@ def test_report_of_a_calibration_of_several_sessions(ur5, tmp_path, capsys, tool
     from calib.report.data import compute
 
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])] if tool_per_session else None
-    meas, *_ = _campaign(ur5, 40, seed=2, sessions=["a", "b"], tools=tools)
+    meas, *_ = sessions_campaign(ur5, 40, seed=2, sessions=["a", "b"], tools=tools)
     result = calib.identify(ur5, meas, tool_per_session=tool_per_session)
     calib.save_calibration(tmp_path / "cal", ur5, result)
     calib.save_measurements(tmp_path / "m.npz", meas)
@@ -212,7 +183,7 @@ def test_report_of_a_calibration_of_several_sessions(ur5, tmp_path, capsys, tool
 def test_dropping_outliers_never_empties_a_session(ur5):
     """A 4-pose session whose poses are all flagged (one 10 mm glitch there): refused with the
     session named, instead of reporting an instrument frame no kept pose determines."""
-    meas, *_ = _campaign(ur5, 60, seed=4, sessions=["a"] * 14 + ["c"])
+    meas, *_ = sessions_campaign(ur5, 60, seed=4, sessions=["a"] * 14 + ["c"])
     p = meas.position.copy()
     p[14] += 0.01
     bad = dataclasses.replace(meas, position=p)
@@ -229,7 +200,7 @@ def test_tangent_to_coordinates_maps_the_tangent_jacobian_to_the_coordinates_one
     """The natural report derives the exp6-coordinate Jacobian (and back) from the tangent one by
     the chain rule; with sessions each session's instrument twist has its own Jexp6."""
     tools = [np.array([0.05, 0.02, 0.10]), np.array([-0.03, 0.06, 0.08])]
-    meas, *_ = _campaign(ur5, 20, seed=4, sessions=["a", "b"], tools=tools)
+    meas, *_ = sessions_campaign(ur5, 20, seed=4, sessions=["a", "b"], tools=tools)
     pr = calib.build_problem(ur5, meas, tool_per_session=True)
     x = pr.x0 + 3e-2 * np.random.default_rng(5).standard_normal(len(pr.x0))
     T, J = pr.tangent_jacobian(x), pr.full_jacobian(x)
@@ -290,13 +261,13 @@ def test_report_sessions_refused_or_drawn_right(ur5, tmp_path, monkeypatch):
     from calib.report.data import compute
     from calib.report.page import plot_workspace
 
-    meas, *_ = _campaign(ur5, 30, seed=5, sessions=["a"])
+    meas, *_ = sessions_campaign(ur5, 30, seed=5, sessions=["a"])
     calib.save_calibration(tmp_path / "one", ur5, calib.identify(ur5, meas))
     calib.save_measurements(tmp_path / "b.npz", dataclasses.replace(meas, session=np.full(len(meas), "b")))
     with pytest.raises(calib.DataError, match=r"session\(s\) b are not the calibration's \(a\)"):
         compute(tmp_path / "one", tmp_path / "b.npz")
 
-    meas, *_ = _campaign(ur5, 40, seed=6, sessions=["a", "b"])
+    meas, *_ = sessions_campaign(ur5, 40, seed=6, sessions=["a", "b"])
     flat = meas.position.copy()
     flat[:, 2] = 0.0  # a planar instrument holds nothing in z
     planar = dataclasses.replace(meas, position=flat)
