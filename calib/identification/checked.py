@@ -227,3 +227,21 @@ def identify_checked(
         for line in [f"warning: {w}" for w in result.warnings] + notes:
             warn(line)
     return result
+
+
+def check_against_calibration(robot: Robot, meas: Measurements, result: CalibrationResult, path) -> None:
+    """The checks identify made of its data, made of data read later for the calibration ``result``
+    (``calib report``, ``calib verify``): identify's unit checks against ``robot`` (the nominal) and the
+    points' spread against the nominal model's, naming how the calibration's own data were read.
+
+    Raises:
+        DataError: the data look like degrees or millimetres, or spread over another scale.
+    """
+    from .diagnosis import check_scale
+
+    check_campaign(robot, meas, components=result.components)
+    try:
+        check_scale(robot, meas, components=result.components, tool_offset=result.tool_offset())
+    except DataError as e:
+        raise DataError(f"{path}: {e} (this calibration's data were read with "
+                        f"--units {result.data_options.get('units', 'm')})") from e

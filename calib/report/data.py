@@ -20,11 +20,10 @@ import pinocchio as pin
 
 from .._util.progress import progress
 from ..calibration import Calibration, check_nominal, load_calibration, result_layout
-from ..data.checks import check_campaign
 from ..data.measurements import Measurements
 from ..data.npz import load_measurements
 from ..exceptions import CalibWarning, DataError, InputFileError
-from ..identification.diagnosis import check_scale
+from ..identification.checked import check_against_calibration
 from ..model.evaluator import KinematicEvaluator
 from ..model.parametrisation import parse_components
 from ..model.registration import kabsch
@@ -272,12 +271,7 @@ def _nominal_and_data(cal: Calibration, calibration_dir, data_path, urdf, units,
     if not other_urdf:
         check_nominal(nominal, result, f"the nominal URDF {urdf or cal.nominal_path}")
     # the checks identify makes (degrees, millimetres), and the points' scale against the nominal model's
-    check_campaign(nominal, meas, components=result.components)
-    try:
-        check_scale(nominal, meas, components=result.components, tool_offset=result.tool_offset())
-    except DataError as e:
-        raise DataError(f"{data_path}: {e} (this calibration's data were read with "
-                        f"--units {result.data_options.get('units', 'm')})") from e
+    check_against_calibration(nominal, meas, result, data_path)
     return nominal, meas
 
 

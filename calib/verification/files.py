@@ -10,10 +10,8 @@ import json
 from pathlib import Path
 
 from .._util.output import csv_mark_line, write_folder
-from ..data.checks import check_campaign
 from ..data.npz import load_measurements
-from ..exceptions import DataError
-from ..identification.diagnosis import check_scale
+from ..identification.checked import check_against_calibration
 from .plot import verification_svg
 
 #: The files of a verification folder.
@@ -36,12 +34,7 @@ def read_check(calibration, path, units: str | None = None, angles: str | None =
     options.update({k: v for k, v in {"units": units, "angles": angles, **(reading or {})}.items() if v is not None})
     meas = load_measurements(path, robot=nominal, **options)
     if meas.kind != "fixed-point":
-        check_campaign(nominal, meas, components=r.components)
-        try:
-            check_scale(nominal, meas, components=r.components, tool_offset=r.tool_offset())
-        except DataError as e:
-            raise DataError(f"{path}: {e} (this calibration's data were read with --units "
-                            f"{r.data_options.get('units', 'm')})") from e
+        check_against_calibration(nominal, meas, r, path)
     return meas
 
 
