@@ -104,14 +104,16 @@ class Selection:
         pose = any(c.cv_pose_rms is not None for c in self.candidates)
         lines = [f"model selection, scored by {self.scored_by}: held-out RMS"
                  + (" (position, rotation, and the whitened pose error compared)" if pose else "")]
-        for c in self.candidates:
+        names = [(c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
+                 for c in self.candidates]
+        width = max([42, *map(len, names)])  # one column of numbers, however long the names
+        for c, name in zip(self.candidates, names, strict=True):
             rot = "" if c.cv_rotation_rms is None else f"  {c.cv_rotation_rms * 1e3:8.3f} mrad"
             if c.cv_pose_rms is not None:
                 rot += f"  {c.cv_pose_rms * scale:10.4f} {unit}"
             mark = " <- chosen" if (c.model, c.prior, c.terms) == (self.model, self.prior, self.terms) else ""
             fail = f"  ({c.failed_folds} folds failed)" if c.failed_folds else ""
-            name = (c.model if c.model != "full" else f"full, prior {c.prior:g}") + "".join(f" + {t}" for t in c.terms)
-            lines.append(f"  {name:42s} {c.cv_position_rms * scale:10.4f} {unit}{rot}{fail}{mark}")
+            lines.append(f"  {name:{width}s} {c.cv_position_rms * scale:10.4f} {unit}{rot}{fail}{mark}")
         return "\n".join(lines)
 
 
