@@ -480,18 +480,18 @@ def extrapolation(torque_robot, robot, result, joint_names, q, payload=None) -> 
         phi = every.phi[:, where[(t["joint"], t["term"])]]
         excess[:, i] = np.maximum(np.maximum(lo - margin - phi, phi - hi - margin), 0.0)
     masses = [p["mass"] for p in result.payloads]
-    heavier = bool(masses) and any(t.get("range") is None for t in terms) and (
-        loads[:, 0].max() > max(masses) * (1 + EXTRAPOLATION_MARGIN) + 1e-9 or loads[:, 0].min() < min(masses) * (
-            1 - EXTRAPOLATION_MARGIN) - 1e-9)
+    payload_out = bool(masses) and (loads[:, 0].max() > max(masses) * (1 + EXTRAPOLATION_MARGIN) + 1e-9
+                                    or loads[:, 0].min() < min(masses) * (1 - EXTRAPOLATION_MARGIN) - 1e-9)
+    heavier = payload_out and any(t.get("range") is None for t in terms)
     out = np.flatnonzero(np.any(excess > 0, axis=1))
     if not len(out) and not heavier:
         return []
     std = _extrapolated_std(robot, joint_names, q[out], terms, excess[out]) if len(out) else np.zeros(0)
     names = [f"{terms[i]['joint']}.{terms[i]['term']}" for i in np.flatnonzero(np.any(excess > 0, axis=0))]
     what = (f"the calibration's joint-space terms are used beyond what its campaign covered at {len(out)} of {len(q)} "
-            f"pose(s) ({', '.join(names[:4]) + (' ...' if len(names) > 4 else '') or 'its compliance'}: a payload "
-            f"of {_kg(loads[:, 0])} where the campaign carried {_kg(np.array(masses)) if masses else 'none'}, or joint "
-            "values it did not have)")
+            f"pose(s) ({', '.join(names[:4]) + (' ...' if len(names) > 4 else '') or 'its compliance'}: "
+            + (f"a payload of {_kg(loads[:, 0])} where the campaign carried {_kg(np.array(masses))}" if payload_out
+               else "joint values beyond those the campaign measured") + ")")
     worst = float(std.max(initial=0.0))
     noise = float(result.noise_estimate)
     if np.isfinite(noise) and worst > EXTRAPOLATION_REFUSAL * noise:
