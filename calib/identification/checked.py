@@ -126,12 +126,12 @@ def terms_notes(problem, result: CalibrationResult, options: dict) -> tuple[list
     (``model="auto"``, no ``terms``), which terms were not tried and why (the campaign does not cover
     their feature); forced terms the campaign does not cover (they extrapolate over the rest of the
     joint ranges: a warning); a payload given to a model that never has a compliance."""
-    from ..model.jointterms import COMPLIANCE, KINDS, JointTerms, no_torque_reason, not_covered, parse_kinds
+    from ..model.jointterms import COMPLIANCE, JointTerms, no_torque_reason, not_covered, parse_kinds
     from .assembly import terms_loads
 
     terms = options.get("terms")
-    tried = options.get("model", "full") == "auto" and terms is None
-    kinds = tuple(KINDS) if tried else parse_kinds(terms) if terms is not None else ()
+    tried = bool(problem.term_candidates)  # the default's candidates (none for camera data)
+    kinds = tuple(problem.term_candidates) if tried else parse_kinds(terms) if terms is not None else ()
     notes, warnings = [], []
     if options.get("tool_per_session") and not problem.tool_per_session:
         notes.append("--tool-per-session changes nothing: the data have one session (no session column or array, or "

@@ -172,7 +172,10 @@ class AssembledProblem:
         check_camera_options(self, refine_intrinsics, fix_base, instrument_T_base, tool_offset)
         assemble(self, robot, measurements, sessions, distance_weight, position_sigma)
         #: the joint-space terms the cross-validation may add (:meth:`with_terms`), and their payload and gravity
-        self.term_candidates = tuple(jointterms.KINDS) if model == "auto" and terms is None else ()
+        # (none for camera data: a camera's intrinsics errors pass for joint-angle harmonics there, and
+        # would hide the fit's misfit; docs/camera.md)
+        self.term_candidates = (tuple(jointterms.KINDS) if model == "auto" and terms is None and measurements.corners
+                                is None else ())
         self.terms_options = (payload, gravity)
         terms_loads(robot, measurements, payload, gravity)  # refused now rather than after the geometric fits
         if terms is not None and parse_kinds(terms):  # asked for: part of the problem from the start

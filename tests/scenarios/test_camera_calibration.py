@@ -83,6 +83,8 @@ def test_eye_to_hand_predicts_the_board_and_compensates(rendered, tmp_path, ur5,
     text = capsys.readouterr().out
     assert "reprojection RMS" in text and "camera (eye-to-hand)" in text and "world -> camera_optical_frame" in text
     result = calib.load_calibration(out).result
+    # no joint-space term is a candidate of the default for camera data (docs/camera.md)
+    assert result.model_selection and not any(c["terms"] for c in result.model_selection["candidates"])
     cam = result.camera
     assert cam["reprojection_rms"] < 0.2 and np.allclose(np.linalg.inv(cam["base_T_camera"]["matrix"]),
                                                          result.instrument_T_base)
