@@ -1,9 +1,11 @@
-"""calib's CSV column keys: point, orientation and std columns, the session column, a mapping of a
-file's own header names to these keys (:func:`keys`), Euler angle orders (:func:`euler_matrix`) and the
-reading options :func:`calib.data.csvread.load_csv` takes (:data:`READING_OPTIONS`)."""
+"""calib's CSV column keys: point, orientation and std columns, the session and day columns (a day cell
+read as its calendar date, :func:`calendar_date`), a mapping of a file's own header names to these keys
+(:func:`keys`), Euler angle orders (:func:`euler_matrix`) and the reading options
+:func:`calib.data.csvread.load_csv` takes (:data:`READING_OPTIONS`)."""
 
 from __future__ import annotations
 
+import datetime
 import re
 
 import numpy as np
@@ -23,10 +25,42 @@ POSITION_STD = ("x_std", "y_std", "z_std")
 #: The optional column of measurement session labels (one instrument placement each): read as
 #: text, integers when every label is one; never a joint.
 SESSION = "session"
+#: The optional column of the day every pose was measured on, within one instrument frame
+#: (:attr:`calib.Measurements.day`): a date, date-time or compact stamp is read as its calendar date
+#: (:func:`calendar_date`), any other cell as the label written; never a joint.
+DAY = "day"
+#: A day cell that is a date: ISO 8601 ``2020-07-14``, with a time ``2020-07-14T16:39:04`` or
+#: ``2020-07-14 16:39:04`` (minutes, seconds, a fraction and a zone optional), or a compact stamp of 8
+#: or 14 digits ``20200714``, ``20200714163904`` (the shipped laser-tracker file's ``Timestamp``).
+_ISO_DAY = re.compile(r"(\d{4})-(\d{2})-(\d{2})(?:[T ](\d{2})(?::(\d{2})(?::(\d{2})(?:[.,]\d+)?)?)?"
+                      r"(?:Z|[+-]\d{2}(?::?\d{2})?)?)?")
+_STAMP_DAY = re.compile(r"(\d{4})(\d{2})(\d{2})(?:(\d{2})(\d{2})(\d{2}))?")
 #: The optional payload columns: mass [kg] and centre of mass [m, ``--units`` applies] in the tool
 #: link's frame (:attr:`calib.Measurements.payload`).
 PAYLOAD = ("payload_mass", "payload_x", "payload_y", "payload_z")
 ORIENTATION_STD = tuple(tuple(f"{c}_std" for c in ORIENTATION[k]) for k in ("rotvec", "rpy"))
+
+
+def calendar_date(cell: str) -> str | None:
+    """The calendar date ``YYYY-MM-DD`` of a day cell that is a date, a date-time or a compact stamp
+    (:data:`DAY`; the date as written, a zone not applied), None for any other cell (a label).
+
+    Raises:
+        ValueError: a cell written as a date that is not one (``2020-13-45``, ``20200231``, a
+            25th hour), saying which form it was read as.
+    """
+    v = cell.strip()
+    m = _ISO_DAY.fullmatch(v) or _STAMP_DAY.fullmatch(v)
+    if m is None:
+        return None
+    y, mo, d, h, mi, sec = (int(g) if g else 0 for g in m.groups())
+    try:
+        datetime.datetime(y, mo, d, h, mi, sec)
+    except ValueError as e:
+        form = "ISO 8601 (YYYY-MM-DD[Thh:mm:ss])" if m.re is _ISO_DAY else \
+            f"a compact stamp of {len(v)} digits (YYYYMMDD{'hhmmss' if len(v) == 14 else ''})"
+        raise ValueError(f"{v!r} is not a date ({e}; read as {form})") from None
+    return f"{y:04d}-{mo:02d}-{d:02d}"
 
 
 def euler_matrix(order: str, angles: np.ndarray) -> np.ndarray:
@@ -127,12 +161,12 @@ def keys(header: list[str], columns: dict[str, str] | None, robot) -> list[str]:
     if not columns:
         return keys
     known = {k + s for cols in ORIENTATION.values() for k in cols for s in ("", "1")}
-    known |= {*POSITION_STD, *(c for cols in ORIENTATION_STD for c in cols), "point", SESSION, *PAYLOAD}
+    known |= {*POSITION_STD, *(c for cols in ORIENTATION_STD for c in cols), "point", SESSION, DAY, *PAYLOAD}
     joints = set(robot.joint_names) if robot is not None else set()
     unknown = [k for k in columns if not (POINT.match(k) or k in known or k in joints)]
     if unknown:
         valid = "x, y, z (x1, y1, z1, ...), qx, qy, qz, qw, rx, ry, rz, phix, phiy, phiz, x_std, y_std, z_std, " \
-                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session, " + ", ".join(PAYLOAD) + (
+                "rx_std, ry_std, rz_std, phix_std, phiy_std, phiz_std, session, day, " + ", ".join(PAYLOAD) + (
                     ", or a joint name" if joints else "")
         raise DataError(f"unknown column key(s) {', '.join(map(repr, unknown))} in the column mapping; "
                         f"valid keys: {valid}")

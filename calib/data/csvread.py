@@ -16,6 +16,10 @@ Columns (any order; names are case-sensitive), by calib's column keys:
   the fit's rows (:class:`calib.identification.weights.Whitening`).
 - optionally ``session``: the measurement session of every pose (integers or text labels; each
   session has its own instrument frame, :attr:`calib.Measurements.session`); never a joint.
+- optionally ``day``: the day every pose was measured on within one instrument frame
+  (:attr:`calib.Measurements.day`); a cell that is a date, a date-time or a compact stamp of 8 or 14
+  digits is read as its calendar date ``YYYY-MM-DD`` (:func:`calib.data.columns.calendar_date`), any
+  other as the label written (integers when every label is one); never a joint.
 
 A ``columns`` mapping ``{key: header name}`` (:mod:`calib.data.dialect`) says which header name
 holds a key when the file does not use calib's names. With the robot given, a column that is
@@ -47,11 +51,13 @@ import pinocchio as pin
 
 from ..exceptions import DataError
 from .columns import (
+    DAY,
     ORIENTATION_STD,
     PAYLOAD,
     POINT,
     POSITION_STD,
     SESSION,
+    calendar_date,
     check_euler,
     euler_matrix,
     orientation_columns,
@@ -131,12 +137,11 @@ def load_csv(
         raise DataError(f"{path}: no joint columns" + (f" (ignored: {', '.join(lay.ignored)})" if lay.ignored else ""))
     names = [keys[i] for i in lay.joint_cols]
     q = _joint_values(values[:, lay.joint_cols], names, robot, units, joint_angles)
-    session = None
-    if lay.session_col is not None:
-        session = _session_labels([r[lay.session_col] for r in rows[1:]], data_lines, lay.session_col, header, path)
+    session, day = (None if c is None else read([r[c] for r in rows[1:]], data_lines, c, header, path)
+                    for read, c in ((_session_labels, lay.session_col), (_day_labels, lay.day_col)))
     # the payload: kg, then the centre of mass in the file's length unit
     payload = values[:, lay.payload_cols] * np.array([1.0, scale, scale, scale]) if lay.payload_cols else None
-    source = {"session": session, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
+    source = {"session": session, "day": day, "lines": data_lines, "columns": {n: i + 1 for i, n in enumerate(keys)},
               "ignored_columns": lay.ignored, "extras": extras, "payload": payload}
     try:
         if pose is not None:
@@ -237,6 +242,7 @@ class _Layout:
     orient: tuple[str, list[str]] | None  #: orientation kind and its column keys
     stds: dict[str, list[str]]  #: ``position_std`` / ``orientation_std`` -> their column keys
     session_col: int | None
+    day_col: int | None
     payload_cols: list[int]  #: the payload's mass and centre of mass columns, or none
     joint_cols: list[int]
     ignored: tuple[str, ...]  #: header names of the columns left out
@@ -263,9 +269,8 @@ class _Layout:
             if cols and len(cols) != 3:
                 raise DataError(f"{path}: {name} needs three columns, found {', '.join(cols)}")
             used |= {col[n] for n in cols}
-        session_col = col.get(SESSION)
-        if session_col is not None:
-            used.add(session_col)
+        session_col, day_col = col.get(SESSION), col.get(DAY)
+        used |= {c for c in (session_col, day_col) if c is not None}
         payload_cols = [col[n] for n in PAYLOAD if n in col]
         if payload_cols and len(payload_cols) != 4:
             raise DataError(f"{path}: a payload needs the four columns {', '.join(PAYLOAD)}")
@@ -277,23 +282,48 @@ class _Layout:
         joint_cols = [i for i in joint_cols if i not in blank]
         ignored = tuple(header[i] or f"column {i + 1} ({spreadsheet_column(i + 1)}, unnamed)" for i in rest
                         if i not in joint_cols and i not in blank)
-        parsed = sorted((used - {session_col}) | set(joint_cols))
-        return cls(orient, stds, session_col, payload_cols, joint_cols, ignored, parsed)
+        parsed = sorted((used - {session_col, day_col}) | set(joint_cols))
+        return cls(orient, stds, session_col, day_col, payload_cols, joint_cols, ignored, parsed)
 
 
 def _session_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
-    """The ``session`` column: integers when every label is an integer written plainly (``12``,
-    ``-3``), else the labels as text, compared exactly (``1`` and ``01`` are not one label:
-    :meth:`calib.Measurements._check_sessions` refuses such pairs). Surrounding spaces are dropped,
-    and two labels that differ only in them are refused."""
+    """The ``session`` column: :func:`_labels`."""
+    return _labels(SESSION, cells, lines, col, header, path)
+
+
+def _day_labels(cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
+    """The ``day`` column: a cell that is a date, a date-time or a compact stamp as its calendar date
+    (:func:`calib.data.columns.calendar_date`), any other as :func:`_labels` reads it.
+
+    Raises:
+        DataError: a cell written as a date that is not one (file line and column), and as :func:`_labels`.
+    """
+    dates = []
+    for i, c in enumerate(cells):
+        try:
+            dates.append(calendar_date(c))
+        except ValueError as e:
+            raise DataError(f"{path}: {_cell(lines[i], col, header)}: {e}") from None
+    return _labels(DAY, [c if d is None else d for c, d in zip(cells, dates, strict=True)], lines, col, header, path)
+
+
+def _labels(key: str, cells: list[str], lines, col: int, header: list[str], path) -> np.ndarray:
+    """A column of ``key`` (session, day) labels: integers when every label is an integer written
+    plainly (``12``, ``-3``), else the labels as text, compared exactly (``1`` and ``01`` are not one
+    label: :func:`calib.data.measurements._checked_labels` refuses such pairs). Surrounding spaces are
+    dropped, and two labels that differ only in them are refused.
+
+    Raises:
+        DataError: an empty cell, two labels that differ only in surrounding spaces.
+    """
     raw: dict[str, tuple[str, int]] = {}
     for i, c in enumerate(cells):
         v = c.strip()
         if not v:
-            raise DataError(f"{path}: {_cell(lines[i], col, header)}: empty session label")
+            raise DataError(f"{path}: {_cell(lines[i], col, header)}: empty {key} label")
         if v in raw and raw[v][0] != c:
-            raise DataError(f"{path}: session labels {raw[v][0]!r} (line {lines[raw[v][1]]}) and {c!r} (line "
-                            f"{lines[i]}) differ only in spaces; write each session's label one way")
+            raise DataError(f"{path}: {key} labels {raw[v][0]!r} (line {lines[raw[v][1]]}) and {c!r} (line "
+                            f"{lines[i]}) differ only in spaces; write each {key}'s label one way")
         raw.setdefault(v, (c, i))
     labels = [c.strip() for c in cells]
     if all(re.fullmatch(r"-?(0|[1-9]\d*)", v) for v in raw):
@@ -343,6 +373,9 @@ def _fixed_point_csv(path, rows, lines, header, keys, col, dialect, robot, units
     """Fixed-point (ball-in-socket) CSV: the joint columns and a ``point`` column of integer ids
     (rows with the same id put the measured point at the same unknown point); other columns are
     ignored when the robot is known, as for measured data."""
+    if DAY in col:
+        raise DataError(f"{path}: a day column with fixed-point data (a point column): leaving a day out could take "
+                        "every pose of a fixed point, which its other poses place; leave the day column out")
     joint_names = set(robot.joint_names) if robot is not None else None
     rest = [i for i in range(len(header)) if i != col["point"]]
     joint_cols = [i for i in rest if joint_names is None or keys[i] in joint_names]

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import DataError
-from .columns import ORIENTATION, ORIENTATION_STD, PAYLOAD, POINT, POSITION_STD, SESSION
+from .columns import DAY, ORIENTATION, ORIENTATION_STD, PAYLOAD, POINT, POSITION_STD, SESSION, calendar_date
 from .measurements import Measurements
 
 
@@ -19,8 +19,13 @@ def csv_text(meas: Measurements) -> str:
     ...`` for several markers, ``qx, qy, qz, qw`` for poses), the per-measurement std columns
     ``x_std, y_std, z_std`` [m] and ``rx_std, ry_std, rz_std`` [rad] when the campaign has them
     (``extras["position_std"]``, ``extras["orientation_std"]``: they weigh the fit), one line per
-    pose (an empty cell for a marker not seen). The other ``extras`` (a simulation's truth) are
-    not written."""
+    pose (an empty cell for a marker not seen), then the ``session`` and ``day`` labels and the payload
+    when the campaign has them. The other ``extras`` (a simulation's truth) are not written.
+
+    Raises:
+        DataError: a joint name that would be read back as a point or orientation column, a day label
+            that would be read back as another (a date-time or a compact stamp: as its date).
+    """
     from .._util.output import csv_mark_line
 
     clash = [n for n in meas.joint_names if POINT.match(n) or any(n in c for c in ORIENTATION.values())]
@@ -39,6 +44,9 @@ def csv_text(meas: Measurements) -> str:
         cols += list(names)
     if meas.session is not None:
         cols.append(SESSION)
+    if meas.day is not None:
+        _check_days_read_back(meas.day)
+        cols.append(DAY)
     if meas.payload is not None:
         cols += list(PAYLOAD)
     out = io.StringIO()
@@ -55,7 +63,23 @@ def csv_text(meas: Measurements) -> str:
             row += [repr(float(v)) for v in np.asarray(meas.extras[name][i], float)]
         if meas.session is not None:
             row.append(str(meas.session[i]))
+        if meas.day is not None:
+            row.append(str(meas.day[i]))
         if meas.payload is not None:
             row += [repr(float(v)) for v in meas.payload[i]]
         w.writerow(row)
     return csv_mark_line(out.getvalue(), kind="campaign") + out.getvalue()
+
+
+def _check_days_read_back(day) -> None:
+    """Refuse day labels that a CSV would read back as other labels: a date-time or a compact stamp
+    (read as its calendar date, :func:`calib.data.columns.calendar_date`), a malformed date."""
+    for v in dict.fromkeys(str(d) for d in day.tolist()):
+        try:
+            back = calendar_date(v)
+        except ValueError:
+            back = "refused"
+        if back not in (None, v):
+            raise DataError(f"day label {v!r} would be read back from CSV as {back!r} (a day cell that is a date, a "
+                            "date-time or a stamp of 8 or 14 digits is read as its calendar date); write an .npz, "
+                            "or give the days as dates (YYYY-MM-DD)")

@@ -83,6 +83,10 @@ class Measurements:
         session: optional N session labels (ints or strings, stored as given): poses measured
             with the same instrument placement (and probe mount) share one; at least
             :data:`MIN_SESSION_POSES` per session. Not with fixed-point data (no instrument).
+        day: optional N day labels (ints or strings, stored as given; numpy dates as their calendar
+            date ``YYYY-MM-DD``): the day every pose was measured on, within one instrument frame
+            (the model choice leaves each day out, :mod:`calib.identification.selection.folds`); any
+            number of poses a day. Not with fixed-point data.
         payload: optional N x 4, the payload on the tool link at every pose: mass [kg] and centre
             of mass x, y, z [m] in the tool link's frame (the joints' compliance under it,
             :mod:`calib.model.jointterms`).
@@ -107,6 +111,7 @@ class Measurements:
     session: np.ndarray | None = None
     payload: np.ndarray | None = None
     corners: CornerObservations | None = None
+    day: np.ndarray | None = None
 
     def where(self, row: int) -> str:
         """The pose at (0-based) ``row`` as the user finds it: ``line L`` of the CSV file, else
@@ -143,8 +148,9 @@ class Measurements:
             bad = np.argwhere(~np.isfinite(q))[0]
             raise DataError(f"q contains NaN or inf (first at {self.where(int(bad[0]))}, "
                             f"{self.joint_column(int(bad[1]))})")
-        if self.session is not None:
-            self._check_sessions(q.shape[0])
+        for key in ("session", "day"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _checked_labels(self, key, q.shape[0]))
         if self.payload is not None:
             object.__setattr__(self, "payload", _checked_payload(self.payload, q.shape[0]))
         if self.point_id is not None or self.distances is not None:
@@ -185,35 +191,6 @@ class Measurements:
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "pose", pose)
-
-    def _check_sessions(self, n: int) -> None:
-        """Check and freeze ``session``: N labels, every session with enough poses to register; text
-        labels compared exactly, refused when empty or when two of them differ only in surrounding
-        spaces or name the same integer (``1``, ``01``, ``+1``)."""
-        if self.point_id is not None:
-            raise DataError("session given with fixed-point data (point_id): fixed-point data have no instrument")
-        s = np.asarray(self.session)
-        if s.ndim != 1 or s.shape[0] != n:
-            raise DataError(f"session must be {n} labels (one per row of q), got shape {s.shape}")
-        if s.dtype.kind == "f":
-            if not np.all(np.isfinite(s)) or np.any(s != np.round(s)):
-                raise DataError("session must be integers or strings, got non-integer numbers")
-            s = s.astype(np.int64)
-        elif s.dtype.kind not in "iuUS":
-            raise DataError(f"session must be integers or strings, got dtype {s.dtype}")
-        if s.dtype.kind == "S":
-            s = s.astype(str)
-        names, counts = np.unique(s, return_counts=True)
-        if s.dtype.kind == "U":
-            _check_labels([str(v) for v in names], lambda v: self.where(int(np.flatnonzero(s == v)[0])))
-        for name, c in zip(names, counts, strict=True):
-            if c < MIN_SESSION_POSES:
-                first = self.where(int(np.flatnonzero(s == name)[0]))
-                raise DataError(f"session {name!s} has {c} pose{'s' if c != 1 else ''} (first at {first}); "
-                                f"a session needs at least {MIN_SESSION_POSES} to register its instrument")
-        s = s.copy()
-        s.setflags(write=False)
-        object.__setattr__(self, "session", s)
 
     @property
     def session_names(self) -> tuple[str, ...]:
@@ -332,6 +309,7 @@ class Measurements:
             session=None if self.session is None else self.session[rows],
             payload=None if self.payload is None else self.payload[rows],
             corners=None if self.corners is None else self.corners.subset(rows),
+            day=None if self.day is None else self.day[rows],
         )
 
     def _distances_within(self, rows) -> np.ndarray | None:
@@ -410,21 +388,64 @@ def _check_std(meas: Measurements, key: str, a, n: int) -> None:
     raise DataError(f"{key} at {meas.where(row)}{column}: {why}")
 
 
-def _check_labels(labels: list[str], where) -> None:
-    """Refuse an empty session label, and two labels that differ only in surrounding spaces or that
-    name the same integer: they look like one session but are compared as text."""
+def _checked_labels(meas: Measurements, key: str, n: int) -> np.ndarray:
+    """``meas.session`` or ``meas.day`` (``key``) checked and frozen: N labels, integers (integral
+    floats become integers) or text, compared exactly; text refused when empty or when two labels
+    differ only in surrounding spaces or name the same integer (``1``, ``01``, ``+1``). Days may be
+    numpy dates (their calendar date ``YYYY-MM-DD``); every session keeps :data:`MIN_SESSION_POSES`
+    poses to register its instrument (a day any number). Neither with fixed-point data.
+
+    Raises:
+        DataError: naming the label and its first pose.
+    """
+    if meas.point_id is not None:
+        why = "fixed-point data have no instrument" if key == "session" else \
+            "leaving a day out could take every pose of a fixed point, which its other poses place"
+        raise DataError(f"{key} given with fixed-point data (point_id): {why}")
+    s = np.asarray(getattr(meas, key))
+    if s.ndim != 1 or s.shape[0] != n:
+        raise DataError(f"{key} must be {n} labels (one per row of q), got shape {s.shape}")
+    if s.dtype.kind == "M" and key == "day":
+        if np.isnat(s).any():
+            raise DataError(f"day is not a date (NaT) at {meas.where(int(np.argmax(np.isnat(s))))}")
+        s = np.datetime_as_string(s.astype("datetime64[D]"))
+    if s.dtype.kind == "f":
+        if not np.all(np.isfinite(s)) or np.any(s != np.round(s)):
+            raise DataError(f"{key} must be integers or strings, got non-integer numbers")
+        s = s.astype(np.int64)
+    elif s.dtype.kind not in "iuUS":
+        raise DataError(f"{key} must be integers or strings" + (" (or numpy dates)" if key == "day" else "")
+                        + f", got dtype {s.dtype}")
+    if s.dtype.kind == "S":
+        s = s.astype(str)
+    names, counts = np.unique(s, return_counts=True)
+    if s.dtype.kind == "U":
+        _check_labels(key, [str(v) for v in names], lambda v: meas.where(int(np.flatnonzero(s == v)[0])))
+    for name, c in zip(names, counts, strict=True):
+        if key == "session" and c < MIN_SESSION_POSES:
+            first = meas.where(int(np.flatnonzero(s == name)[0]))
+            raise DataError(f"session {name!s} has {c} pose{'s' if c != 1 else ''} (first at {first}); "
+                            f"a session needs at least {MIN_SESSION_POSES} to register its instrument")
+    s = s.copy()
+    s.setflags(write=False)
+    return s
+
+
+def _check_labels(what: str, labels: list[str], where) -> None:
+    """Refuse an empty ``what`` (session or day) label, and two labels that differ only in surrounding
+    spaces or that name the same integer: they look like one session (day) but are compared as text."""
     seen: dict[str, str] = {}
     for v in labels:
         if not v.strip():
-            raise DataError(f"empty session label (at {where(v)}); give every pose its session's name")
+            raise DataError(f"empty {what} label (at {where(v)}); give every pose its {what}'s name")
         key = v.strip()
         try:
             key = str(int(key))
         except ValueError:
             pass
         if key in seen:
-            raise DataError(f"session labels {seen[key]!r} (at {where(seen[key])}) and {v!r} (at {where(v)}) look "
-                            "like one session but differ as text; write each session's label one way")
+            raise DataError(f"{what} labels {seen[key]!r} (at {where(seen[key])}) and {v!r} (at {where(v)}) look "
+                            f"like one {what} but differ as text; write each {what}'s label one way")
         seen[key] = v
 
 

@@ -16,6 +16,9 @@ File format (``.npz``, loaded with ``allow_pickle=False``):
   session of every pose; each session has its own instrument <- base transform (the instrument was
   re-stationed) and, on request, its own tool offset (docs/error-model.md, "Sessions"). At least
   :data:`MIN_SESSION_POSES` poses per session.
+- ``day`` (optional, with ``position`` or ``pose``): N integers or strings (or numpy dates), the day
+  every pose was measured on within one instrument frame: the model choice then leaves each day out
+  (docs/verify.md). Any number of poses a day.
 - ``payload`` (optional): N x 4, the payload on the tool link at every pose: mass [kg] and centre of
   mass x, y, z [m] in the tool link's frame (for the joints' compliance, :mod:`calib.model.jointterms`).
 
@@ -151,6 +154,7 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
             session=arrays.get("session"),
             payload=arrays.get("payload"),
             corners=corners,
+            day=arrays.get("day"),
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -194,6 +198,8 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         arrays["session"] = meas.session
     if meas.payload is not None:
         arrays["payload"] = meas.payload
+    if meas.day is not None:
+        arrays["day"] = meas.day
     if meas.corners is not None:
         arrays.update(meas.corners.to_arrays())
     arrays.update(meas.extras)
