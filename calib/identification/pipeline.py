@@ -356,7 +356,8 @@ def build_problem(robot: Robot, measurements: Measurements, **options) -> Identi
             (:func:`calib.identification.selection.choice.select_model`); the API default is ``"full"`` (the complete
             model, what precise data need), the command line's is ``"auto"``.
         folds: None (default): the choice leaves each session out on data of several sessions, else
-            scores by generalised cross-validation; K: K-fold cross-validation
+            each day out on data of several days (``measurements.day``), else scores by generalised
+            cross-validation; K: K-fold cross-validation
             (:mod:`calib.identification.selection.folds`).
         distance_weight: fixed-point data: weight w of the known-distance rows ``w (|c_a - c_b| -
             d)`` (position noise over the distance's; default :data:`DISTANCE_WEIGHT`).

@@ -6,11 +6,12 @@ tool frames. The candidates are the reduced models users know (``base-tool``, ``
 complete model (``full``) with a prior of strength lambda on the joint errors
 (:func:`calib.identification.solver.fit`; lambda = (sigma / sigma_prior)^2, 0 = no prior; a joint's
 rotations weighed by its lever arm to the measured point, :func:`calib.identification.solver.lever_arms`).
-Each candidate is scored on poses it did not fit (:mod:`.folds`): by generalised cross-validation on
-one session, by leaving each session out on several (how the calibration predicts another day), or by
-K-fold cross-validation when asked; position data by the 3-D position error, pose data by the whitened
-pose error (position and rotation rows as the fit weighs them). The simplest candidate within
-:data:`TIE` (1 %) of the least held-out RMS wins.
+Each candidate is scored on poses it did not fit (:mod:`.folds`): by generalised cross-validation on one
+session, by leaving each session out on several (how the calibration predicts another day), by leaving
+each day out on one instrument frame's poses of several days (``measurements.day``: how it predicts
+another day where it is used), or by K-fold cross-validation when asked; position data by the 3-D
+position error, pose data by the whitened pose error (position and rotation rows as the fit weighs
+them). The simplest candidate within :data:`TIE` (1 %) of the least held-out RMS wins.
 
 Cost: about one fit, not K x candidates. Each candidate is fitted once on all the poses (the prior
 path: one Gauss-Newton step with the prior from the unregularised complete fit); generalised
@@ -67,7 +68,8 @@ class Selection:
     #: (:meth:`calib.identification.problem.AssembledProblem.with_terms`)
     problem: object = field(default=None, repr=False, compare=False)
     #: how the candidates were held out (:data:`calib.identification.selection.folds.GCV`, ``SESSIONS``,
-    #: ``KFOLD``) and that in words; ``folds``: the number of folds (1 for generalised cross-validation)
+    #: ``DAYS``, ``KFOLD``) and that in words; ``folds``: the number of folds (1 for generalised
+    #: cross-validation)
     scoring: str = "kfold"
     scored_by: str = ""
 
@@ -146,10 +148,10 @@ def select_model(
 
     Args:
         problem: a built :class:`calib.IdentificationProblem`.
-        folds: None (default): leave each session out when the data hold several sessions, else
-            generalised cross-validation; K: K-fold cross-validation (reduced to the number of distinct
-            poses if larger; at least 2; duplicated poses stay in one fold,
-            :meth:`calib.data.measurements.Measurements.duplicate_groups`).
+        folds: None (default): leave each session out when the data hold several sessions, else each
+            day out when they hold several days (:mod:`.folds`), else generalised cross-validation; K:
+            K-fold cross-validation (reduced to the number of distinct poses if larger; at least 2;
+            duplicated poses stay in one fold, :meth:`calib.data.measurements.Measurements.duplicate_groups`).
         seed: seed of the K-fold partition.
         priors: lambda values tried for ``full`` (default :data:`PRIORS`).
         models: candidate models.
@@ -172,7 +174,7 @@ def select_model(
     if "full" in models:
         cands += [("full", float(p)) for p in priors]
     forced = () if terms == "auto" else tuple(terms)
-    fd = Folds(problem, rows_, folds, seed)
+    fd = Folds(problem, rows_, folds, seed, None if full_columns is None else len(full_columns))
     scored = cross_validate(problem, cands, folds, seed, rows, full_columns, starts,
                             extra_columns=problem.term_columns(forced), fold_data=fd, linear=True)
     for c in scored:

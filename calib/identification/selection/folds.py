@@ -11,6 +11,17 @@
 - ``"sessions"`` (data of several sessions, the default): leaving each session out in turn, its
   instrument frame (and with ``tool_per_session`` its tool) fitted on its own poses, the rest of the
   model from the other sessions: how the calibration predicts another day;
+- ``"days"`` (data of one instrument frame over at least 2 days, ``measurements.day``, the default):
+  leaving each day out in turn, the whole model (its instrument frame included: it is the same frame)
+  fitted on the other days and nothing refitted on the held-out day: how the calibration predicts
+  another day where it is used. Sessions take precedence (several sessions are left out as sessions,
+  whatever their days). A day of a few poses is held out as any other (it weighs by its poses in the
+  pooled score) and is in every other fold's training; but leaving a day out is a fit on the other days
+  alone, so when the other days hold fewer than :data:`MIN_VALUES_PER_PARAMETER` measured values per
+  parameter of the complete model (one day holding nearly every pose), its fold's fit would be
+  undetermined (or, linearised at the fit on all the poses, would keep what the held-out day itself
+  taught it): the days are then not left out, the choice is by generalised cross-validation and
+  :attr:`Folds.note` says why;
 - ``"kfold"`` (``folds=K`` given): a seeded partition of the poses into K folds (duplicates together;
   every session and every fixed point in every training fold).
 """
@@ -50,7 +61,11 @@ def fold_indices(n: int, folds: int, seed: int = 0, groups: np.ndarray | None = 
 
 
 #: How the poses are held out (module docstring).
-GCV, SESSIONS, KFOLD = "gcv", "sessions", "kfold"
+GCV, SESSIONS, DAYS, KFOLD = "gcv", "sessions", "days", "kfold"
+#: Leaving a day out needs the other days to hold at least this many measured values (rows) per free
+#: parameter of the complete model: at 1 its fit interpolates its rows (every leverage 1) and says
+#: nothing of its error; at 2 the mean leverage is 1/2, what 2-fold cross-validation's fits have.
+MIN_VALUES_PER_PARAMETER = 2
 
 
 class Folds:
@@ -61,34 +76,74 @@ class Folds:
 
     Args:
         folds: K of a K-fold partition, or None: leave each session out when ``rows`` hold several,
-            else generalised cross-validation.
+            else each day out when they hold several days (:data:`MIN_VALUES_PER_PARAMETER`), else
+            generalised cross-validation.
+        parameters: the complete model's free parameters, which the training days must determine
+            (default: ``problem.model_columns("full")``'s).
     """
 
-    def __init__(self, problem, rows: np.ndarray, folds: int | None, seed: int) -> None:
+    def __init__(self, problem, rows: np.ndarray, folds: int | None, seed: int,
+                 parameters: int | None = None) -> None:
         sessions = np.unique(problem.session_index[rows]) if len(problem.layout.sessions) > 1 else np.zeros(1, int)
-        self.kind = KFOLD if folds is not None else SESSIONS if len(sessions) > 1 else GCV
         self.own: list[np.ndarray] = []
+        self.names: list[str] = []  # leaving sessions or days out: each fold's session or day
+        #: why the days of the data were not left out (sessions instead, or generalised cross-validation), or ""
+        self.note = ""
+        self.kind = KFOLD if folds is not None else SESSIONS if len(sessions) > 1 else GCV
         if self.kind == KFOLD:
             self.parts = partition(problem, rows, folds, seed)
         elif self.kind == SESSIONS:
             self.parts = [np.flatnonzero(problem.session_index[rows] == s) for s in sessions]
             self.own = [session_columns(problem, int(s)) for s in sessions]
+            self.names = [problem.layout.sessions[int(s)] for s in sessions]
+            day = problem.measurements.day
+            if day is not None and len(np.unique(day[rows])) > 1:
+                self.note = "the days within them not left out: sessions take precedence"
         else:
-            self.parts = [np.arange(len(rows))]
+            self.parts, self.names, self.note = day_parts(problem, rows, parameters)
+            self.kind = DAYS if self.parts else GCV
+            self.parts = self.parts or [np.arange(len(rows))]
         self.owner, self.marker, self.is_rot = row_layout(problem, rows)
         self.weights = row_weights(problem, rows)
         # per fold its test rows (generalised cross-validation has no fold: it needs no fold Gram matrix)
         self.tests = [] if self.kind == GCV else [np.isin(self.owner, test) for test in self.parts]
-        self.names = [problem.layout.sessions[int(s)] for s in sessions] if self.kind == SESSIONS else []
 
     def describe(self) -> str:
         """How the candidates were scored, in words (the summary's and ``result.json``'s)."""
+        note = f"; {self.note}" if self.note else ""
         if self.kind == GCV:
-            return "generalised cross-validation (each pose left out at the fit's mean leverage)"
+            return f"generalised cross-validation (each pose left out at the fit's mean leverage{note})"
         if self.kind == SESSIONS:
             return (f"leaving each of the {len(self.parts)} sessions out (its instrument frame fitted on its own "
-                    "poses, the rest of the model on the other sessions)")
+                    f"poses, the rest of the model on the other sessions{note})")
+        if self.kind == DAYS:
+            return (f"leaving each of the {len(self.parts)} days out (the whole model, its instrument frame "
+                    "included, fitted on the other days)")
         return f"{len(self.parts)}-fold cross-validation"
+
+
+def day_parts(problem, rows: np.ndarray, parameters: int | None = None) -> tuple[list[np.ndarray], list[str], str]:
+    """Leaving each day out (module docstring): per day of ``problem.measurements.day`` among ``rows``
+    (in the labels' sorted order: dates by date), its poses (positions into ``rows``), and the days'
+    names; no parts with fewer than 2 days, or when the other days of some day hold fewer than
+    :data:`MIN_VALUES_PER_PARAMETER` measured values per parameter of the complete model
+    (``parameters``; default ``problem.model_columns("full")``'s), then the reason in words."""
+    day = problem.measurements.day
+    if day is None:
+        return [], [], ""
+    labels, at = np.unique(day[rows], return_inverse=True)
+    if len(labels) < 2:
+        return [], [], ""
+    values = problem.row_valid[rows].sum(axis=1)
+    per_day = np.bincount(at, weights=values, minlength=len(labels))
+    p = len(problem.model_columns("full")) if parameters is None else int(parameters)
+    left = per_day.sum() - per_day
+    if left.min() < MIN_VALUES_PER_PARAMETER * p:
+        d = int(np.argmin(left))
+        return [], [], (f"the {len(labels)} days not left out: without day {labels[d]} ({int(np.sum(at == d))} of "
+                        f"{len(rows)} poses) the other days hold {int(left[d])} measured values, fewer than "
+                        f"{MIN_VALUES_PER_PARAMETER} per parameter of the complete model's {p}")
+    return [np.flatnonzero(at == k) for k in range(len(labels))], [str(v) for v in labels], ""
 
 
 def session_columns(problem, s: int) -> np.ndarray:
