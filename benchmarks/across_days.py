@@ -7,8 +7,10 @@ set's instrument frame is fixed between its sessions):
   three others held out; marker 1 (FIGAROH's), and the four markers the file holds (scored on marker 1);
   FIGAROH 1.0.2 ``full_params`` beside it where installed (``pip install -e ".[bench]"``), run as
   ``benchmarks/vs_figaroh.py`` runs it;
-- ``tracker``: the laser-tracker series A split by day: fitted on 14-16 July 2020 (8 129 rows), scored
-  on 17-18 July (3 782 rows), position rows;
+- ``tracker``: the laser-tracker series A split by day (its ``Timestamp`` column read as the day,
+  ``--column day=Timestamp``): fitted on 14-16 July 2020 (8 129 rows), scored on 17-18 July (3 782 rows),
+  position rows; the default leaving each of the three fitted days out beside the default on the same
+  poses without their days (generalised cross-validation, as before days were read);
 - ``camera``: the UR10 camera pose data in FIGAROH's 5 folds (``benchmarks/vs_figaroh.py``), position
   and rotation.
 
@@ -20,7 +22,7 @@ default without joint-space terms), held-out RMS [mm] (and [mrad]); ``urdf+T``: 
 ``result.json``'s ``instrument_T_base`` (what a ROS user publishes) against the ``--terms none``
 calibration's (goal: within 5 %).
 
-    python benchmarks/across_days.py [--cases tiago,tracker,camera,small] [--no-figaroh]
+    python benchmarks/across_days.py [--cases tiago,tracker,camera,small] [--no-figaroh] [--tracker-rows K]
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ from scenarios import TIAGO_JOINTS, tiago_sessions  # noqa: E402
 #: benchmarks/vs_figaroh.py's driver; the goals are 1.05 x each and the mean
 FIGAROH_TIAGO = {"11-30 15:44": 2.80, "11-26": 2.33, "11-30 14:03": 2.15, "11-30 15:04": 3.24}
 FIGAROH_CAMERA = (3.98, 7.06)  # [mm], [mrad]
+#: the days series A is fitted on (the file's Timestamp column: 20200714163904 ...); the others are held out
+TRACKER_FITTED = ("2020-07-14", "2020-07-15", "2020-07-16")
 
 
 def _rms(e) -> float:
@@ -130,27 +134,48 @@ def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
     return out
 
 
-def tracker(tmp: Path) -> None:
+def tracker(rows: int | None = None) -> None:
+    """Series A by day, read as the file is (``--column day=Timestamp``: each stamp's calendar date): the default
+    leaving each of the three fitted days out (the file's days), beside the default as before (the same poses
+    without their days: generalised cross-validation). ``rows``: every ``rows``-th row of the file only (a quick
+    run)."""
     robot = calib.load_robot(robot="ur10", tool="tool0")
-    lines = DATA.read_text(encoding="utf-8").splitlines()
-    parts = []
-    for days in (("20200714", "20200715", "20200716"), ("20200717", "20200718")):
-        (tmp / "part.csv").write_text("\n".join([lines[0], *[ln for ln in lines[1:] if ln[:8] in days]]) + "\n",
-                                      encoding="utf-8")
-        m = calib.load_measurements(tmp / "part.csv", robot=robot, units="mm", angles="deg", joint_angles="rad",
-                                    euler="XYZ", columns=COLUMNS)
-        parts.append(calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points))
-    train, test = parts
+    m = calib.load_measurements(DATA, robot=robot, units="mm", angles="deg", joint_angles="rad", euler="XYZ",
+                                columns={**COLUMNS, "day": "Timestamp"})
+    m = calib.Measurements(q=m.q, joint_names=m.joint_names, position=m.points, day=m.day)  # position rows
+    if rows:
+        m = m.subset(np.arange(0, len(m), rows))
+    fitted = np.isin(m.day, TRACKER_FITTED)
+    train, test = m.subset(fitted), m.subset(~fitted)
+    plain = calib.Measurements(q=train.q, joint_names=train.joint_names, position=train.position)
     t = time.perf_counter()
-    r = fit_all(robot, train)
+    r = fit_all(robot, plain)
     seconds = time.perf_counter() - t
-    bt = calib.identify(robot, train, model="base-tool")
-    print(f"\nlaser tracker series A by day: fitted 14-16 July ({len(train)} rows), held out 17-18 July ({len(test)}), "
-          f"the same tracker frame; held-out RMS [mm] ({seconds:.1f} s for the three fits)")
-    for name, res in [*r.items(), ("base-tool", bt)]:
-        print(f"  {name:12s} {1e3 * held_out(robot, res, test)[0]:.4f}  ({chosen(res)})")
-    print(f"  urdf+T       {1e3 * held_out(robot, r['default'], test, terms=False)[0]:.4f}  (calibrated.urdf + "
-          "instrument_T_base of the default)")
+    t = time.perf_counter()
+    by_day = {"default, days": calib.identify(robot, train, model="auto"),
+              "terms none, days": calib.identify(robot, train, model="auto", terms="none")}
+    seconds_days = time.perf_counter() - t
+    bt = calib.identify(robot, plain, model="base-tool")
+    print(f"\nlaser tracker series A by day: fitted {', '.join(TRACKER_FITTED)} ({len(train)} rows), held out the "
+          f"other days ({len(test)}), the same tracker frame; held-out RMS [mm], and the held-out RMS the choice "
+          f"scored its chosen candidate by ({seconds:.1f} s for the three fits as before, {seconds_days:.1f} s for the "
+          "two leaving days out)")
+    print(f"  {'':18s} {'held out':>9s} {'scored':>8s}  chosen, scored by")
+    for name, res in [("default (GCV)", r["default"]), *by_day.items(), ("full", r["full"]),
+                      ("terms none (GCV)", r["terms none"]), ("base-tool", bt)]:
+        sel = res.model_selection
+        score = "" if not sel else f"{1e3 * _scored(res):8.4f}"
+        how = "" if not sel else f", {sel['scoring']}"
+        print(f"  {name:18s} {1e3 * held_out(robot, res, test)[0]:9.4f} {score:>8s}  ({chosen(res)}{how})")
+    urdf = held_out(robot, r["default"], test, terms=False)[0]
+    print(f"  {'urdf+T':18s} {1e3 * urdf:9.4f} {'':8s}  (calibrated.urdf + instrument_T_base of the default (GCV))")
+
+
+def _scored(result) -> float:
+    """The held-out RMS [m] the model choice measured for the candidate it chose."""
+    sel = result.model_selection
+    return next(c["cv_position_rms"] for c in sel["candidates"]
+                if (c["model"], c["prior"], list(c.get("terms", ()))) == (sel["model"], sel["prior"], sel["terms"]))
 
 
 def camera(folds: int = 5) -> None:
@@ -201,13 +226,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="tiago,tracker,camera,small")
     ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
     ap.add_argument("--folds", type=int, default=5, help="camera: the first FOLDS of FIGAROH's 5 folds")
+    ap.add_argument("--tracker-rows", type=int, default=None, help="tracker: every K-th row of the file only")
     args = ap.parse_args(argv)
     cases = set(args.cases.split(","))
     with tempfile.TemporaryDirectory() as d:
         if "tiago" in cases:
             tiago(Path(d), not args.no_figaroh)
-        if "tracker" in cases:
-            tracker(Path(d))
+    if "tracker" in cases:
+        tracker(args.tracker_rows)
     if "camera" in cases:
         camera(args.folds)
     if "small" in cases:

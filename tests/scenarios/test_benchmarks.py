@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 
 import pytest
 from conftest import ROOT, benchmark
@@ -90,7 +91,10 @@ def test_verify_benchmark_runs_small(capsys):
 
 
 def test_across_days_benchmark_runs_small(capsys):
-    """benchmarks/across_days.py on one of the UR10 camera folds (the quickest of its cases)."""
-    assert benchmark("across_days").main(["--cases", "camera", "--folds", "1"]) == 0
+    """benchmarks/across_days.py on one of the UR10 camera folds (the quickest of its cases), and on every 40th
+    row of the tracker series by day (its days read from the file's Timestamp column)."""
+    assert benchmark("across_days").main(["--cases", "camera,tracker", "--folds", "1", "--tracker-rows", "40"]) == 0
     out = capsys.readouterr().out
     assert "FIGAROH's 5 folds" in out and "urdf+T" in out
+    assert "(204 rows), held out the other days (94)" in out
+    assert re.search(r"default, days .*, days\)", out) and re.search(r"default \(GCV\) .*, gcv\)", out)
