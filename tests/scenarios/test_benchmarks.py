@@ -90,6 +90,7 @@ def test_verify_benchmark_runs_small(capsys):
     assert "no drift: 1 of 1 hold" in out and "the drifted joint's zero offset first 1 of 1" in out
 
 
+@pytest.mark.filterwarnings("ignore::calib.exceptions.CalibWarning")  # a held-out pose beyond a term's range
 def test_across_days_benchmark_runs_small(capsys):
     """benchmarks/across_days.py on one of the UR10 camera folds (the quickest of its cases), and on every 40th
     row of the tracker series by day (its days read from the file's Timestamp column)."""
