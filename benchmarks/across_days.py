@@ -11,6 +11,9 @@ set's instrument frame is fixed between its sessions):
   ``--column day=Timestamp``): fitted on 14-16 July 2020 (8 129 rows), scored on 17-18 July (3 782 rows),
   position rows; the default leaving each of the three fitted days out beside the default on the same
   poses without their days (generalised cross-validation, as before days were read);
+- ``tiago-days``: the same four TIAGo sessions as days of one mocap frame (they share it): each held out in
+  turn, the three others fitted together with their session as the day (the default leaving each of the
+  three out) beside the same poses without days (generalised cross-validation);
 - ``camera``: the UR10 camera pose data in FIGAROH's 5 folds (``benchmarks/vs_figaroh.py``), position
   and rotation.
 
@@ -22,7 +25,7 @@ default without joint-space terms), held-out RMS [mm] (and [mrad]); ``urdf+T``: 
 ``result.json``'s ``instrument_T_base`` (what a ROS user publishes) against the ``--terms none``
 calibration's (goal: within 5 %).
 
-    python benchmarks/across_days.py [--cases tiago,tracker,camera,small] [--no-figaroh] [--tracker-rows K]
+    python benchmarks/across_days.py [--cases tiago,tiago-days,tracker,camera,small] [--no-figaroh] [--tracker-rows K]
 """
 
 from __future__ import annotations
@@ -104,6 +107,26 @@ def tiago(tmp: Path, figaroh: bool) -> None:
     print(f"  {'mean':16s} {1e3 * d:11.2f} {'':8s} {1e3 * m4:10.2f} {1e3 * fg:8.2f} {goal:6.2f}   (goals: every "
           f"session <= 1.05 x FIGAROH, the mean <= {goal:.2f} mm, 4 markers at least as good as marker 1)")
     print(f"  ({'FIGAROH run here' if fig else 'FIGAROH figures measured with benchmarks/vs_figaroh.py'})")
+
+
+def tiago_days(tmp: Path) -> None:
+    """Each TIAGo session held out, the three others fitted as days of the one mocap frame (marker 1)."""
+    robot, one = tiago_sessions(tmp, markers=1)
+    print("\nTIAGo mocap, each session held out, the three others fitted together as days of the one mocap frame "
+          "(marker 1); held-out RMS [mm], and the held-out RMS the choice scored its chosen candidate by")
+    print(f"  {'held-out session':16s} {'days':>7s} {'scored':>7s} {'GCV':>7s} {'scored':>7s}  chosen (days | GCV)")
+    out = []
+    for label, test in one.items():
+        train = [m for k, m in one.items() if k != label]
+        day = np.concatenate([[k] * len(m) for k, m in one.items() if k != label])
+        q, p = np.vstack([m.q for m in train]), np.vstack([m.points for m in train])
+        r = [calib.identify(robot, calib.Measurements(q=q, joint_names=test.joint_names, position=p, day=d),
+                            model="auto") for d in (day, None)]
+        e = [held_out(robot, x, test)[0] for x in r]
+        out.append(e)
+        print(f"  {label:16s} {1e3 * e[0]:7.3f} {1e3 * _scored(r[0]):7.3f} {1e3 * e[1]:7.3f} {1e3 * _scored(r[1]):7.3f}"
+              f"  {chosen(r[0])} | {chosen(r[1])}")
+    print(f"  {'mean':16s} {1e3 * np.mean([e[0] for e in out]):7.3f} {'':7s} {1e3 * np.mean([e[1] for e in out]):7.3f}")
 
 
 def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
@@ -223,7 +246,7 @@ def small() -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="tiago,tracker,camera,small")
+    ap.add_argument("--cases", default="tiago,tiago-days,tracker,camera,small")
     ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
     ap.add_argument("--folds", type=int, default=5, help="camera: the first FOLDS of FIGAROH's 5 folds")
     ap.add_argument("--tracker-rows", type=int, default=None, help="tracker: every K-th row of the file only")
@@ -232,6 +255,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as d:
         if "tiago" in cases:
             tiago(Path(d), not args.no_figaroh)
+        if "tiago-days" in cases:
+            tiago_days(Path(d))
     if "tracker" in cases:
         tracker(args.tracker_rows)
     if "camera" in cases:
