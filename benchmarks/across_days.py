@@ -25,7 +25,8 @@ default without joint-space terms), held-out RMS [mm] (and [mrad]); ``urdf+T``: 
 ``result.json``'s ``instrument_T_base`` (what a ROS user publishes) against the ``--terms none``
 calibration's (goal: within 5 %).
 
-    python benchmarks/across_days.py [--cases tiago,tiago-days,tracker,camera,small] [--no-figaroh] [--tracker-rows K]
+    python benchmarks/across_days.py [--cases tiago,tiago-days,tracker,camera,small] [--no-figaroh]
+        [--tracker-rows K] [--oracle]
 """
 
 from __future__ import annotations
@@ -34,11 +35,13 @@ import argparse
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 import calib
+from calib.exceptions import CalibWarning
 from calib.model.so3 import rotation_errors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -157,11 +160,12 @@ def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
     return out
 
 
-def tracker(rows: int | None = None) -> None:
+def tracker(rows: int | None = None, oracle: bool = False) -> None:
     """Series A by day, read as the file is (``--column day=Timestamp``: each stamp's calendar date): the default
     leaving each of the three fitted days out (the file's days), beside the default as before (the same poses
     without their days: generalised cross-validation). ``rows``: every ``rows``-th row of the file only (a quick
-    run)."""
+    run); ``oracle``: also the complete model with each prior and each set of terms, scored on the held-out days
+    (what the best choice could have been)."""
     robot = calib.load_robot(robot="ur10", tool="tool0")
     m = calib.load_measurements(DATA, robot=robot, units="mm", angles="deg", joint_angles="rad", euler="XYZ",
                                 columns={**COLUMNS, "day": "Timestamp"})
@@ -171,18 +175,21 @@ def tracker(rows: int | None = None) -> None:
     fitted = np.isin(m.day, TRACKER_FITTED)
     train, test = m.subset(fitted), m.subset(~fitted)
     plain = calib.Measurements(q=train.q, joint_names=train.joint_names, position=train.position)
-    t = time.perf_counter()
-    r = fit_all(robot, plain)
-    seconds = time.perf_counter() - t
-    t = time.perf_counter()
+    seconds = {"default, days": [], "default (GCV)": []}
+    for _ in range(3):  # the default's time, leaving days out and as before, interleaved
+        for name, data in (("default, days", train), ("default (GCV)", plain)):
+            t = time.perf_counter()
+            res = calib.identify(robot, data, model="auto")
+            seconds[name].append(time.perf_counter() - t)
+    r = {"default": res, "full": calib.identify(robot, plain, model="full"),
+         "terms none": calib.identify(robot, plain, model="auto", terms="none")}
     by_day = {"default, days": calib.identify(robot, train, model="auto"),
               "terms none, days": calib.identify(robot, train, model="auto", terms="none")}
-    seconds_days = time.perf_counter() - t
     bt = calib.identify(robot, plain, model="base-tool")
     print(f"\nlaser tracker series A by day: fitted {', '.join(TRACKER_FITTED)} ({len(train)} rows), held out the "
           f"other days ({len(test)}), the same tracker frame; held-out RMS [mm], and the held-out RMS the choice "
-          f"scored its chosen candidate by ({seconds:.1f} s for the three fits as before, {seconds_days:.1f} s for the "
-          "two leaving days out)")
+          "scored its chosen candidate by; the default's fit took " + ", ".join(
+              f"{min(v):.2f}-{max(v):.2f} s {k.split(', ')[-1]}" for k, v in seconds.items()) + " (3 runs each)")
     print(f"  {'':18s} {'held out':>9s} {'scored':>8s}  chosen, scored by")
     for name, res in [("default (GCV)", r["default"]), *by_day.items(), ("full", r["full"]),
                       ("terms none (GCV)", r["terms none"]), ("base-tool", bt)]:
@@ -192,6 +199,16 @@ def tracker(rows: int | None = None) -> None:
         print(f"  {name:18s} {1e3 * held_out(robot, res, test)[0]:9.4f} {score:>8s}  ({chosen(res)}{how})")
     urdf = held_out(robot, r["default"], test, terms=False)[0]
     print(f"  {'urdf+T':18s} {1e3 * urdf:9.4f} {'':8s}  (calibrated.urdf + instrument_T_base of the default (GCV))")
+    if oracle:
+        print("  the oracle's candidates: the complete model with each prior and terms, fitted on the fitted days, "
+              "held out [mm]")
+        for terms in ("none", "compliance", "harmonics", "compliance,harmonics"):
+            with warnings.catch_warnings():  # a few held-out poses beyond the fitted days' joint values, each fit
+                warnings.simplefilter("ignore", CalibWarning)
+                e = [held_out(robot, calib.identify(robot, plain, model="full", prior=p, terms=terms), test)[0]
+                     for p in (0.0, 1.0, 10.0, 100.0)]
+            print(f"    {terms:22s} " + "  ".join(f"prior {p:g}: {1e3 * v:.4f}" for p, v in zip((0, 1, 10, 100), e,
+                                                                                              strict=True)))
 
 
 def _scored(result) -> float:
@@ -250,6 +267,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
     ap.add_argument("--folds", type=int, default=5, help="camera: the first FOLDS of FIGAROH's 5 folds")
     ap.add_argument("--tracker-rows", type=int, default=None, help="tracker: every K-th row of the file only")
+    ap.add_argument("--oracle", action="store_true", help="tracker: also every prior and set of terms, held out")
     args = ap.parse_args(argv)
     cases = set(args.cases.split(","))
     with tempfile.TemporaryDirectory() as d:
@@ -258,7 +276,7 @@ def main(argv=None) -> int:
         if "tiago-days" in cases:
             tiago_days(Path(d))
     if "tracker" in cases:
-        tracker(args.tracker_rows)
+        tracker(args.tracker_rows, args.oracle)
     if "camera" in cases:
         camera(args.folds)
     if "small" in cases:
