@@ -15,6 +15,9 @@ to hand) or of the camera's position in the board frame (eye in hand):
 - ``refined``: intrinsics off by 1 % (focal) and 2 px (centre), ``--refine-intrinsics`` (focal lengths and
   centre); ``off``: the same intrinsics not refined; and the held-out corners' pixels of both against their
   true pixels [px] (what the camera sees: a focal length's error is a depth error in millimetres);
+- beside them ``--refine-intrinsics`` started at the true intrinsics on the same images, and the predicted std
+  of the measured frame with the intrinsics free over that with them held: what the views themselves
+  determine (no start can do better than the campaign's information);
 
 then the goals: corners <= 0.7 x PnP poses and <= 0.3 x OpenCV; refined within 10 % of corners; the
 reprojection RMS after the fit against the rendered corner noise (detected minus true corners) within
@@ -165,6 +168,9 @@ def run_seed(robot, scene, mount: str, seed: int, n: int, n_test: int, folder: P
     off = detect_board(imgs, imgs / "joints.csv", BOARD, mount, perturbed(scene.camera)).measurements
     out["off_err"] = held_out_error(mount, measured_frames(calib.identify(robot, off, model=model), robot, q_test),
                                     T_test)
+    res_t = calib.identify(robot, meas, model=model, refine_intrinsics=True)  # the same images, started at the truth
+    out["refined_true_err"] = held_out_error(mount, measured_frames(res_t, robot, q_test), T_test)
+    out["std_ratio"] = res_t.camera["prediction_std"] / res.camera["prediction_std"]
     res_r = calib.identify(robot, off, model=model, refine_intrinsics=True)
     H = measured_frames(res_r, robot, q_test)
     out["refined_err"] = held_out_error(mount, H, T_test)
@@ -261,6 +267,10 @@ def _print(mount: str, rows: list[dict], n: int) -> None:
     print(f"  held-out corners' pixels [px], true intrinsics {mean['corners_px']:.4f}, refined "
           f"{mean['refined_px']:.4f} "
           f"(ratio {mean['refined_px'] / mean['corners_px']:.2f})")
+    bound = float(np.mean([r["refined_true_err"] for r in rows]))
+    print(f"  refined from the true intrinsics on the same images {1e3 * bound:.4f} mm (refined / that "
+          f"{mean['refined_err'] / bound:.2f}); predicted std with the intrinsics free / held "
+          f"{np.mean([r['std_ratio'] for r in rows]):.2f}: what {n} views determine of the focal length")
     dK = np.array([r["refined_K"] for r in rows])
     print(f"  refined intrinsics minus the truth: fx {np.abs(dK[:, 0]).mean():.3f} px, cx "
           f"{np.abs(dK[:, 1]).mean():.3f} "
