@@ -14,8 +14,16 @@ set's instrument frame is fixed between its sessions):
 - ``tiago-days``: the same four TIAGo sessions as days of one mocap frame (they share it): each held out in
   turn, the three others fitted together with their session as the day (the default leaving each of the
   three out) beside the same poses without days (generalised cross-validation);
+- ``markers``: the same TIAGo sessions, the four markers of the hand's rigid body against one (issue 25's
+  "with four markers at least as good as with marker 1"): the four-marker calibration held out at marker 1
+  beside the marker-1 calibration (the goal as written), and at all four markers beside the four
+  single-marker calibrations, each held out at its own marker (the like-for-like comparison for a
+  calibration whose job is the rigid body: the same held-out poses and points); with ``--oracle`` also the
+  best geometric candidate in hindsight (the complete model with each prior of the choice's grid, fitted on
+  the session, held out at marker 1) for one marker and for four: what no choice of prior can beat;
 - ``camera``: the UR10 camera pose data in FIGAROH's 5 folds (``benchmarks/vs_figaroh.py``), position
-  and rotation.
+  and rotation; with ``--oracle`` also the candidate chosen on each fold and every candidate of the choice
+  held fixed on all five folds (position, rotation and the whitened pose error the choice compares).
 
 Within one small session, beside them (the same rule judged on both): ``benchmarks/realdata.py``'s
 16-pose splits (position and pose data) and ``benchmarks/narrow.py``'s TALOS campaigns.
@@ -25,8 +33,8 @@ default without joint-space terms), held-out RMS [mm] (and [mrad]); ``urdf+T``: 
 ``result.json``'s ``instrument_T_base`` (what a ROS user publishes) against the ``--terms none``
 calibration's (goal: within 5 %).
 
-    python benchmarks/across_days.py [--cases tiago,tiago-days,tracker,camera,small] [--no-figaroh]
-        [--tracker-rows K] [--oracle]
+    python benchmarks/across_days.py [--cases tiago,tiago-days,markers,tracker,camera,small] [--no-figaroh]
+        [--tracker-rows K] [--sessions K] [--oracle]
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ import numpy as np
 
 import calib
 from calib.exceptions import CalibWarning
+from calib.identification.selection.choice import PRIORS
 from calib.model.so3 import rotation_errors
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -132,6 +141,45 @@ def tiago_days(tmp: Path) -> None:
     print(f"  {'mean':16s} {1e3 * np.mean([e[0] for e in out]):7.3f} {'':7s} {1e3 * np.mean([e[1] for e in out]):7.3f}")
 
 
+def markers(tmp: Path, oracle: bool = False, sessions: int | None = None) -> None:
+    """The four markers of the hand's rigid body against one, each TIAGo session fitted and the three
+    others held out (module docstring); ``sessions``: the first ``sessions`` training sessions only."""
+    robot, four = tiago_sessions(tmp, markers=4)
+    print("\nTIAGo mocap, four markers of the hand's rigid body against one (each session fitted, the three others "
+          "held out), held-out RMS [mm]: at marker 1, the marker-1 and the four-marker default; at all four "
+          "markers, each marker's own single-marker default (pooled over the four) and the four-marker default")
+    head = (f"  {'training session':16s} {'m1: 1 marker':>12s} {'4 markers':>10s}  {'all: 1 each':>11s} "
+            f"{'4 markers':>10s}")
+    print(head + ("  oracle at m1: 1 marker | 4 markers (prior)" if oracle else ""))
+    rows = []
+    for label in list(four)[:sessions]:
+        held = [m for k, m in four.items() if k != label]
+        points = np.concatenate([m.markers for m in held])
+        test = calib.Measurements(q=np.vstack([m.q for m in held]), joint_names=held[0].joint_names, position=points)
+        train = four[label]
+        single = [calib.Measurements(q=train.q, joint_names=train.joint_names, position=train.markers[:, k])
+                  for k in range(4)]
+        each = [_marker_errors(robot, calib.identify(robot, m, model="auto"), test)[:, k] for k, m in enumerate(single)]
+        e4 = _marker_errors(robot, calib.identify(robot, train, model="auto"), test)
+        row = (_rms(each[0]), _rms(e4[:, 0]), _rms(np.stack(each, axis=1)), _rms(e4))
+        rows.append(row)
+        line = f"  {label:16s} {1e3 * row[0]:12.2f} {1e3 * row[1]:10.2f}  {1e3 * row[2]:11.2f} {1e3 * row[3]:10.2f}"
+        if oracle:
+            best = [min((_rms(_marker_errors(robot, calib.identify(robot, m, model="full", prior=p, terms="none"),
+                                             test)[:, 0]), p) for p in PRIORS) for m in (single[0], train)]
+            line += "  " + " | ".join(f"{1e3 * e:.2f} ({p:g})" for e, p in best)
+        print(line)
+    mean = [1e3 * np.mean([r[k] for r in rows]) for k in range(4)]
+    print(f"  {'mean':16s} {mean[0]:12.2f} {mean[1]:10.2f}  {mean[2]:11.2f} {mean[3]:10.2f}")
+
+
+def _marker_errors(robot, result, test) -> np.ndarray:
+    """N x K held-out 3-D errors [m] of each marker of ``test`` (position N x K x 3) predicted by a
+    calibration of the same K markers, or of one (K = 1: its point against each marker's column)."""
+    p = calib.Calibration.of(robot, result).measure(test.joint_names, test.q)[0]
+    return np.linalg.norm(p - test.position.reshape(len(test), -1, 3), axis=-1)
+
+
 def _figaroh_tiago(tmp: Path, sessions: dict) -> dict[str, float]:
     """FIGAROH full_params on each TIAGo session (marker 1), held out on the three others [m]."""
     import vs_figaroh  # imports FIGAROH (seconds): only when it runs
@@ -218,11 +266,14 @@ def _scored(result) -> float:
                 if (c["model"], c["prior"], list(c.get("terms", ()))) == (sel["model"], sel["prior"], sel["terms"]))
 
 
-def camera(folds: int = 5) -> None:
-    """The UR10 camera pose data in FIGAROH's 5 folds (the first ``folds`` of them)."""
+def camera(folds: int = 5, oracle: bool = False) -> None:
+    """The UR10 camera pose data in FIGAROH's 5 folds (the first ``folds`` of them); with ``oracle``, the
+    candidate chosen on each fold and every candidate of the choice held fixed on all of them."""
     robot, meas = realdata.load("pose")
     parts = np.array_split(np.random.default_rng(0).permutation(len(meas)), 5)
     e = {k: ([], []) for k in ("default", "full", "terms none", "urdf+T")}
+    fixed: dict[tuple, list] = {}  # per candidate, per fold (squared errors summed: position, rotation, whitened)
+    lines = []  # per fold, what it chose and the candidate best held out
     n = sum(len(p) for p in parts[:folds])
     for i, held in enumerate(parts[:folds]):
         train = meas.subset(np.sort(np.concatenate([p for k, p in enumerate(parts) if k != i])))
@@ -235,11 +286,42 @@ def camera(folds: int = 5) -> None:
         pos, rot = held_out(robot, r["default"], test, terms=False)
         e["urdf+T"][0].append(pos * np.sqrt(len(test)))
         e["urdf+T"][1].append(rot * np.sqrt(len(test)))
+        if oracle:
+            lines.append(_camera_fold(robot, train, test, r["default"], i, fixed))
     print(f"\nUR10 camera pose data, FIGAROH's 5 folds{'' if folds == 5 else f' (the first {folds})'}, pooled held-out "
           f"RMS (goal <= {FIGAROH_CAMERA[0]} mm and <= {FIGAROH_CAMERA[1]} mrad, FIGAROH full_params)")
     for name, (pos, rot) in e.items():
         print(f"  {name:12s} {1e3 * np.sqrt(np.sum(np.square(pos)) / n):.3f} mm  "
               f"{1e3 * np.sqrt(np.sum(np.square(rot)) / n):.3f} mrad")
+    if oracle:
+        print("\n".join(lines))
+        print("  every candidate held fixed on every fold (fitted on each fold's training poses), pooled held-out RMS: "
+              "position [mm], rotation [mrad], whitened pose error [mm] (rotation weighed by each fold's default "
+              "fit's position / angular noise, as the choice weighs it)")
+        for (model, prior), v in fixed.items():
+            tot = np.sum(v, axis=0) / n
+            print(f"    {model:9s} {prior:<7g} {1e3 * np.sqrt(tot[0]):7.3f} {1e3 * np.sqrt(tot[1]):7.3f} "
+                  f"{1e3 * np.sqrt(tot[2]):7.3f}")
+
+
+def _camera_fold(robot, train, test, default, i: int, fixed: dict) -> str:
+    """One camera fold's candidates for ``camera(oracle=True)``: each of the default's geometric candidates fitted
+    on ``train`` and held out on ``test`` (squared errors summed into ``fixed``); returns what the fold chose, and
+    the candidate whose whitened held-out error is least, in words."""
+    w = default.noise_estimate / default.angular_noise_estimate  # [m/rad], the choice's rotation weight
+    best = None
+    for c in default.model_selection["candidates"]:
+        if c.get("terms"):
+            continue
+        res = calib.identify(robot, train, model=c["model"], prior=c["prior"], terms="none")
+        pos, rot = held_out(robot, res, test)
+        sq = len(test) * np.array([pos**2, rot**2, pos**2 + (w * rot) ** 2])
+        fixed.setdefault((c["model"], c["prior"]), []).append(sq)
+        if best is None or sq[2] < best[0][2]:
+            best = (sq, c)
+    return (f"  fold {i}: chose {chosen(default)} (rotation weight {w:.3f} m/rad); least whitened held-out error: "
+            f"{best[1]['model']} {best[1]['prior']:g} ({1e3 * np.sqrt(best[0][0] / len(test)):.3f} mm, "
+            f"{1e3 * np.sqrt(best[0][1] / len(test)):.3f} mrad)")
 
 
 def small() -> None:
@@ -263,11 +345,13 @@ def small() -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="tiago,tiago-days,tracker,camera,small")
+    ap.add_argument("--cases", default="tiago,tiago-days,markers,tracker,camera,small")
     ap.add_argument("--no-figaroh", action="store_true", help="use FIGAROH's measured TIAGo figures, do not run it")
     ap.add_argument("--folds", type=int, default=5, help="camera: the first FOLDS of FIGAROH's 5 folds")
     ap.add_argument("--tracker-rows", type=int, default=None, help="tracker: every K-th row of the file only")
-    ap.add_argument("--oracle", action="store_true", help="tracker: also every prior and set of terms, held out")
+    ap.add_argument("--sessions", type=int, default=None, help="markers: the first K training sessions only")
+    ap.add_argument("--oracle", action="store_true",
+                    help="tracker, markers, camera: also the candidates held out (what the best choice could be)")
     args = ap.parse_args(argv)
     cases = set(args.cases.split(","))
     with tempfile.TemporaryDirectory() as d:
@@ -275,10 +359,12 @@ def main(argv=None) -> int:
             tiago(Path(d), not args.no_figaroh)
         if "tiago-days" in cases:
             tiago_days(Path(d))
+        if "markers" in cases:
+            markers(Path(d), args.oracle, args.sessions)
     if "tracker" in cases:
         tracker(args.tracker_rows, args.oracle)
     if "camera" in cases:
-        camera(args.folds)
+        camera(args.folds, args.oracle)
     if "small" in cases:
         small()
     return 0

@@ -99,3 +99,25 @@ def test_across_days_benchmark_runs_small(capsys):
     assert "FIGAROH's 5 folds" in out and "urdf+T" in out
     assert "(204 rows), held out the other days (94)" in out
     assert re.search(r"default, days .*, days\)", out) and re.search(r"default \(GCV\) .*, gcv\)", out)
+
+
+@pytest.mark.filterwarnings("ignore::calib.exceptions.CalibWarning")
+def test_across_days_oracles_run_small(capsys):
+    """benchmarks/across_days.py's four-markers-against-one case on one TIAGo session and the camera's candidates
+    held fixed on one fold, with ``--oracle``: the fixed candidate the fold chose (fitted again on its own,
+    ``--model full --prior P``) is held out as the default is (to 0.01 mm / mrad), and the TIAGo figures are in
+    the millimetres a calibration there misses by, the geometric oracle at marker 1 within 0.2 mm of the default
+    or better (the default may keep joint-space terms, which the oracle's candidates lack)."""
+    argv = ["--cases", "markers,camera", "--sessions", "1", "--folds", "1", "--oracle"]
+    assert benchmark("across_days").main(argv) == 0
+    out = capsys.readouterr().out
+    row = re.search(r"11-30 15:44 +([\d.]+) +([\d.]+) +([\d.]+) +([\d.]+) +([\d.]+) \(([\d.e-]+)\) \| "
+                    r"([\d.]+) \(([\d.e-]+)\)", out)
+    assert row, out
+    assert all(1.0 < float(v) < 6.0 for v in row.group(1, 2, 3, 4, 5, 7))
+    assert float(row.group(5)) <= float(row.group(1)) + 0.2  # both held out at marker 1
+    default = re.search(r"  default +([\d.]+) mm +([\d.]+) mrad", out)
+    prior = re.search(r"fold 0: chose full ([\d.]+) ", out).group(1)
+    fixed = re.search(rf"    full +{prior} +([\d.]+) +([\d.]+) +([\d.]+)", out)
+    assert abs(float(fixed.group(1)) - float(default.group(1))) < 0.01
+    assert abs(float(fixed.group(2)) - float(default.group(2))) < 0.01
