@@ -95,6 +95,10 @@ class CornerRows:
     def residual(self, x, p, R, rows) -> np.ndarray:
         return (self.predicted(x, p, R) - self._pixels[rows]).reshape(len(rows), -1)
 
+    def residual_and_jacobian(self, x, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residual` and :meth:`jacobian` of one kinematics pass."""
+        return self.residual(x, p, R, rows), self.jacobian(x, p, R, Jp, Jr, rows)
+
     def jacobian(self, x, p, R, Jp, Jr, rows) -> np.ndarray:
         """n x 2C x P: d pi / d X times d X / d x, and the intrinsics' columns."""
         cam = self.corners.camera

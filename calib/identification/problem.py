@@ -278,17 +278,19 @@ class AssembledProblem:
         """The whitened residual and (with ``jacobian``) Jacobian of the poses ``rows``' valid rows,
         then the global rows, from the kinematics pass ``(p, R, Jp, Jr)`` at ``x``."""
         n = len(rows)
-        parts = [b.residual(x, p, R, rows) for b in self.pose_blocks]
+        J = None
+        if jacobian:  # each block's residual and Jacobian together (pose data: one rotation log for both)
+            both = [b.residual_and_jacobian(x, p, R, Jp, Jr, rows) for b in self.pose_blocks]
+            parts, J = [r for r, _ in both], _join([Jb for _, Jb in both], n)
+        else:
+            parts = [b.residual(x, p, R, rows) for b in self.pose_blocks]
         d = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
         W = self.pose_row_weights(rows)
         if W is not None:
             d = d * W
         valid = self.row_valid[rows]
-        J = None
-        if jacobian:
-            J = _join([b.jacobian(x, p, R, Jp, Jr, rows) for b in self.pose_blocks], n)
-            if W is not None:
-                J *= W[:, :, None]
+        if J is not None and W is not None:
+            J *= W[:, :, None]
         if valid.all():
             r, J = np.nan_to_num(d.reshape(-1)), None if J is None else J.reshape(-1, J.shape[-1])
         else:

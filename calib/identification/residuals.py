@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.so3 import rotation_error_jacobians, rotation_errors
+from ..model.so3 import rotation_errors, rotation_errors_and_jacobians
 
 POSITION, ROTATION = "position", "rotation"
 
@@ -62,6 +62,10 @@ class MarkerRows:
         """n x width x P: a view of ``Jp`` when every axis is measured."""
         J = Jp if self.mask.all() else Jp[:, :, self.mask, :]
         return J.reshape(len(rows), -1, Jp.shape[-1])
+
+    def residual_and_jacobian(self, x, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residual` and :meth:`jacobian` of one kinematics pass."""
+        return self.residual(x, p, R, rows), self.jacobian(x, p, R, Jp, Jr, rows)
 
     def errors(self, x, p, R, rows) -> np.ndarray:
         """Per pose, the RMS over the markers seen of their distance over the measured axes [m]."""
@@ -115,8 +119,13 @@ class RotationRows:
 
     def jacobian(self, x, p, R, Jp, Jr, rows) -> np.ndarray:
         """n x 3 x P, written into ``Jr`` (the pass's array)."""
-        np.matmul(rotation_error_jacobians(R, self.R_meas[rows]), Jr, out=Jr)
-        return Jr
+        return self.residual_and_jacobian(x, p, R, Jp, Jr, rows)[1]
+
+    def residual_and_jacobian(self, x, p, R, Jp, Jr, rows) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residual` and :meth:`jacobian` from one rotation error and its log."""
+        w, D = rotation_errors_and_jacobians(R, self.R_meas[rows])
+        np.matmul(D, Jr, out=Jr)
+        return w, Jr
 
     def errors(self, x, p, R, rows) -> np.ndarray:
         """Per pose, the rotation error angle [rad]."""

@@ -20,8 +20,8 @@ def _log3(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # renormalize_rotation_matrix
     c0 = R[:, :, 0] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 0], R[:, :, 0]))[:, None]
     c1 = R[:, :, 1] / np.sqrt(np.einsum("ni,ni->n", R[:, :, 1], R[:, :, 1]))[:, None]
-    c2 = np.cross(c0, c1)
-    c0 = np.cross(c1, c2)
+    c2 = _cross(c0, c1)
+    c0 = _cross(c1, c2)
     tr = c0[:, 0] + c1[:, 1] + c2[:, 2]
     cos_value = (tr - 1.0) / 2.0
     acos_expansion = np.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
@@ -39,20 +39,46 @@ def _log3(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t[:, None] * antisym, theta, cos_value < -1.0 + _PREC2
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two N x 3 stacks, with its arithmetic (same products and differences, so the
+    same bits) without its per-call axis handling, which dominated the small stacks of pose data."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def rotation_errors(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """``log3(R_pred R_meas^T)`` per pose (N x 3) [rad], the rotation error in instrument axes."""
     E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
-    w, _, near_pi = _log3(E)
-    for i in np.flatnonzero(near_pi):
-        w[i] = pin.log3(E[i])
-    return w
+    return _near_pi_logs(E, *_log3(E))
 
 
 def rotation_error_jacobians(R_pred: np.ndarray, R_meas: np.ndarray) -> np.ndarray:
     """d log3(R_pred R_meas^T) / d omega for a left (instrument-axes) perturbation of R_pred:
     ``Jlog3(E) E^T`` with E = R_pred R_meas^T (N x 3 x 3)."""
     E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
+    return _jacobians(E, *_log3(E))
+
+
+def rotation_errors_and_jacobians(R_pred: np.ndarray, R_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rotation_errors` and :func:`rotation_error_jacobians` from one product and one log."""
+    E = np.matmul(R_pred, np.swapaxes(R_meas, -1, -2))
     w, theta, near_pi = _log3(E)
+    J = _jacobians(E, w, theta, near_pi)  # before the near-pi logs replace rows of w
+    return _near_pi_logs(E, w, theta, near_pi), J
+
+
+def _near_pi_logs(E: np.ndarray, w: np.ndarray, theta: np.ndarray, near_pi: np.ndarray) -> np.ndarray:
+    """``w`` (the batched logs of E) with the near-pi ones taken from Pinocchio, pose by pose."""
+    for i in np.flatnonzero(near_pi):
+        w[i] = pin.log3(E[i])
+    return w
+
+
+def _jacobians(E: np.ndarray, w: np.ndarray, theta: np.ndarray, near_pi: np.ndarray) -> np.ndarray:
+    """``Jlog3(E) E^T`` per pose from the batched log of E (:func:`_log3`)."""
     st, ct = np.sin(theta), np.cos(theta)
     small = theta < _PREC3
     with np.errstate(invalid="ignore", divide="ignore"):
