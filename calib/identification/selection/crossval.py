@@ -35,6 +35,14 @@ class Scoring:
     cols: np.ndarray | None = None
     gram: np.ndarray | None = None
     sigma2: float | None = None
+    _covariance: np.ndarray | None = field(default=None, init=False, repr=False)
+
+    def covariance(self) -> np.ndarray:
+        """``sigma2 gram^+`` over :attr:`cols`, the linearised covariance of the fit (computed once: the
+        terms stage asks for it in several of its tests)."""
+        if self._covariance is None:
+            self._covariance = self.sigma2 * np.linalg.pinv(self.gram, hermitian=True)
+        return self._covariance
 
 
 @dataclass

@@ -68,8 +68,9 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
     Returns:
         ``(scored, kept)``.
     """
+    moments: dict[str, np.ndarray] = {}  # test 3's workspace moments: the same in every round
     while True:  # each round takes at least one term out: it ends
-        scored, kept = _tests(problem, ext, geometric, chosen, priors, full_columns, rows, fd, starts)
+        scored, kept = _tests(problem, ext, geometric, chosen, priors, full_columns, rows, fd, starts, moments)
         drop = undetermined_terms(ext, kept)
         if not drop:
             return scored, kept
@@ -77,19 +78,22 @@ def choose_terms(problem, ext, geometric: list[Candidate], chosen: Candidate, pr
 
 
 def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, full_columns, rows: np.ndarray,
-           fd: Folds, starts: dict | None) -> tuple[list[Candidate], list[Candidate]]:
-    """The candidates with each set of ``ext``'s terms, scored, and those that pass tests 2 and 3."""
+           fd: Folds, starts: dict | None, moments: dict) -> tuple[list[Candidate], list[Candidate]]:
+    """The candidates with each set of ``ext``'s terms, scored, and those that pass tests 2 and 3
+    (``moments``: test 3's :func:`workspace_moments`, ``"geo"`` and ``"ext"``, filled on first use)."""
     scored = _score_terms(ext, chosen, priors, full_columns, rows, fd, extended(starts, ext))
     best = min(geometric, key=lambda c: c.scored_rms)
     better = _beat_geometry(scored, best)
     if not better:
         return scored, []
     # test 3, every candidate linearised where the complete fit stands (as its prior path is)
-    Q, payload = workspace(problem.robot, ext.payload)
-    phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
-    at = (starts or {}).get("full", best.scoring.x)
-    M_geo = workspace_moments(problem, at, Q, None)
-    M_ext = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
+    if not moments:
+        Q, payload = workspace(problem.robot, ext.payload)
+        phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
+        at = (starts or {}).get("full", best.scoring.x)
+        moments["geo"] = workspace_moments(problem, at, Q, None)
+        moments["ext"] = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
+    M_geo, M_ext = moments["geo"], moments["ext"]
     same = {(c.model, c.prior): c for c in geometric if np.isfinite(c.cv_position_rms)}
     kept = []
     for c in better:
@@ -120,7 +124,7 @@ def undetermined_terms(ext, candidates: list[Candidate]) -> set[int]:
         if np.mean(diff) > np.std(diff) / np.sqrt(len(diff)):
             continue
         sc = c.scoring
-        std = np.sqrt(np.maximum(np.diag(sc.sigma2 * np.linalg.pinv(sc.gram, hermitian=True)), 0.0))
+        std = np.sqrt(np.maximum(np.diag(sc.covariance()), 0.0))
         where = {int(col): k for k, col in enumerate(sc.cols)}
         for i, col in enumerate(columns.tolist()):
             if col in where and ext.terms.term[i] == "compliance" and \
@@ -198,5 +202,4 @@ def prediction_variance(M: np.ndarray, c: Candidate) -> float:
     """Mean over the configurations of ``M`` (:func:`workspace_moments`) of the variance [m^2] of
     the predicted point under candidate ``c``'s fit: ``mean_n trace(J_n C J_n^T) = trace(C M)``,
     ``C = sigma^2 (J^T J + lambda D^2)^-1`` over its free parameters (what its scoring linearised)."""
-    C = c.scoring.sigma2 * np.linalg.pinv(c.scoring.gram, hermitian=True)
-    return float(np.sum(C * M[np.ix_(c.scoring.cols, c.scoring.cols)]))
+    return float(np.sum(c.scoring.covariance() * M[np.ix_(c.scoring.cols, c.scoring.cols)]))
