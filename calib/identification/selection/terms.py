@@ -37,6 +37,8 @@ The first test's line: ``calib identify`` says which terms were not tried and wh
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ...model.jointterms import workspace
@@ -159,9 +161,14 @@ def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndar
     if starts is not None and "full" in starts:
         shared = complete_linearisation(problem, starts["full"], rows, every, fd)
     out = []
+    done: dict[tuple[int, ...], list[Candidate]] = {}  # by the set's columns
     for terms in sets:
         extra = problem.term_columns(terms)
         if not len(extra):
+            continue
+        key = tuple(extra.tolist())
+        if key in done:  # a kind with no term determined adds nothing to the set: the same scores
+            out += [replace(c, terms=terms) for c in done[key]]
             continue
         mine = None if shared is None else columns_of(shared, np.array([where[int(c)] for c in
                                                                         np.concatenate([full_columns, extra])]))
@@ -169,6 +176,7 @@ def _score_terms(problem, chosen: Candidate, priors, full_columns, rows: np.ndar
                                 fold_data=fd, linear=True, shared=mine)
         for c in scored:
             c.terms = terms
+        done[key] = scored
         out += scored
     return out
 
