@@ -26,7 +26,7 @@ gravity is the URDF base frame's -z (9.81 m/s^2) unless stated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -257,10 +257,14 @@ class JointTerms:
     #: with ``covered``: per term left out, ``(joint name, term, what the campaign spans, what it needs)``
     #: (radians of the joint's range for a harmonic, a fraction of the torque range for a compliance)
     skipped: tuple[tuple[str, str, float, float], ...] = ()
+    #: with ``covered`` and compliance: ``(payload, gravity, Q, loads, torques)``, the campaign's loads and the
+    #: :func:`workspace` configurations, their loads and gravity torques the torque ranges were taken from
+    #: (:meth:`at_workspace` reuses them)
+    workspace: tuple | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
-                     gravity=GRAVITY, covered: bool = False) -> JointTerms:
+                     gravity=GRAVITY, covered: bool = False, torques: np.ndarray | None = None) -> JointTerms:
         """The terms of ``kinds`` on every revolute or continuous chain joint that is not a mimic
         follower. With ``covered``, only the terms whose feature the campaign covers (the others
         in ``skipped``): a joint's harmonic of order k where the campaign's range of that joint spans
@@ -269,14 +273,22 @@ class JointTerms:
         geometry and a polynomial in the angle, and is used where it was not fitted), its
         compliance where the campaign's gravity torques span :data:`TORQUE_COVERAGE` of their range
         over the joint limits (:func:`workspace_configurations`, carrying the campaign's payloads):
-        beyond that, a term fitted on the campaign predicts by extrapolation."""
+        beyond that, a term fitted on the campaign predicts by extrapolation. ``torques``: the gravity
+        torques at ``Q`` (:func:`gravity_torques`), when the caller has them."""
         model = robot.model
         q_index = [(model.idx_qs[j.joint_id], model.nqs[j.joint_id]) for j in robot.chain]
         angles = np.column_stack([Q[:, i] if n == 1 else np.arctan2(Q[:, i + 1], Q[:, i]) for i, n in q_index])
-        torques = gravity_torques(robot, Q, payload, gravity) if COMPLIANCE in kinds else None
-        if torques is not None:  # a torque that is zero but for round-off (a vertical axis) is zero
+        if COMPLIANCE not in kinds:
+            torques = None
+        else:
+            torques = gravity_torques(robot, Q, payload, gravity) if torques is None else np.array(torques, float)
+            # a torque that is zero but for round-off (a vertical axis) is zero
             torques[np.abs(torques) <= ROUND_OFF * max(np.abs(torques).max(initial=0.0), 1e-300)] = 0.0
-        spans = _torque_spans(robot, payload, gravity) if covered and torques is not None else None
+        spans = ws = None
+        if covered and torques is not None:  # each joint's torque range over the joint limits
+            Q_ws, loads = workspace(robot, payload)
+            ws = (payload, gravity, Q_ws, loads, gravity_torques(robot, Q_ws, loads, gravity))
+            spans = np.ptp(ws[4], axis=0)
         needs = _harmonic_spans(robot) if covered else None
         joint, term, phi, skipped = [], [], [], []
         for k, j in enumerate(robot.chain):
@@ -299,12 +311,25 @@ class JointTerms:
                                (np.sin if t.startswith("sin") else np.cos)(int(t[-1]) * angles[:, k]))
         return cls(tuple(kinds), np.array(joint, int), tuple(term),
                    np.column_stack(phi) if phi else np.zeros((len(Q), 0)),
-                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names), tuple(skipped))
+                   np.array([j.axis for j in robot.chain], float), q_index, tuple(robot.chain_names), tuple(skipped),
+                   ws)
 
-    def at(self, robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY) -> np.ndarray:
+    def at_workspace(self, robot, payload: np.ndarray, gravity=GRAVITY) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Q, loads, phi)``: :func:`workspace` of the campaign's ``payload`` and the features of
+        these terms there (:meth:`at`); the gravity torques there are those :meth:`for_campaign`
+        took the torque ranges from, when it did for the same loads."""
+        ws = self.workspace
+        if ws is not None and np.array_equal(ws[0], payload) and np.array_equal(np.asarray(ws[1], float),
+                                                                                   np.asarray(gravity, float)):
+            return ws[2], ws[3], self.at(robot, ws[2], ws[3], gravity, torques=ws[4])
+        Q, loads = workspace(robot, payload)
+        return Q, loads, self.at(robot, Q, loads, gravity)
+
+    def at(self, robot, Q: np.ndarray, payload: np.ndarray, gravity=GRAVITY,
+           torques: np.ndarray | None = None) -> np.ndarray:
         """The features (len(Q) x T) of these terms at other configurations ``Q`` of ``robot``,
-        carrying ``payload`` (N x 4)."""
-        full = JointTerms.for_campaign(robot, Q, self.kinds, payload, gravity)
+        carrying ``payload`` (N x 4) (``torques``: the gravity torques there, if the caller has them)."""
+        full = JointTerms.for_campaign(robot, Q, self.kinds, payload, gravity, torques=torques)
         where = {(j, t): i for i, (j, t) in enumerate(zip(full.joint.tolist(), full.term, strict=True))}
         return full.phi[:, [where[(j, t)] for j, t in zip(self.joint.tolist(), self.term, strict=True)]]
 
@@ -386,12 +411,6 @@ def not_covered(skipped) -> str:
                          "joint limits"}
     why["harmonics of 2q"] = why["harmonics of q"]
     return "; ".join(f"{k} of {', '.join(js)} ({why[k]})" for k, js in groups.items())
-
-
-def _torque_spans(robot, payload: np.ndarray, gravity) -> np.ndarray:
-    """Per chain joint, the range of its gravity torque [N m] over the joint limits
-    (:func:`workspace_configurations`), each configuration carrying a payload of the campaign's."""
-    return np.ptp(gravity_torques(robot, *workspace(robot, payload), gravity), axis=0)
 
 
 def shift_joints(robot, Q: np.ndarray, dq: np.ndarray) -> np.ndarray:

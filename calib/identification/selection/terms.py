@@ -41,7 +41,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...model.jointterms import workspace
 from .crossval import Candidate, columns_of, complete_linearisation, cross_validate
 from .folds import Folds
 
@@ -90,8 +89,7 @@ def _tests(problem, ext, geometric: list[Candidate], chosen: Candidate, priors, 
         return scored, []
     # test 3, every candidate linearised where the complete fit stands (as its prior path is)
     if not moments:
-        Q, payload = workspace(problem.robot, ext.payload)
-        phi = ext.terms.at(problem.robot, Q, payload, ext.gravity)
+        Q, _, phi = ext.terms.at_workspace(problem.robot, ext.payload, ext.gravity)
         at = (starts or {}).get("full", best.scoring.x)
         moments["geo"] = workspace_moments(problem, at, Q, None)
         moments["ext"] = workspace_moments(ext, extended({"full": at}, ext)["full"], Q, phi)
