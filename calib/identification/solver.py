@@ -291,14 +291,16 @@ def lever_arms(problem) -> np.ndarray:
     model, data = robot.model, robot.model.createData()
     t = problem.x0[problem.layout.marker_slice(0)]
     Q = np.asarray(problem.Q)[:: max(1, len(problem.Q) // LEVER_POSES)]
-    sq = np.zeros(len(robot.chain))
-    for q in Q:
+    links = [(model.parents[j.joint_id], model.jointPlacements[j.joint_id]) for j in robot.chain]
+    points, origins = np.empty((len(Q), 3)), np.empty((len(Q), len(links), 3))
+    for i, q in enumerate(Q):
         pin.forwardKinematics(model, data, q)
-        p = pin.updateFramePlacement(model, data, robot.tool_frame_id).act(t)
-        for k, j in enumerate(robot.chain):
-            parent = model.parents[j.joint_id]
-            origin = (data.oMi[parent] * model.jointPlacements[j.joint_id]).translation
-            sq[k] += float(np.sum((p - origin) ** 2))
+        points[i] = pin.updateFramePlacement(model, data, robot.tool_frame_id).act(t)
+        for k, (parent, placement) in enumerate(links):
+            origins[i, k] = (data.oMi[parent] * placement).translation
+    sq = np.zeros(len(links))
+    for d2 in np.sum((points[:, None, :] - origins) ** 2, axis=2):  # summed pose after pose
+        sq += d2
     problem.lever_arms = np.maximum(np.sqrt(sq / max(len(Q), 1)), MIN_LEVER * robot.reach)
     return problem.lever_arms
 
