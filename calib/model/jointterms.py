@@ -260,7 +260,7 @@ class JointTerms:
     #: with ``covered`` and compliance: ``(payload, gravity, Q, loads, torques)``, the campaign's loads and the
     #: :func:`workspace` configurations, their loads and gravity torques the torque ranges were taken from
     #: (:meth:`at_workspace` reuses them)
-    workspace: tuple | None = field(default=None, repr=False, compare=False)
+    workspace_torques: tuple | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def for_campaign(cls, robot, Q: np.ndarray, kinds: tuple[str, ...], payload: np.ndarray,
@@ -318,7 +318,7 @@ class JointTerms:
         """``(Q, loads, phi)``: :func:`workspace` of the campaign's ``payload`` and the features of
         these terms there (:meth:`at`); the gravity torques there are those :meth:`for_campaign`
         took the torque ranges from, when it did for the same loads."""
-        ws = self.workspace
+        ws = self.workspace_torques
         if ws is not None and np.array_equal(ws[0], payload) and np.array_equal(np.asarray(ws[1], float),
                                                                                    np.asarray(gravity, float)):
             return ws[2], ws[3], self.at(robot, ws[2], ws[3], gravity, torques=ws[4])
