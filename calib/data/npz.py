@@ -44,8 +44,11 @@ from .measurements import (
     Measurements,
 )
 
-#: Keys a measurement file may contain besides the required ones.
+#: The prefix of a simulation's truth arrays (``true_*``), kept as extras.
 _TRUTH_PREFIX = "true_"
+#: Keys a measurement file may contain besides the required ones, each a :class:`Measurements` field of
+#: the same name (the order they are written in).
+OPTIONAL_ARRAYS = ("position", "pose", "point_id", "distances", "session", "payload", "day")
 
 
 def _not_npz(head: bytes) -> str:
@@ -146,15 +149,9 @@ def load_measurements(path: str | Path, **csv_options) -> Measurements:
         return Measurements(
             q=arrays["q"],
             joint_names=tuple(str(n) for n in names),
-            position=arrays.get("position"),
-            pose=arrays.get("pose"),
             extras=extras,
-            point_id=arrays.get("point_id"),
-            distances=arrays.get("distances"),
-            session=arrays.get("session"),
-            payload=arrays.get("payload"),
             corners=corners,
-            day=arrays.get("day"),
+            **{k: arrays.get(k) for k in OPTIONAL_ARRAYS},
         )
     except DataError as e:
         raise DataError(f"{path}: {e}") from e
@@ -186,20 +183,7 @@ def save_measurements(path: str | Path, meas: Measurements, force: bool = False)
         write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force, kind="campaign")
         return
     arrays: dict[str, np.ndarray] = {"q": meas.q, "joint_names": np.array(meas.joint_names, dtype=str)}
-    if meas.position is not None:
-        arrays["position"] = meas.position
-    if meas.pose is not None:
-        arrays["pose"] = meas.pose
-    if meas.point_id is not None:
-        arrays["point_id"] = meas.point_id
-    if meas.distances is not None:
-        arrays["distances"] = meas.distances
-    if meas.session is not None:
-        arrays["session"] = meas.session
-    if meas.payload is not None:
-        arrays["payload"] = meas.payload
-    if meas.day is not None:
-        arrays["day"] = meas.day
+    arrays.update({k: getattr(meas, k) for k in OPTIONAL_ARRAYS if getattr(meas, k) is not None})
     if meas.corners is not None:
         arrays.update(meas.corners.to_arrays())
     arrays.update(meas.extras)
